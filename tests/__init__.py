@@ -1,0 +1,1 @@
+"""wipcart test suite."""

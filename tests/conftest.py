@@ -1,0 +1,36 @@
+"""Shared helpers for the wipcart tests."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import wipcart  # noqa: F401 - registers the env ids
+from wipcart.baselines import make
+
+
+def run_episode(env, controller, seed: int, steps: int | None = None):
+    """Run ``controller`` on ``env`` from ``reset(seed)``; return obs, infos and actions."""
+    obs, info = env.reset(seed=seed)
+    controller.reset()
+    observations, infos, actions = [obs], [info], []
+    n = 0
+    while steps is None or n < steps:
+        action = controller(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        observations.append(obs)
+        infos.append(info)
+        actions.append(action)
+        n += 1
+        if terminated or truncated:
+            break
+    return np.array(observations), infos, np.array(actions)
+
+
+@pytest.fixture
+def lqr_env():
+    """A RampTraverse env with nominal parameters and its plain LQR controller."""
+    env = gym.make("wipcart/RampTraverse-v0", randomize=False)
+    yield env, make("lqr", env)
+    env.close()

@@ -1,0 +1,156 @@
+"""The env contract: checkers, spaces, info, seeding, randomisation and pinning."""
+
+from __future__ import annotations
+
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+import wipcart
+from wipcart.baselines import make
+from wipcart.envs import params as P
+from wipcart.envs.observation import OBSERVATION_NAMES
+from wipcart.envs.scenarios import SCENARIOS
+
+from .conftest import run_episode
+
+
+@pytest.mark.parametrize("env_id", wipcart.ENV_IDS)
+def test_checkers_pass_without_warnings(env_id):
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(gym.make(env_id, render_mode="rgb_array").unwrapped, skip_render_check=False)
+        sb3_check_env(gym.make(env_id).unwrapped, warn=True)
+    assert [str(w.message) for w in caught] == []
+
+
+def test_both_make_forms_work_and_register_time_limits():
+    env = gym.make("wipcart:wipcart/PushCartRamp-v0")
+    assert env.spec.max_episode_steps == 1600
+    for scenario in SCENARIOS.values():
+        spec = gym.spec(scenario.env_id)
+        assert spec.max_episode_steps == round(scenario.episode_s / 0.01)
+
+
+def test_spaces_and_names_derive_from_the_model():
+    env = gym.make("wipcart/PushCartRamp-v0", params={"torque_limit_nm": 25.0})
+    base = env.unwrapped
+    assert base.observation_names == OBSERVATION_NAMES
+    assert env.observation_space.shape == (len(OBSERVATION_NAMES),)
+    assert env.observation_space.dtype == np.float32
+    assert env.action_space.dtype == np.float32
+    assert base.physics.torque_limit_nm == 25.0  # the actuator ctrlrange in the model
+    assert base.dt == pytest.approx(base.physics.model.opt.timestep * base.physics.n_substeps)
+    _obs, info = env.reset(seed=0)
+    _, _, _, _, info = env.step(np.array([1.0], dtype=np.float32))
+    assert info["torque_nm"] == pytest.approx(25.0)
+
+
+def test_info_contract():
+    env = gym.make("wipcart/PushCartBump-v0")
+    _, info = env.reset(seed=3)
+    assert info["bump_schedule"], "PushCartBump must schedule bumps"
+    _, _, _, _, info = env.step(np.zeros(1, dtype=np.float32))
+    for key in ("x", "x_ref", "tracking_error", "tau_d", "params", "safety", "grip_force_n"):
+        assert key in info
+    assert set(info["params"]) == set(P.PARAM_SPECS)
+    assert info["tau_d"].shape == (2,)
+    assert info["tracking_error"] == pytest.approx(info["x_ref"] - info["x"], abs=1e-6)
+    assert set(info["safety"]) == {
+        "fall",
+        "tilt_margin",
+        "torque_saturation",
+        "cart_lost",
+        "bump_onset",
+        "physics_error",
+    }
+
+
+def test_same_seed_gives_bitwise_identical_trajectory():
+    env = gym.make("wipcart/PushCartRamp-v0")
+    recorded, _, actions = run_episode(env, make("lqr", env), seed=123, steps=1000)
+    assert len(actions) == 1000
+    for _ in range(2):
+        replay = gym.make("wipcart/PushCartRamp-v0")
+        obs, _ = replay.reset(seed=123)
+        seq = [obs]
+        for a in actions:
+            obs, *_ = replay.step(a)
+            seq.append(obs)
+        assert np.array_equal(np.array(seq), recorded)
+    _, other = env.reset(seed=124)
+    assert other["params"]["cart_mass_kg"] != env.reset(seed=123)[1]["params"]["cart_mass_kg"]
+
+
+@pytest.mark.parametrize("split", ["train", "test", "ood"])
+def test_seeds_sample_cart_inside_the_split(split):
+    env = gym.make("wipcart/PushCartRamp-v0")
+    ranges = P.split_ranges(split)
+    masses = set()
+    for seed in range(20):
+        _, info = env.reset(seed=seed, options={"split": split})
+        p = info["params"]
+        masses.add(p["cart_mass_kg"])
+        for key in (
+            "cart_mass_kg",
+            "cart_static_friction_n",
+            "cart_kinetic_friction_n",
+            "cart_viscous_nspm",
+        ):
+            lo, hi = ranges[key]
+            assert lo <= p[key] <= hi, (key, p[key], lo, hi)
+        assert p["cart_kinetic_friction_n"] <= p["cart_static_friction_n"]
+        if split == "ood":
+            assert ranges["ramp_slope_deg"][0] <= p["ramp_slope_deg"] <= ranges["ramp_slope_deg"][1]
+        else:
+            assert p["ramp_slope_deg"] == 10.0
+    assert len(masses) == 20
+
+
+def test_pinned_params_are_honoured_and_do_not_shift_other_draws():
+    env = gym.make("wipcart/PushCartRamp-v0")
+    _, free = env.reset(seed=5)
+    _, pinned = env.reset(seed=5, options={"params": {"cart_mass_kg": 21.5}})
+    assert pinned["params"]["cart_mass_kg"] == 21.5
+    assert env.unwrapped.physics.model.body("cart").mass[0] == pytest.approx(21.5 * 0.96)
+    assert pinned["params"]["cart_viscous_nspm"] == free["params"]["cart_viscous_nspm"]
+
+
+def test_randomize_false_keeps_nominal_values():
+    env = gym.make("wipcart/PushCartRamp-v0", randomize=False)
+    _, info = env.reset(seed=11)
+    assert info["params"]["cart_mass_kg"] == P.PARAM_SPECS["cart_mass_kg"].default
+
+
+def test_sensor_noise_bias_and_action_delay():
+    clean = gym.make("wipcart/ObserverTest-v0", randomize=False)
+    noisy = gym.make(
+        "wipcart/ObserverTest-v0",
+        randomize=False,
+        sensor_noise_std={"pitch_rad": 0.01},
+        sensor_bias_std={"wheel_angle_rad": 0.1},
+    )
+    o_clean, _ = clean.reset(seed=0)
+    o_noisy, _ = noisy.reset(seed=0)
+    assert o_noisy[0] != o_clean[0] and o_noisy[1] != o_clean[1]
+    assert o_noisy[2] == o_clean[2]  # rates unperturbed
+
+    delayed = gym.make("wipcart/ObserverTest-v0", randomize=False, action_delay_steps=3)
+    delayed.reset(seed=0)
+    torques = [delayed.step(np.array([0.5], dtype=np.float32))[4]["torque_nm"] for _ in range(4)]
+    assert torques == [0.0, 0.0, 0.0, pytest.approx(15.0)]
+
+
+def test_render_shows_the_scene():
+    env = gym.make(
+        "wipcart/PushCartRamp-v0", render_mode="rgb_array", render_width=160, render_height=90
+    )
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.shape == (90, 160, 3) and frame.dtype == np.uint8
+    assert frame.std() > 10  # not a blank image
+    env.close()

@@ -1,0 +1,104 @@
+"""Bad input gets a clear error; a physics blow-up ends the episode with a flag."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from wipcart.envs import params as P
+
+
+@pytest.fixture
+def env():
+    e = gym.make("wipcart/PushCartRamp-v0")
+    e.reset(seed=0)
+    return e
+
+
+@pytest.mark.parametrize("action", [np.zeros(2, dtype=np.float32), np.zeros((1, 1, 2))])
+def test_wrong_action_shape(env, action):
+    with pytest.raises(ValueError, match=r"shape \(1,\)"):
+        env.unwrapped.step(action)
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
+def test_non_finite_action_is_rejected_before_the_physics(env, bad):
+    before = env.unwrapped.physics.data.time
+    with pytest.raises(ValueError, match="not finite"):
+        env.unwrapped.step(np.array([bad], dtype=np.float32))
+    assert env.unwrapped.physics.data.time == before
+
+
+def test_out_of_range_action_is_clipped_and_counted(env):
+    _, _, _, _, info = env.step(np.array([3.0], dtype=np.float32))
+    assert info["torque_nm"] == pytest.approx(30.0)
+    assert info["safety"]["torque_saturation"]
+
+
+def test_unknown_constructor_kwarg_names_the_valid_ones():
+    with pytest.raises(TypeError, match=r"valid ones are .*tracking_weight"):
+        gym.make("wipcart/PushCartRamp-v0", cart_mass_kg=3.0)
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ({"cart_mass_kg": -1.0}, "cart_mass_kg=-1.0 kg is impossible"),
+        ({"body_mass_kg": 0.0}, "body_mass_kg=0.0 kg is impossible"),
+        ({"ramp_slope_deg": 90.0}, "ramp_slope_deg=90.0 deg is impossible"),
+        ({"cart_kinetic_friction_n": 50.0}, "must not exceed cart_static_friction_n"),
+        ({"physics_timestep_s": 0.003}, "whole multiple"),
+        ({"wheel_radius_m": float("nan")}, "must be finite"),
+        ({"no_such_key": 1.0}, "unknown parameter"),
+    ],
+)
+def test_impossible_parameters_are_rejected(override, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make("wipcart/PushCartRamp-v0", params=override)
+
+
+def test_impossible_pinned_parameter_at_reset(env):
+    with pytest.raises(ValueError, match=r"ramp_slope_deg=95\.0 deg is impossible"):
+        env.reset(seed=1, options={"params": {"ramp_slope_deg": 95.0}})
+    with pytest.raises(ValueError, match="cannot be pinned per episode"):
+        env.reset(seed=1, options={"params": {"control_period_s": 0.02}})
+
+
+def test_unknown_split_option_and_scenario():
+    e = gym.make("wipcart/PushCartRamp-v0")
+    with pytest.raises(ValueError, match="unknown split 'val'"):
+        e.reset(seed=0, options={"split": "val"})
+    with pytest.raises(ValueError, match="unknown reset option"):
+        e.reset(seed=0, options={"params": {}, "sigma": 1})
+    with pytest.raises(ValueError, match="unknown split"):
+        gym.make("wipcart/PushCartRamp-v0", split="val")
+    with pytest.raises(ValueError, match="unknown scenario 'fly'"):
+        gym.make("wipcart/PushCartRamp-v0", scenario="fly")
+
+
+def test_bad_options_of_the_constructor():
+    with pytest.raises(ValueError, match="unknown sensor"):
+        gym.make("wipcart/ObserverTest-v0", sensor_noise_std={"cart_x": 0.1})
+    with pytest.raises(ValueError, match="action_delay_steps"):
+        gym.make("wipcart/ObserverTest-v0", action_delay_steps=-1)
+    with pytest.raises(ValueError, match="tilt_margin_rad <= fall_pitch_rad"):
+        gym.make("wipcart/ObserverTest-v0", fall_pitch_rad=0.2)
+    with pytest.raises(ValueError, match="render_mode"), pytest.warns(UserWarning):
+        gym.make("wipcart/ObserverTest-v0", render_mode="depth_array")
+
+
+def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log to the working directory
+    e = gym.make("wipcart/PushCartRamp-v0", params={"grip_stiffness_npm": 1e9})
+    obs0, _ = e.reset(seed=0)
+    obs, reward, terminated, truncated, info = e.step(np.array([1.0], dtype=np.float32))
+    assert terminated and not truncated
+    assert info["physics_error"] and info["safety"]["physics_error"]
+    assert np.isfinite(obs).all() and np.array_equal(obs, obs0)
+    assert reward == pytest.approx(1.0 - 100.0, abs=0.1)
+
+
+def test_validate_lists_units_for_each_error():
+    with pytest.raises(ValueError, match=r"must lie in \(0.0, inf\)"):
+        P.nominal({"grip_height_m": -0.1})

@@ -1,0 +1,96 @@
+"""LQR state feedback (seed Eq. 7) and the rule that calibrates its weights.
+
+The paper computes ``tau_w = f1 psi + f2 theta_w + f3 psi_dot + f4 theta_w_dot``
+by LQR but gives no weights. wipcart fixes them by a written rule (DESIGN.md,
+"Calibrate only what the paper does not give"):
+
+    Q = diag(100 /rad^2, q_theta /rad^2, 1 /(rad/s)^2, 10 /(rad/s)^2),  R = 1 /(N m)^2,
+
+with ``q_theta`` solved so that the *nominal linear model*'s steady wheel error
+on a 10 deg slope, without any compensation, is 0.40 m: the paper's Fig. 10
+value. The solve uses the model only, never the simulation, so the simulated
+error is a prediction that the tests check (0.3-0.5 m).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import control
+import numpy as np
+from scipy.optimize import brentq
+
+from wipcart.baselines.linear_model import GRAVITY_MPS2, LinearModel
+
+PITCH_WEIGHT = 100.0
+PITCH_RATE_WEIGHT = 1.0
+WHEEL_RATE_WEIGHT = 10.0
+TORQUE_WEIGHT = 1.0
+CALIBRATION_SLOPE_DEG = 10.0
+CALIBRATION_ERROR_M = 0.40
+
+
+def lqr_gains(
+    model: LinearModel,
+    q_diag: Sequence[float] | None = None,
+    r: float = TORQUE_WEIGHT,
+) -> np.ndarray:
+    """Feedback gains ``f = -K`` of Eq. 7 (N m/rad, N m/rad, N m s/rad, N m s/rad).
+
+    Parameters
+    ----------
+    model : LinearModel
+        The nominal linear model.
+    q_diag : sequence of 4 floats, optional
+        State weights for ``[psi, theta_w, psi_dot, theta_w_dot]``; by default the
+        calibrated weights of :func:`calibrated_weights`.
+    r : float
+        Torque weight (1/(N m)^2).
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        ``f`` such that ``tau_w = f @ x`` (the reference is subtracted from the wheel terms).
+    """
+    q = np.asarray(calibrated_weights(model) if q_diag is None else q_diag, dtype=float)
+    if q.shape != (4,) or (q < 0).any() or not np.isfinite(q).all():
+        raise ValueError(f"q_diag must be 4 finite weights >= 0, got {q_diag!r}")
+    if not (math.isfinite(r) and r > 0):
+        raise ValueError(f"r must be a finite weight > 0, got {r!r}")
+    k, _, _ = control.lqr(model.A, model.B, np.diag(q), np.array([[r]]))
+    return -np.asarray(k).ravel()
+
+
+def static_wheel_error_m(
+    model: LinearModel,
+    gains: np.ndarray,
+    slope_deg: float,
+    wheel_radius_m: float,
+    weight_n: float,
+) -> float:
+    """Steady wheel error ``x_ref - x`` (m) of the uncompensated loop on a slope, from Eq. 3-4, 7.
+
+    At rest on slope alpha the wheel row needs ``tau_w = W r_w sin(alpha)``, the
+    body leans ``psi = tau_w / (M_g g l_g)`` and Eq. 7 leaves the wheel
+    ``(tau_w - f1 psi) / f2`` off its reference.
+    """
+    tau = weight_n * wheel_radius_m * math.sin(math.radians(slope_deg))
+    psi = tau / model.gravity_torque_nm_per_rad
+    return -wheel_radius_m * (tau - gains[0] * psi) / gains[1]
+
+
+def calibrated_weights(model: LinearModel) -> np.ndarray:
+    """The documented LQR weights with ``q_theta`` solved for a 0.40 m uncompensated error."""
+    r_w = model.wheel_radius_m
+    weight = model.total_mass_kg * GRAVITY_MPS2
+
+    def error(log_q: float) -> float:
+        q = [PITCH_WEIGHT, math.exp(log_q), PITCH_RATE_WEIGHT, WHEEL_RATE_WEIGHT]
+        gains = lqr_gains(model, q)
+        return static_wheel_error_m(model, gains, CALIBRATION_SLOPE_DEG, r_w, weight) - (
+            CALIBRATION_ERROR_M
+        )
+
+    log_q = brentq(error, math.log(1e-3), math.log(1e4), xtol=1e-10)
+    return np.array([PITCH_WEIGHT, math.exp(log_q), PITCH_RATE_WEIGHT, WHEEL_RATE_WEIGHT])

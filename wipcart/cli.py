@@ -1,0 +1,225 @@
+"""The ``wipcart`` command line (also ``python -m wipcart``).
+
+Subcommands: ``envs`` (list ids), ``model`` (print a scene's MJCF), ``bench``
+(throughput), ``reproduce`` (the paper's experiments), ``benchmark`` (paired
+evaluation of controllers), ``evaluate`` (one controller, optional video),
+``train`` (learned residual or pure RL policies). Errors in the user's input
+exit with code 2 and a message that says how to fix it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+import wipcart
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed without a traceback, exit code 2."""
+
+
+def _cmd_envs(args: argparse.Namespace) -> int:
+    for env_id in wipcart.ENV_IDS:
+        print(env_id)
+    return 0
+
+
+def _cmd_model(args: argparse.Namespace) -> int:
+    from wipcart.envs import model, params
+
+    scenario = _scenario_from_id(args.env)
+    p = params.nominal({**scenario.param_defaults, **_parse_params(args.param)})
+    print(model.scene_xml(p, with_cart=scenario.with_cart, with_ramp=scenario.with_ramp))
+    return 0
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from wipcart.experiments import bench
+
+    report = bench.run(steps=args.steps)
+    print(json.dumps(report, indent=2))
+    return 0
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from wipcart.experiments import reproduce
+
+    result = reproduce.run(args.out)
+    print(json.dumps(result["summary"], indent=2))
+    print(f"wrote {args.out}/reproduction.json, reproduction.md and figures", file=sys.stderr)
+    return 0
+
+
+def _cmd_benchmark(args: argparse.Namespace) -> int:
+    from wipcart.experiments import harness
+
+    summary = harness.benchmark(
+        env_ids=_split_list(args.env),
+        controllers=_split_list(args.controllers),
+        episodes=args.episodes,
+        split=args.split,
+        out_dir=args.out,
+        workers=args.workers,
+        seed=args.seed,
+        progress=not args.no_progress,
+    )
+    print(summary["markdown"])
+    return 0
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> int:
+    from wipcart.experiments import harness
+
+    result = harness.evaluate(
+        env_id=args.env,
+        controller=args.controller,
+        episodes=args.episodes,
+        split=args.split,
+        seed=args.seed,
+        video=args.video,
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _cmd_train(args: argparse.Namespace) -> int:
+    from wipcart.agents import train
+
+    result = train.train(
+        env_id=args.env,
+        algo=args.algo,
+        base=args.base,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        out_dir=args.out,
+        config=args.config,
+        overrides=args.set,
+        resume=args.resume,
+        n_envs=args.n_envs,
+        progress=not args.no_progress,
+    )
+    print(json.dumps(result, indent=2))
+    return 0
+
+
+def _split_list(text: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise UsageError(f"expected a comma-separated list, got {text!r}")
+    return items
+
+
+def _parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
+    out: dict[str, float] = {}
+    for pair in pairs or ():
+        key, sep, value = pair.partition("=")
+        if not sep:
+            raise UsageError(f"--param takes KEY=VALUE, got {pair!r}")
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise UsageError(f"--param {key} needs a number, got {value!r}") from None
+    return out
+
+
+def _scenario_from_id(env_id: str):
+    from wipcart.envs import scenarios
+
+    for s in scenarios.SCENARIOS.values():
+        if s.env_id == env_id:
+            return s
+    raise UsageError(f"unknown env id {env_id!r}; valid ids are {list(wipcart.ENV_IDS)}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``wipcart`` command."""
+    parser = argparse.ArgumentParser(
+        prog="wipcart",
+        description="Wheeled inverted pendulum pushing/pulling a cart: envs, paper baseline, "
+        "benchmark and training.",
+    )
+    parser.add_argument("--version", action="version", version=f"wipcart {wipcart.__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    p = sub.add_parser("envs", help="list the registered env ids")
+    p.set_defaults(func=_cmd_envs)
+
+    p = sub.add_parser("model", help="print the MJCF of a scenario's scene")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v0", help="env id")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="parameter override")
+    p.set_defaults(func=_cmd_model)
+
+    p = sub.add_parser("bench", help="throughput: env steps/s vs a bare mj_step loop (JSON)")
+    p.add_argument("--steps", type=int, default=20000, help="steps per measurement")
+    p.set_defaults(func=_cmd_bench)
+
+    p = sub.add_parser("reproduce", help="run the paper's experiments; write a report")
+    p.add_argument("--out", default="reproduction", help="output directory")
+    p.set_defaults(func=_cmd_reproduce)
+
+    p = sub.add_parser("benchmark", help="paired evaluation of controllers on scenarios")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v0", help="env id(s), comma-separated")
+    p.add_argument(
+        "--controllers",
+        default="lqr,lqr_dob_ff,lqr_dob_ff_exact",
+        help="comma-separated: baseline names, residual_pretrained, or paths to SB3 model .zip",
+    )
+    p.add_argument("--episodes", type=int, default=100)
+    p.add_argument("--split", default="test", choices=["train", "test", "ood"])
+    p.add_argument("--out", default="benchmark", help="output directory (resumable)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_benchmark)
+
+    p = sub.add_parser("evaluate", help="evaluate one controller; optional video")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v0")
+    p.add_argument("--controller", default="lqr_dob_ff")
+    p.add_argument("--episodes", type=int, default=1)
+    p.add_argument("--split", default="test", choices=["train", "test", "ood"])
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--video", default=None, help="write the first episode as .mp4 or .gif")
+    p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("train", help="train an SB3 policy (residual on a baseline, or pure RL)")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v0")
+    p.add_argument("--algo", default="ppo", choices=["ppo", "sac", "td3"])
+    p.add_argument("--base", default="lqr_dob_ff", help="baseline under the residual, or 'none'")
+    p.add_argument("--timesteps", type=int, default=None, help="default: the config's")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/train", help="output directory")
+    p.add_argument("--config", default=None, help="YAML config (default: the shipped one)")
+    p.add_argument(
+        "--set", action="append", metavar="KEY=VALUE", help="config override (YAML value)"
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="continue from the last checkpoint in --out"
+    )
+    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the config's)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=_cmd_train)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``wipcart`` console script."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except UsageError as err:
+        print(f"wipcart {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(
+            f"wipcart {args.command}: interrupted; re-run the same command to resume",
+            file=sys.stderr,
+        )
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,241 @@
+"""The MuJoCo model of the wipcart scene, written as MJCF from a parameter set.
+
+This module owns the physics: every number in the scene comes from the
+parameter dict of :mod:`wipcart.envs.params`, and the env derives its time
+step, torque limit and spaces from the compiled model.
+
+Scene (sagittal plane, x forward/uphill, z up, pitch about +y)
+--------------------------------------------------------------
+- ``robot``: planar root (``root_x``, ``root_z`` slides, ``pitch`` hinge) at the
+  axle, body mass ``M_g`` with its CoG ``l_g`` above the axle. Positive pitch
+  leans forward.
+- ``wheel``: child of ``robot`` on the hinge ``wheel`` (angle relative to the
+  body). The wheel rolls on the ground by contact (a sphere collider; the
+  robot is planar, so a sphere and a cylinder touch the ground alike). The
+  motor acts on this joint, so its torque acts +tau on the wheel and -tau on
+  the body; the rotor's reflected inertia gear^2 I_ra is the joint
+  ``armature`` and the body-wheel viscous friction its ``damping``.
+- Ground: a plane, a ramp box of slope alpha starting at ``ramp_start_m`` and a
+  flat top box after ``ramp_length_m``.
+- ``cart`` (optional): planar chassis on two wheels. Its resistance is load
+  independent, as the parameter names in newtons say: the static part is the
+  wheels' joint ``frictionloss`` (a true stick constraint), the viscous part
+  their ``damping``; the drop from static to kinetic friction once the cart
+  rolls is a velocity-dependent force applied by :class:`~wipcart.envs.physics.Physics`.
+- ``grip``: a spatial tendon from the robot's ``hand`` (on the body axis,
+  ``grip_height_m`` above the axle) to the cart's ``handle``, with the arms'
+  stiffness and damping and the arm length as rest length. It pushes and
+  pulls; its force is the grip force.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+import mujoco
+
+CART_WHEEL_RADIUS_M = 0.05
+CART_LENGTH_M = 0.6  # between the cart's wheel axles
+CART_WHEEL_MASS_FRACTION = 0.02  # of cart_mass_kg, per wheel
+CART_COG_HEIGHT_M = 0.15  # above the cart's axles
+# Parameters that are not in the compiled model: they act from Python (friction
+# drop, grip limit, the test force) or set the env's control period.
+NON_MODEL_KEYS = frozenset(
+    {
+        "cart_kinetic_friction_n",
+        "cart_stribeck_velocity_mps",
+        "grip_force_limit_n",
+        "test_force_n",
+        "test_force_height_m",
+        "test_force_start_s",
+        "control_period_s",
+    }
+)
+HAND_NAME = "hand"
+HANDLE_NAME = "handle"
+
+
+def ground_profile(params: Mapping[str, float]) -> tuple[float, float, float, float]:
+    """Return ``(x_foot, x_top, height_top, slope_rad)`` of the ramp in world metres/radians."""
+    alpha = math.radians(params["ramp_slope_deg"])
+    x_foot = params["ramp_start_m"]
+    x_top = x_foot + params["ramp_length_m"] * math.cos(alpha)
+    return x_foot, x_top, params["ramp_length_m"] * math.sin(alpha), alpha
+
+
+def ground_height_and_slope(params: Mapping[str, float], x_m: float) -> tuple[float, float]:
+    """Ground height (m) and slope (rad, uphill positive) at horizontal position ``x_m``."""
+    x_foot, x_top, h_top, alpha = ground_profile(params)
+    if x_m <= x_foot:
+        return 0.0, 0.0
+    if x_m >= x_top:
+        return h_top, 0.0
+    return (x_m - x_foot) * math.tan(alpha), alpha
+
+
+def _f(*values: float) -> str:
+    return " ".join(f"{v:.9g}" for v in values)
+
+
+def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool = True) -> str:
+    """Return the MJCF text of the scene for ``params`` (see the module docstring)."""
+    p = params
+    r_w = p["wheel_radius_m"]
+    h = p["grip_height_m"]
+    l_g = p["com_height_m"]
+    i_yy = p["body_inertia_kgm2"]
+    i_wa = p["wheel_inertia_kgm2"]
+    armature = p["gear_ratio"] ** 2 * p["rotor_inertia_kgm2"]
+    tau_max = p["torque_limit_nm"]
+    mu = p["wheel_ground_friction"]
+    top = max(l_g * 2.0, h + 0.15)  # drawn height of the torso above the axle
+
+    x_foot, x_top, h_top, alpha = ground_profile(p)
+    ramp_len = p["ramp_length_m"]
+    thick = 0.2
+    # Box centre so that its top face starts at (x_foot, 0) and rises at alpha.
+    cx = x_foot + 0.5 * ramp_len * math.cos(alpha) + 0.5 * thick * math.sin(alpha)
+    cz = 0.5 * ramp_len * math.sin(alpha) - 0.5 * thick * math.cos(alpha)
+    ramp_quat = _f(math.cos(-alpha / 2), 0.0, math.sin(-alpha / 2), 0.0)
+    top_len = 20.0
+    ramp_geoms = ""
+    if with_ramp and alpha > 0:
+        ramp_geoms = f"""
+    <geom name="ramp" type="box" size="{_f(ramp_len / 2, 0.5, thick / 2)}" pos="{_f(cx, 0, cz)}"
+          quat="{ramp_quat}" material="ramp" conaffinity="1"/>
+    <geom name="ramp_top" type="box" size="{_f(top_len / 2, 0.5, 0.1)}"
+          pos="{_f(x_top + top_len / 2, 0, h_top - 0.1)}" material="ramp" conaffinity="1"/>"""
+
+    cart = ""
+    tendon = ""
+    if with_cart:
+        r_c = CART_WHEEL_RADIUS_M
+        m_c = p["cart_mass_kg"]
+        m_cw = CART_WHEEL_MASS_FRACTION * m_c
+        m_chassis = m_c - 2 * m_cw
+        i_chassis = m_chassis * (CART_LENGTH_M**2 + 0.3**2) / 12.0
+        i_cw = 0.5 * m_cw * r_c**2
+        # Resistance per wheel, as a torque at the wheel joint: the force in newtons
+        # times the wheel radius, shared between the two wheels.
+        frictionloss = 0.5 * p["cart_static_friction_n"] * r_c
+        damping = 0.5 * p["cart_viscous_nspm"] * r_c**2
+        x_handle = p["grip_reach_m"]
+        x_rear = x_handle + 0.08
+        x_mid = x_rear + CART_LENGTH_M / 2
+        handle_z = r_w + h - r_c  # in the cart frame (origin at axle height)
+        cart = f"""
+    <body name="cart" pos="{_f(x_mid, 0, r_c)}">
+      <joint name="cart_x" type="slide" axis="1 0 0"/>
+      <joint name="cart_z" type="slide" axis="0 0 1"/>
+      <joint name="cart_pitch" type="hinge" axis="0 1 0"/>
+      <inertial pos="0 0 {CART_COG_HEIGHT_M}" mass="{m_chassis:.9g}"
+                diaginertia="{_f(i_chassis, i_chassis, i_chassis)}"/>
+      <geom name="cart_deck" type="box" size="{_f(CART_LENGTH_M / 2 + 0.04, 0.25, 0.02)}"
+            pos="0 0 0.06" material="cart" contype="0" conaffinity="0" mass="0"/>
+      <geom name="cart_load" type="box" size="{_f(CART_LENGTH_M / 2, 0.22, 0.12)}"
+            pos="0 0 0.2" material="load" contype="0" conaffinity="0" mass="0"/>
+      <geom name="cart_post" type="capsule" fromto="{_f(-CART_LENGTH_M / 2 - 0.04, 0, 0.06, -CART_LENGTH_M / 2 - 0.08, 0, handle_z)}"
+            size="0.015" material="cart" contype="0" conaffinity="0" mass="0"/>
+      <site name="{HANDLE_NAME}" pos="{_f(x_handle - x_mid, 0, handle_z)}" size="0.025" rgba="0.9 0.2 0.2 1"/>
+      <body name="cart_wheel_rear" pos="{_f(-CART_LENGTH_M / 2, 0, 0)}">
+        <joint name="cart_wheel_rear" class="cart_wheel" frictionloss="{frictionloss:.9g}" damping="{damping:.9g}"/>
+        <inertial pos="0 0 0" mass="{m_cw:.9g}" diaginertia="{_f(i_cw, i_cw, i_cw)}"/>
+        <geom name="cart_wheel_rear" type="sphere" size="{r_c}" friction="{mu} 0.005 0.0001" material="tyre" mass="0" contype="1"/>
+      </body>
+      <body name="cart_wheel_front" pos="{_f(CART_LENGTH_M / 2, 0, 0)}">
+        <joint name="cart_wheel_front" class="cart_wheel" frictionloss="{frictionloss:.9g}" damping="{damping:.9g}"/>
+        <inertial pos="0 0 0" mass="{m_cw:.9g}" diaginertia="{_f(i_cw, i_cw, i_cw)}"/>
+        <geom name="cart_wheel_front" type="sphere" size="{r_c}" friction="{mu} 0.005 0.0001" material="tyre" mass="0" contype="1"/>
+      </body>
+    </body>"""
+        tendon = f"""
+  <tendon>
+    <spatial name="grip" stiffness="{p["grip_stiffness_npm"]:.9g}" damping="{p["grip_damping_nspm"]:.9g}"
+             springlength="{p["grip_reach_m"]:.9g}" width="0.02" rgba="0.3 0.3 0.35 1">
+      <site site="{HAND_NAME}"/>
+      <site site="{HANDLE_NAME}"/>
+    </spatial>
+  </tendon>"""
+
+    return f"""<mujoco model="wipcart">
+  <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
+  <option timestep="{p["physics_timestep_s"]:.9g}" integrator="implicitfast" cone="elliptic"
+          impratio="10" noslip_iterations="3"/>
+  <visual>
+    <global offwidth="1280" offheight="720"/>
+    <quality shadowsize="2048"/>
+    <headlight ambient="0.35 0.35 0.35" diffuse="0.5 0.5 0.5"/>
+  </visual>
+  <asset>
+    <!-- Small procedural textures: at 256 px they took 6 of the 8 ms a compile costs. -->
+    <texture name="sky" type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.95 0.97 1"
+             width="32" height="32"/>
+    <texture name="grid" type="2d" builtin="checker" width="64" height="64"
+             rgb1="0.82 0.84 0.86" rgb2="0.72 0.74 0.77"/>
+    <material name="ground" texture="grid" texrepeat="8 8" texuniform="true"/>
+    <material name="ramp" rgba="0.62 0.55 0.45 1"/>
+    <material name="body" rgba="0.25 0.45 0.75 1"/>
+    <material name="tyre" rgba="0.1 0.1 0.1 1"/>
+    <material name="hub" rgba="0.8 0.8 0.8 1"/>
+    <material name="cart" rgba="0.45 0.45 0.5 1"/>
+    <material name="load" rgba="0.85 0.65 0.3 1"/>
+  </asset>
+  <default>
+    <!-- Stiff contacts: with MuJoCo's default solref (0.02 s) the tyre creeps and the
+         linearised dynamics differ from the rigid-rolling model by 5-7 %. -->
+    <geom contype="0" conaffinity="0" condim="3" solref="{_f(4 * p["physics_timestep_s"], 1)}"
+          solimp="0.99 0.999 0.001"/>
+    <default class="cart_wheel">
+      <joint type="hinge" axis="0 1 0" solreffriction="{_f(4 * p["physics_timestep_s"], 1)}"
+             solimpfriction="0.99 0.999 0.001"/>
+    </default>
+  </default>
+  <worldbody>
+    <light name="sun" pos="0 -3 6" dir="0 0.4 -1" directional="true"/>
+    <geom name="ground" type="plane" size="60 2 0.1" material="ground" contype="0" conaffinity="1"/>{ramp_geoms}
+    <body name="robot" pos="{_f(0, 0, r_w)}">
+      <camera name="side" mode="track" pos="{_f(0.9, -4.0, 1.2)}" xyaxes="1 0 0 0 0.2 1"/>
+      <joint name="root_x" type="slide" axis="1 0 0"/>
+      <joint name="root_z" type="slide" axis="0 0 1"/>
+      <joint name="pitch" type="hinge" axis="0 1 0"/>
+      <inertial pos="{_f(0, 0, l_g)}" mass="{p["body_mass_kg"]:.9g}" diaginertia="{_f(i_yy, i_yy, i_yy)}"/>
+      <geom name="torso" type="capsule" fromto="{_f(0, 0, r_w * 0.6, 0, 0, top)}" size="0.07" material="body"/>
+      <geom name="head" type="sphere" pos="{_f(0, 0, top + 0.1)}" size="0.09" material="body"/>
+      <geom name="arm" type="capsule" fromto="{_f(0, 0, h + 0.12, 0, 0, h)}" size="0.03" material="body"/>
+      <site name="{HAND_NAME}" pos="{_f(0, 0, h)}" size="0.03" rgba="0.9 0.2 0.2 1"/>
+      <site name="com" pos="{_f(0, 0, l_g)}" size="0.02" rgba="1 1 0 1"/>
+      <body name="wheel" pos="0 0 0">
+        <joint name="wheel" type="hinge" axis="0 1 0" armature="{armature:.9g}"
+               damping="{p["wheel_damping_nms"]:.9g}"/>
+        <inertial pos="0 0 0" mass="{p["wheel_mass_kg"]:.9g}" diaginertia="{_f(i_wa / 2, i_wa, i_wa / 2)}"/>
+        <geom name="wheel" type="sphere" size="{r_w:.9g}" friction="{mu} 0.005 0.0001"
+              contype="1" conaffinity="0" rgba="0 0 0 0"/>
+        <geom name="tyre" type="cylinder" size="{_f(r_w, 0.03)}" quat="0.7071068 0.7071068 0 0" material="tyre"/>
+        <geom name="spoke" type="box" size="{_f(r_w * 0.85, 0.032, 0.012)}" material="hub"/>
+      </body>
+    </body>{cart}
+  </worldbody>{tendon}
+  <actuator>
+    <motor name="wheel_motor" joint="wheel" gear="1" ctrlrange="{_f(-tau_max, tau_max)}"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def build_model(
+    params: Mapping[str, float], *, with_cart: bool, with_ramp: bool = True
+) -> mujoco.MjModel:
+    """Compile the scene for ``params`` (see :func:`scene_xml`)."""
+    model = mujoco.MjModel.from_xml_string(
+        scene_xml(params, with_cart=with_cart, with_ramp=with_ramp)
+    )
+    if with_cart:
+        # MuJoCo scales a constraint's softness by the inverse inertia it computes at
+        # qpos0 without contacts, where a cart wheel spins freely (4000 1/(kg m^2)).
+        # Rolling, the wheel carries half the cart: with that inertia the wheels'
+        # frictionloss holds a sub-breakaway push (creep < 0.1 mm/s instead of 30 mm/s).
+        rolling_inertia = 0.5 * params["cart_mass_kg"] * CART_WHEEL_RADIUS_M**2
+        for name in ("cart_wheel_rear", "cart_wheel_front"):
+            model.dof_invweight0[model.joint(name).dofadr[0]] = 1.0 / rolling_inertia
+    return model

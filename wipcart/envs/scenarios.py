@@ -1,0 +1,211 @@
+"""Scenario presets: what the scene holds, the reference move and the disturbances.
+
+Each registered env id is one :class:`Scenario` of the single env class
+:class:`wipcart.envs.wipcart_env.WipCartEnv` (DESIGN.md, "Scenarios").
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from wipcart.envs.physics import ForcePulse
+
+
+@dataclasses.dataclass(frozen=True)
+class BumpConfig:
+    """Random bumps (an obstacle or a person) as horizontal force pulses.
+
+    Bump start times form a Poisson process of ``rate_hz`` after ``earliest_s``;
+    each bump hits the robot (on its body axis, at a uniform height in
+    ``height_range_m`` above the axle) or the cart with equal probability, from
+    the front or the back, with a uniform magnitude and duration.
+    """
+
+    rate_hz: float = 0.25
+    earliest_s: float = 2.0
+    magnitude_range_n: tuple[float, float] = (60.0, 140.0)
+    duration_range_s: tuple[float, float] = (0.05, 0.15)
+    height_range_m: tuple[float, float] = (0.3, 0.9)
+    min_gap_s: float = 1.0
+
+    def sample(self, rng: np.random.Generator, episode_s: float) -> tuple[ForcePulse, ...]:
+        """Draw a bump schedule for an episode of ``episode_s`` seconds from ``rng``."""
+        pulses = []
+        t = self.earliest_s
+        while True:
+            t += max(self.min_gap_s, float(rng.exponential(1.0 / self.rate_hz)))
+            if t >= episode_s - 0.5:
+                break
+            magnitude = float(rng.uniform(*self.magnitude_range_n))
+            sign = 1.0 if rng.random() < 0.5 else -1.0
+            target = "robot" if rng.random() < 0.5 else "cart"
+            pulses.append(
+                ForcePulse(
+                    start_s=round(t, 2),
+                    duration_s=float(rng.uniform(*self.duration_range_s)),
+                    force_n=sign * magnitude,
+                    target=target,
+                    height_m=float(rng.uniform(*self.height_range_m)) if target == "robot" else 0.0,
+                )
+            )
+        return tuple(pulses)
+
+
+@dataclasses.dataclass(frozen=True)
+class Scenario:
+    """One preset of :class:`~wipcart.envs.wipcart_env.WipCartEnv`.
+
+    Attributes
+    ----------
+    name : str
+        Short name, also the registered id without ``wipcart/`` and ``-v0``.
+    with_cart : bool
+        The robot grips a cart (push for a positive goal, pull for a negative one).
+    with_ramp : bool
+        The ground has the ramp.
+    goal_m : float
+        Wheel displacement the reference moves to (m); negative drives backwards.
+    move_start_s, move_duration_s : float
+        When the minimum-jerk reference move starts and how long it takes (s).
+    episode_s : float
+        Episode length (s); the registered ``max_episode_steps`` is this over the
+        default control period.
+    param_defaults : mapping
+        Scenario-specific nominal parameters (e.g. where the ramp starts).
+    bumps : BumpConfig or None
+        Random bumps, or none.
+    test_force : bool
+        Apply the observer test's known force step to the robot body (Fig. 5).
+    """
+
+    name: str
+    with_cart: bool
+    with_ramp: bool
+    goal_m: float
+    move_start_s: float
+    move_duration_s: float
+    episode_s: float
+    param_defaults: Mapping[str, float] = dataclasses.field(default_factory=dict)
+    bumps: BumpConfig | None = None
+    test_force: bool = False
+
+    @property
+    def env_id(self) -> str:
+        """The registered Gymnasium id."""
+        return f"wipcart/{_ID_NAMES[self.name]}-v0"
+
+    def randomized_keys(self) -> frozenset[str]:
+        """Parameter keys that this scenario's randomisation may change."""
+        keys = set()
+        if self.with_cart:
+            keys |= {
+                "cart_mass_kg",
+                "cart_static_friction_n",
+                "cart_kinetic_friction_n",
+                "cart_viscous_nspm",
+            }
+        if self.with_ramp:
+            keys.add("ramp_slope_deg")
+        if self.test_force:
+            keys.add("test_force_n")
+        return frozenset(keys)
+
+
+def min_jerk(
+    t_s: float, start_s: float, duration_s: float, goal: float
+) -> tuple[float, float, float]:
+    """Minimum-jerk move from 0 to ``goal``: position, velocity and acceleration at ``t_s``.
+
+    ``s(u) = 10u^3 - 15u^4 + 6u^5`` with ``u = (t - start) / duration`` clipped to [0, 1];
+    units follow ``goal`` (m -> m, m/s, m/s^2).
+    """
+    u = (t_s - start_s) / duration_s
+    if u <= 0.0:
+        return 0.0, 0.0, 0.0
+    if u >= 1.0:
+        return goal, 0.0, 0.0
+    u2 = u * u
+    pos = goal * u2 * u * (10.0 - 15.0 * u + 6.0 * u2)
+    vel = goal * 30.0 * u2 * (1.0 - u) ** 2 / duration_s
+    acc = goal * 60.0 * u * (1.0 - u) * (1.0 - 2.0 * u) / duration_s**2
+    return pos, vel, acc
+
+
+SCENARIOS: dict[str, Scenario] = {
+    s.name: s
+    for s in (
+        Scenario(
+            name="observer_test",
+            with_cart=False,
+            with_ramp=False,
+            goal_m=0.0,
+            move_start_s=0.0,
+            move_duration_s=1.0,
+            episode_s=12.0,
+            test_force=True,
+        ),
+        Scenario(
+            name="ramp_traverse",
+            with_cart=False,
+            with_ramp=True,
+            goal_m=2.5,
+            move_start_s=1.0,
+            move_duration_s=5.0,
+            episode_s=16.0,
+            param_defaults={"ramp_start_m": 0.5},
+        ),
+        Scenario(
+            name="push_cart_ramp",
+            with_cart=True,
+            with_ramp=True,
+            goal_m=2.5,
+            move_start_s=1.0,
+            move_duration_s=5.0,
+            episode_s=16.0,
+        ),
+        Scenario(
+            name="pull_cart",
+            with_cart=True,
+            with_ramp=False,
+            goal_m=-2.0,
+            move_start_s=1.0,
+            move_duration_s=5.0,
+            episode_s=14.0,
+        ),
+        Scenario(
+            name="push_cart_bump",
+            with_cart=True,
+            with_ramp=False,
+            goal_m=2.5,
+            move_start_s=1.0,
+            move_duration_s=5.0,
+            episode_s=16.0,
+            bumps=BumpConfig(),
+        ),
+    )
+}
+
+_ID_NAMES = {
+    "observer_test": "ObserverTest",
+    "ramp_traverse": "RampTraverse",
+    "push_cart_ramp": "PushCartRamp",
+    "pull_cart": "PullCart",
+    "push_cart_bump": "PushCartBump",
+}
+
+
+def get(name: str) -> Scenario:
+    """Return the scenario called ``name``; the error lists the valid names."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ValueError(f"unknown scenario {name!r}; choose one of {sorted(SCENARIOS)}") from None
+
+
+def default_max_episode_steps(scenario: Scenario, control_period_s: float = 0.01) -> int:
+    """Episode length in env steps at ``control_period_s``."""
+    return math.ceil(scenario.episode_s / control_period_s - 1e-9)

@@ -1,0 +1,1 @@
+"""Evaluation harness: running controllers over episodes and comparing their metrics."""

@@ -1,0 +1,119 @@
+"""Throughput benchmark: env steps per second against a bare ``mj_step`` loop on the same model.
+
+Both loops run the same state-feedback law, written in plain Python floats, so
+that the robot stays up and the episode is the scene the env is for; the bare
+loop reads the state straight from ``MjData`` and calls ``mj_step`` with the
+env's number of substeps, so the ratio of the two rates is what the Python
+layer (action checks, forces, observation, reward, info) costs.
+"""
+
+from __future__ import annotations
+
+import platform
+import time
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+import wipcart
+from wipcart.baselines.linear_model import LinearModel
+
+
+def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, float]:
+    """A balancing LQR state feedback in normalised-action units (see :mod:`wipcart.baselines`)."""
+    from wipcart.baselines.lqr import lqr_gains
+
+    gains = lqr_gains(LinearModel.from_params(params)) / params["torque_limit_nm"]
+    return tuple(float(g) for g in gains)  # type: ignore[return-value]
+
+
+def env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, Any]:
+    """Env steps per second of ``gym.make(env_id)`` under the balancing feedback; also the env."""
+    env = gym.make(env_id)
+    f1, f2, f3, f4 = _feedback_gains(env.unwrapped.nominal_params)
+    obs, _ = env.reset(seed=seed)
+    action = np.zeros(1, dtype=np.float32)
+    start = time.perf_counter()
+    for _ in range(steps):
+        o = obs.tolist()
+        action[0] = f1 * o[0] + f2 * (o[1] - o[4]) + f3 * o[2] + f4 * (o[3] - o[5])
+        obs, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            obs, _ = env.reset()
+    return steps / (time.perf_counter() - start), env
+
+
+def bare_rate(env: Any, steps: int) -> float:
+    """Loops per second of ``mj_step(model, data, n_substeps)`` on the env's current model."""
+    physics = env.unwrapped.physics
+    model, data, n = physics.model, physics.data, physics.n_substeps
+    f1, f2, f3, f4 = _feedback_gains(physics.params)
+    tau_max = physics.torque_limit_nm
+    mujoco.mj_resetData(model, data)
+    qp = model.joint("pitch").qposadr[0]
+    qw = model.joint("wheel").qposadr[0]
+    vp = model.joint("pitch").dofadr[0]
+    vw = model.joint("wheel").dofadr[0]
+    qpos, qvel, ctrl = data.qpos, data.qvel, data.ctrl
+    start = time.perf_counter()
+    for _ in range(steps):
+        psi = qpos[qp]
+        dpsi = qvel[vp]
+        ctrl[0] = tau_max * (f1 * psi + f2 * (psi + qpos[qw]) + f3 * dpsi + f4 * (dpsi + qvel[vw]))
+        mujoco.mj_step(model, data, n)
+    return steps / (time.perf_counter() - start)
+
+
+def reference_rate(steps: int, env_id: str = "InvertedPendulum-v5") -> float | None:
+    """Steps per second of a familiar Gymnasium MuJoCo env with random actions (None if absent)."""
+    try:
+        env = gym.make(env_id)
+    except Exception:
+        return None
+    env.reset(seed=0)
+    env.action_space.seed(0)
+    actions = [env.action_space.sample() for _ in range(1000)]
+    start = time.perf_counter()
+    for i in range(steps):
+        _, _, terminated, truncated, _ = env.step(actions[i % 1000])
+        if terminated or truncated:
+            env.reset()
+    return steps / (time.perf_counter() - start)
+
+
+def run(steps: int = 20000, env_ids: tuple[str, ...] = wipcart.ENV_IDS) -> dict[str, Any]:
+    """Measure every env id; returns the JSON-ready report printed by ``wipcart bench``."""
+    if steps < 100:
+        raise ValueError(f"steps must be >= 100 for a meaningful rate, got {steps}")
+    envs: dict[str, Any] = {}
+    for env_id in env_ids:
+        env_sps, env = env_rate(env_id, steps)
+        bare = bare_rate(env, steps)
+        physics = env.unwrapped.physics
+        envs[env_id] = {
+            "env_steps_per_s": round(env_sps, 1),
+            "bare_mj_step_loops_per_s": round(bare, 1),
+            "ratio_env_to_bare": round(env_sps / bare, 3),
+            "substeps_per_env_step": physics.n_substeps,
+            "physics_timestep_s": physics.model.opt.timestep,
+        }
+        env.close()
+    report: dict[str, Any] = {
+        "steps_per_measurement": steps,
+        "envs": envs,
+        "reference": {"InvertedPendulum-v5_steps_per_s": _round(reference_rate(steps))},
+        "machine": {
+            "python": platform.python_version(),
+            "processor": platform.processor() or platform.machine(),
+            "mujoco": mujoco.__version__,
+            "gymnasium": gym.__version__,
+            "wipcart": wipcart.__version__,
+        },
+    }
+    return report
+
+
+def _round(value: float | None) -> float | None:
+    return None if value is None else round(value, 1)

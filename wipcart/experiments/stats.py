@@ -1,0 +1,359 @@
+"""Statistics for paired, lower-is-better episode metrics (tracking errors in metres).
+
+The harness evaluates every controller on the same episodes (same seeds and
+sampled parameters), so two controllers' metrics are paired samples: episode
+``i`` of the candidate and episode ``i`` of the baseline faced the same
+conditions. Comparisons therefore work on per-episode differences and resample
+episode indices jointly, which removes the between-episode variance that an
+unpaired comparison would carry.
+
+Confidence intervals are percentile bootstrap intervals (Efron & Tibshirani
+1993): ``n_resamples`` resamples of the episodes with replacement, the
+statistic on each, and the ``(1 - confidence) / 2`` and
+``(1 + confidence) / 2`` quantiles of those values (numpy's default linear
+interpolation). They are deterministic for a given ``seed``.
+
+Robust aggregates follow rliable (Agarwal et al. 2021, "Deep Reinforcement
+Learning at the Edge of the Statistical Precipice"): the interquartile mean
+and the probability of improvement.
+
+Inputs are 1-D arrays of finite episode metrics. A NaN raises
+:class:`ValueError` rather than being dropped: metrics of finished episodes are
+never NaN, so one indicates a bug upstream, and dropping it would silently
+break the pairing.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+Statistic = Callable[[NDArray[np.float64]], float]
+
+
+def _as_sample(values: ArrayLike, name: str) -> NDArray[np.float64]:
+    x = np.asarray(values, dtype=np.float64)
+    if x.ndim != 1:
+        raise ValueError(f"{name} must be a 1-D array of episode metrics, got shape {x.shape}")
+    if x.size == 0:
+        raise ValueError(f"{name} is empty; at least one episode metric is needed")
+    if np.isnan(x).any():
+        raise ValueError(
+            f"{name} contains NaN at index {int(np.flatnonzero(np.isnan(x))[0])}; "
+            "metrics of finished episodes are never NaN"
+        )
+    return x
+
+
+def _as_pair(
+    a: ArrayLike, b: ArrayLike, name_a: str, name_b: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    x = _as_sample(a, name_a)
+    y = _as_sample(b, name_b)
+    if x.size != y.size:
+        raise ValueError(
+            f"paired samples need equal lengths, got len({name_a}) = {x.size} "
+            f"and len({name_b}) = {y.size}"
+        )
+    return x, y
+
+
+def _improvement_scores(
+    candidate: NDArray[np.float64], baseline: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    # Per-episode score whose mean is the probability of improvement; keeping it
+    # per episode lets the bootstrap resample it like any other paired metric.
+    return (candidate < baseline) + 0.5 * (candidate == baseline)
+
+
+def iqm(values: ArrayLike) -> float:
+    """Return the interquartile mean (IQM) of ``values``.
+
+    The IQM is the mean of the middle 50 % of the sorted values, as in rliable
+    (Agarwal et al. 2021); it equals ``scipy.stats.trim_mean(values, 0.25)``.
+
+    Parameters
+    ----------
+    values : array_like
+        1-D sample without NaN.
+
+    Returns
+    -------
+    float
+        Mean of the values left after trimming.
+
+    Raises
+    ------
+    ValueError
+        If ``values`` is not 1-D, is empty or contains NaN.
+
+    Notes
+    -----
+    ``k = int(0.25 * n)`` values are trimmed from each end of the sorted
+    sample, so exactly the middle half is kept only when ``n`` is divisible by
+    4; otherwise slightly more than half is kept. For example ``n = 5, 6, 7``
+    trim one value from each end (keeping 3, 4 and 5 values), and ``n < 4``
+    trims nothing, so the IQM is then the plain mean.
+
+    Examples
+    --------
+    >>> iqm([1, 2, 3, 100])
+    2.5
+    """
+    x = _as_sample(values, "values")
+    # The same partition and slice as scipy.stats.trim_mean, so the result matches it
+    # bit for bit; calling scipy costs ~40x more through its array-API dispatch, which
+    # dominates a bootstrap of the IQM.
+    k = x.size // 4
+    middle = np.partition(x, (k, x.size - k - 1))[k : x.size - k]
+    return float(np.mean(middle))
+
+
+def bootstrap_ci(
+    values: ArrayLike,
+    statistic: Statistic,
+    *,
+    n_resamples: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Return the percentile bootstrap confidence interval of ``statistic(values)``.
+
+    Parameters
+    ----------
+    values : array_like
+        1-D sample without NaN, one value per episode.
+    statistic : callable
+        Maps a 1-D float array to a scalar, e.g. :func:`numpy.mean` or :func:`iqm`.
+    n_resamples : int, default 2000
+        Number of bootstrap resamples, each of ``len(values)`` values drawn with
+        replacement.
+    confidence : float, default 0.95
+        Coverage of the interval, in the open interval (0, 1).
+    seed : int, default 0
+        Seed of :func:`numpy.random.default_rng`; the same seed gives the same
+        interval.
+
+    Returns
+    -------
+    tuple of float
+        ``(low, high)``, the ``(1 - confidence) / 2`` and ``(1 + confidence) / 2``
+        quantiles of the bootstrap distribution of the statistic.
+
+    Raises
+    ------
+    ValueError
+        If ``values`` is not 1-D, is empty or contains NaN, if ``confidence`` is
+        not in (0, 1), or if ``n_resamples < 1``.
+
+    Notes
+    -----
+    For a constant sample every resample equals the sample, so the interval is
+    ``(s, s)`` with ``s = statistic(values)``, i.e. ``(c, c)`` for the constant
+    ``c`` up to the rounding of the statistic.
+    """
+    x = _as_sample(values, "values")
+    if not 0.0 < confidence < 1.0:
+        raise ValueError(f"confidence must be in the open interval (0, 1), got {confidence}")
+    if n_resamples < 1:
+        raise ValueError(f"n_resamples must be at least 1, got {n_resamples}")
+    rng = np.random.default_rng(seed)
+    # One resample at a time keeps memory at O(n) for long evaluations; the
+    # statistic call dominates the cost anyway.
+    boot = np.array(
+        [float(statistic(x[rng.integers(0, x.size, size=x.size)])) for _ in range(n_resamples)]
+    )
+    alpha = 1.0 - confidence
+    low, high = np.quantile(boot, [alpha / 2.0, 1.0 - alpha / 2.0])
+    return float(low), float(high)
+
+
+def paired_bootstrap_ci(
+    a: ArrayLike,
+    b: ArrayLike,
+    statistic: Statistic = np.mean,
+    *,
+    n_resamples: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Return the percentile bootstrap confidence interval of ``statistic(a - b)``.
+
+    Episode ``i`` of ``a`` and of ``b`` are a pair; resampling draws episode
+    indices and keeps both members of each drawn pair.
+
+    Parameters
+    ----------
+    a, b : array_like
+        1-D samples without NaN of equal length, paired by index.
+    statistic : callable, default numpy.mean
+        Maps the 1-D array of per-episode differences to a scalar.
+    n_resamples : int, default 2000
+        Number of bootstrap resamples.
+    confidence : float, default 0.95
+        Coverage of the interval, in the open interval (0, 1).
+    seed : int, default 0
+        Seed of :func:`numpy.random.default_rng`.
+
+    Returns
+    -------
+    tuple of float
+        ``(low, high)`` of the statistic of the differences ``a - b``.
+
+    Raises
+    ------
+    ValueError
+        If ``a`` or ``b`` is not 1-D, is empty or contains NaN, if their lengths
+        differ, or for invalid ``confidence`` or ``n_resamples`` (see
+        :func:`bootstrap_ci`).
+    """
+    x, y = _as_pair(a, b, "a", "b")
+    # Drawing index i for both samples and then subtracting is the same as
+    # drawing the i-th difference, so resampling the differences is the joint resampling.
+    return bootstrap_ci(x - y, statistic, n_resamples=n_resamples, confidence=confidence, seed=seed)
+
+
+def probability_of_improvement(candidate: ArrayLike, baseline: ArrayLike) -> float:
+    """Return the fraction of paired episodes where ``candidate`` beats ``baseline``.
+
+    Lower is better: an episode counts 1 if ``candidate < baseline``, 1/2 on a
+    tie and 0 otherwise. This is rliable's probability of improvement
+    restricted to paired episodes.
+
+    Parameters
+    ----------
+    candidate, baseline : array_like
+        1-D samples without NaN of equal length, paired by index.
+
+    Returns
+    -------
+    float
+        Value in [0, 1]; 0.5 means no preference.
+
+    Raises
+    ------
+    ValueError
+        If an input is not 1-D, is empty or contains NaN, or if the lengths differ.
+
+    Examples
+    --------
+    >>> probability_of_improvement([1, 2, 3, 4], [2, 2, 1, 5])
+    0.625
+    """
+    x, y = _as_pair(candidate, baseline, "candidate", "baseline")
+    return float(np.mean(_improvement_scores(x, y)))
+
+
+def summarize(
+    values: ArrayLike,
+    *,
+    n_resamples: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Summarize one controller's episode metrics.
+
+    Parameters
+    ----------
+    values : array_like
+        1-D sample without NaN, one value per episode.
+    n_resamples, confidence, seed
+        Bootstrap settings, as in :func:`bootstrap_ci`.
+
+    Returns
+    -------
+    dict of str to float
+        ``mean``, ``mean_ci_low``, ``mean_ci_high``, ``iqm``, ``iqm_ci_low``,
+        ``iqm_ci_high``, ``std`` (sample standard deviation, ``ddof=1``; NaN for
+        a single episode), ``median`` and ``n`` (the number of episodes, an int).
+
+    Raises
+    ------
+    ValueError
+        As :func:`bootstrap_ci`.
+    """
+    x = _as_sample(values, "values")
+    # The same seed for both intervals draws the same resamples, so the mean
+    # and IQM intervals describe the same bootstrap world.
+    mean_low, mean_high = bootstrap_ci(
+        x, np.mean, n_resamples=n_resamples, confidence=confidence, seed=seed
+    )
+    iqm_low, iqm_high = bootstrap_ci(
+        x, iqm, n_resamples=n_resamples, confidence=confidence, seed=seed
+    )
+    return {
+        "mean": float(np.mean(x)),
+        "mean_ci_low": mean_low,
+        "mean_ci_high": mean_high,
+        "iqm": iqm(x),
+        "iqm_ci_low": iqm_low,
+        "iqm_ci_high": iqm_high,
+        # ddof=1 is undefined for one episode; report NaN without numpy's warning.
+        "std": float(np.std(x, ddof=1)) if x.size > 1 else math.nan,
+        "median": float(np.median(x)),
+        "n": int(x.size),
+    }
+
+
+def compare(
+    candidate: ArrayLike,
+    baseline: ArrayLike,
+    *,
+    n_resamples: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Compare a candidate controller with a baseline on paired episodes (lower is better).
+
+    Parameters
+    ----------
+    candidate, baseline : array_like
+        1-D samples without NaN of equal length, paired by index.
+    n_resamples, confidence, seed
+        Bootstrap settings, as in :func:`bootstrap_ci`.
+
+    Returns
+    -------
+    dict of str to float
+        - ``mean_difference``: ``mean(candidate - baseline)``; negative means
+          the candidate is better.
+        - ``difference_ci_low``, ``difference_ci_high``: paired bootstrap
+          interval of the mean difference.
+        - ``relative_change``: ``mean_difference / mean(baseline)``, NaN if the
+          baseline mean is 0.
+        - ``probability_of_improvement``: see :func:`probability_of_improvement`.
+        - ``probability_of_improvement_ci_low``, ``probability_of_improvement_ci_high``:
+          its bootstrap interval over paired episodes.
+        - ``significant``: a bool, True if the difference interval excludes 0.
+
+    Raises
+    ------
+    ValueError
+        If an input is not 1-D, is empty or contains NaN, if the lengths differ,
+        or for invalid bootstrap settings.
+    """
+    x, y = _as_pair(candidate, baseline, "candidate", "baseline")
+    # The same seed draws the same episode indices for both intervals, so they
+    # come from the same resamples of the pairs.
+    diff_low, diff_high = paired_bootstrap_ci(
+        x, y, np.mean, n_resamples=n_resamples, confidence=confidence, seed=seed
+    )
+    scores = _improvement_scores(x, y)
+    poi_low, poi_high = bootstrap_ci(
+        scores, np.mean, n_resamples=n_resamples, confidence=confidence, seed=seed
+    )
+    mean_difference = float(np.mean(x - y))
+    baseline_mean = float(np.mean(y))
+    return {
+        "mean_difference": mean_difference,
+        "difference_ci_low": diff_low,
+        "difference_ci_high": diff_high,
+        "relative_change": mean_difference / baseline_mean if baseline_mean != 0.0 else math.nan,
+        "probability_of_improvement": float(np.mean(scores)),
+        "probability_of_improvement_ci_low": poi_low,
+        "probability_of_improvement_ci_high": poi_high,
+        "significant": bool(diff_low > 0.0 or diff_high < 0.0),
+    }
