@@ -107,6 +107,7 @@ class PaperController:
         self.dt = float(dt)
         self.model = LinearModel.from_params(params)
         self.gains = lqr_gains(self.model, q_diag, r)
+        self._gains = tuple(float(g) for g in self.gains)
         self.torque_limit_nm = float(params["torque_limit_nm"])
         m = self.model
         if isinstance(disturbance_direction, str):
@@ -172,28 +173,24 @@ class PaperController:
 
     def torque(self, obs: np.ndarray) -> float:
         """Wheel torque (N m, within the limit) for the observation vector ``obs``."""
-        x = np.array((obs[0], obs[1], obs[2], obs[3]), dtype=float)
+        x = np.array(obs[:4], dtype=float)
+        psi, theta, dpsi, dtheta = x.tolist()
         theta_ref, rate_ref = float(obs[4]), float(obs[5])
         sig = self.signals
         if self.detector is not None and self.detector.observe(x):
-            self.hold.trigger(theta_ref if not self.hold.active else self.hold.held_rad)
+            self.hold.trigger(theta_ref)
         theta_ref, rate_ref = self.hold.reference(theta_ref, rate_ref)
         shift = extra = 0.0
         if self.observer is not None:
             d_hat = self.observer.estimate(x)
             shift, extra = self.compensation(d_hat)
             sig["tau_d_hat_nm"] = d_hat
-        f = self.gains
-        raw = (
-            f[0] * x[0]
-            + f[1] * (x[1] - theta_ref - shift)
-            + f[2] * x[2]
-            + f[3] * (x[3] - rate_ref)
-            + extra
-        )
-        tau = min(self.torque_limit_nm, max(-self.torque_limit_nm, raw))
-        if not math.isfinite(tau):
+        f1, f2, f3, f4 = self._gains
+        raw = f1 * psi + f2 * (theta - theta_ref - shift) + f3 * dpsi + f4 * (dtheta - rate_ref)
+        raw += extra
+        if not math.isfinite(raw):
             raise FloatingPointError(f"{self.name} computed a non-finite torque from obs={obs!r}")
+        tau = min(self.torque_limit_nm, max(-self.torque_limit_nm, raw))
         if self.observer is not None:
             self.observer.update(x, tau)
         if self.detector is not None:
@@ -201,7 +198,7 @@ class PaperController:
             sig["detector_statistic_nm"] = self.detector.statistic_nm
             sig["detector_alarm"] = self.detector.alarm
         sig["theta_ff_rad"] = shift
-        sig["torque_raw_nm"] = float(raw)
+        sig["torque_raw_nm"] = raw
         sig["torque_nm"] = tau
         sig["safe_hold"] = self.hold.active
         return tau

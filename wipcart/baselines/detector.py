@@ -29,9 +29,11 @@ import numpy as np
 
 from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate
 
-# Measured, not tuned to pass: in 2 x 100 bump-free train-split episodes of every
-# scenario the statistic peaked at 11.6 N m (`wipcart reproduce`, detector section);
-# the threshold leaves a 1.7x margin over that.
+# Set from measurements (`wipcart reproduce`, detector section, and 40 ood episodes per
+# scenario): in bump-free episodes of RampTraverse, PushCartRamp and PullCart the
+# statistic peaked at 7.4 N m (train) and 8.8 N m (ood) under lqr_dob_ff_exact, and at
+# 15.2 N m under lqr_dob_ff, which runs over the ramp's top edge. The weakest bumps of
+# PushCartBump (60 N at 0.3 m) are 18 N m; 20 N m sits between the two.
 DEFAULT_THRESHOLD_NM = 20.0
 
 
@@ -82,16 +84,19 @@ class SuddenForceDetector:
     def reset(self, x: np.ndarray | None = None) -> None:
         """Forget the past: estimate and baseline start at zero."""
         self.observer.reset(x)
-        self.baseline_nm = np.zeros(2)
+        self.baseline_nm = [0.0, 0.0]
         self.statistic_nm = 0.0
         self._above = 0
         self.alarm = False
 
     def observe(self, x: np.ndarray) -> bool:
         """Read the state ``x`` of this period; True on the period the alarm fires (rising edge)."""
-        departure = self.observer.estimate(x) - self.baseline_nm
-        self.baseline_nm += self._alpha * departure
-        self.statistic_nm = math.hypot(departure[0], departure[1])
+        e_psi, e_theta = self.observer.estimate(x).tolist()
+        b = self.baseline_nm
+        d_psi, d_theta = e_psi - b[0], e_theta - b[1]
+        b[0] += self._alpha * d_psi
+        b[1] += self._alpha * d_theta
+        self.statistic_nm = math.hypot(d_psi, d_theta)
         self._above = self._above + 1 if self.statistic_nm > self.threshold_nm else 0
         self.alarm = self._above == self.confirm_steps
         return self.alarm

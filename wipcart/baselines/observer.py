@@ -88,6 +88,9 @@ class DisturbanceObserver:
         gamma = e[:m, m:]
         self.Gamma_x = gamma @ self.Gx
         self.Gamma_u = (gamma @ self.Gu).ravel()
+        # One product per update: z+ = [Gamma_x | Gamma_u | Phi] @ [x, tau, z].
+        self._step_matrix = np.hstack([self.Gamma_x, self.Gamma_u[:, None], self.Phi])
+        self._inputs = np.zeros(5 + m)
         self.z = np.zeros(m)
 
     def reset(self, x: np.ndarray | None = None, estimate: np.ndarray | None = None) -> None:
@@ -102,7 +105,11 @@ class DisturbanceObserver:
 
     def update(self, x: np.ndarray, torque_nm: float) -> None:
         """Advance one control period with ``x`` and the applied ``torque_nm`` held over it."""
-        self.z = self.Phi @ self.z + self.Gamma_x @ x + self.Gamma_u * torque_nm
+        v = self._inputs
+        v[:4] = x
+        v[4] = torque_nm
+        v[5:] = self.z
+        self.z = self._step_matrix @ v
 
     @property
     def settling_time_s(self) -> float:

@@ -30,6 +30,7 @@ Scene (sagittal plane, x forward/uphill, z up, pitch about +y)
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 
@@ -56,22 +57,45 @@ HAND_NAME = "hand"
 HANDLE_NAME = "handle"
 
 
-def ground_profile(params: Mapping[str, float]) -> tuple[float, float, float, float]:
-    """Return ``(x_foot, x_top, height_top, slope_rad)`` of the ramp in world metres/radians."""
+FILLET_RADIUS_M = 1.5  # rounding of the ramp's foot and top edge
+FILLET_SEGMENTS = 8
+TOP_LENGTH_M = 20.0
+
+
+def ground_polyline(params: Mapping[str, float]) -> list[tuple[float, float]]:
+    """Vertices ``(x, z)`` (m) of the ground surface from the foot of the ramp to its far end.
+
+    Left of the first vertex the ground is the plane z = 0. The ramp's straight
+    face would meet the plane at ``ramp_start_m``; its foot and top edge are
+    rounded with radius :data:`FILLET_RADIUS_M` (as chords of the arc), so that a
+    wheel rolling on does not take a kink: with sharp corners the impact read as
+    a 15-23 N m bump to the collision detector.
+    """
     alpha = math.radians(params["ramp_slope_deg"])
     x_foot = params["ramp_start_m"]
-    x_top = x_foot + params["ramp_length_m"] * math.cos(alpha)
-    return x_foot, x_top, params["ramp_length_m"] * math.sin(alpha), alpha
+    length = params["ramp_length_m"]
+    x_top, z_top = x_foot + length * math.cos(alpha), length * math.sin(alpha)
+    r = FILLET_RADIUS_M
+    t = r * math.tan(alpha / 2)  # tangent length from a corner to the arc's ends
+    foot = [
+        (x_foot - t + r * math.sin(a), r - r * math.cos(a))
+        for a in (alpha * i / FILLET_SEGMENTS for i in range(FILLET_SEGMENTS + 1))
+    ]
+    top = [
+        (x_top + t - r * math.sin(a), z_top - r + r * math.cos(a))
+        for a in (
+            alpha * (FILLET_SEGMENTS - i) / FILLET_SEGMENTS for i in range(FILLET_SEGMENTS + 1)
+        )
+    ]
+    return [*foot, *top, (x_top + t + TOP_LENGTH_M, z_top)]
 
 
-def ground_height_and_slope(params: Mapping[str, float], x_m: float) -> tuple[float, float]:
-    """Ground height (m) and slope (rad, uphill positive) at horizontal position ``x_m``."""
-    x_foot, x_top, h_top, alpha = ground_profile(params)
-    if x_m <= x_foot:
-        return 0.0, 0.0
-    if x_m >= x_top:
-        return h_top, 0.0
-    return (x_m - x_foot) * math.tan(alpha), alpha
+def slope_profile(params: Mapping[str, float]) -> tuple[list[float], list[float]]:
+    """``(x_breaks, slopes)``: the slope (rad) of each polyline segment and where segments start."""
+    pts = ground_polyline(params)
+    xs = [p[0] for p in pts[:-1]]
+    slopes = [math.atan2(b[1] - a[1], b[0] - a[0]) for a, b in itertools.pairwise(pts)]
+    return xs, slopes
 
 
 def _f(*values: float) -> str:
@@ -91,21 +115,20 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
     mu = p["wheel_ground_friction"]
     top = max(l_g * 2.0, h + 0.15)  # drawn height of the torso above the axle
 
-    x_foot, x_top, h_top, alpha = ground_profile(p)
-    ramp_len = p["ramp_length_m"]
-    thick = 0.2
-    # Box centre so that its top face starts at (x_foot, 0) and rises at alpha.
-    cx = x_foot + 0.5 * ramp_len * math.cos(alpha) + 0.5 * thick * math.sin(alpha)
-    cz = 0.5 * ramp_len * math.sin(alpha) - 0.5 * thick * math.cos(alpha)
-    ramp_quat = _f(math.cos(-alpha / 2), 0.0, math.sin(-alpha / 2), 0.0)
-    top_len = 20.0
     ramp_geoms = ""
-    if with_ramp and alpha > 0:
-        ramp_geoms = f"""
-    <geom name="ramp" type="box" size="{_f(ramp_len / 2, 0.5, thick / 2)}" pos="{_f(cx, 0, cz)}"
-          quat="{ramp_quat}" material="ramp" conaffinity="1"/>
-    <geom name="ramp_top" type="box" size="{_f(top_len / 2, 0.5, 0.1)}"
-          pos="{_f(x_top + top_len / 2, 0, h_top - 0.1)}" material="ramp" conaffinity="1"/>"""
+    if with_ramp and p["ramp_slope_deg"] > 0:
+        thick = 0.2
+        pts = ground_polyline(p)
+        for i, (a, b) in enumerate(itertools.pairwise(pts)):
+            # A box whose top face is the segment a -> b.
+            dx, dz = b[0] - a[0], b[1] - a[1]
+            seg = math.hypot(dx, dz)
+            ang = math.atan2(dz, dx)
+            cx = 0.5 * (a[0] + b[0]) + 0.5 * thick * math.sin(ang)
+            cz = 0.5 * (a[1] + b[1]) - 0.5 * thick * math.cos(ang)
+            quat = _f(math.cos(-ang / 2), 0.0, math.sin(-ang / 2), 0.0)
+            ramp_geoms += f"""
+    <geom name="ramp{i}" type="box" size="{_f(seg / 2, 0.5, thick / 2)}" pos="{_f(cx, 0, cz)}" quat="{quat}" material="ramp" conaffinity="1"/>"""
 
     cart = ""
     tendon = ""

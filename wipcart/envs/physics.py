@@ -13,6 +13,7 @@ physics/task split). Conventions (DESIGN.md, "Coordinates"):
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -77,6 +78,21 @@ class Physics:
             self._hand = m.site(scene.HAND_NAME).id
             self._handle = m.site(scene.HANDLE_NAME).id
         self.torque_limit_nm = float(m.actuator_ctrlrange[0, 1])
+        d = self.data
+        # Views into MjData's persistent buffers: reading them costs no lookups per step.
+        self._qpos, self._qvel = d.qpos, d.qvel
+        self._axle_xpos = d.xpos[self._robot_body]
+        if with_cart:
+            self._hand_xpos = d.site_xpos[self._hand]
+            self._handle_xpos = d.site_xpos[self._handle]
+        self._warnings = [
+            d.warning[int(w)]
+            for w in (
+                mujoco.mjtWarning.mjWARN_BADQACC,
+                mujoco.mjtWarning.mjWARN_BADQVEL,
+                mujoco.mjtWarning.mjWARN_BADQPOS,
+            )
+        ]
         self._set_params(params)
 
     def _model_params(self, params: Mapping[str, float]) -> dict[str, float]:
@@ -103,9 +119,10 @@ class Physics:
         self.control_period_s = self.n_substeps * m.opt.timestep
         self.wheel_radius_m = params["wheel_radius_m"]
         self._weight_n = (params["body_mass_kg"] + params["wheel_mass_kg"]) * GRAVITY_MPS2
-        self._ground = (
-            scene.ground_profile(params) if self.with_ramp else (math.inf, math.inf, 0.0, 0.0)
-        )
+        if self.with_ramp and params["ramp_slope_deg"] > 0:
+            self._slope_breaks, self._slopes = scene.slope_profile(params)
+        else:
+            self._slope_breaks, self._slopes = [math.inf], [0.0]
         if self.with_cart:
             self._grip_k = params["grip_stiffness_npm"]
             self._grip_c = params["grip_damping_nspm"]
@@ -129,38 +146,35 @@ class Physics:
 
     def robot_state(self) -> tuple[float, float, float, float]:
         """``(psi, theta_w, psi_dot, theta_w_dot)`` in rad and rad/s."""
-        q = self.data.qpos
-        v = self.data.qvel
+        q, v = self._qpos, self._qvel
         psi = float(q[self.pitch_qposadr])
         dpsi = float(v[self._vp])
         return psi, psi + float(q[self._qw]), dpsi, dpsi + float(v[self._vw])
 
     def axle_x_m(self) -> float:
         """Horizontal world position of the axle (m); not ``r_w theta_w`` on a slope."""
-        return float(self.data.qpos[self._qx])
+        return float(self._qpos[self._qx])
 
     def slope_under_robot_rad(self) -> float:
         """Ground slope under the axle (rad, uphill positive)."""
-        x_foot, x_top, _, alpha = self._ground
-        x = float(self.data.qpos[self._qx])
-        return alpha if x_foot < x < x_top else 0.0
+        k = bisect.bisect_right(self._slope_breaks, float(self._qpos[self._qx])) - 1
+        return self._slopes[k] if k >= 0 else 0.0
 
     def grip_force_n(self) -> float:
         """Force the arms transmit along hand -> handle (N): positive pushes, negative pulls."""
         if not self.with_cart:
             return 0.0
         d = self.data
-        return -self._grip_k * (float(d.ten_length[0]) - self._grip_l0) - self._grip_c * float(
-            d.ten_velocity[0]
-        )
+        stretch = float(d.ten_length[0]) - self._grip_l0
+        return -self._grip_k * stretch - self._grip_c * float(d.ten_velocity[0])
 
     def cart_x_m(self) -> float:
         """Horizontal world position of the cart's reference point (m); 0 without a cart."""
-        return float(self.data.qpos[self._qcx]) if self.with_cart else 0.0
+        return float(self._qpos[self._qcx]) if self.with_cart else 0.0
 
     def cart_velocity_mps(self) -> float:
         """Horizontal cart velocity (m/s); 0 without a cart."""
-        return float(self.data.qvel[self._vcx]) if self.with_cart else 0.0
+        return float(self._qvel[self._vcx]) if self.with_cart else 0.0
 
     def is_finite(self) -> bool:
         """False once MuJoCo met a NaN/inf or huge position, velocity or acceleration.
@@ -168,22 +182,21 @@ class Physics:
         MuJoCo then resets the state to the model's rest pose and counts a
         warning; the counters are what tells a blow-up from a valid state.
         """
-        w = self.data.warning
-        return (
-            w[mujoco.mjtWarning.mjWARN_BADQACC].number
-            + w[mujoco.mjtWarning.mjWARN_BADQVEL].number
-            + w[mujoco.mjtWarning.mjWARN_BADQPOS].number
-        ) == 0
+        w = self._warnings
+        return w[0].number + w[1].number + w[2].number == 0
 
-    def disturbance_nm(self) -> tuple[float, float]:
+    def disturbance_nm(
+        self, grip_force_n: float | None = None, slope_rad: float | None = None
+    ) -> tuple[float, float]:
         """True generalised disturbance ``(d_psi, d_theta)`` (N m) on the rows of Eq. 3-4.
 
         Sums the slope's gravity along the path, the grip force at the hand and
         any force pulse on the robot, each mapped through the rolling kinematics
-        ``x = r_w theta_w`` along the local ground direction.
+        ``x = r_w theta_w`` along the local ground direction. A caller that has
+        already read the grip force and the slope passes them in.
         """
-        psi = float(self.data.qpos[self.pitch_qposadr])
-        alpha = self.slope_under_robot_rad()
+        psi = float(self._qpos[self.pitch_qposadr])
+        alpha = self.slope_under_robot_rad() if slope_rad is None else slope_rad
         r_w = self.wheel_radius_m
         ca, sa = math.cos(alpha), math.sin(alpha)
         # Horizontal pulse on the body axis, pulse_height above the axle.
@@ -192,14 +205,14 @@ class Physics:
         d_psi = fx * self._pulse_height_m * math.cos(psi)
         d_theta = -self._weight_n * r_w * sa
         if self.with_cart:
-            d = self.data
-            hand = d.site_xpos[self._hand]
-            axle = d.xpos[self._robot_body]
-            dx = float(d.site_xpos[self._handle, 0] - hand[0])
-            dz = float(d.site_xpos[self._handle, 2] - hand[2])
-            f = self.grip_force_n() / (math.hypot(dx, dz) or 1.0)
+            hx, _, hz = self._hand_xpos.tolist()
+            cx, _, cz = self._handle_xpos.tolist()
+            ax, _, az = self._axle_xpos.tolist()
+            dx, dz = cx - hx, cz - hz
+            grip = self.grip_force_n() if grip_force_n is None else grip_force_n
+            f = grip / (math.hypot(dx, dz) or 1.0)
             gx, gz = -f * dx, -f * dz  # force of the cart on the hand
-            d_psi += float(hand[2] - axle[2]) * gx - float(hand[0] - axle[0]) * gz
+            d_psi += (hz - az) * gx - (hx - ax) * gz
             fx += gx
             fz += gz
         d_theta += r_w * (fx * ca + fz * sa)
@@ -218,7 +231,7 @@ class Physics:
         self._pulse_height_m = robot_height_m
         frc = d.xfrc_applied[self._robot_body]
         if robot_force_n:
-            psi = float(d.qpos[self.pitch_qposadr])
+            psi = float(self._qpos[self.pitch_qposadr])
             com_height = self.params["com_height_m"]
             # Moment about +y of a +x force applied (h - l_g) above the CoG along the body axis.
             frc[0] = robot_force_n

@@ -207,6 +207,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         high = self._observation_bounds()
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float32)
         self._obs_high = high
+        self._obs_low = -high
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
         self._renderer: mujoco.Renderer | None = None
         self._renderer_model: mujoco.MjModel | None = None
@@ -257,13 +258,13 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             dtype=np.float32,
         )
 
-    def _observe(self) -> np.ndarray:
-        psi, thw, dpsi, dthw = self.physics.robot_state()
+    def _observe(self, psi: float, thw: float, dpsi: float, dthw: float, t: float) -> np.ndarray:
+        """The observation for the true state at time ``t`` (sensor noise and bias added)."""
         if self._noisy:
-            n = self._bias + self._noise_std * self.np_random.standard_normal(4)
+            n = (self._bias + self._noise_std * self.np_random.standard_normal(4)).tolist()
             psi, thw, dpsi, dthw = psi + n[0], thw + n[1], dpsi + n[2], dthw + n[3]
         r_w = self._r_w
-        x_ref, v_ref, a_ref = self._reference(self.physics.data.time)
+        x_ref, v_ref, a_ref = self._reference(t)
         obs = np.array(
             (
                 psi,
@@ -279,7 +280,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             dtype=np.float32,
         )
         # Only a state already past the fall limit or a blow-up can reach the bounds.
-        return np.clip(obs, -self._obs_high, self._obs_high, out=obs)
+        np.minimum(obs, self._obs_high, out=obs)
+        return np.maximum(obs, self._obs_low, out=obs)
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -338,8 +340,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         mujoco.mj_forward(physics.model, physics.data)
         self._delay = deque([0.0] * self.action_delay_steps)
         self._step_count = 0
-        self._last_obs = self._observe()
-        info = self._info(False, 0.0, {}, _no_events(), physics.grip_force_n(), 0.0)
+        state = physics.robot_state()
+        self._last_obs = self._observe(*state, physics.data.time)
+        info = self._info(state, _no_events(), {}, 0.0, False, 0.0)
         info["bump_schedule"] = [dataclasses.asdict(b) for b in self._bumps]
         return self._last_obs.copy(), info
 
@@ -370,70 +373,82 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._step_count += 1
 
         physics_error = not physics.is_finite()
+        state = physics.robot_state()
         if physics_error:
             obs = self._last_obs
         else:
-            obs = self._observe()
+            obs = self._observe(*state, physics.data.time)
             self._last_obs = obs
-        psi = float(physics.data.qpos[physics.pitch_qposadr])
-        grip = physics.grip_force_n()
+        psi = state[0]
         fell = abs(psi) > self.fall_pitch_rad
-        cart_lost = abs(grip) > self._grip_limit
-        terminated = fell or cart_lost or physics_error
-        e = float(obs[7])
-        terms = {
-            "healthy": self.healthy_reward,
-            "tracking": -self.tracking_weight * e * e,
-            "effort": -self.effort_weight * a * a,
-            "tilt": -self.tilt_weight * float(obs[0]) ** 2,
-            "failure": -self.fall_penalty if terminated else 0.0,
-        }
-        reward = sum(terms.values())
         events = {
             "fall": fell,
             "tilt_margin": abs(psi) > self.tilt_margin_rad,
             "torque_saturation": saturated or abs(a) >= 1.0,
-            "cart_lost": cart_lost,
+            "cart_lost": False,
             "bump_onset": (self._step_count - 1) in self._bump_onsets,
             "physics_error": physics_error,
         }
-        info = self._info(bump_on, robot_f + cart_f, terms, events, grip, a * self._tau_max)
+        info = self._info(state, events, None, a * self._tau_max, bump_on, robot_f + cart_f)
+        cart_lost = abs(info["grip_force_n"]) > self._grip_limit
+        events["cart_lost"] = cart_lost
+        terminated = fell or cart_lost or physics_error
+        e = info["tracking_error"]
+        terms = info["reward_terms"]
+        terms["healthy"] = self.healthy_reward
+        terms["tracking"] = -self.tracking_weight * e * e
+        terms["effort"] = -self.effort_weight * a * a
+        terms["tilt"] = -self.tilt_weight * psi * psi
+        terms["failure"] = -self.fall_penalty if terminated else 0.0
+        reward = (
+            terms["healthy"]
+            + terms["tracking"]
+            + terms["effort"]
+            + terms["tilt"]
+            + terms["failure"]
+        )
         if not math.isfinite(reward):
             reward = -self.fall_penalty
-        return obs.copy(), float(reward), terminated, False, info
+        return obs.copy(), reward, terminated, False, info
 
     def _info(
         self,
+        state: tuple[float, float, float, float],
+        events: dict[str, bool],
+        terms: dict[str, float] | None,
+        torque_nm: float,
         bump_on: bool,
         external_force_n: float,
-        terms: dict[str, float],
-        events: dict[str, bool],
-        grip: float,
-        torque: float,
     ) -> dict[str, Any]:
+        """Ground truth of this step; tracking terms use the true state, not the sensors."""
         physics = self.physics
-        obs = self._last_obs
-        x_ref = float(obs[4]) * self._r_w
-        physics_error = events["physics_error"]
-        d_psi, d_theta = (math.nan, math.nan) if physics_error else physics.disturbance_nm()
+        t = physics.data.time
+        x_ref = self._reference(t)[0]
+        x = self._r_w * state[1]
+        grip = physics.grip_force_n()
+        slope = physics.slope_under_robot_rad()
+        if events["physics_error"]:
+            tau_d = np.array((math.nan, math.nan))
+        else:
+            tau_d = np.array(physics.disturbance_nm(grip, slope))
         return {
-            "x": x_ref - float(obs[7]),
+            "x": x,
             "x_ref": x_ref,
-            "tracking_error": float(obs[7]),
-            "tau_d": np.array((d_psi, d_theta)),
+            "tracking_error": x_ref - x,
+            "tau_d": tau_d,
             "params": dict(self._episode_params),
             "safety": events,
-            "physics_error": physics_error,
-            "torque_nm": torque,
+            "physics_error": events["physics_error"],
+            "torque_nm": torque_nm,
             "grip_force_n": grip,
             "cart_x_m": physics.cart_x_m(),
             "cart_velocity_mps": physics.cart_velocity_mps(),
             "axle_x_m": physics.axle_x_m(),
-            "slope_rad": physics.slope_under_robot_rad(),
+            "slope_rad": slope,
             "bump_active": bump_on,
             "external_force_n": external_force_n,
-            "time_s": physics.time_s,
-            "reward_terms": terms,
+            "time_s": t,
+            "reward_terms": {} if terms is None else terms,
         }
 
     def render(self) -> np.ndarray | None:

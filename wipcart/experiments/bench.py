@@ -66,6 +66,32 @@ def bare_rate(env: Any, steps: int) -> float:
     return steps / (time.perf_counter() - start)
 
 
+def controller_cost(env_id: str, name: str, steps: int, seed: int = 0) -> dict[str, float]:
+    """Microseconds per call of a named baseline and per env step, on the same episode."""
+    from wipcart.baselines import make
+
+    env = gym.make(env_id)
+    controller = make(name, env)
+    obs, _ = env.reset(seed=seed)
+    ctrl_s = env_s = 0.0
+    for _ in range(steps):
+        t0 = time.perf_counter()
+        action = controller(obs)
+        t1 = time.perf_counter()
+        obs, _, terminated, truncated, _ = env.step(action)
+        t2 = time.perf_counter()
+        ctrl_s += t1 - t0
+        env_s += t2 - t1
+        if terminated or truncated:
+            obs, _ = env.reset()
+            controller.reset()
+    return {
+        "controller_us_per_step": round(1e6 * ctrl_s / steps, 2),
+        "env_us_per_step": round(1e6 * env_s / steps, 2),
+        "controller_to_env_ratio": round(ctrl_s / env_s, 3),
+    }
+
+
 def reference_rate(steps: int, env_id: str = "InvertedPendulum-v5") -> float | None:
     """Steps per second of a familiar Gymnasium MuJoCo env with random actions (None if absent)."""
     try:
@@ -100,9 +126,15 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = wipcart.ENV_IDS) -> dict[
             "physics_timestep_s": physics.model.opt.timestep,
         }
         env.close()
+    controllers = {
+        name: controller_cost(env_id, name, steps)
+        for env_id in ("wipcart/RampTraverse-v0",)
+        for name in ("lqr_dob_ff", "lqr_dob_ff_exact")
+    }
     report: dict[str, Any] = {
         "steps_per_measurement": steps,
         "envs": envs,
+        "baseline_controllers_on_RampTraverse-v0": controllers,
         "reference": {"InvertedPendulum-v5_steps_per_s": _round(reference_rate(steps))},
         "machine": {
             "python": platform.python_version(),

@@ -1,0 +1,210 @@
+"""The paper's controller on hand-built data: observer, LQR, feedforward, exact shift, detector."""
+
+from __future__ import annotations
+
+import math
+
+import control
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from wipcart.baselines import VARIANTS, LinearModel, make
+from wipcart.baselines.detector import SafeHold
+from wipcart.baselines.identification import (
+    discretize,
+    fit_disturbance_direction,
+    identify_disturbance_direction,
+)
+from wipcart.baselines.lqr import lqr_gains, static_wheel_error_m
+from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate, rate_for_settling_time
+from wipcart.envs import params as P
+
+PARAMS = P.nominal()
+MODEL = LinearModel.from_params(PARAMS)
+
+
+def _closed_loop(controller, d: np.ndarray, dt: float, seconds: float, x0=None):
+    """Exact ZOH simulation of the linear model with a constant two-row disturbance ``d``."""
+    ad, bd, gamma = discretize(MODEL, dt)
+    gd = gamma @ MODEL.G
+    x = np.zeros(4) if x0 is None else np.array(x0, dtype=float)
+    xs, taus, hats = [], [], []
+    obs = np.zeros(9)
+    for _ in range(int(round(seconds / dt))):
+        obs[:4] = x
+        tau = controller.torque(obs)
+        hats.append(np.array(controller.signals["tau_d_hat_nm"], dtype=float))
+        x = ad @ x + bd.ravel() * tau + gd @ d
+        xs.append(x.copy())
+        taus.append(tau)
+    return np.array(xs), np.array(taus), np.array(hats)
+
+
+def test_linear_model_matches_the_mass_matrix_derivation():
+    p = PARAMS
+    rotor = p["gear_ratio"] ** 2 * p["rotor_inertia_kgm2"]
+    m11 = p["body_mass_kg"] * p["com_height_m"] ** 2 + p["body_inertia_kgm2"] + rotor
+    m12 = p["body_mass_kg"] * p["wheel_radius_m"] * p["com_height_m"] - rotor
+    m22 = (p["body_mass_kg"] + p["wheel_mass_kg"]) * p["wheel_radius_m"] ** 2 + p[
+        "wheel_inertia_kgm2"
+    ] + rotor
+    delta = m11 * m22 - m12**2
+    gl = p["body_mass_kg"] * 9.81 * p["com_height_m"]
+    assert MODEL.A[2, 0] == pytest.approx(m22 * gl / delta)
+    assert MODEL.A[3, 0] == pytest.approx(-m12 * gl / delta)
+    assert MODEL.B[2, 0] == pytest.approx(-(m22 + m12) / delta)
+    assert MODEL.B[3, 0] == pytest.approx((m11 + m12) / delta)
+
+
+@pytest.mark.parametrize("two_rows", [False, True])
+def test_observer_converges_to_a_constant_disturbance_at_the_designed_rate(two_rows):
+    dt = 0.001
+    name = "lqr_dob_ff_exact" if two_rows else "lqr_dob"
+    c = make(name, params=PARAMS, dt=dt, disturbance_direction="analytic")
+    d = np.array([3.0, -2.0]) if two_rows else 4.0 * np.array([1.0, 1.0])  # along D if scalar
+    target = d if two_rows else np.array([4.0])
+    _, _, hats = _closed_loop(c, d, dt, seconds=25.0)
+    err = np.linalg.norm(hats - target, axis=1)
+    rate = rate_for_settling_time(4.0)
+    for t in (1.0, 2.0, 3.0):
+        k = int(round(t / dt))
+        assert err[k] / err[0] == pytest.approx(math.exp(-rate * t), rel=0.02)
+    np.testing.assert_allclose(hats[-1], target, atol=1e-6)
+
+
+def test_discrete_observer_matches_the_continuous_one_for_held_inputs():
+    dt = 0.01
+    D = MODEL.G
+    L = gain_for_rate(D, 1.3)
+    obs = DisturbanceObserver(MODEL.A, MODEL.B, D, L, dt)
+    rng = np.random.default_rng(0)
+    z = np.array([0.3, -0.2])
+    obs.z = z.copy()
+    F, Gx, Gu = -L @ D, -L @ D @ L - L @ MODEL.A, -L @ MODEL.B
+    for _ in range(50):
+        x = rng.normal(size=4)
+        u = float(rng.normal())
+        sol = solve_ivp(lambda _t, zz: F @ zz + Gx @ x + Gu.ravel() * u, (0, dt), z,
+                        rtol=1e-12, atol=1e-14)
+        z = sol.y[:, -1]
+        obs.update(x, u)
+        np.testing.assert_allclose(obs.z, z, rtol=1e-9, atol=1e-11)
+
+
+def test_lqr_loop_has_the_lqr_margins_continuous_and_at_10_ms():
+    f = lqr_gains(MODEL)
+    loop = control.ss(MODEL.A, MODEL.B, -f.reshape(1, 4), 0)
+    # Return difference of an LQR loop: |1 + L(jw)| >= 1 at every frequency.
+    k = -f.reshape(1, 4)
+    resp = [
+        (k @ np.linalg.solve(1j * w * np.eye(4) - MODEL.A, MODEL.B)).item()
+        for w in np.logspace(-3, 3, 2000)
+    ]
+    assert np.min(np.abs(1 + np.array(resp))) >= 1 - 1e-9
+    gm, pm, *_ = control.stability_margins(loop)
+    assert pm >= 60.0 and gm <= 0.5  # documented: PM 77 deg, stable down to 0.20 x gain
+    ad, bd, _ = discretize(MODEL, 0.01)
+    gm_d, pm_d, *_ = control.stability_margins(control.ss(ad, bd, -f.reshape(1, 4), 0, 0.01))
+    assert pm_d >= 60.0 and gm_d <= 0.5  # documented: PM 71 deg at 10 ms
+    for k in (0.5, 1.0, 4.0):
+        assert np.abs(np.linalg.eigvals(ad + k * bd @ f.reshape(1, 4))).max() < 1.0
+
+
+def test_calibration_rule_gives_the_documented_uncompensated_error():
+    f = lqr_gains(MODEL)
+    weight = MODEL.total_mass_kg * 9.81
+    err = static_wheel_error_m(MODEL, f, 10.0, PARAMS["wheel_radius_m"], weight)
+    assert err == pytest.approx(0.40, abs=1e-6)
+    # ... and the linear loop really settles there under the slope's wheel-row torque.
+    c = make("lqr", params=PARAMS, dt=0.01)
+    xs, _, _ = _closed_loop(c, np.array([0.0, -weight * 0.1 * math.sin(math.radians(10))]),
+                            0.01, seconds=60.0)
+    assert -PARAMS["wheel_radius_m"] * xs[-1, 1] == pytest.approx(0.40, rel=1e-3)
+
+
+def test_theta_ff_is_eq_15_to_the_last_digit():
+    c = make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction="analytic")
+    f1, f2 = c.gains[0], c.gains[1]
+    gl = PARAMS["body_mass_kg"] * 9.81 * PARAMS["com_height_m"]
+    for tau_hat in (3.7, -12.25, 0.0):
+        assert c.compensation(np.array([tau_hat])) == (-tau_hat * f1 / (gl * f2), 0.0)
+
+
+def test_exact_shift_zeroes_the_steady_wheel_error_for_any_constant_disturbance():
+    c = make("lqr_dob_ff_exact", params=PARAMS, dt=0.01)
+    for d in (np.array([0.0, -5.8]), np.array([12.0, 2.0]), np.array([-4.0, 3.0])):
+        xs, _, _ = _closed_loop(c, d, 0.01, seconds=80.0)
+        assert abs(xs[-1, 1]) < 1e-4  # wheel angle (rad) back on the zero reference
+        c.reset()
+
+
+def test_paper_feedforward_is_exact_for_a_pitch_row_disturbance_only():
+    pitch_row = MODEL.G[:, :1]
+    c = make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction=pitch_row)
+    xs, _, _ = _closed_loop(c, np.array([6.0, 0.0]), 0.01, seconds=80.0)
+    assert abs(xs[-1, 1]) < 1e-4
+    c.reset()
+    xs, _, _ = _closed_loop(c, np.array([0.0, -5.8]), 0.01, seconds=80.0)
+    assert abs(xs[-1, 1]) > 1.0  # a wheel-row torque is not what Eq. 12-15 assume
+
+
+def test_fit_recovers_d_from_noise_free_linear_data():
+    dt = 0.01
+    ad, bd, gamma = discretize(MODEL, dt)
+    d_true = MODEL.G @ np.array([1.0, 0.25])
+    rng = np.random.default_rng(1)
+    x = np.zeros(4)
+    xs, us, ws = [x], [], []
+    for _ in range(300):
+        u, w = float(rng.normal()), float(rng.normal())
+        x = ad @ x + bd.ravel() * u + gamma @ d_true * w
+        xs.append(x)
+        us.append(u)
+        ws.append(w)
+    d = fit_disturbance_direction(np.array(xs), np.array(us), np.array(ws), MODEL, dt)
+    np.testing.assert_allclose(d.ravel(), d_true, rtol=1e-8, atol=1e-12)
+    with pytest.raises(ValueError, match="no known disturbance"):
+        fit_disturbance_direction(np.array(xs), np.array(us), np.zeros(300), MODEL, dt)
+
+
+def test_identified_d_is_the_force_at_the_handle_not_the_printed_model():
+    d = identify_disturbance_direction(PARAMS).ravel()
+    force_model = MODEL.G @ np.array([1.0, PARAMS["wheel_radius_m"] / PARAMS["test_force_height_m"]])
+    assert d[:2].tolist() == [0.0, 0.0]
+    assert d[2] == pytest.approx(force_model[2], rel=0.05)
+    assert np.linalg.norm(d - force_model) < 0.1 * np.linalg.norm(d - MODEL.D_analytic.ravel())
+
+
+def test_factory_names_and_errors():
+    assert set(VARIANTS) == {"lqr", "lqr_dob", "lqr_dob_ff", "lqr_dob_ff_exact"}
+    with pytest.raises(ValueError, match=r"valid names are \['lqr', 'lqr_dob'"):
+        make("pid", params=PARAMS, dt=0.01)
+    with pytest.raises(ValueError, match="pass an env"):
+        make("lqr")
+    with pytest.raises(ValueError, match="disturbance_direction"):
+        make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction="guess")
+    c = make("lqr_dob_ff", params=PARAMS, dt=0.01)
+    action = c(np.zeros(9, dtype=np.float32))
+    assert action.shape == (1,) and action.dtype == np.float32
+    assert set(c.signals) >= {"tau_d_hat_nm", "theta_ff_rad", "torque_raw_nm", "detector_alarm"}
+
+
+def test_torque_is_clipped_to_the_limit_and_the_observer_sees_the_clipped_value():
+    c = make("lqr_dob", params=PARAMS, dt=0.01)
+    obs = np.zeros(9)
+    obs[0] = 0.5  # far past what 30 N m can hold
+    assert c.torque(obs) == pytest.approx(PARAMS["torque_limit_nm"])
+    assert c.signals["torque_raw_nm"] > PARAMS["torque_limit_nm"]
+
+
+def test_safe_hold_freezes_then_rejoins_at_the_capped_speed():
+    hold = SafeHold(hold_s=0.03, resume_speed_mps=0.1, wheel_radius_m=0.1, dt=0.01)
+    assert hold.reference(1.0, 2.0) == (1.0, 2.0)
+    hold.trigger(1.0)
+    assert [hold.reference(1.0 + 0.1 * k, 2.0) for k in range(3)] == [(1.0, 0.0)] * 3
+    ref, rate = hold.reference(1.5, 2.0)  # catching up: 1 rad/s cap, 0.01 rad a period
+    assert ref == pytest.approx(1.01) and rate == pytest.approx(1.0)
+    for _ in range(200):
+        ref, rate = hold.reference(1.5, 0.0)
+    assert (ref, rate) == (1.5, 0.0) and not hold.active

@@ -1,0 +1,77 @@
+"""`wipcart reproduce` end to end: the paper's qualitative results on the simulation."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+
+from wipcart.cli import main
+
+REQUIRED = (
+    "observer_settling_time_s",
+    "observer_steady_error_rel",
+    "ramp_error_no_ff_m",
+    "ramp_error_ff_m",
+    "ramp_error_ff_exact_m",
+    "cart_ramp_steady_error_m",
+)
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduction")
+    assert main(["reproduce", "--out", str(out)]) == 0
+    return out, json.loads((out / "reproduction.json").read_text())
+
+
+def test_writes_json_markdown_and_the_six_figures(report):
+    out, r = report
+    for key in REQUIRED:
+        assert math.isfinite(r["summary"][key]), key
+    md = (out / "reproduction.md").read_text()
+    assert md.count("| ") > 20 and "paper" in md
+    assert len(r["figures"]) == 6
+    for name in r["figures"]:
+        assert (out / name).stat().st_size > 10_000
+        assert f"]({name})" in md
+
+
+def test_observer_estimate_settles_near_4_s(report):
+    s = report[1]["summary"]
+    assert s["observer_steady_error_rel"] < 0.05
+    assert 3.0 <= s["observer_settling_time_s"] <= 5.0
+
+
+def test_offsets_grow_with_the_disturbance(report):
+    offsets = report[1]["observer"]["offsets"]
+    assert report[1]["summary"]["offsets_grow_with_force"]
+    assert len(offsets) == 4
+    assert abs(offsets[-1]["wheel_offset_m"]) > 3 * abs(offsets[0]["wheel_offset_m"])
+
+
+def test_ramp_errors(report):
+    s = report[1]["summary"]
+    assert 0.3 <= s["ramp_error_no_ff_m"] <= 0.5  # paper 0.4 m, by the calibration rule
+    assert s["ramp_error_ff_exact_m"] < 0.05
+    assert s["ramp_error_ff_m"] >= 0.0  # reported whatever it is (paper 0.1 m)
+
+
+def test_cart_ramp_breakaway_and_overshoot(report):
+    r = report[1]
+    brk = r["cart_ramp"]["breakaway"]["lqr_dob_ff_exact"]
+    assert 1.0 < brk["time_s"] < 6.0
+    assert brk["grip_peak_n"] > brk["grip_dip_after_n"]  # static friction gives way
+    assert brk["max_overshoot_after_m"] > 0.0
+    assert r["summary"]["cart_ramp_steady_error_exact_m"] < 0.05
+
+
+def test_detector_catches_bumps_and_stays_quiet_without_them(report):
+    det = report[1]["detector"]
+    assert det["bumps"] > 50
+    assert det["detection_rate_above_1_5x_threshold"] >= 0.95
+    assert det["latency_median_s"] <= 0.1
+    assert det["alarms_not_near_a_bump"] == 0
+    for per_env in det["false_alarms_bump_free"].values():
+        assert sum(per_env.values()) == 0

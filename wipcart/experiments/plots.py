@@ -1,0 +1,164 @@
+"""Figures: the paper's Fig. 6, 7, 10, 11, 13, 14 from simulation, and the benchmark's plots."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+
+from wipcart.experiments.rollout import Trace
+
+_STYLE = {
+    "lqr": ("tab:gray", "LQR only"),
+    "lqr_dob": ("tab:purple", "LQR + DOB (5th term)"),
+    "lqr_dob_ff": ("tab:red", "paper: DOB + FF (identified D)"),
+    "lqr_dob_ff_analytic": ("tab:orange", "paper: DOB + FF (analytic D)"),
+    "lqr_dob_ff_exact": ("tab:blue", "exact compensation"),
+}
+
+
+def _save(fig: Any, path: Path) -> str:
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path.name
+
+
+def _estimate(trace: Trace) -> np.ndarray:
+    est = trace["ctrl_tau_d_hat_nm"]
+    return est if est.ndim == 1 else est[:, 0]
+
+
+def fig6(out: Path, obs: dict[str, Any]) -> str:
+    """Applied and estimated disturbance torque (ObserverTest)."""
+    tr = obs["_trace"]
+    t = tr["time_s"]
+    applied = np.where(t >= tr.params["test_force_start_s"], obs["applied_torque_nm"], 0.0)
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.plot(t, applied, "k--", label="applied  F h")
+    ax.plot(t, _estimate(tr), "tab:red", label="estimated (reduced-order DOB)")
+    ax.axvline(
+        tr.params["test_force_start_s"] + obs["observer_settling_time_s"],
+        color="0.6",
+        lw=0.8,
+        ls=":",
+        label=f"2 % settled ({obs['observer_settling_time_s']:.2f} s)",
+    )
+    ax.set(
+        xlabel="time [s]",
+        ylabel="disturbance torque [N m]",
+        title="Fig. 6: applied and estimated disturbance",
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return _save(fig, out / "fig6_observer.png")
+
+
+def fig7(out: Path, obs: dict[str, Any]) -> str:
+    """Inclination angle and wheel displacement for growing disturbances (LQR only)."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 4.6), sharex=True)
+    for tr, row in zip(obs["_offset_traces"], obs["offsets"], strict=True):
+        label = f"F = {row['force_n']:.0f} N  (tau_d = {row['applied_torque_nm']:.0f} N m)"
+        a1.plot(tr["time_s"], np.degrees(tr["pitch_rad"]), label=label)
+        a2.plot(tr["time_s"], tr["x"])
+    a1.set(ylabel="inclination psi [deg]", title="Fig. 7: offsets grow with the disturbance")
+    a2.set(xlabel="time [s]", ylabel="wheel displacement [m]")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    a1.legend(fontsize=7)
+    return _save(fig, out / "fig7_offsets.png")
+
+
+def wheel_figure(out: Path, traces: dict[str, Trace], name: str, title: str) -> str:
+    """Reference and measured wheel displacement per controller (Fig. 10, 13)."""
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    first = next(iter(traces.values()))
+    ax.plot(first["time_s"], first["x_ref"], "k--", label="reference")
+    for key, tr in traces.items():
+        color, label = _STYLE[key]
+        ax.plot(tr["time_s"], tr["x"], color=color, label=label)
+    ax.set(xlabel="time [s]", ylabel="wheel displacement [m]", title=title)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    return _save(fig, out / name)
+
+
+def pitch_estimate_figure(
+    out: Path,
+    traces: dict[str, Trace],
+    name: str,
+    title: str,
+    marks: list[float] = (),
+) -> str:
+    """Inclination and estimated disturbance per controller (Fig. 11, 14)."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 4.8), sharex=True)
+    for key, tr in traces.items():
+        color, label = _STYLE[key]
+        a1.plot(tr["time_s"], np.degrees(tr["pitch_rad"]), color=color, label=label)
+        if "ctrl_tau_d_hat_nm" in tr.columns:
+            est = tr["ctrl_tau_d_hat_nm"]
+            if est.ndim == 1:
+                a2.plot(tr["time_s"], est, color=color, label=f"{label}: tau_d_hat")
+            else:
+                a2.plot(tr["time_s"], est[:, 0], color=color, label=f"{label}: d_psi_hat")
+                a2.plot(
+                    tr["time_s"], est[:, 1], color=color, ls="-.", label=f"{label}: d_theta_hat"
+                )
+    ref = next(iter(traces.values()))
+    a2.plot(ref["time_s"], ref["tau_d_psi_nm"], "k:", lw=1, label="true d_psi")
+    a2.plot(ref["time_s"], ref["tau_d_theta_nm"], "k--", lw=1, label="true d_theta")
+    for t in marks:
+        for a in (a1, a2):
+            a.axvline(t, color="0.4", ls="--", lw=0.8)
+    a1.set(ylabel="inclination psi [deg]", title=title)
+    a2.set(xlabel="time [s]", ylabel="disturbance [N m]")
+    for a in (a1, a2):
+        a.grid(alpha=0.3)
+    a1.legend(fontsize=6)
+    a2.legend(fontsize=6, ncol=2)
+    return _save(fig, out / name)
+
+
+def reproduction_figures(
+    out: Path,
+    obs: dict[str, Any],
+    ramp: dict[str, Any],
+    cart: dict[str, Any],
+    cart_break: dict[str, dict[str, float]],
+) -> list[str]:
+    """Write the six figures; return their file names."""
+    shown = ("lqr", "lqr_dob_ff", "lqr_dob_ff_analytic", "lqr_dob_ff_exact")
+    ramp_tr = {k: ramp["_traces"][k] for k in shown}
+    cart_tr = {k: cart["_traces"][k] for k in shown}
+    marks = sorted({b["time_s"] for b in cart_break.values() if np.isfinite(b["time_s"])})
+    return [
+        fig6(out, obs),
+        fig7(out, obs),
+        wheel_figure(
+            out, ramp_tr, "fig10_ramp_wheel.png", "Fig. 10: wheel trajectory, 10 deg ramp"
+        ),
+        pitch_estimate_figure(
+            out,
+            {k: ramp_tr[k] for k in ("lqr_dob_ff", "lqr_dob_ff_exact")},
+            "fig11_ramp_pitch_estimate.png",
+            "Fig. 11: inclination and estimated disturbance, ramp",
+        ),
+        wheel_figure(
+            out,
+            cart_tr,
+            "fig13_cart_wheel.png",
+            "Fig. 13: wheel trajectory, pushing a cart up the ramp",
+        ),
+        pitch_estimate_figure(
+            out,
+            {k: cart_tr[k] for k in ("lqr_dob_ff", "lqr_dob_ff_exact")},
+            "fig14_cart_pitch_estimate.png",
+            "Fig. 14: cart up the ramp (dashed: breakaway)",
+            marks,
+        ),
+    ]

@@ -1,0 +1,351 @@
+"""``wipcart reproduce``: the paper's experiments on the nominal parameters, paper vs simulation.
+
+Every number comes from a simulation run here; the paper's values are quoted
+from the seed text and never enter a computation. Error definitions
+(DESIGN.md): steady-state error = mean |e| over the last 2 s of an episode,
+after the reference has stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+import wipcart
+from wipcart.baselines import make
+from wipcart.baselines.identification import identify_disturbance_direction
+from wipcart.baselines.lqr import calibrated_weights, static_wheel_error_m
+from wipcart.baselines.observer import SETTLING_FRACTION
+from wipcart.experiments import plots
+from wipcart.experiments.rollout import Trace, rollout
+
+STEADY_WINDOW_S = 2.0
+FIG7_FORCES_N = (5.0, 10.0, 15.0, 20.0)
+COMPARED = ("lqr", "lqr_dob", "lqr_dob_ff", "lqr_dob_ff_analytic", "lqr_dob_ff_exact")
+DETECTOR_EPISODES = 30
+BUMP_FREE_IDS = ("wipcart/RampTraverse-v0", "wipcart/PushCartRamp-v0", "wipcart/PullCart-v0")
+# An alarm up to DETECT_WINDOW_S after a bump's end detects it. A bump's consequences
+# (the cart struck into motion, then caught by the grip) last about a second: later
+# alarms up to AFTERMATH_WINDOW_S belong to the bump and are not counted as false.
+DETECT_WINDOW_S = 0.3
+AFTERMATH_WINDOW_S = 1.0
+PAPER = {
+    "observer_settling_time_s": 4.0,
+    "ramp_error_no_ff_m": 0.4,
+    "ramp_error_ff_m": 0.1,
+    "cart_ramp_steady_error_m": 0.12,
+}
+
+
+def steady_error_m(trace: Trace) -> float:
+    """Mean |e| over the last 2 s (m)."""
+    n = round(STEADY_WINDOW_S / trace.dt)
+    return float(np.mean(np.abs(trace["tracking_error"][-n:])))
+
+
+def settling_time_s(t: np.ndarray, y: np.ndarray, target: float, start_s: float) -> float:
+    """Time after ``start_s`` from which ``y`` stays within 2 % of ``target`` (inf if never)."""
+    band = SETTLING_FRACTION * abs(target)
+    outside = np.nonzero((np.abs(y - target) > band) & (t >= start_s))[0]
+    if len(outside) == 0:
+        return 0.0
+    last = outside[-1]
+    return math.inf if last == len(t) - 1 else float(t[last + 1] - start_s)
+
+
+def _controller(name: str, env: Any) -> Any:
+    if name == "lqr_dob_ff_analytic":
+        return make("lqr_dob_ff", env, disturbance_direction="analytic")
+    return make(name, env)
+
+
+def _nominal(env_id: str) -> Any:
+    return gym.make(env_id, randomize=False)
+
+
+def observer_experiment() -> dict[str, Any]:
+    """Fig. 5-7: a known force on the body; estimate, settling, offsets vs magnitude."""
+    env = _nominal("wipcart/ObserverTest-v0")
+    p = env.unwrapped.nominal_params
+    applied = p["test_force_n"] * p["test_force_height_m"]
+    trace = rollout(env, _controller("lqr_dob_ff", env), seed=0)
+    t = trace["time_s"]
+    estimate = trace["ctrl_tau_d_hat_nm"]
+    settle = settling_time_s(t, estimate, applied, p["test_force_start_s"])
+    final = float(np.mean(estimate[-int(STEADY_WINDOW_S / trace.dt) :]))
+    offsets = []
+    offset_traces = []
+    for force in FIG7_FORCES_N:
+        tr = rollout(
+            env, _controller("lqr", env), seed=0, options={"params": {"test_force_n": force}}
+        )
+        n = int(STEADY_WINDOW_S / tr.dt)
+        offsets.append(
+            {
+                "force_n": force,
+                "applied_torque_nm": force * p["test_force_height_m"],
+                "pitch_offset_rad": float(np.mean(tr["pitch_rad"][-n:])),
+                "wheel_offset_m": float(np.mean(tr["x"][-n:])),
+            }
+        )
+        offset_traces.append(tr)
+    return {
+        "applied_torque_nm": applied,
+        "estimate_final_nm": final,
+        "observer_settling_time_s": settle,
+        "observer_steady_error_rel": abs(final - applied) / abs(applied),
+        "designed_settling_time_s": make("lqr_dob_ff", env).observer.settling_time_s,
+        "offsets": offsets,
+        "_trace": trace,
+        "_offset_traces": offset_traces,
+    }
+
+
+def compare_experiment(env_id: str) -> dict[str, Any]:
+    """Run every compared controller on the nominal episode of ``env_id``."""
+    env = _nominal(env_id)
+    rows = {}
+    traces = {}
+    for name in COMPARED:
+        trace = rollout(env, _controller(name, env), seed=0)
+        traces[name] = trace
+        n = round(STEADY_WINDOW_S / trace.dt)
+        rows[name] = {
+            "steady_error_m": steady_error_m(trace),
+            "true_d_final_nm": [
+                float(np.mean(trace["tau_d_psi_nm"][-n:])),
+                float(np.mean(trace["tau_d_theta_nm"][-n:])),
+            ],
+            "estimate_final_nm": (
+                np.atleast_1d(np.mean(trace["ctrl_tau_d_hat_nm"][-n:], axis=0)).tolist()
+                if "ctrl_tau_d_hat_nm" in trace.columns
+                else None
+            ),
+            "final_x_m": float(np.mean(trace["x"][-n:])),
+            "rms_error_m": float(np.sqrt(np.mean(trace["tracking_error"] ** 2))),
+            "max_error_m": float(np.max(np.abs(trace["tracking_error"]))),
+            "fell": bool(trace["fall"].any()),
+            "alarms": int(np.sum(trace["ctrl_detector_alarm"]))
+            if "ctrl_detector_alarm" in trace.columns
+            else 0,
+        }
+    return {"rows": rows, "_traces": traces}
+
+
+def breakaway(trace: Trace) -> dict[str, float]:
+    """When the cart first rolls (> 1 cm/s), the grip force's peak there and its dip after.
+
+    The peak is the largest grip force within 0.2 s of the first motion, the dip
+    the smallest in the 0.5 s after the peak: static friction gives way to kinetic.
+    The overshoot is the largest lead of the wheel over its reference after it.
+    """
+    v = trace["cart_velocity_mps"]
+    t = trace["time_s"]
+    moving = np.nonzero(np.abs(v) > 0.01)[0]
+    if len(moving) == 0:
+        return {"time_s": math.nan}
+    k = int(moving[0])
+    w = round(0.2 / trace.dt)
+    grip = trace["grip_force_n"]
+    lo = max(0, k - w)
+    peak = lo + int(np.argmax(grip[lo : k + w]))
+    return {
+        "time_s": float(t[k]),
+        "grip_peak_n": float(grip[peak]),
+        "grip_dip_after_n": float(np.min(grip[peak : peak + round(0.5 / trace.dt)])),
+        "max_overshoot_after_m": float(np.max(trace["x"][k:] - trace["x_ref"][k:])),
+    }
+
+
+def detector_experiment(episodes: int = DETECTOR_EPISODES) -> dict[str, Any]:
+    """Bumps caught, latency and false alarms of the collision detector (train split).
+
+    Bumps: PushCartBump under the paper's controller. False alarms: bump-free
+    episodes of RampTraverse, PushCartRamp and PullCart under the paper's and
+    the exact variant (the detector is the same in both).
+    """
+    env = gym.make("wipcart/PushCartBump-v0")
+    controller = _controller("lqr_dob_ff", env)
+    threshold = controller.detector.threshold_nm
+    bumps: list[dict[str, Any]] = []
+    unmatched = 0
+    for seed in range(episodes):
+        unmatched += _match_bumps(rollout(env, controller, seed=seed), bumps)
+    quiet: dict[str, dict[str, int]] = {}
+    peak: dict[str, float] = {}
+    for name in ("lqr_dob_ff", "lqr_dob_ff_exact"):
+        quiet[name] = {}
+        peak[name] = 0.0
+        for env_id in BUMP_FREE_IDS:
+            e = gym.make(env_id)
+            c = _controller(name, e)
+            alarms = 0
+            for seed in range(episodes):
+                tr = rollout(e, c, seed=seed)
+                alarms += int(np.sum(tr["ctrl_detector_alarm"]))
+                peak[name] = max(peak[name], float(np.max(tr["ctrl_detector_statistic_nm"])))
+            quiet[name][env_id] = alarms
+    sizes = np.array([b["size_nm"] for b in bumps])
+    caught = np.array([b["detected"] for b in bumps])
+    latency = np.array([b["latency_s"] for b in bumps if b["detected"]])
+    above = sizes >= 1.5 * threshold
+    return {
+        "threshold_nm": threshold,
+        "episodes": episodes,
+        "bumps": len(bumps),
+        "detected": int(caught.sum()),
+        "detection_rate": float(caught.mean()),
+        "bumps_above_1_5x_threshold": int(above.sum()),
+        "detection_rate_above_1_5x_threshold": float(caught[above].mean())
+        if above.any()
+        else math.nan,
+        "latency_median_s": float(np.median(latency)) if len(latency) else math.nan,
+        "latency_max_s": float(np.max(latency)) if len(latency) else math.nan,
+        "alarms_not_near_a_bump": unmatched,
+        "false_alarms_bump_free": quiet,
+        "peak_statistic_bump_free_nm": peak,
+        "_bumps": bumps,
+    }
+
+
+def _match_bumps(trace: Trace, out: list[dict[str, Any]]) -> int:
+    """Append one record per bump (size, detected, latency); return alarms matching no bump."""
+    t = trace["time_s"]
+    alarm_times = t[np.asarray(trace["ctrl_detector_alarm"], dtype=bool)]
+    d = np.column_stack([trace["tau_d_psi_nm"], trace["tau_d_theta_nm"]])
+    used = np.zeros(len(alarm_times), dtype=bool)
+    for bump in trace.bump_schedule:
+        t0 = bump["start_s"]
+        t1 = t0 + bump["duration_s"]
+        if t0 >= t[-1]:
+            continue
+        before = d[max(0, int(t0 / trace.dt) - 1)]
+        during = (t >= t0) & (t < t1 + 0.1)
+        size = float(np.max(np.linalg.norm(d[during] - before, axis=1))) if during.any() else 0.0
+        hits = np.nonzero((alarm_times >= t0) & (alarm_times <= t1 + DETECT_WINDOW_S))[0]
+        detected = len(hits) > 0
+        used[(alarm_times >= t0) & (alarm_times <= t1 + AFTERMATH_WINDOW_S)] = True
+        out.append(
+            {
+                "target": bump["target"],
+                "force_n": bump["force_n"],
+                "duration_s": bump["duration_s"],
+                "size_nm": size,
+                "detected": detected,
+                "latency_s": float(alarm_times[hits[0]] - t0) if detected else math.nan,
+            }
+        )
+    return int((~used).sum())
+
+
+def calibration() -> dict[str, Any]:
+    """The LQR weight rule, the gains and the identified vs analytic D."""
+    env = _nominal("wipcart/RampTraverse-v0")
+    p = env.unwrapped.nominal_params
+    c = make("lqr_dob_ff", env)
+    weight = (p["body_mass_kg"] + p["wheel_mass_kg"]) * 9.81
+    return {
+        "gravity_torque_nm_per_rad": c.model.gravity_torque_nm_per_rad,
+        "wheel_radius_m": p["wheel_radius_m"],
+        "lqr_weights_q": calibrated_weights(c.model).tolist(),
+        "lqr_gains_f": c.gains.tolist(),
+        "predicted_uncompensated_ramp_error_m": static_wheel_error_m(
+            c.model, c.gains, 10.0, p["wheel_radius_m"], weight
+        ),
+        "closed_loop_poles": [
+            [z.real, z.imag]
+            for z in np.linalg.eigvals(c.model.A + c.model.B @ c.gains.reshape(1, 4))
+        ],
+        "D_identified": identify_disturbance_direction(p).ravel().tolist(),
+        "D_analytic": c.model.D_analytic.ravel().tolist(),
+        "D_force_model_G_h_rw_over_h": (
+            c.model.G @ np.array([1.0, p["wheel_radius_m"] / p["test_force_height_m"]])
+        ).tolist(),
+    }
+
+
+def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
+    """Run all experiments, write ``reproduction.json``, ``reproduction.md`` and figures."""
+    start = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    obs = observer_experiment()
+    ramp = compare_experiment("wipcart/RampTraverse-v0")
+    cart = compare_experiment("wipcart/PushCartRamp-v0")
+    cart_break = {
+        name: breakaway(cart["_traces"][name]) for name in ("lqr_dob_ff", "lqr_dob_ff_exact")
+    }
+    det = detector_experiment()
+    cal = calibration()
+    summary = {
+        "observer_settling_time_s": obs["observer_settling_time_s"],
+        "observer_steady_error_rel": obs["observer_steady_error_rel"],
+        "ramp_error_no_ff_m": ramp["rows"]["lqr"]["steady_error_m"],
+        "ramp_error_ff_m": ramp["rows"]["lqr_dob_ff"]["steady_error_m"],
+        "ramp_error_ff_analytic_m": ramp["rows"]["lqr_dob_ff_analytic"]["steady_error_m"],
+        "ramp_error_ff_exact_m": ramp["rows"]["lqr_dob_ff_exact"]["steady_error_m"],
+        "cart_ramp_steady_error_m": cart["rows"]["lqr_dob_ff"]["steady_error_m"],
+        "cart_ramp_steady_error_exact_m": cart["rows"]["lqr_dob_ff_exact"]["steady_error_m"],
+        "cart_ramp_steady_error_no_ff_m": cart["rows"]["lqr"]["steady_error_m"],
+        "offsets_grow_with_force": _monotonic(obs["offsets"]),
+        "detector_detection_rate": det["detection_rate"],
+        "detector_latency_median_s": det["latency_median_s"],
+        "detector_false_alarms_bump_free": sum(
+            det["false_alarms_bump_free"]["lqr_dob_ff_exact"].values()
+        ),
+    }
+    figures = plots.reproduction_figures(out, obs, ramp, cart, cart_break)
+    elapsed = time.perf_counter() - start
+    result = {
+        "summary": summary,
+        "paper": PAPER,
+        "observer": _public(obs),
+        "ramp": _public(ramp),
+        "cart_ramp": {**_public(cart), "breakaway": cart_break},
+        "detector": _public(det),
+        "calibration": cal,
+        "figures": figures,
+        "wall_time_s": elapsed,
+        "wipcart_version": wipcart.__version__,
+    }
+    _write_atomic(out / "reproduction.json", json.dumps(result, indent=2, default=_jsonable))
+    _write_atomic(out / "reproduction.md", render_markdown(result))
+    return result
+
+
+def _monotonic(offsets: list[dict[str, float]]) -> bool:
+    pitch = [abs(o["pitch_offset_rad"]) for o in offsets]
+    wheel = [abs(o["wheel_offset_m"]) for o in offsets]
+    return bool(np.all(np.diff(pitch) > 0) and np.all(np.diff(wheel) > 0))
+
+
+def _public(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in d.items() if not k.startswith("_")}
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    raise TypeError(f"not JSON serialisable: {type(value)}")
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def render_markdown(result: dict[str, Any]) -> str:
+    """The paper-vs-simulation report (filled in by :mod:`wipcart.experiments.report`)."""
+    from wipcart.experiments.report import reproduction_markdown
+
+    return reproduction_markdown(result)

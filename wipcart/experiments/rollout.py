@@ -1,0 +1,92 @@
+"""Run one episode of a controller on an env and record what the evaluation needs.
+
+A *policy* here is any callable ``obs -> action``; if it has ``reset()`` it is
+called at the start of the episode, and if it has a ``signals`` dict (the
+baselines' internal signals) its entries are recorded too.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+
+@dataclass
+class Trace:
+    """Per-step record of one episode (arrays of length ``steps``) and its episode-level facts."""
+
+    seed: int
+    params: dict[str, float]
+    bump_schedule: list[dict[str, Any]]
+    dt: float
+    steps: int = 0
+    terminated: bool = False
+    truncated: bool = False
+    columns: dict[str, np.ndarray] = field(default_factory=dict)
+
+    def __getitem__(self, key: str) -> np.ndarray:
+        return self.columns[key]
+
+
+_INFO_SCALARS = (
+    "time_s",
+    "x",
+    "x_ref",
+    "tracking_error",
+    "torque_nm",
+    "grip_force_n",
+    "cart_x_m",
+    "cart_velocity_mps",
+    "external_force_n",
+    "slope_rad",
+)
+_SAFETY = ("fall", "tilt_margin", "torque_saturation", "cart_lost", "bump_onset", "physics_error")
+
+
+def rollout(
+    env: Any,
+    policy: Callable[[np.ndarray], np.ndarray],
+    seed: int,
+    options: dict[str, Any] | None = None,
+) -> Trace:
+    """Reset ``env`` with ``seed`` and ``options``, run ``policy`` to the episode's end, record."""
+    if hasattr(policy, "reset"):
+        policy.reset()
+    obs, info = env.reset(seed=seed, options=options)
+    trace = Trace(
+        seed=seed,
+        params=dict(info["params"]),
+        bump_schedule=info["bump_schedule"],
+        dt=env.unwrapped.dt,
+    )
+    rows: dict[str, list[Any]] = {k: [] for k in (*_INFO_SCALARS, *_SAFETY)}
+    rows.update(pitch_rad=[], tau_d_psi_nm=[], tau_d_theta_nm=[], bump_active=[])
+    signals = getattr(policy, "signals", None)
+    signal_rows: dict[str, list[Any]] = {}
+    done = False
+    while not done:
+        action = policy(obs)
+        if signals is not None:
+            for key, value in policy.signals.items():
+                signal_rows.setdefault(key, []).append(np.array(value, dtype=float).ravel())
+        obs, _, terminated, truncated, info = env.step(action)
+        done = terminated or truncated
+        for key in _INFO_SCALARS:
+            rows[key].append(info[key])
+        for key in _SAFETY:
+            rows[key].append(info["safety"][key])
+        rows["pitch_rad"].append(float(obs[0]))
+        rows["tau_d_psi_nm"].append(info["tau_d"][0])
+        rows["tau_d_theta_nm"].append(info["tau_d"][1])
+        rows["bump_active"].append(info["bump_active"])
+    trace.steps = len(rows["x"])
+    trace.terminated = bool(terminated)
+    trace.truncated = bool(truncated)
+    trace.columns = {k: np.asarray(v) for k, v in rows.items()}
+    for key, values in signal_rows.items():
+        arr = np.vstack(values)
+        trace.columns[f"ctrl_{key}"] = arr[:, 0] if arr.shape[1] == 1 else arr
+    return trace
