@@ -31,7 +31,7 @@ def _closed_loop(controller, d: np.ndarray, dt: float, seconds: float, x0=None):
     x = np.zeros(4) if x0 is None else np.array(x0, dtype=float)
     xs, taus, hats = [], [], []
     obs = np.zeros(9)
-    for _ in range(int(round(seconds / dt))):
+    for _ in range(round(seconds / dt)):
         obs[:4] = x
         tau = controller.torque(obs)
         hats.append(np.array(controller.signals["tau_d_hat_nm"], dtype=float))
@@ -46,9 +46,11 @@ def test_linear_model_matches_the_mass_matrix_derivation():
     rotor = p["gear_ratio"] ** 2 * p["rotor_inertia_kgm2"]
     m11 = p["body_mass_kg"] * p["com_height_m"] ** 2 + p["body_inertia_kgm2"] + rotor
     m12 = p["body_mass_kg"] * p["wheel_radius_m"] * p["com_height_m"] - rotor
-    m22 = (p["body_mass_kg"] + p["wheel_mass_kg"]) * p["wheel_radius_m"] ** 2 + p[
-        "wheel_inertia_kgm2"
-    ] + rotor
+    m22 = (
+        (p["body_mass_kg"] + p["wheel_mass_kg"]) * p["wheel_radius_m"] ** 2
+        + p["wheel_inertia_kgm2"]
+        + rotor
+    )
     delta = m11 * m22 - m12**2
     gl = p["body_mass_kg"] * 9.81 * p["com_height_m"]
     assert MODEL.A[2, 0] == pytest.approx(m22 * gl / delta)
@@ -68,7 +70,7 @@ def test_observer_converges_to_a_constant_disturbance_at_the_designed_rate(two_r
     err = np.linalg.norm(hats - target, axis=1)
     rate = rate_for_settling_time(4.0)
     for t in (1.0, 2.0, 3.0):
-        k = int(round(t / dt))
+        k = round(t / dt)
         assert err[k] / err[0] == pytest.approx(math.exp(-rate * t), rel=0.02)
     np.testing.assert_allclose(hats[-1], target, atol=1e-6)
 
@@ -85,8 +87,13 @@ def test_discrete_observer_matches_the_continuous_one_for_held_inputs():
     for _ in range(50):
         x = rng.normal(size=4)
         u = float(rng.normal())
-        sol = solve_ivp(lambda _t, zz: F @ zz + Gx @ x + Gu.ravel() * u, (0, dt), z,
-                        rtol=1e-12, atol=1e-14)
+        sol = solve_ivp(
+            lambda _t, zz, x=x, u=u: F @ zz + Gx @ x + Gu.ravel() * u,
+            (0, dt),
+            z,
+            rtol=1e-12,
+            atol=1e-14,
+        )
         z = sol.y[:, -1]
         obs.update(x, u)
         np.testing.assert_allclose(obs.z, z, rtol=1e-9, atol=1e-11)
@@ -118,8 +125,9 @@ def test_calibration_rule_gives_the_documented_uncompensated_error():
     assert err == pytest.approx(0.40, abs=1e-6)
     # ... and the linear loop really settles there under the slope's wheel-row torque.
     c = make("lqr", params=PARAMS, dt=0.01)
-    xs, _, _ = _closed_loop(c, np.array([0.0, -weight * 0.1 * math.sin(math.radians(10))]),
-                            0.01, seconds=60.0)
+    xs, _, _ = _closed_loop(
+        c, np.array([0.0, -weight * 0.1 * math.sin(math.radians(10))]), 0.01, seconds=60.0
+    )
     assert -PARAMS["wheel_radius_m"] * xs[-1, 1] == pytest.approx(0.40, rel=1e-3)
 
 
@@ -170,7 +178,9 @@ def test_fit_recovers_d_from_noise_free_linear_data():
 
 def test_identified_d_is_the_force_at_the_handle_not_the_printed_model():
     d = identify_disturbance_direction(PARAMS).ravel()
-    force_model = MODEL.G @ np.array([1.0, PARAMS["wheel_radius_m"] / PARAMS["test_force_height_m"]])
+    force_model = MODEL.G @ np.array(
+        [1.0, PARAMS["wheel_radius_m"] / PARAMS["test_force_height_m"]]
+    )
     assert d[:2].tolist() == [0.0, 0.0]
     assert d[2] == pytest.approx(force_model[2], rel=0.05)
     assert np.linalg.norm(d - force_model) < 0.1 * np.linalg.norm(d - MODEL.D_analytic.ravel())

@@ -154,3 +154,19 @@ def test_render_shows_the_scene():
     assert frame.shape == (90, 160, 3) and frame.dtype == np.uint8
     assert frame.std() > 10  # not a blank image
     env.close()
+
+
+def test_reward_is_its_terms_and_staying_up_never_costs_more_than_it_earns():
+    env = gym.make("wipcart/PushCartRamp-v0", randomize=False)
+    controller = make("lqr_dob_ff", env)  # runs metres past the goal: large errors
+    obs, _ = env.reset(seed=0)
+    controller.reset()
+    worst_error = 0.0
+    while True:
+        obs, reward, terminated, truncated, info = env.step(controller(obs))
+        assert reward == pytest.approx(sum(info["reward_terms"].values()))
+        worst_error = max(worst_error, abs(info["tracking_error"]))
+        if terminated or truncated:
+            break
+        assert reward >= 0.0
+    assert worst_error > 3.0

@@ -15,10 +15,7 @@ import sys
 from collections.abc import Sequence
 
 import wipcart
-
-
-class UsageError(Exception):
-    """Bad input from the user: printed without a traceback, exit code 2."""
+from wipcart.errors import UsageError
 
 
 def _cmd_envs(args: argparse.Namespace) -> int:

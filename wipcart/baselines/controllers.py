@@ -146,6 +146,7 @@ class PaperController:
         if self.detector is not None:
             self.detector.reset()
         self.hold.reset()
+        self._pending: tuple[np.ndarray, float] | None = None
         self.signals = {
             "tau_d_hat_nm": np.zeros(self.observer.m if self.observer else 1),
             "theta_ff_rad": 0.0,
@@ -173,12 +174,16 @@ class PaperController:
 
     def torque(self, obs: np.ndarray) -> float:
         """Wheel torque (N m, within the limit) for the observation vector ``obs``."""
+        self._advance()
         x = np.array(obs[:4], dtype=float)
         psi, theta, dpsi, dtheta = x.tolist()
         theta_ref, rate_ref = float(obs[4]), float(obs[5])
         sig = self.signals
-        if self.detector is not None and self.detector.observe(x):
-            self.hold.trigger(theta_ref)
+        if self.detector is not None:
+            if self.detector.observe(x):
+                self.hold.trigger(theta_ref)
+            sig["detector_statistic_nm"] = self.detector.statistic_nm
+            sig["detector_alarm"] = self.detector.alarm
         theta_ref, rate_ref = self.hold.reference(theta_ref, rate_ref)
         shift = extra = 0.0
         if self.observer is not None:
@@ -191,17 +196,29 @@ class PaperController:
         if not math.isfinite(raw):
             raise FloatingPointError(f"{self.name} computed a non-finite torque from obs={obs!r}")
         tau = min(self.torque_limit_nm, max(-self.torque_limit_nm, raw))
-        if self.observer is not None:
-            self.observer.update(x, tau)
-        if self.detector is not None:
-            self.detector.update(x, tau)
-            sig["detector_statistic_nm"] = self.detector.statistic_nm
-            sig["detector_alarm"] = self.detector.alarm
+        self._pending = (x, tau)
         sig["theta_ff_rad"] = shift
         sig["torque_raw_nm"] = raw
         sig["torque_nm"] = tau
         sig["safe_hold"] = self.hold.active
         return tau
+
+    def applied(self, torque_nm: float) -> None:
+        """Tell the observers that ``torque_nm`` (N m), not this controller's own command, was
+        applied over the period just begun (a residual policy adds to the command)."""
+        if self._pending is not None:
+            self._pending = (self._pending[0], float(torque_nm))
+
+    def _advance(self) -> None:
+        # The observers integrate the previous period once its applied torque is final.
+        if self._pending is None:
+            return
+        x, tau = self._pending
+        if self.observer is not None:
+            self.observer.update(x, tau)
+        if self.detector is not None:
+            self.detector.update(x, tau)
+        self._pending = None
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The env action: torque over the torque limit, shape (1,), float32."""

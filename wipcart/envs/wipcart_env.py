@@ -71,10 +71,18 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     perturb them (and hence 7-8) before the policy sees them.
 
     ## Rewards
-    ``r = healthy_reward - tracking_weight e^2 - effort_weight a^2 - tilt_weight psi^2``
-    per step (e in m, a the normalised action, psi in rad), minus
-    ``fall_penalty`` on the step that ends the episode by a failure. The terms
-    are in ``info["reward_terms"]``.
+    Per step::
+
+        r = healthy_reward - tracking_weight min(e^2, tracking_cap_m^2)
+            - effort_weight a^2 - tilt_weight psi^2
+
+    (e in m, a the normalised action, psi in rad), minus ``fall_penalty`` on the
+    step that ends the episode by a failure. The quadratic tracking term makes
+    the return a (capped) sum of squared errors, the quantity the RMS metric
+    measures. With the defaults the costs of a step never exceed
+    ``healthy_reward`` (0.03 x 25 + 0.05 + 0.2 x 0.7^2 = 0.90 < 1), so every
+    step upright earns >= 0 and falling can never pay; keep that true when
+    changing the weights. The terms are in ``info["reward_terms"]``.
 
     ## Starting State
     At rest, upright, at wheel displacement 0; the cart (if any) rests in front
@@ -117,8 +125,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     - ``sensor_noise_std`` / ``sensor_bias_std`` (dict sensor name -> std, in
       the sensor's unit): white noise per step / a bias drawn per episode.
     - ``action_delay_steps`` (0): the action takes effect this many steps later.
-    - ``healthy_reward`` (1.0), ``tracking_weight`` (10.0 /m^2), ``effort_weight``
-      (0.01), ``tilt_weight`` (1.0 /rad^2), ``fall_penalty`` (100.0).
+    - ``healthy_reward`` (1.0), ``tracking_weight`` (0.03 /m^2), ``tracking_cap_m``
+      (5.0 m), ``effort_weight`` (0.05), ``tilt_weight`` (0.2 /rad^2),
+      ``fall_penalty`` (10.0).
     - ``fall_pitch_rad`` (0.7), ``tilt_margin_rad`` (0.35): failure and safety
       thresholds; ``reset_noise_scale`` (0.0 rad).
     - ``render_mode`` (``"rgb_array"``), ``render_width`` / ``render_height`` (640 x 360).
@@ -141,10 +150,11 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         sensor_bias_std: Mapping[str, float] | None = None,
         action_delay_steps: int = 0,
         healthy_reward: float = 1.0,
-        tracking_weight: float = 10.0,
-        effort_weight: float = 0.01,
-        tilt_weight: float = 1.0,
-        fall_penalty: float = 100.0,
+        tracking_weight: float = 0.03,
+        tracking_cap_m: float = 5.0,
+        effort_weight: float = 0.05,
+        tilt_weight: float = 0.2,
+        fall_penalty: float = 10.0,
         fall_pitch_rad: float = 0.7,
         tilt_margin_rad: float = 0.35,
         reset_noise_scale: float = 0.0,
@@ -167,6 +177,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         for name, value in (
             ("tracking_weight", tracking_weight),
+            ("tracking_cap_m", tracking_cap_m),
             ("effort_weight", effort_weight),
             ("tilt_weight", tilt_weight),
             ("fall_penalty", fall_penalty),
@@ -192,6 +203,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_delay_steps = int(action_delay_steps)
         self.healthy_reward = float(healthy_reward)
         self.tracking_weight = float(tracking_weight)
+        self._tracking_cap_sq = float(tracking_cap_m) ** 2
         self.effort_weight = float(effort_weight)
         self.tilt_weight = float(tilt_weight)
         self.fall_penalty = float(fall_penalty)
@@ -396,7 +408,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         e = info["tracking_error"]
         terms = info["reward_terms"]
         terms["healthy"] = self.healthy_reward
-        terms["tracking"] = -self.tracking_weight * e * e
+        terms["tracking"] = -self.tracking_weight * min(e * e, self._tracking_cap_sq)
         terms["effort"] = -self.effort_weight * a * a
         terms["tilt"] = -self.tilt_weight * psi * psi
         terms["failure"] = -self.fall_penalty if terminated else 0.0

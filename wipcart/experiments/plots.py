@@ -162,3 +162,54 @@ def reproduction_figures(
             marks,
         ),
     ]
+
+
+_METRIC_LABELS = {
+    "rms_tracking_error_m": "RMS tracking error [m]",
+    "final_tracking_error_m": "final (steady-state) error [m]",
+    "max_tracking_error_m": "max tracking error [m]",
+}
+
+
+def benchmark_figures(
+    out: Path, rows: list[dict[str, Any]], names: list[str], env_ids: list[str]
+) -> list[str]:
+    """Per env: metric distributions per controller, and episode 0 under each controller."""
+    files = []
+    for env_id in env_ids:
+        short = env_id.split("/")[1]
+        fig, axes = plt.subplots(1, len(_METRIC_LABELS), figsize=(4 * len(_METRIC_LABELS), 3.6))
+        for ax, (metric, label) in zip(axes, _METRIC_LABELS.items(), strict=True):
+            data = [
+                [float(r[metric]) for r in rows if r["env_id"] == env_id and r["controller"] == n]
+                for n in names
+            ]
+            ax.boxplot(data, showmeans=True)
+            ax.set_xticks(range(1, len(names) + 1), names, rotation=30, ha="right", fontsize=8)
+            for i, d in enumerate(data, start=1):
+                jitter = np.linspace(-0.15, 0.15, len(d)) if len(d) > 1 else [0.0]
+                ax.plot(i + np.asarray(jitter), d, ".", alpha=0.3, ms=3)
+            ax.set(ylabel=label)
+            ax.grid(alpha=0.3, axis="y")
+        fig.suptitle(f"{short}: distributions over paired episodes")
+        files.append(_save(fig, out / f"{short}_distributions.png"))
+        fig, ax = plt.subplots(figsize=(6.5, 3.6))
+        drawn_ref = False
+        for n in names:
+            path = out / "traces" / f"{short}__{n}.npz"
+            if not path.exists():
+                continue
+            tr = np.load(path)
+            if not drawn_ref:
+                ax.plot(tr["time_s"], tr["x_ref"], "k--", label="reference")
+                drawn_ref = True
+            ax.plot(tr["time_s"], tr["x"], label=n)
+        ax.set(
+            xlabel="time [s]",
+            ylabel="wheel displacement [m]",
+            title=f"{short}: episode 0 under each controller",
+        )
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+        files.append(_save(fig, out / f"{short}_episode0.png"))
+    return files

@@ -24,30 +24,19 @@ from wipcart.baselines.identification import identify_disturbance_direction
 from wipcart.baselines.lqr import calibrated_weights, static_wheel_error_m
 from wipcart.baselines.observer import SETTLING_FRACTION
 from wipcart.experiments import plots
+from wipcart.experiments.metrics import STEADY_WINDOW_S, episode_metrics, match_bumps
 from wipcart.experiments.rollout import Trace, rollout
 
-STEADY_WINDOW_S = 2.0
 FIG7_FORCES_N = (5.0, 10.0, 15.0, 20.0)
 COMPARED = ("lqr", "lqr_dob", "lqr_dob_ff", "lqr_dob_ff_analytic", "lqr_dob_ff_exact")
 DETECTOR_EPISODES = 30
 BUMP_FREE_IDS = ("wipcart/RampTraverse-v0", "wipcart/PushCartRamp-v0", "wipcart/PullCart-v0")
-# An alarm up to DETECT_WINDOW_S after a bump's end detects it. A bump's consequences
-# (the cart struck into motion, then caught by the grip) last about a second: later
-# alarms up to AFTERMATH_WINDOW_S belong to the bump and are not counted as false.
-DETECT_WINDOW_S = 0.3
-AFTERMATH_WINDOW_S = 1.0
 PAPER = {
     "observer_settling_time_s": 4.0,
     "ramp_error_no_ff_m": 0.4,
     "ramp_error_ff_m": 0.1,
     "cart_ramp_steady_error_m": 0.12,
 }
-
-
-def steady_error_m(trace: Trace) -> float:
-    """Mean |e| over the last 2 s (m)."""
-    n = round(STEADY_WINDOW_S / trace.dt)
-    return float(np.mean(np.abs(trace["tracking_error"][-n:])))
 
 
 def settling_time_s(t: np.ndarray, y: np.ndarray, target: float, start_s: float) -> float:
@@ -117,8 +106,15 @@ def compare_experiment(env_id: str) -> dict[str, Any]:
         trace = rollout(env, _controller(name, env), seed=0)
         traces[name] = trace
         n = round(STEADY_WINDOW_S / trace.dt)
+        m = episode_metrics(trace)
         rows[name] = {
-            "steady_error_m": steady_error_m(trace),
+            "steady_error_m": m["final_tracking_error_m"],
+            "rms_error_m": m["rms_tracking_error_m"],
+            "max_error_m": m["max_tracking_error_m"],
+            "fell": bool(m["fell"]),
+            "alarms": int(np.sum(trace["ctrl_detector_alarm"]))
+            if "ctrl_detector_alarm" in trace.columns
+            else 0,
             "true_d_final_nm": [
                 float(np.mean(trace["tau_d_psi_nm"][-n:])),
                 float(np.mean(trace["tau_d_theta_nm"][-n:])),
@@ -129,12 +125,6 @@ def compare_experiment(env_id: str) -> dict[str, Any]:
                 else None
             ),
             "final_x_m": float(np.mean(trace["x"][-n:])),
-            "rms_error_m": float(np.sqrt(np.mean(trace["tracking_error"] ** 2))),
-            "max_error_m": float(np.max(np.abs(trace["tracking_error"]))),
-            "fell": bool(trace["fall"].any()),
-            "alarms": int(np.sum(trace["ctrl_detector_alarm"]))
-            if "ctrl_detector_alarm" in trace.columns
-            else 0,
         }
     return {"rows": rows, "_traces": traces}
 
@@ -177,7 +167,9 @@ def detector_experiment(episodes: int = DETECTOR_EPISODES) -> dict[str, Any]:
     bumps: list[dict[str, Any]] = []
     unmatched = 0
     for seed in range(episodes):
-        unmatched += _match_bumps(rollout(env, controller, seed=seed), bumps)
+        records, false_alarms = match_bumps(rollout(env, controller, seed=seed))
+        bumps.extend(records)
+        unmatched += false_alarms
     quiet: dict[str, dict[str, int]] = {}
     peak: dict[str, float] = {}
     for name in ("lqr_dob_ff", "lqr_dob_ff_exact"):
@@ -213,36 +205,6 @@ def detector_experiment(episodes: int = DETECTOR_EPISODES) -> dict[str, Any]:
         "peak_statistic_bump_free_nm": peak,
         "_bumps": bumps,
     }
-
-
-def _match_bumps(trace: Trace, out: list[dict[str, Any]]) -> int:
-    """Append one record per bump (size, detected, latency); return alarms matching no bump."""
-    t = trace["time_s"]
-    alarm_times = t[np.asarray(trace["ctrl_detector_alarm"], dtype=bool)]
-    d = np.column_stack([trace["tau_d_psi_nm"], trace["tau_d_theta_nm"]])
-    used = np.zeros(len(alarm_times), dtype=bool)
-    for bump in trace.bump_schedule:
-        t0 = bump["start_s"]
-        t1 = t0 + bump["duration_s"]
-        if t0 >= t[-1]:
-            continue
-        before = d[max(0, int(t0 / trace.dt) - 1)]
-        during = (t >= t0) & (t < t1 + 0.1)
-        size = float(np.max(np.linalg.norm(d[during] - before, axis=1))) if during.any() else 0.0
-        hits = np.nonzero((alarm_times >= t0) & (alarm_times <= t1 + DETECT_WINDOW_S))[0]
-        detected = len(hits) > 0
-        used[(alarm_times >= t0) & (alarm_times <= t1 + AFTERMATH_WINDOW_S)] = True
-        out.append(
-            {
-                "target": bump["target"],
-                "force_n": bump["force_n"],
-                "duration_s": bump["duration_s"],
-                "size_nm": size,
-                "detected": detected,
-                "latency_s": float(alarm_times[hits[0]] - t0) if detected else math.nan,
-            }
-        )
-    return int((~used).sum())
 
 
 def calibration() -> dict[str, Any]:

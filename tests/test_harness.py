@@ -1,0 +1,305 @@
+"""The evaluation harness: pairing, determinism, resume, bad input, evaluate and video."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from wipcart.cli import main
+from wipcart.experiments import harness
+
+
+def _rows(path):
+    with open(path, newline="") as fh:
+        return list(csv.DictReader(fh))
+
+
+@pytest.fixture(scope="module")
+def bump_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    code = main(
+        [
+            "benchmark",
+            "--env",
+            "wipcart/PushCartBump-v0",
+            "--controllers",
+            "lqr,lqr_dob_ff",
+            "--episodes",
+            "3",
+            "--out",
+            str(out),
+            "--workers",
+            "2",
+            "--seed",
+            "7",
+            "--no-progress",
+        ]
+    )
+    assert code == 0
+    return out
+
+
+def test_controllers_see_identical_episodes(bump_run):
+    rows = _rows(bump_run / "episodes.csv")
+    assert len(rows) == 6
+    by_episode = {}
+    for r in rows:
+        by_episode.setdefault(r["episode"], []).append(r)
+    for pair in by_episode.values():
+        a, b = pair
+        assert a["controller"] != b["controller"]
+        assert a["seed"] == b["seed"]
+        assert a["bump_schedule"] == b["bump_schedule"] != "[]"
+        params = [k for k in a if k.startswith("param_")]
+        assert len(params) > 20
+        assert all(a[k] == b[k] for k in params)
+    masses = {r["param_cart_mass_kg"] for r in rows}
+    assert len(masses) == 3  # but different episodes differ
+
+
+def test_result_files_and_columns(bump_run):
+    header = _rows(bump_run / "episodes.csv")[0].keys()
+    for col in (
+        "controller",
+        "env_id",
+        "episode",
+        "seed",
+        "rms_tracking_error_m",
+        "max_tracking_error_m",
+        "final_tracking_error_m",
+        "fell",
+        "safety_events",
+    ):
+        assert col in header
+    summary = json.loads((bump_run / "summary.json").read_text())
+    res = summary["envs"]["wipcart/PushCartBump-v0"]
+    assert set(res["controllers"]) == {"lqr", "lqr_dob_ff"}
+    assert "lqr" in res["comparisons"]
+    assert "| `lqr_dob_ff` |" in (bump_run / "summary.md").read_text()
+    assert (bump_run / "PushCartBump-v0_distributions.png").stat().st_size > 10_000
+    assert (bump_run / "PushCartBump-v0_episode0.png").stat().st_size > 10_000
+
+
+def test_seed_fixes_the_result_file_bit_for_bit(bump_run, tmp_path):
+    again = tmp_path / "again"
+    main(
+        [
+            "benchmark",
+            "--env",
+            "wipcart/PushCartBump-v0",
+            "--controllers",
+            "lqr,lqr_dob_ff",
+            "--episodes",
+            "3",
+            "--out",
+            str(again),
+            "--workers",
+            "1",
+            "--seed",
+            "7",
+            "--no-progress",
+        ]
+    )
+    assert (again / "episodes.csv").read_bytes() == (bump_run / "episodes.csv").read_bytes()
+    other = tmp_path / "other"
+    main(
+        [
+            "benchmark",
+            "--env",
+            "wipcart/PushCartBump-v0",
+            "--controllers",
+            "lqr,lqr_dob_ff",
+            "--episodes",
+            "3",
+            "--out",
+            str(other),
+            "--workers",
+            "1",
+            "--seed",
+            "8",
+            "--no-progress",
+        ]
+    )
+    assert (other / "episodes.csv").read_bytes() != (bump_run / "episodes.csv").read_bytes()
+
+
+def test_interrupted_benchmark_resumes_to_the_same_file(bump_run, tmp_path, monkeypatch):
+    out = tmp_path / "resumed"
+    real = harness._run_task
+    calls = {"n": 0}
+
+    def flaky(task):
+        calls["n"] += 1
+        if calls["n"] == 4:
+            raise KeyboardInterrupt
+        return real(task)
+
+    monkeypatch.setattr(harness, "_run_task", flaky)
+    args = [
+        "benchmark",
+        "--env",
+        "wipcart/PushCartBump-v0",
+        "--controllers",
+        "lqr,lqr_dob_ff",
+        "--episodes",
+        "3",
+        "--out",
+        str(out),
+        "--workers",
+        "1",
+        "--seed",
+        "7",
+        "--no-progress",
+    ]
+    assert main(args) == 130
+    partial = _rows(out / "episodes.csv")
+    assert len(partial) == 3  # what finished before the interrupt, nothing half-written
+    monkeypatch.setattr(harness, "_run_task", real)
+    assert main(args) == 0
+    assert (out / "episodes.csv").read_bytes() == (bump_run / "episodes.csv").read_bytes()
+
+
+def test_resume_refuses_a_directory_with_other_settings(bump_run, capsys):
+    code = main(
+        [
+            "benchmark",
+            "--env",
+            "wipcart/PushCartBump-v0",
+            "--controllers",
+            "lqr",
+            "--episodes",
+            "3",
+            "--out",
+            str(bump_run),
+            "--seed",
+            "99",
+            "--no-progress",
+        ]
+    )
+    assert code == 2
+    assert "other settings" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--controllers", "lqr,pid"], "unknown controller 'pid'"),
+        (["--env", "wipcart/Flying-v0"], "unknown env id 'wipcart/Flying-v0'"),
+        (["--episodes", "0"], "--episodes must be >= 1"),
+    ],
+)
+def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
+    out = tmp_path / "never"
+    base = [
+        "benchmark",
+        "--env",
+        "wipcart/PushCartRamp-v0",
+        "--controllers",
+        "lqr",
+        "--episodes",
+        "2",
+        "--out",
+        str(out),
+        "--no-progress",
+    ]
+    merged = base.copy()
+    for flag, value in zip(args[::2], args[1::2], strict=True):
+        merged[merged.index(flag) + 1] = value
+    assert main(merged) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_unreadable_model_file_exits_2(tmp_path, capsys):
+    run = tmp_path / "broken"
+    run.mkdir()
+    (run / "model.zip").write_bytes(b"not a zip")
+    (run / "manifest.json").write_text(
+        json.dumps(
+            {
+                "algo": "ppo",
+                "base": "lqr_dob_ff",
+                "residual_scale": 0.3,
+                "include_signals": True,
+                "env_id": "wipcart/PushCartRamp-v0",
+                "normalize": False,
+            }
+        )
+    )
+    out = tmp_path / "never"
+    code = main(
+        [
+            "benchmark",
+            "--controllers",
+            f"lqr,{run / 'model.zip'}",
+            "--episodes",
+            "1",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
+    )
+    assert code == 2
+    assert "cannot read SB3 model" in capsys.readouterr().err
+    assert not out.exists()
+    (run / "manifest.json").unlink()
+    assert (
+        main(
+            [
+                "benchmark",
+                "--controllers",
+                str(run / "model.zip"),
+                "--episodes",
+                "1",
+                "--out",
+                str(out),
+                "--no-progress",
+            ]
+        )
+        == 2
+    )
+    assert "no manifest.json" in capsys.readouterr().err
+
+
+def test_episode_seed_is_stable_and_distinct():
+    a = [harness.episode_seed(0, "wipcart/PushCartRamp-v0", i) for i in range(100)]
+    assert len(set(a)) == 100
+    assert a == [harness.episode_seed(0, "wipcart/PushCartRamp-v0", i) for i in range(100)]
+    assert harness.episode_seed(0, "wipcart/PullCart-v0", 0) != a[0]
+
+
+def test_python_api_accepts_a_custom_policy(tmp_path):
+    def factory(env):
+        return lambda obs: np.zeros(1, dtype=np.float32)  # falls: a real, bad controller
+
+    summary = harness.benchmark(
+        ["wipcart/ObserverTest-v0"],
+        ["lqr", ("do_nothing", factory)],
+        episodes=2,
+        out_dir=tmp_path,
+        workers=1,
+        progress=False,
+    )
+    res = summary["envs"]["wipcart/ObserverTest-v0"]["controllers"]
+    assert res["do_nothing"]["fell"]["mean"] == 1.0
+    assert res["lqr"]["fell"]["mean"] == 0.0
+
+
+def test_evaluate_writes_a_video(tmp_path):
+    video = tmp_path / "episode.mp4"
+    code = main(
+        [
+            "evaluate",
+            "--env",
+            "wipcart/ObserverTest-v0",
+            "--controller",
+            "lqr_dob_ff",
+            "--video",
+            str(video),
+        ]
+    )
+    assert code == 0
+    assert video.stat().st_size > 20_000

@@ -1,0 +1,1 @@
+"""Learned controllers: residual composition, SB3 training, loading saved policies."""

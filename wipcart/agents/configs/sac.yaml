@@ -1,0 +1,23 @@
+# SAC for wipcart, rl-zoo style (see ppo.yaml for the layout and the CLI overrides).
+default:
+  n_envs: 1
+  n_timesteps: 200000
+  residual_scale: 0.3
+  include_signals: true
+  normalize: true            # observations only: SAC's entropy tuning wants raw reward scale
+  checkpoint_freq: 50000
+  eval_freq: 25000
+  eval_episodes: 4
+  policy: MlpPolicy
+  policy_kwargs:
+    net_arch: [128, 128]
+  hyperparams:
+    learning_rate: 3.0e-4
+    buffer_size: 300000
+    learning_starts: 5000
+    batch_size: 256
+    tau: 0.005
+    gamma: 0.99
+    train_freq: 1
+    gradient_steps: 1
+    ent_coef: auto

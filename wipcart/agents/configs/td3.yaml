@@ -1,0 +1,23 @@
+# TD3 for wipcart, rl-zoo style (see ppo.yaml for the layout and the CLI overrides).
+default:
+  n_envs: 1
+  n_timesteps: 200000
+  residual_scale: 0.3
+  include_signals: true
+  normalize: true            # observations only
+  checkpoint_freq: 50000
+  eval_freq: 25000
+  eval_episodes: 4
+  policy: MlpPolicy
+  policy_kwargs:
+    net_arch: [128, 128]
+  action_noise_std: 0.1      # Gaussian exploration noise on the normalised residual
+  hyperparams:
+    learning_rate: 1.0e-3
+    buffer_size: 300000
+    learning_starts: 5000
+    batch_size: 256
+    tau: 0.005
+    gamma: 0.99
+    train_freq: 1
+    gradient_steps: 1

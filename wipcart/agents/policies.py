@@ -1,0 +1,148 @@
+"""Learned policies as controllers: a saved SB3 model and the residual composition it used.
+
+A training run writes, in one directory, ``model.zip`` (the SB3 model),
+``vecnormalize.pkl`` (observation statistics, if normalised) and
+``manifest.json`` (algorithm, baseline, residual scale, env id and kwargs,
+versions, seeds). :meth:`LearnedPolicy.load` needs all three to rebuild the
+controller for an env; it never updates the statistics.
+"""
+
+from __future__ import annotations
+
+import json
+import pickle
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wipcart.agents.residual import ResidualComposer, make_composer
+from wipcart.errors import UsageError
+
+PRETRAINED_DIR = Path(__file__).parent / "pretrained"
+PRETRAINED_NAME = "residual_pretrained"
+
+
+class PolicyLoadError(UsageError):
+    """A model file or its manifest cannot be used; the message says what is missing."""
+
+
+class LearnedPolicy:
+    """An SB3 policy acting through a :class:`ResidualComposer` (deterministic actions).
+
+    Parameters
+    ----------
+    model : stable_baselines3 BaseAlgorithm
+        The trained model.
+    composer : ResidualComposer
+        The baseline and residual scale the model was trained with.
+    obs_mean, obs_var : ndarray or None
+        Observation normalisation statistics (VecNormalize); None for raw observations.
+    clip_obs, epsilon : float
+        VecNormalize's clipping and epsilon.
+    name : str
+        Label in reports.
+    """
+
+    def __init__(
+        self,
+        model: Any,
+        composer: ResidualComposer,
+        obs_mean: np.ndarray | None = None,
+        obs_var: np.ndarray | None = None,
+        clip_obs: float = 10.0,
+        epsilon: float = 1e-8,
+        name: str = "learned",
+    ) -> None:
+        self.model = model
+        self.composer = composer
+        self.obs_mean = obs_mean
+        self.obs_std = None if obs_var is None else np.sqrt(obs_var + epsilon)
+        self.clip_obs = clip_obs
+        self.name = name
+        self.signals: dict[str, Any] = {}
+
+    def reset(self) -> None:
+        """Start an episode: reset the baseline under the residual."""
+        self.composer.reset()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        view = self.composer.observe(obs)
+        if self.obs_mean is not None:
+            view = np.clip((view - self.obs_mean) / self.obs_std, -self.clip_obs, self.clip_obs)
+        action, _ = self.model.predict(view.astype(np.float32), deterministic=True)
+        env_action = self.composer.compose(action)
+        if self.composer.base is not None:
+            self.signals = self.composer.base.signals
+        return env_action
+
+    @classmethod
+    def load(cls, path: str | Path, env: Any) -> LearnedPolicy:
+        """Load ``model.zip`` (or its run directory) with its manifest, for ``env``."""
+        model_path, manifest = read_manifest(path)
+        from stable_baselines3 import PPO, SAC, TD3
+
+        algos = {"ppo": PPO, "sac": SAC, "td3": TD3}
+        algo = manifest.get("algo")
+        if algo not in algos:
+            raise PolicyLoadError(f"{model_path}: manifest names unknown algo {algo!r}")
+        try:
+            model = algos[algo].load(model_path, device="cpu")
+        except Exception as err:  # a truncated or foreign zip: say so, not a traceback
+            raise PolicyLoadError(f"cannot read SB3 model {model_path}: {err}") from err
+        composer = make_composer(
+            env, manifest["base"], manifest["residual_scale"], manifest["include_signals"]
+        )
+        mean = var = None
+        clip, eps = 10.0, 1e-8
+        stats = model_path.parent / "vecnormalize.pkl"
+        if manifest.get("normalize"):
+            if not stats.exists():
+                raise PolicyLoadError(
+                    f"{model_path}: manifest says normalised but {stats} is missing"
+                )
+            with open(stats, "rb") as fh:
+                vn = pickle.load(fh)
+            mean, var = vn.obs_rms.mean, vn.obs_rms.var
+            clip, eps = vn.clip_obs, vn.epsilon
+        expected = composer.observation_space(env.observation_space).shape
+        if model.observation_space.shape != expected:
+            raise PolicyLoadError(
+                f"{model_path} expects observations of shape {model.observation_space.shape}, "
+                f"but {manifest['env_id']} with base {manifest['base']!r} gives {expected}"
+            )
+        name = manifest.get("name") or model_path.parent.name
+        return cls(model, composer, mean, var, clip, eps, name=name)
+
+
+def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
+    """``(model_path, manifest)`` of a model file or run directory; PolicyLoadError if unusable."""
+    p = Path(path)
+    model_path = p / "model.zip" if p.is_dir() else p
+    if not model_path.is_file():
+        raise PolicyLoadError(f"no model file at {model_path}")
+    manifest_path = model_path.parent / "manifest.json"
+    if not manifest_path.is_file():
+        raise PolicyLoadError(
+            f"{model_path} has no manifest.json beside it; wipcart needs it to know the algo, "
+            "baseline and residual scale (train with `wipcart train` to get one)"
+        )
+    try:
+        manifest = json.loads(manifest_path.read_text())
+    except json.JSONDecodeError as err:
+        raise PolicyLoadError(f"{manifest_path} is not valid JSON: {err}") from err
+    missing = {"algo", "base", "residual_scale", "include_signals", "env_id"} - set(manifest)
+    if missing:
+        raise PolicyLoadError(f"{manifest_path} lacks {sorted(missing)}")
+    return model_path, manifest
+
+
+def pretrained_path(env_id: str) -> Path:
+    """The shipped residual for ``env_id``; PolicyLoadError if none is shipped."""
+    d = PRETRAINED_DIR / env_id.split("/")[-1]
+    if not (d / "model.zip").is_file():
+        shipped = sorted(p.name for p in PRETRAINED_DIR.glob("*") if (p / "model.zip").is_file())
+        raise PolicyLoadError(
+            f"no pretrained residual is shipped for {env_id}; shipped: {shipped or 'none'}"
+        )
+    return d / "model.zip"

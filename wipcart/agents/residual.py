@@ -1,0 +1,142 @@
+"""Residual policies: ``tau = tau_baseline + s * tau_max * a`` (DESIGN.md, "Learned controllers").
+
+:class:`ResidualComposer` is the one place where a learned action and a
+baseline's torque are combined and where the learner's observation is built;
+the training wrapper (:class:`ResidualWrapper`) and the evaluation adapter
+(:class:`wipcart.agents.policies.LearnedPolicy`) both use it, so a policy sees
+exactly at evaluation what it saw in training.
+
+The learner's observation is the env's observation, followed, if
+``include_signals``, by the baseline's internal signals: the disturbance
+estimate (two entries; the scalar observer fills the first), the reference
+shift ``theta_ff`` (rad) and the baseline's own action (normalised torque).
+With ``base=None`` the learner acts alone (pure RL) and ``scale`` is 1.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from wipcart.baselines import PaperController, make
+
+SIGNAL_NAMES: tuple[str, ...] = (
+    "base_d_psi_hat_nm",
+    "base_d_theta_hat_nm",
+    "base_theta_ff_rad",
+    "base_action",
+)
+# Observation bounds of the signals: far beyond what a standing robot produces.
+_SIGNAL_HIGH = np.array([1e3, 1e3, 1e4, 1.0], dtype=np.float32)
+
+
+class ResidualComposer:
+    """Combine a baseline's action with a learned residual; build the learner's observation.
+
+    Parameters
+    ----------
+    base : PaperController or None
+        The baseline under the residual, or None for a policy that acts alone.
+    scale : float
+        Residual scale ``s``: the learned action moves the normalised torque by at
+        most ``s`` (``s * tau_max`` N m).
+    include_signals : bool
+        Append the baseline's internal signals to the learner's observation
+        (ignored without a baseline).
+    """
+
+    def __init__(self, base: PaperController | None, scale: float, include_signals: bool) -> None:
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"residual scale must be > 0, got {scale!r}")
+        self.base = base
+        self.scale = 1.0 if base is None else float(scale)
+        self.include_signals = include_signals and base is not None
+        self._base_action = 0.0
+        self._extra = np.zeros(len(SIGNAL_NAMES), dtype=np.float32)
+
+    @property
+    def n_signals(self) -> int:
+        """How many entries the learner's observation has beyond the env's."""
+        return len(SIGNAL_NAMES) if self.include_signals else 0
+
+    def observation_space(self, env_space: gym.spaces.Box) -> gym.spaces.Box:
+        """The learner's observation space for an env with ``env_space``."""
+        if not self.include_signals:
+            return env_space
+        high = np.concatenate([env_space.high, _SIGNAL_HIGH]).astype(np.float32)
+        return gym.spaces.Box(-high, high, dtype=np.float32)
+
+    def reset(self) -> None:
+        """Start a new episode (resets the baseline's observer and detector)."""
+        if self.base is not None:
+            self.base.reset()
+
+    def observe(self, obs: np.ndarray) -> np.ndarray:
+        """Run the baseline on the env's ``obs`` (once per step) and return the learner's view."""
+        if self.base is None:
+            return obs
+        self._base_action = float(self.base(obs)[0])
+        if not self.include_signals:
+            return obs
+        sig = self.base.signals
+        d_hat = np.ravel(sig["tau_d_hat_nm"])
+        extra = self._extra
+        extra[0] = d_hat[0]
+        extra[1] = d_hat[1] if len(d_hat) > 1 else 0.0
+        extra[2] = sig["theta_ff_rad"]
+        extra[3] = self._base_action
+        np.clip(extra, -_SIGNAL_HIGH, _SIGNAL_HIGH, out=extra)
+        return np.concatenate([obs, extra])
+
+    def compose(self, action: np.ndarray) -> np.ndarray:
+        """The env action for the learned ``action`` after the last :meth:`observe`."""
+        a = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        env_action = np.array(
+            [min(1.0, max(-1.0, self._base_action + self.scale * a))], dtype=np.float32
+        )
+        applied = float(env_action[0])
+        if self.base is not None and applied != self._base_action:
+            # The baseline's observer must integrate the torque really applied, or it
+            # would read the residual as a disturbance.
+            self.base.applied(applied * self.base.torque_limit_nm)
+        return env_action
+
+
+def make_composer(
+    env: gym.Env, base: str | None, scale: float, include_signals: bool
+) -> ResidualComposer:
+    """A composer for ``env`` with the baseline named ``base`` (or None for pure RL)."""
+    controller = None if base in (None, "none") else make(base, env)
+    return ResidualComposer(controller, scale, include_signals)
+
+
+class ResidualWrapper(gym.Wrapper):
+    """Gymnasium wrapper: the agent's action is a residual on ``base``'s action.
+
+    ``info["base_action"]`` and ``info["residual_action"]`` record both parts.
+    A zero action reproduces the baseline exactly.
+    """
+
+    def __init__(
+        self, env: gym.Env, base: str | None, scale: float = 0.3, include_signals: bool = True
+    ) -> None:
+        super().__init__(env)
+        self.composer = make_composer(env, base, scale, include_signals)
+        self.observation_space = self.composer.observation_space(env.observation_space)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self.composer.reset()
+        return self.composer.observe(obs), info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        env_action = self.composer.compose(action)
+        base_action = self.composer._base_action
+        obs, reward, terminated, truncated, info = self.env.step(env_action)
+        info["base_action"] = base_action
+        info["residual_action"] = float(env_action[0]) - base_action
+        return self.composer.observe(obs), reward, terminated, truncated, info

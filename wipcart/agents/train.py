@@ -1,0 +1,440 @@
+"""``wipcart train``: SB3 training of residual (or pure RL) policies with checkpoints and resume.
+
+A run directory holds, when training ends: ``model.zip``, ``vecnormalize.pkl``
+(if normalised), ``manifest.json``, ``eval.csv`` and ``learning_curve.png``
+(RMS tracking error of deterministic evaluation episodes against steps),
+``monitor/`` (episode returns), ``tb/`` (TensorBoard) and ``checkpoints/``.
+``--resume`` loads the newest checkpoint (model, normalisation statistics and,
+for SAC/TD3, the replay buffer) and trains the remaining steps, so the final
+model has seen exactly the requested number of steps; an interrupt (Ctrl-C)
+first writes a checkpoint at the current step.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import os
+import platform
+import re
+import subprocess
+import time
+from collections.abc import Sequence
+from importlib import resources
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+import yaml
+from stable_baselines3 import PPO, SAC, TD3
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.vec_env import VecNormalize
+
+import wipcart
+from wipcart.agents.policies import LearnedPolicy
+from wipcart.agents.residual import ResidualWrapper, make_composer
+from wipcart.baselines import VARIANTS
+from wipcart.errors import UsageError
+from wipcart.experiments.rollout import rollout
+
+ALGOS = ("ppo", "sac", "td3")
+CONFIG_KEYS = frozenset(
+    {
+        "n_envs",
+        "n_timesteps",
+        "residual_scale",
+        "include_signals",
+        "normalize",
+        "checkpoint_freq",
+        "eval_freq",
+        "eval_episodes",
+        "policy",
+        "policy_kwargs",
+        "hyperparams",
+        "action_noise_std",
+    }
+)
+EVAL_SEED0 = 900_000  # learning-curve episodes: train split, seeds kept apart from benchmarks
+_CKPT = re.compile(r"model_(\d+)_steps\.zip$")
+
+
+class TrainConfigError(UsageError):
+    """Bad env id, algorithm, baseline or configuration; raised before any training step."""
+
+
+def load_config(
+    algo: str, env_id: str, path: str | None = None, overrides: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """The merged config for ``env_id``: file's ``default``, then its ``env_id`` section, then
+    ``overrides`` (``dotted.key=YAML value``)."""
+    if algo not in ALGOS:
+        raise TrainConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+    try:
+        if path is None:
+            text = resources.files("wipcart.agents").joinpath(f"configs/{algo}.yaml").read_text()
+            source = f"shipped configs/{algo}.yaml"
+        else:
+            text = Path(path).read_text()
+            source = path
+        data = yaml.safe_load(text) or {}
+    except (OSError, yaml.YAMLError) as err:
+        raise TrainConfigError(f"cannot read config {path}: {err}") from err
+    if not isinstance(data, dict) or "default" not in data:
+        raise TrainConfigError(f"{source} must be a mapping with a 'default' section")
+    cfg = _merge(data["default"], data.get(env_id, {}))
+    for item in overrides or ():
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise TrainConfigError(f"--set takes KEY=VALUE, got {item!r}")
+        node = cfg
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = yaml.safe_load(raw)
+    unknown = sorted(set(cfg) - CONFIG_KEYS)
+    if unknown:
+        raise TrainConfigError(
+            f"unknown config key(s) {unknown} in {source}; valid ones are {sorted(CONFIG_KEYS)}"
+        )
+    for key in ("n_envs", "n_timesteps", "checkpoint_freq", "eval_freq", "eval_episodes"):
+        if not isinstance(cfg.get(key), int) or cfg[key] < 1:
+            raise TrainConfigError(
+                f"config {key} must be a whole number >= 1, got {cfg.get(key)!r}"
+            )
+    return cfg
+
+
+def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+def make_training_env(
+    env_id: str,
+    base: str | None,
+    cfg: dict[str, Any],
+    seed: int,
+    monitor_dir: Path | None,
+    norm_reward: bool,
+) -> Any:
+    """The vectorised (and, if configured, normalised) training env."""
+    venv = make_vec_env(
+        env_id,
+        n_envs=cfg["n_envs"],
+        seed=seed,
+        env_kwargs={"split": "train"},
+        wrapper_class=ResidualWrapper,
+        wrapper_kwargs={
+            "base": base,
+            "scale": cfg["residual_scale"],
+            "include_signals": cfg["include_signals"] and base is not None,
+        },
+        monitor_dir=None if monitor_dir is None else str(monitor_dir),
+    )
+    if cfg["normalize"]:
+        venv = VecNormalize(
+            venv,
+            norm_obs=True,
+            norm_reward=norm_reward,
+            gamma=cfg["hyperparams"].get("gamma", 0.99),
+        )
+    return venv
+
+
+def train(
+    env_id: str,
+    algo: str = "ppo",
+    base: str | None = "lqr_dob_ff",
+    timesteps: int | None = None,
+    seed: int = 0,
+    out_dir: str = "runs/train",
+    config: str | None = None,
+    overrides: Sequence[str] | None = None,
+    resume: bool = False,
+    n_envs: int | None = None,
+    progress: bool = True,
+) -> dict[str, Any]:
+    """Train; return a summary (steps, wall time, final evaluation). See the module docstring."""
+    if env_id not in gym.registry:
+        raise TrainConfigError(f"unknown env id {env_id!r}; valid ids are {list(wipcart.ENV_IDS)}")
+    base = None if base in (None, "none") else base
+    if base is not None and base not in VARIANTS:
+        raise TrainConfigError(
+            f"unknown --base {base!r}; choose 'none' or one of {sorted(VARIANTS)}"
+        )
+    cfg = load_config(algo, env_id, config, overrides)
+    if n_envs is not None:
+        cfg["n_envs"] = n_envs
+    if timesteps is not None:
+        cfg["n_timesteps"] = timesteps
+    if cfg["n_timesteps"] < 1 or cfg["n_envs"] < 1:
+        raise TrainConfigError("timesteps and n_envs must be >= 1")
+    out = Path(out_dir)
+    ckpt_dir = out / "checkpoints"
+    latest = latest_checkpoint(ckpt_dir)
+    if resume and latest is None:
+        raise TrainConfigError(f"--resume: no checkpoint in {ckpt_dir}")
+    if not resume and (latest is not None or (out / "model.zip").exists()):
+        raise TrainConfigError(
+            f"{out} already holds a run; pass --resume to continue it or choose another --out"
+        )
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "monitor").mkdir(exist_ok=True)
+    # Small MLPs gain nothing from intra-op threads; one thread leaves the other core to
+    # the envs and makes runs repeatable.
+    torch.set_num_threads(1)
+
+    # Reward normalisation helps PPO's value function; SAC's entropy target and TD3's
+    # critic want the reward on its own scale.
+    venv = make_training_env(env_id, base, cfg, seed, out / "monitor", norm_reward=algo == "ppo")
+    algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
+    kwargs = dict(cfg["hyperparams"])
+    if algo == "td3":
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(1), np.full(1, cfg["action_noise_std"]))
+    try:
+        model = algo_cls(
+            cfg["policy"],
+            venv,
+            seed=seed,
+            verbose=0,
+            device="cpu",
+            tensorboard_log=str(out / "tb"),
+            policy_kwargs=cfg.get("policy_kwargs"),
+            **kwargs,
+        )
+    except TypeError as err:
+        raise TrainConfigError(f"bad hyperparameter for {algo}: {err}") from err
+    if resume:
+        steps_done = int(_CKPT.search(latest.name).group(1))
+        model = algo_cls.load(latest, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        stats = latest.with_name(f"model_vecnormalize_{steps_done}_steps.pkl")
+        if cfg["normalize"] and stats.exists():
+            venv = VecNormalize.load(str(stats), venv.venv)
+            model.set_env(venv)
+        buffer = latest.with_name(f"model_replay_buffer_{steps_done}_steps.pkl")
+        if algo != "ppo" and buffer.exists():
+            model.load_replay_buffer(buffer)
+    else:
+        steps_done = 0
+    remaining = cfg["n_timesteps"] - model.num_timesteps
+    manifest = _manifest(env_id, algo, base, cfg, seed)
+    (out / "manifest.json").write_text(json.dumps({**manifest, "complete": False}, indent=2))
+
+    callback = TrainingCallback(out, env_id, base, cfg, off_policy=algo != "ppo")
+    start = time.perf_counter()
+    try:
+        if remaining > 0:
+            model.learn(
+                total_timesteps=remaining,
+                callback=callback,
+                progress_bar=progress,
+                reset_num_timesteps=not resume,
+                tb_log_name="run",
+            )
+    except KeyboardInterrupt:
+        callback.save_checkpoint(model)
+        raise
+    wall = time.perf_counter() - start
+    callback.save_checkpoint(model)
+    model.save(out / "model.zip")
+    if cfg["normalize"]:
+        model.get_env().save(str(out / "vecnormalize.pkl"))
+    final = callback.evaluate(model)
+    manifest.update(
+        complete=True,
+        timesteps=int(model.num_timesteps),
+        resumed_from_step=steps_done,
+        wall_time_s_this_session=round(wall, 1),
+        final_eval=final,
+    )
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
+    plot_learning_curve(out)
+    venv.close()
+    return {
+        "out": str(out),
+        "timesteps": int(model.num_timesteps),
+        "wall_time_s": round(wall, 1),
+        "final_eval": final,
+    }
+
+
+def latest_checkpoint(ckpt_dir: Path) -> Path | None:
+    """The checkpoint with the most steps in ``ckpt_dir`` (None if none)."""
+    found = [
+        (int(m.group(1)), p)
+        for p in ckpt_dir.glob("model_*_steps.zip")
+        if (m := _CKPT.search(p.name))
+    ]
+    return max(found)[1] if found else None
+
+
+def _manifest(env_id: str, algo: str, base: str | None, cfg: dict[str, Any], seed: int) -> dict:
+    versions = {}
+    for pkg in ("wipcart", "stable-baselines3", "torch", "gymnasium", "mujoco", "numpy"):
+        try:
+            versions[pkg] = version(pkg)
+        except Exception:
+            versions[pkg] = None
+    versions["python"] = platform.python_version()
+    return {
+        "env_id": env_id,
+        "env_kwargs": {"split": "train"},
+        "algo": algo,
+        "base": base or "none",
+        "residual_scale": cfg["residual_scale"] if base else 1.0,
+        "include_signals": bool(cfg["include_signals"] and base),
+        "normalize": bool(cfg["normalize"]),
+        "seed": seed,
+        "config": cfg,
+        "versions": versions,
+        "git_commit": _git_commit(),
+        "command": "wipcart train "
+        + " ".join(
+            [
+                f"--env {env_id}",
+                f"--algo {algo}",
+                f"--base {base or 'none'}",
+                f"--timesteps {cfg['n_timesteps']}",
+                f"--seed {seed}",
+            ]
+        ),
+    }
+
+
+def _git_commit() -> str | None:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).resolve().parent,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+
+
+class TrainingCallback(BaseCallback):
+    """Periodic checkpoints and learning-curve evaluations (``eval.csv``)."""
+
+    def __init__(
+        self, out: Path, env_id: str, base: str | None, cfg: dict[str, Any], off_policy: bool
+    ) -> None:
+        super().__init__()
+        self.out, self.env_id, self.base, self.cfg = out, env_id, base, cfg
+        self.off_policy = off_policy
+        self.next_ckpt = self.next_eval = 0
+        self.start = time.perf_counter()
+
+    def _on_training_start(self) -> None:
+        n = self.model.num_timesteps
+        self.start = time.perf_counter()
+        self.next_ckpt = n + self.cfg["checkpoint_freq"]
+        self.next_eval = n if n == 0 else n + self.cfg["eval_freq"]
+
+    def _on_step(self) -> bool:
+        n = self.model.num_timesteps
+        if n >= self.next_eval:
+            self.evaluate(self.model)
+            self.next_eval = n + self.cfg["eval_freq"]
+        if n >= self.next_ckpt:
+            self.save_checkpoint(self.model)
+            self.next_ckpt = n + self.cfg["checkpoint_freq"]
+        return True
+
+    def save_checkpoint(self, model: Any) -> None:
+        """Model, normalisation statistics and (off-policy) replay buffer at the current step."""
+        d = self.out / "checkpoints"
+        d.mkdir(exist_ok=True)
+        n = model.num_timesteps
+        _atomic(model.save, d / f"model_{n}_steps.zip")
+        env = model.get_env()
+        if isinstance(env, VecNormalize):
+            _atomic(lambda p: env.save(str(p)), d / f"model_vecnormalize_{n}_steps.pkl")
+        if self.off_policy:
+            _atomic(model.save_replay_buffer, d / f"model_replay_buffer_{n}_steps.pkl")
+
+    def evaluate(self, model: Any) -> dict[str, float]:
+        """Deterministic episodes on fixed train-split seeds; appends a row to ``eval.csv``."""
+        env = gym.make(self.env_id, split="train")
+        composer = make_composer(
+            env,
+            self.base,
+            self.cfg["residual_scale"],
+            bool(self.cfg["include_signals"] and self.base),
+        )
+        venv = model.get_env()
+        stats = (
+            (venv.obs_rms.mean, venv.obs_rms.var)
+            if isinstance(venv, VecNormalize)
+            else (None, None)
+        )
+        policy = LearnedPolicy(model, composer, *stats)
+        rms, lengths, falls = [], [], 0
+        for i in range(self.cfg["eval_episodes"]):
+            tr = rollout(env, policy, seed=EVAL_SEED0 + i)
+            rms.append(float(np.sqrt(np.mean(tr["tracking_error"] ** 2))))
+            falls += int(tr["fall"].any())
+            lengths.append(tr.steps)
+        row = {
+            "timesteps": int(model.num_timesteps),
+            "wall_time_s": round(time.perf_counter() - self.start, 1),
+            "rms_tracking_error_m": float(np.mean(rms)),
+            "falls": falls,
+            "mean_episode_steps": float(np.mean(lengths)),
+        }
+        path = self.out / "eval.csv"
+        new = not path.exists()
+        with open(path, "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow(row)
+        self.logger.record("eval/rms_tracking_error_m", row["rms_tracking_error_m"])
+        return row
+
+
+def _atomic(write: Any, path: Path) -> None:
+    """Write through a temporary name so an interrupt never leaves half a file."""
+    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def plot_learning_curve(out: Path) -> Path | None:
+    """``learning_curve.png`` from ``eval.csv``: RMS tracking error against env steps."""
+    path = out / "eval.csv"
+    if not path.exists():
+        return None
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(csv.DictReader(open(path)))
+    steps = [int(r["timesteps"]) for r in rows]
+    rms = [float(r["rms_tracking_error_m"]) for r in rows]
+    fig, ax = plt.subplots(figsize=(6, 3.2))
+    ax.plot(steps, rms, "o-", color="tab:blue")
+    ax.set(
+        xlabel="env steps",
+        ylabel="RMS tracking error [m]",
+        title=f"learning curve ({out.name}; deterministic, train split)",
+    )
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out / "learning_curve.png", dpi=120)
+    plt.close(fig)
+    return out / "learning_curve.png"
