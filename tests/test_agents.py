@@ -216,3 +216,31 @@ def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, messag
     assert code == 2
     assert message in capsys.readouterr().err
     assert not (out / "model.zip").exists() and not (out / "checkpoints").exists()
+
+
+def test_the_shipped_residual_loads_and_acts(tmp_path):
+    from wipcart.agents.policies import pretrained_path, read_manifest
+
+    path = pretrained_path("wipcart/PushCartRamp-v0")
+    _, manifest = read_manifest(path)
+    assert manifest["complete"] and manifest["base"] == "lqr_dob_ff"
+    out = tmp_path / "bench"
+    assert (
+        main(
+            [
+                "benchmark",
+                "--controllers",
+                "residual_pretrained",
+                "--episodes",
+                "1",
+                "--out",
+                str(out),
+                "--workers",
+                "1",
+                "--no-progress",
+            ]
+        )
+        == 0
+    )
+    rows = (out / "episodes.csv").read_text().splitlines()
+    assert len(rows) == 2 and rows[1].startswith("residual_pretrained,")

@@ -96,7 +96,7 @@ def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):
     assert terminated and not truncated
     assert info["physics_error"] and info["safety"]["physics_error"]
     assert np.isfinite(obs).all() and np.array_equal(obs, obs0)
-    assert reward == pytest.approx(1.0 - 0.05 - 10.0, abs=1e-3)  # healthy - effort - penalty
+    assert reward == pytest.approx(1.0 - 0.001 - 10.0, abs=1e-4)  # healthy - effort - penalty
 
 
 def test_validate_lists_units_for_each_error():

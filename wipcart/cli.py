@@ -3,8 +3,9 @@
 Subcommands: ``envs`` (list ids), ``model`` (print a scene's MJCF), ``bench``
 (throughput), ``reproduce`` (the paper's experiments), ``benchmark`` (paired
 evaluation of controllers), ``evaluate`` (one controller, optional video),
-``train`` (learned residual or pure RL policies). Errors in the user's input
-exit with code 2 and a message that says how to fix it.
+``snapshot`` (a PNG of a scene), ``train`` (learned residual or pure RL
+policies). Errors in the user's input exit with code 2 and a message that says
+how to fix it.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ def _cmd_model(args: argparse.Namespace) -> int:
 def _cmd_bench(args: argparse.Namespace) -> int:
     from wipcart.experiments import bench
 
-    report = bench.run(steps=args.steps)
+    report = bench.run(steps=args.steps, repeats=args.repeats)
     print(json.dumps(report, indent=2))
     return 0
 
@@ -79,6 +80,17 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         video=args.video,
     )
     print(json.dumps(result, indent=2))
+    return 0
+
+
+def _cmd_snapshot(args: argparse.Namespace) -> int:
+    from wipcart.experiments import harness
+
+    print(
+        harness.snapshot(
+            args.env, args.out, args.controller, args.time, width=args.width, height=args.height
+        )
+    )
     return 0
 
 
@@ -151,6 +163,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="throughput: env steps/s vs a bare mj_step loop (JSON)")
     p.add_argument("--steps", type=int, default=20000, help="steps per measurement")
+    p.add_argument("--repeats", type=int, default=3, help="measurements per id (medians)")
     p.set_defaults(func=_cmd_bench)
 
     p = sub.add_parser("reproduce", help="run the paper's experiments; write a report")
@@ -180,6 +193,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--video", default=None, help="write the first episode as .mp4 or .gif")
     p.set_defaults(func=_cmd_evaluate)
+
+    p = sub.add_parser("snapshot", help="render a PNG of a scene at a time of episode 0")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v0")
+    p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--controller", default="lqr_dob_ff_exact")
+    p.add_argument("--time", type=float, default=0.0, help="seconds into the episode")
+    p.add_argument("--width", type=int, default=640)
+    p.add_argument("--height", type=int, default=360)
+    p.set_defaults(func=_cmd_snapshot)
 
     p = sub.add_parser("train", help="train an SB3 policy (residual on a baseline, or pure RL)")
     p.add_argument("--env", default="wipcart/PushCartRamp-v0")

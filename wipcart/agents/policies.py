@@ -21,6 +21,8 @@ from wipcart.errors import UsageError
 
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
 PRETRAINED_NAME = "residual_pretrained"
+# Controller names of the shipped policies and the suffix of their directory.
+PRETRAINED = {"residual_pretrained": "", "pure_rl_pretrained": "_pure_rl"}
 
 
 class PolicyLoadError(UsageError):
@@ -53,6 +55,7 @@ class LearnedPolicy:
         clip_obs: float = 10.0,
         epsilon: float = 1e-8,
         name: str = "learned",
+        action_repeat: int = 1,
     ) -> None:
         self.model = model
         self.composer = composer
@@ -60,18 +63,25 @@ class LearnedPolicy:
         self.obs_std = None if obs_var is None else np.sqrt(obs_var + epsilon)
         self.clip_obs = clip_obs
         self.name = name
+        self.action_repeat = action_repeat
         self.signals: dict[str, Any] = {}
+        self._step = 0
+        self._residual = np.zeros(1, dtype=np.float32)
 
     def reset(self) -> None:
         """Start an episode: reset the baseline under the residual."""
         self.composer.reset()
+        self._step = 0
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         view = self.composer.observe(obs)
-        if self.obs_mean is not None:
-            view = np.clip((view - self.obs_mean) / self.obs_std, -self.clip_obs, self.clip_obs)
-        action, _ = self.model.predict(view.astype(np.float32), deterministic=True)
-        env_action = self.composer.compose(action)
+        # As in training (ResidualWrapper): the model decides every action_repeat steps.
+        if self._step % self.action_repeat == 0:
+            if self.obs_mean is not None:
+                view = np.clip((view - self.obs_mean) / self.obs_std, -self.clip_obs, self.clip_obs)
+            self._residual, _ = self.model.predict(view.astype(np.float32), deterministic=True)
+        self._step += 1
+        env_action = self.composer.compose(self._residual)
         if self.composer.base is not None:
             self.signals = self.composer.base.signals
         return env_action
@@ -112,7 +122,16 @@ class LearnedPolicy:
                 f"but {manifest['env_id']} with base {manifest['base']!r} gives {expected}"
             )
         name = manifest.get("name") or model_path.parent.name
-        return cls(model, composer, mean, var, clip, eps, name=name)
+        return cls(
+            model,
+            composer,
+            mean,
+            var,
+            clip,
+            eps,
+            name=name,
+            action_repeat=int(manifest.get("action_repeat", 1)),
+        )
 
 
 def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
@@ -137,12 +156,14 @@ def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
     return model_path, manifest
 
 
-def pretrained_path(env_id: str) -> Path:
-    """The shipped residual for ``env_id``; PolicyLoadError if none is shipped."""
-    d = PRETRAINED_DIR / env_id.split("/")[-1]
+def pretrained_path(env_id: str, name: str = PRETRAINED_NAME) -> Path:
+    """The shipped policy ``name`` for ``env_id``; PolicyLoadError if none is shipped."""
+    if name not in PRETRAINED:
+        raise PolicyLoadError(f"unknown pretrained policy {name!r}; shipped kinds: {PRETRAINED}")
+    d = PRETRAINED_DIR / (env_id.split("/")[-1] + PRETRAINED[name])
     if not (d / "model.zip").is_file():
         shipped = sorted(p.name for p in PRETRAINED_DIR.glob("*") if (p / "model.zip").is_file())
         raise PolicyLoadError(
-            f"no pretrained residual is shipped for {env_id}; shipped: {shipped or 'none'}"
+            f"no {name} policy is shipped for {env_id}; shipped: {shipped or 'none'}"
         )
     return d / "model.zip"

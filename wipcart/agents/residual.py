@@ -116,15 +116,27 @@ def make_composer(
 class ResidualWrapper(gym.Wrapper):
     """Gymnasium wrapper: the agent's action is a residual on ``base``'s action.
 
-    ``info["base_action"]`` and ``info["residual_action"]`` record both parts.
-    A zero action reproduces the baseline exactly.
+    The baseline runs every env step; the learned residual is held for
+    ``action_repeat`` steps (the rewards of those steps are summed), which
+    shortens the horizon the learner must assign credit over without slowing
+    the balance loop. ``info["base_action"]`` and ``info["residual_action"]``
+    record both parts of the last step. A zero action reproduces the baseline
+    exactly.
     """
 
     def __init__(
-        self, env: gym.Env, base: str | None, scale: float = 0.3, include_signals: bool = True
+        self,
+        env: gym.Env,
+        base: str | None,
+        scale: float = 0.3,
+        include_signals: bool = True,
+        action_repeat: int = 1,
     ) -> None:
         super().__init__(env)
+        if int(action_repeat) != action_repeat or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
         self.composer = make_composer(env, base, scale, include_signals)
+        self.action_repeat = int(action_repeat)
         self.observation_space = self.composer.observation_space(env.observation_space)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
@@ -134,9 +146,15 @@ class ResidualWrapper(gym.Wrapper):
         return self.composer.observe(obs), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        env_action = self.composer.compose(action)
-        base_action = self.composer._base_action
-        obs, reward, terminated, truncated, info = self.env.step(env_action)
+        total = 0.0
+        for _ in range(self.action_repeat):
+            env_action = self.composer.compose(action)
+            base_action = self.composer._base_action
+            obs, reward, terminated, truncated, info = self.env.step(env_action)
+            total += float(reward)
+            view = self.composer.observe(obs)
+            if terminated or truncated:
+                break
         info["base_action"] = base_action
         info["residual_action"] = float(env_action[0]) - base_action
-        return self.composer.observe(obs), reward, terminated, truncated, info
+        return view, total, terminated, truncated, info

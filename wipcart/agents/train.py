@@ -58,6 +58,8 @@ CONFIG_KEYS = frozenset(
         "policy_kwargs",
         "hyperparams",
         "action_noise_std",
+        "action_repeat",
+        "env_kwargs",
     }
 )
 EVAL_SEED0 = 900_000  # learning-curve episodes: train split, seeds kept apart from benchmarks
@@ -133,12 +135,13 @@ def make_training_env(
         env_id,
         n_envs=cfg["n_envs"],
         seed=seed,
-        env_kwargs={"split": "train"},
+        env_kwargs={"split": "train", **cfg.get("env_kwargs", {})},
         wrapper_class=ResidualWrapper,
         wrapper_kwargs={
             "base": base,
             "scale": cfg["residual_scale"],
             "include_signals": cfg["include_signals"] and base is not None,
+            "action_repeat": cfg.get("action_repeat", 1),
         },
         monitor_dir=None if monitor_dir is None else str(monitor_dir),
     )
@@ -289,12 +292,13 @@ def _manifest(env_id: str, algo: str, base: str | None, cfg: dict[str, Any], see
     versions["python"] = platform.python_version()
     return {
         "env_id": env_id,
-        "env_kwargs": {"split": "train"},
+        "env_kwargs": {"split": "train", **cfg.get("env_kwargs", {})},
         "algo": algo,
         "base": base or "none",
         "residual_scale": cfg["residual_scale"] if base else 1.0,
         "include_signals": bool(cfg["include_signals"] and base),
         "normalize": bool(cfg["normalize"]),
+        "action_repeat": int(cfg.get("action_repeat", 1)),
         "seed": seed,
         "config": cfg,
         "versions": versions,
@@ -368,7 +372,7 @@ class TrainingCallback(BaseCallback):
 
     def evaluate(self, model: Any) -> dict[str, float]:
         """Deterministic episodes on fixed train-split seeds; appends a row to ``eval.csv``."""
-        env = gym.make(self.env_id, split="train")
+        env = gym.make(self.env_id, split="train", **self.cfg.get("env_kwargs", {}))
         composer = make_composer(
             env,
             self.base,
@@ -381,7 +385,9 @@ class TrainingCallback(BaseCallback):
             if isinstance(venv, VecNormalize)
             else (None, None)
         )
-        policy = LearnedPolicy(model, composer, *stats)
+        policy = LearnedPolicy(
+            model, composer, *stats, action_repeat=int(self.cfg.get("action_repeat", 1))
+        )
         rms, lengths, falls = [], [], 0
         for i in range(self.cfg["eval_episodes"]):
             tr = rollout(env, policy, seed=EVAL_SEED0 + i)
@@ -415,26 +421,38 @@ def _atomic(write: Any, path: Path) -> None:
 
 def plot_learning_curve(out: Path) -> Path | None:
     """``learning_curve.png`` from ``eval.csv``: RMS tracking error against env steps."""
-    path = out / "eval.csv"
-    if not path.exists():
+    if not (out / "eval.csv").exists():
         return None
+    return plot_learning_curves({out.name: out}, out / "learning_curve.png")
+
+
+def plot_learning_curves(runs: dict[str, Path], path: Path) -> Path:
+    """One figure of several runs' ``eval.csv``: RMS tracking error against env steps."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = list(csv.DictReader(open(path)))
-    steps = [int(r["timesteps"]) for r in rows]
-    rms = [float(r["rms_tracking_error_m"]) for r in rows]
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.plot(steps, rms, "o-", color="tab:blue")
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for label, run in runs.items():
+        repeat = json.loads((run / "manifest.json").read_text()).get("action_repeat", 1)
+        with open(run / "eval.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        steps = [int(r["timesteps"]) * repeat for r in rows]
+        rms = [float(r["rms_tracking_error_m"]) for r in rows]
+        ax.plot(steps, rms, "o-", ms=3, label=label)
+        # RMS over an episode cut short by a fall looks small; mark those points.
+        fell = [(x, y) for x, y, r in zip(steps, rms, rows, strict=True) if int(r["falls"])]
+        if fell:
+            ax.plot(*zip(*fell, strict=True), "kx", ms=8)
     ax.set(
         xlabel="env steps",
         ylabel="RMS tracking error [m]",
-        title=f"learning curve ({out.name}; deterministic, train split)",
+        title="learning curve (deterministic, 4 fixed train-split episodes; x: falls)",
     )
     ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "learning_curve.png", dpi=120)
+    fig.savefig(path, dpi=120)
     plt.close(fig)
-    return out / "learning_curve.png"
+    return path

@@ -19,6 +19,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import mujoco
+import numpy as np
 
 from wipcart.baselines.linear_model import GRAVITY_MPS2
 from wipcart.envs import model as scene
@@ -241,6 +242,23 @@ class Physics:
             frc[4] = 0.0
         if self.with_cart:
             d.xfrc_applied[self._cart_body, 0] = cart_force_n
+
+    def pulse_points(self) -> list[tuple[np.ndarray, float]]:
+        """``(world point, horizontal force N)`` of each pulse acting now, for drawing arrows."""
+        d = self.data
+        out = []
+        if self._pulse_on_robot:
+            psi = float(self._qpos[self.pitch_qposadr])
+            h = self._pulse_height_m
+            out.append(
+                (
+                    self._axle_xpos + h * np.array([math.sin(psi), 0.0, math.cos(psi)]),
+                    self._pulse_on_robot,
+                )
+            )
+        if self.with_cart and d.xfrc_applied[self._cart_body, 0]:
+            out.append((d.xipos[self._cart_body].copy(), float(d.xfrc_applied[self._cart_body, 0])))
+        return out
 
     def step(self, torque_nm: float) -> None:
         """Hold ``torque_nm`` (clamped to the actuator's range) for one control period."""

@@ -17,6 +17,7 @@ from wipcart.envs import scenarios
 from wipcart.envs.observation import OBSERVATION_NAMES, SENSOR_NAMES
 from wipcart.envs.physics import ForcePulse, Physics
 
+ARROW_M_PER_N = 0.005  # drawn length of a force arrow (0.5 m per 100 N)
 _RESET_OPTIONS = frozenset({"params", "split"})
 
 
@@ -79,10 +80,13 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     (e in m, a the normalised action, psi in rad), minus ``fall_penalty`` on the
     step that ends the episode by a failure. The quadratic tracking term makes
     the return a (capped) sum of squared errors, the quantity the RMS metric
-    measures. With the defaults the costs of a step never exceed
-    ``healthy_reward`` (0.03 x 25 + 0.05 + 0.2 x 0.7^2 = 0.90 < 1), so every
-    step upright earns >= 0 and falling can never pay; keep that true when
-    changing the weights. The terms are in ``info["reward_terms"]``.
+    measures; the effort and tilt terms are small regularisers (at 0.1 m of
+    error the tracking term already outweighs them), so that a learner is
+    paid for tracking, not for leaning or pushing less. With the defaults the
+    costs of a step never exceed ``healthy_reward`` (0.1 x 3^2 + 0.001 + 0.01 x
+    0.7^2 = 0.906 < 1), so every step upright earns > 0 and falling can never
+    pay; keep that true when changing the weights. The terms are in
+    ``info["reward_terms"]``.
 
     ## Starting State
     At rest, upright, at wheel displacement 0; the cart (if any) rests in front
@@ -125,8 +129,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     - ``sensor_noise_std`` / ``sensor_bias_std`` (dict sensor name -> std, in
       the sensor's unit): white noise per step / a bias drawn per episode.
     - ``action_delay_steps`` (0): the action takes effect this many steps later.
-    - ``healthy_reward`` (1.0), ``tracking_weight`` (0.03 /m^2), ``tracking_cap_m``
-      (5.0 m), ``effort_weight`` (0.05), ``tilt_weight`` (0.2 /rad^2),
+    - ``healthy_reward`` (1.0), ``tracking_weight`` (0.1 /m^2), ``tracking_cap_m``
+      (3.0 m), ``effort_weight`` (0.001), ``tilt_weight`` (0.01 /rad^2),
       ``fall_penalty`` (10.0).
     - ``fall_pitch_rad`` (0.7), ``tilt_margin_rad`` (0.35): failure and safety
       thresholds; ``reset_noise_scale`` (0.0 rad).
@@ -150,10 +154,10 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         sensor_bias_std: Mapping[str, float] | None = None,
         action_delay_steps: int = 0,
         healthy_reward: float = 1.0,
-        tracking_weight: float = 0.03,
-        tracking_cap_m: float = 5.0,
-        effort_weight: float = 0.05,
-        tilt_weight: float = 0.2,
+        tracking_weight: float = 0.1,
+        tracking_cap_m: float = 3.0,
+        effort_weight: float = 0.001,
+        tilt_weight: float = 0.01,
         fall_penalty: float = 10.0,
         fall_pitch_rad: float = 0.7,
         tilt_margin_rad: float = 0.35,
@@ -185,6 +189,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         ):
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+        if not math.isfinite(healthy_reward):
+            raise ValueError(f"healthy_reward must be finite, got {healthy_reward!r}")
         if not (0 < fall_pitch_rad < math.pi / 2 and 0 < tilt_margin_rad <= fall_pitch_rad):
             raise ValueError(
                 "need 0 < tilt_margin_rad <= fall_pitch_rad < pi/2, got "
@@ -474,6 +480,23 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             self._renderer = mujoco.Renderer(model, self.render_height, self.render_width)
             self._renderer_model = model
         self._renderer.update_scene(self.physics.data, camera="side")
+        scene = self._renderer.scene
+        # External forces (the known test force, bumps) as red arrows ending where they act.
+        for point, force in self.physics.pulse_points():
+            if scene.ngeom >= scene.maxgeom:
+                break
+            tail = point - np.array([force * ARROW_M_PER_N, 0.0, 0.0])
+            geom = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(
+                geom,
+                mujoco.mjtGeom.mjGEOM_ARROW,
+                np.zeros(3),
+                np.zeros(3),
+                np.zeros(9),
+                np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32),
+            )
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_ARROW, 0.02, tail, point)
+            scene.ngeom += 1
         return self._renderer.render()
 
     def close(self) -> None:

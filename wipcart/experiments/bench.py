@@ -109,23 +109,38 @@ def reference_rate(steps: int, env_id: str = "InvertedPendulum-v5") -> float | N
     return steps / (time.perf_counter() - start)
 
 
-def run(steps: int = 20000, env_ids: tuple[str, ...] = wipcart.ENV_IDS) -> dict[str, Any]:
-    """Measure every env id; returns the JSON-ready report printed by ``wipcart bench``."""
+def run(
+    steps: int = 20000, env_ids: tuple[str, ...] = wipcart.ENV_IDS, repeats: int = 3
+) -> dict[str, Any]:
+    """Measure every env id; returns the JSON-ready report printed by ``wipcart bench``.
+
+    Each id is measured ``repeats`` times, the env and the bare loop alternating,
+    and the medians are reported: a shared VM's load drifts over seconds, and
+    alternating lets both loops see the same drift.
+    """
     if steps < 100:
         raise ValueError(f"steps must be >= 100 for a meaningful rate, got {steps}")
+    if repeats < 1:
+        raise ValueError(f"repeats must be >= 1, got {repeats}")
     envs: dict[str, Any] = {}
     for env_id in env_ids:
-        env_sps, env = env_rate(env_id, steps)
-        bare = bare_rate(env, steps)
-        physics = env.unwrapped.physics
+        env_rates, bare_rates, ratios = [], [], []
+        for _ in range(repeats):
+            env_sps, env = env_rate(env_id, steps)
+            bare = bare_rate(env, steps)
+            env_rates.append(env_sps)
+            bare_rates.append(bare)
+            ratios.append(env_sps / bare)
+            physics = env.unwrapped.physics
+            env.close()
         envs[env_id] = {
-            "env_steps_per_s": round(env_sps, 1),
-            "bare_mj_step_loops_per_s": round(bare, 1),
-            "ratio_env_to_bare": round(env_sps / bare, 3),
+            "env_steps_per_s": round(float(np.median(env_rates)), 1),
+            "bare_mj_step_loops_per_s": round(float(np.median(bare_rates)), 1),
+            "ratio_env_to_bare": round(float(np.median(ratios)), 3),
+            "ratio_range": [round(min(ratios), 3), round(max(ratios), 3)],
             "substeps_per_env_step": physics.n_substeps,
             "physics_timestep_s": physics.model.opt.timestep,
         }
-        env.close()
     controllers = {
         name: controller_cost(env_id, name, steps)
         for env_id in ("wipcart/RampTraverse-v0",)

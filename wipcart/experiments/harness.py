@@ -86,7 +86,7 @@ def controller_name(spec: ControllerSpec) -> str:
     """The label of a controller in result files."""
     if isinstance(spec, tuple):
         return spec[0]
-    if spec in VARIANTS or spec == "residual_pretrained":
+    if spec in VARIANTS or spec in ("residual_pretrained", "pure_rl_pretrained"):
         return spec
     p = Path(spec)
     return p.parent.name if p.name == "model.zip" else p.stem if p.suffix == ".zip" else p.name
@@ -94,15 +94,15 @@ def controller_name(spec: ControllerSpec) -> str:
 
 def build_policy(spec: ControllerSpec, env: Any) -> Any:
     """A policy for ``env`` from a controller spec; BenchmarkError if it cannot be built."""
-    from wipcart.agents.policies import LearnedPolicy, PolicyLoadError, pretrained_path
+    from wipcart.agents.policies import PRETRAINED, LearnedPolicy, PolicyLoadError, pretrained_path
 
     if isinstance(spec, tuple):
         return spec[1](env)
     if spec in VARIANTS:
         return make(spec, env)
     try:
-        if spec == "residual_pretrained":
-            return LearnedPolicy.load(pretrained_path(env.spec.id), env)
+        if spec in PRETRAINED:
+            return LearnedPolicy.load(pretrained_path(env.spec.id, spec), env)
         if spec.endswith(".zip") or Path(spec).is_dir() or os.sep in spec:
             return LearnedPolicy.load(spec, env)
     except PolicyLoadError as err:
@@ -113,7 +113,7 @@ def build_policy(spec: ControllerSpec, env: Any) -> Any:
         ) from err
     raise BenchmarkError(
         f"unknown controller {spec!r}; use one of {sorted(VARIANTS)}, 'residual_pretrained', "
-        "or the path of a model.zip saved by `wipcart train`"
+        "'pure_rl_pretrained', or the path of a model.zip saved by `wipcart train`"
     )
 
 
@@ -205,7 +205,16 @@ def _write_atomic(path: Path, text: str) -> None:
 
 def _write_csv(path: Path, rows: list[dict[str, Any]], order: list[str]) -> None:
     rank = {name: i for i, name in enumerate(order)}
-    rows = sorted(rows, key=lambda r: (r["env_id"], rank[r["controller"]], int(r["episode"])))
+    # Rows of controllers not in this run stay in the file, after this run's ones.
+    rows = sorted(
+        rows,
+        key=lambda r: (
+            r["env_id"],
+            rank.get(r["controller"], len(rank)),
+            r["controller"],
+            int(r["episode"]),
+        ),
+    )
     columns = [*ID_COLUMNS, *METRIC_COLUMNS]
     extra = sorted({k for r in rows for k in r} - set(columns))
     buf = io.StringIO()
@@ -268,7 +277,7 @@ def benchmark(
     _write_atomic(settings_path, json.dumps(settings, indent=2))
 
     csv_path = out / "episodes.csv"
-    rows = [r for r in _read_csv(csv_path) if r["controller"] in names]
+    rows = _read_csv(csv_path)
     done = {(r["controller"], r["env_id"], int(r["episode"])) for r in rows}
     tasks = [
         (spec, env_id, i, episode_seed(seed, env_id, i), split, i < TRACE_EPISODES)
@@ -278,12 +287,13 @@ def benchmark(
         if (name, env_id, i) not in done
     ]
     _run(tasks, rows, out, names, workers, progress)
-    summary = summarize(rows, names, env_ids)
+    wanted = [r for r in rows if r["controller"] in names and int(r["episode"]) < episodes]
+    summary = summarize(wanted, names, env_ids)
     summary["settings"] = settings
     _write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default))
     summary["markdown"] = summary_markdown(summary)
     _write_atomic(out / "summary.md", summary["markdown"])
-    summary["figures"] = plots.benchmark_figures(out, rows, names, env_ids)
+    summary["figures"] = plots.benchmark_figures(out, wanted, names, env_ids)
     return summary
 
 
@@ -469,6 +479,36 @@ def evaluate(
         "mean": means,
         "video": video,
     }
+
+
+def snapshot(
+    env_id: str,
+    out: str,
+    controller: ControllerSpec = "lqr_dob_ff_exact",
+    time_s: float = 0.0,
+    seed: int = 0,
+    width: int = 640,
+    height: int = 360,
+) -> str:
+    """Render one PNG of episode 0 of ``env_id`` at ``time_s`` under ``controller``."""
+    import imageio.v2 as imageio
+
+    _validate([env_id], [controller], 1, 1, "test")
+    env = gym.make(
+        env_id, randomize=False, render_mode="rgb_array", render_width=width, render_height=height
+    )
+    policy = build_policy(controller, env)
+    obs, _ = env.reset(seed=seed)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    while env.unwrapped.physics.time_s < time_s - 1e-9:
+        obs, _, terminated, truncated, _ = env.step(policy(obs))
+        if terminated or truncated:
+            break
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    imageio.imwrite(out, env.render())
+    env.close()
+    return out
 
 
 def _rollout_with_frames(

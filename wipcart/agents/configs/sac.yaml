@@ -1,12 +1,15 @@
 # SAC for wipcart, rl-zoo style (see ppo.yaml for the layout and the CLI overrides).
+# Smoke-tested; the shipped and measured policies are PPO (see the README).
 default:
   n_envs: 1
-  n_timesteps: 200000
-  residual_scale: 0.3
+  n_timesteps: 150000         # decisions (x action_repeat env steps)
+  residual_scale: 1.0
   include_signals: true
+  action_repeat: 5
+  env_kwargs: {}
   normalize: true            # observations only: SAC's entropy tuning wants raw reward scale
-  checkpoint_freq: 50000
-  eval_freq: 25000
+  checkpoint_freq: 25000
+  eval_freq: 10000
   eval_episodes: 4
   policy: MlpPolicy
   policy_kwargs:
