@@ -225,22 +225,110 @@ def test_the_shipped_residual_loads_and_acts(tmp_path):
     _, manifest = read_manifest(path)
     assert manifest["complete"] and manifest["base"] == "lqr_dob_ff"
     out = tmp_path / "bench"
-    assert (
-        main(
-            [
-                "benchmark",
-                "--controllers",
-                "residual_pretrained",
-                "--episodes",
-                "1",
-                "--out",
-                str(out),
-                "--workers",
-                "1",
-                "--no-progress",
-            ]
-        )
-        == 0
-    )
+    # Two workers: the forked processes run torch too (one thread each, see LearnedPolicy).
+    args = [
+        "benchmark",
+        "--controllers",
+        "residual_pretrained",
+        "--episodes",
+        "2",
+        "--out",
+        str(out),
+        "--workers",
+        "2",
+        "--no-progress",
+    ]
+    assert main(args) == 0
     rows = (out / "episodes.csv").read_text().splitlines()
-    assert len(rows) == 2 and rows[1].startswith("residual_pretrained,")
+    assert len(rows) == 3 and all(r.startswith("residual_pretrained,") for r in rows[1:])
+
+
+class _Scripted:
+    """A stand-in for an SB3 model: a fixed, nonlinear function of the observation."""
+
+    def __init__(self, space):
+        self.observation_space = space
+
+    def predict(self, obs, deterministic=True):
+        return np.array([np.sin(0.7 * float(np.sum(obs)))], dtype=np.float32), None
+
+
+class _Recorder(gym.Wrapper):
+    def __init__(self, env):
+        super().__init__(env)
+        self.actions = []
+
+    def step(self, action):
+        self.actions.append(float(action[0]))
+        return self.env.step(action)
+
+
+def test_evaluation_adapter_decides_exactly_as_the_training_wrapper():
+    inner = _Recorder(gym.make("wipcart/PushCartRamp-v0"))
+    wrapper = ResidualWrapper(inner, "lqr_dob_ff", scale=0.4, action_repeat=5)
+    model = _Scripted(wrapper.observation_space)
+    view, _ = wrapper.reset(seed=5)
+    for _ in range(40):
+        view, *_ = wrapper.step(model.predict(view)[0])
+    env = _Recorder(gym.make("wipcart/PushCartRamp-v0"))
+    policy = LearnedPolicy(model, ResidualWrapper(env, "lqr_dob_ff", 0.4).composer, action_repeat=5)
+    obs, _ = env.reset(seed=5)
+    policy.reset()
+    for _ in range(200):
+        obs, *_ = env.step(policy(obs))
+    assert len(inner.actions) == len(env.actions) == 200
+    assert inner.actions == env.actions
+
+
+def test_interrupted_training_resumes_without_lost_or_repeated_steps(tmp_path, monkeypatch):
+    from wipcart.agents import train as train_mod
+
+    out = tmp_path / "run"
+    args = [
+        "train",
+        "--env",
+        "wipcart/PushCartRamp-v0",
+        "--algo",
+        "ppo",
+        "--base",
+        "lqr_dob_ff",
+        "--timesteps",
+        "640",
+        "--out",
+        str(out),
+        "--n-envs",
+        "2",
+        "--set",
+        "hyperparams.n_steps=64",
+        "--set",
+        "hyperparams.batch_size=64",
+        "--set",
+        "eval_freq=100",
+        "--set",
+        "eval_episodes=1",
+        "--set",
+        "checkpoint_freq=100",
+        "--no-progress",
+    ]
+    real = train_mod.TrainingCallback._on_step
+
+    def interrupt(self):
+        if self.model.num_timesteps >= 400:
+            raise KeyboardInterrupt
+        return real(self)
+
+    monkeypatch.setattr(train_mod.TrainingCallback, "_on_step", interrupt)
+    assert main(args) == 130
+    checkpoint = train_mod.latest_checkpoint(out / "checkpoints")
+    saved = int(train_mod._CKPT.search(checkpoint.name).group(1))
+    assert saved % 128 == 0 and 0 < saved < 400  # a rollout boundary before the interrupt
+    logs = sorted((out / "monitor").glob("*.monitor.csv"))
+    before = {p.name: p.read_text() for p in logs}
+    monkeypatch.setattr(train_mod.TrainingCallback, "_on_step", real)
+    assert main([*args, "--resume"]) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["resumed_from_step"] == saved and manifest["timesteps"] >= 640
+    steps = [int(line.split(",")[0]) for line in (out / "eval.csv").read_text().splitlines()[1:]]
+    assert steps == sorted(set(steps))  # nothing repeated, nothing from after the checkpoint
+    for p in logs:  # the resumed session appended to the episode logs, it did not wipe them
+        assert p.read_text().startswith(before[p.name])

@@ -206,6 +206,13 @@ def test_torque_is_clipped_to_the_limit_and_the_observer_sees_the_clipped_value(
     obs[0] = 0.5  # far past what 30 N m can hold
     assert c.torque(obs) == pytest.approx(PARAMS["torque_limit_nm"])
     assert c.signals["torque_raw_nm"] > PARAMS["torque_limit_nm"]
+    c.torque(np.zeros(9))  # advances the observer over the first period
+    expected = DisturbanceObserver(MODEL.A, MODEL.B, c.observer.D, c.observer.L, 0.01)
+    expected.update(obs[:4], PARAMS["torque_limit_nm"])
+    np.testing.assert_array_equal(c.observer.z, expected.z)
+    unclipped = DisturbanceObserver(MODEL.A, MODEL.B, c.observer.D, c.observer.L, 0.01)
+    unclipped.update(obs[:4], 200.0)
+    assert not np.allclose(unclipped.z, expected.z)
 
 
 def test_safe_hold_freezes_then_rejoins_at_the_capped_speed():

@@ -170,3 +170,25 @@ def test_reward_is_its_terms_and_staying_up_never_costs_more_than_it_earns():
             break
         assert reward >= 0.0
     assert worst_error > 3.0
+
+
+def test_bumps_start_on_the_step_their_time_names():
+    env = gym.make("wipcart/PushCartBump-v0")
+    _, info = env.reset(seed=2)
+    bump = info["bump_schedule"][0]
+    first = round(bump["start_s"] / env.unwrapped.dt)
+    flags = []
+    for _ in range(first + 3):
+        _, _, _, _, info = env.step(np.zeros(1, dtype=np.float32))
+        flags.append((info["bump_active"], info["safety"]["bump_onset"]))
+    assert flags[first - 1] == (False, False)
+    assert flags[first] == (True, True)  # the step that starts at start_s
+    assert flags[first + 1] == (True, False)
+
+
+def test_a_longer_control_period_keeps_the_scenario_length():
+    env = gym.make("wipcart/ObserverTest-v0", params={"control_period_s": 0.02})
+    assert env.unwrapped.dt == pytest.approx(0.02)
+    _, infos, _ = run_episode(env, make("lqr", env), seed=0)
+    assert len(infos) - 1 == 600  # 12 s at 20 ms, not the 1200 steps registered for 10 ms
+    assert infos[-1]["time_s"] == pytest.approx(12.0)

@@ -131,9 +131,33 @@ def test_cart_breaks_away_above_static_friction_and_resistance_drops():
 
 
 def test_pulse_maps_to_the_generalised_disturbance():
+    """At a tilted pose, the pulse's xfrc_applied equals MuJoCo's own force-at-a-point, and
+    disturbance_nm maps it onto the paper's rows through the rolling kinematics."""
     p = P.nominal()
     physics = Physics(p, with_cart=False, with_ramp=False)
-    physics.set_pulses(50.0, 0.7, 0.0)
+    m, d = physics.model, physics.data
+    psi, force, height = 0.2, 50.0, 0.7
+    d.qpos[m.joint("pitch").qposadr[0]] = psi
+    mujoco.mj_forward(m, d)
+    physics.set_pulses(force, height, 0.0)
+    body = m.body("robot").id
+    qfrc_pulse = np.zeros(m.nv)
+    mujoco.mj_applyFT(
+        m,
+        d,
+        d.xfrc_applied[body, :3].copy(),
+        d.xfrc_applied[body, 3:].copy(),
+        d.xipos[body].copy(),
+        body,
+        qfrc_pulse,
+    )
+    point = d.xpos[body] + height * np.array([np.sin(psi), 0.0, np.cos(psi)])
+    qfrc_point = np.zeros(m.nv)
+    mujoco.mj_applyFT(m, d, np.array([force, 0.0, 0.0]), np.zeros(3), point, body, qfrc_point)
+    np.testing.assert_allclose(qfrc_pulse, qfrc_point, atol=1e-12)
+    # Rows of Eq. 3-4 on flat ground: d_psi = Q_pitch - Q_wheel, d_theta = r_w Q_x + Q_wheel.
+    qx, qp, qw = (m.joint(n).dofadr[0] for n in ("root_x", "pitch", "wheel"))
     d_psi, d_theta = physics.disturbance_nm()
-    assert d_psi == pytest.approx(50.0 * 0.7)
-    assert d_theta == pytest.approx(50.0 * p["wheel_radius_m"])
+    assert d_psi == pytest.approx(qfrc_point[qp] - qfrc_point[qw])
+    assert d_theta == pytest.approx(p["wheel_radius_m"] * qfrc_point[qx] + qfrc_point[qw])
+    assert d_psi == pytest.approx(force * height * np.cos(psi))

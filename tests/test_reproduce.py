@@ -55,14 +55,15 @@ def test_ramp_errors(report):
     s = report[1]["summary"]
     assert 0.3 <= s["ramp_error_no_ff_m"] <= 0.5  # paper 0.4 m, by the calibration rule
     assert s["ramp_error_ff_exact_m"] < 0.05
-    assert s["ramp_error_ff_m"] >= 0.0  # reported whatever it is (paper 0.1 m)
+    # The paper's Eq. 15 over-compensates a slope on this model (reproduction.md explains).
+    assert s["ramp_error_ff_m"] > s["ramp_error_no_ff_m"]
 
 
 def test_cart_ramp_breakaway_and_overshoot(report):
     r = report[1]
     brk = r["cart_ramp"]["breakaway"]["lqr_dob_ff_exact"]
     assert 1.0 < brk["time_s"] < 6.0
-    assert brk["grip_peak_n"] > brk["grip_dip_after_n"]  # static friction gives way
+    assert brk["grip_peak_n"] - brk["grip_dip_after_n"] >= 0.5  # static friction gives way
     assert brk["max_overshoot_after_m"] > 0.0
     assert r["summary"]["cart_ramp_steady_error_exact_m"] < 0.05
 

@@ -29,7 +29,10 @@ def _cmd_model(args: argparse.Namespace) -> int:
     from wipcart.envs import model, params
 
     scenario = _scenario_from_id(args.env)
-    p = params.nominal({**scenario.param_defaults, **_parse_params(args.param)})
+    try:
+        p = params.nominal({**scenario.param_defaults, **_parse_params(args.param)})
+    except ValueError as err:
+        raise UsageError(str(err)) from err
     print(model.scene_xml(p, with_cart=scenario.with_cart, with_ramp=scenario.with_ramp))
     return 0
 
@@ -109,6 +112,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         resume=args.resume,
         n_envs=args.n_envs,
         progress=not args.no_progress,
+        command=" ".join(["wipcart", *args.argv]),
     )
     print(json.dumps(result, indent=2))
     return 0
@@ -175,7 +179,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--controllers",
         default="lqr,lqr_dob_ff,lqr_dob_ff_exact",
-        help="comma-separated: baseline names, residual_pretrained, or paths to SB3 model .zip",
+        help="comma-separated: baseline names, residual_pretrained, pure_rl_pretrained, or paths "
+        "to model.zip files written by `wipcart train`",
     )
     p.add_argument("--episodes", type=int, default=100)
     p.add_argument("--split", default="test", choices=["train", "test", "ood"])
@@ -194,7 +199,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", default=None, help="write the first episode as .mp4 or .gif")
     p.set_defaults(func=_cmd_evaluate)
 
-    p = sub.add_parser("snapshot", help="render a PNG of a scene at a time of episode 0")
+    p = sub.add_parser("snapshot", help="render a PNG of the nominal episode (seed 0) at a time")
     p.add_argument("--env", default="wipcart/PushCartRamp-v0")
     p.add_argument("--out", required=True, help="PNG file to write")
     p.add_argument("--controller", default="lqr_dob_ff_exact")
@@ -227,6 +232,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``wipcart`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return int(args.func(args))
     except UsageError as err:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import pickle
+import warnings
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +21,6 @@ from wipcart.agents.residual import ResidualComposer, make_composer
 from wipcart.errors import UsageError
 
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
-PRETRAINED_NAME = "residual_pretrained"
 # Controller names of the shipped policies and the suffix of their directory.
 PRETRAINED = {"residual_pretrained": "", "pure_rl_pretrained": "_pure_rl"}
 
@@ -90,14 +90,25 @@ class LearnedPolicy:
     def load(cls, path: str | Path, env: Any) -> LearnedPolicy:
         """Load ``model.zip`` (or its run directory) with its manifest, for ``env``."""
         model_path, manifest = read_manifest(path)
-        from stable_baselines3 import PPO, SAC, TD3
+        import torch
 
-        algos = {"ppo": PPO, "sac": SAC, "td3": TD3}
-        algo = manifest.get("algo")
-        if algo not in algos:
-            raise PolicyLoadError(f"{model_path}: manifest names unknown algo {algo!r}")
+        from wipcart.agents.train import TrainConfigError, algo_class
+
+        # One observation at a time gains nothing from intra-op threads, and OpenMP
+        # threads in the harness's forked workers crawl (seen: 7 % CPU per worker).
+        torch.set_num_threads(1)
         try:
-            model = algos[algo].load(model_path, device="cpu")
+            algo = algo_class(manifest["algo"])
+        except TrainConfigError as err:
+            raise PolicyLoadError(f"{model_path}: {err}") from err
+        env_id = env.unwrapped.spec.id if env.unwrapped.spec else None
+        if env_id != manifest["env_id"]:
+            warnings.warn(
+                f"{model_path} was trained on {manifest['env_id']}; evaluating it on {env_id}",
+                stacklevel=2,
+            )
+        try:
+            model = algo.load(model_path, device="cpu")
         except Exception as err:  # a truncated or foreign zip: say so, not a traceback
             raise PolicyLoadError(f"cannot read SB3 model {model_path}: {err}") from err
         composer = make_composer(
@@ -152,14 +163,17 @@ def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
         raise PolicyLoadError(f"{manifest_path} is not valid JSON: {err}") from err
     missing = {"algo", "base", "residual_scale", "include_signals", "env_id"} - set(manifest)
     if missing:
-        raise PolicyLoadError(f"{manifest_path} lacks {sorted(missing)}")
+        raise PolicyLoadError(
+            f"{manifest_path} lacks {sorted(missing)}; retrain with `wipcart train` to get a "
+            "complete manifest"
+        )
     return model_path, manifest
 
 
-def pretrained_path(env_id: str, name: str = PRETRAINED_NAME) -> Path:
+def pretrained_path(env_id: str, name: str = "residual_pretrained") -> Path:
     """The shipped policy ``name`` for ``env_id``; PolicyLoadError if none is shipped."""
     if name not in PRETRAINED:
-        raise PolicyLoadError(f"unknown pretrained policy {name!r}; shipped kinds: {PRETRAINED}")
+        raise PolicyLoadError(f"unknown pretrained policy {name!r}; shipped: {sorted(PRETRAINED)}")
     d = PRETRAINED_DIR / (env_id.split("/")[-1] + PRETRAINED[name])
     if not (d / "model.zip").is_file():
         shipped = sorted(p.name for p in PRETRAINED_DIR.glob("*") if (p / "model.zip").is_file())

@@ -33,6 +33,17 @@ SIGNAL_NAMES: tuple[str, ...] = (
 _SIGNAL_HIGH = np.array([1e3, 1e3, 1e4, 1.0], dtype=np.float32)
 
 
+def residual_settings(base: str | None, scale: float, include_signals: bool) -> dict[str, Any]:
+    """What a residual really uses: without a baseline the policy acts alone (scale 1, no
+    signals). Training records these in the manifest; evaluation rebuilds from them."""
+    alone = base in (None, "none")
+    return {
+        "base": "none" if alone else base,
+        "residual_scale": 1.0 if alone else float(scale),
+        "include_signals": bool(include_signals) and not alone,
+    }
+
+
 class ResidualComposer:
     """Combine a baseline's action with a learned residual; build the learner's observation.
 
@@ -52,8 +63,9 @@ class ResidualComposer:
         if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"residual scale must be > 0, got {scale!r}")
         self.base = base
-        self.scale = 1.0 if base is None else float(scale)
-        self.include_signals = include_signals and base is not None
+        settings = residual_settings(None if base is None else "base", scale, include_signals)
+        self.scale = settings["residual_scale"]
+        self.include_signals = settings["include_signals"]
         self._base_action = 0.0
         self._extra = np.zeros(len(SIGNAL_NAMES), dtype=np.float32)
 

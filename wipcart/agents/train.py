@@ -4,18 +4,23 @@ A run directory holds, when training ends: ``model.zip``, ``vecnormalize.pkl``
 (if normalised), ``manifest.json``, ``eval.csv`` and ``learning_curve.png``
 (RMS tracking error of deterministic evaluation episodes against steps),
 ``monitor/`` (episode returns), ``tb/`` (TensorBoard) and ``checkpoints/``.
+Timesteps count agent decisions (``action_repeat`` env steps each); PPO
+rounds the total up to whole rollouts.
+
 ``--resume`` loads the newest checkpoint (model, normalisation statistics and,
-for SAC/TD3, the replay buffer) and trains the remaining steps, so the final
-model has seen exactly the requested number of steps; an interrupt (Ctrl-C)
-first writes a checkpoint at the current step.
+for SAC/TD3, the replay buffer), drops learning-curve rows written after it,
+appends to the episode logs and trains the remaining steps. PPO checkpoints at
+rollout boundaries and off-policy learners after any step (and on Ctrl-C), so
+the resumed model has trained on every counted step exactly once; work done
+after the last checkpoint is redone.
 """
 
 from __future__ import annotations
 
 import copy
 import csv
+import io
 import json
-import os
 import platform
 import re
 import subprocess
@@ -38,12 +43,13 @@ from stable_baselines3.common.vec_env import VecNormalize
 
 import wipcart
 from wipcart.agents.policies import LearnedPolicy
-from wipcart.agents.residual import ResidualWrapper, make_composer
+from wipcart.agents.residual import ResidualWrapper, make_composer, residual_settings
 from wipcart.baselines import VARIANTS
 from wipcart.errors import UsageError
 from wipcart.experiments.rollout import rollout
+from wipcart.files import write_atomic, write_text_atomic
 
-ALGOS = ("ppo", "sac", "td3")
+ALGOS: dict[str, Any] = {"ppo": PPO, "sac": SAC, "td3": TD3}
 CONFIG_KEYS = frozenset(
     {
         "n_envs",
@@ -77,16 +83,15 @@ def load_config(
     ``overrides`` (``dotted.key=YAML value``)."""
     if algo not in ALGOS:
         raise TrainConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+    source = f"shipped configs/{algo}.yaml" if path is None else path
     try:
         if path is None:
             text = resources.files("wipcart.agents").joinpath(f"configs/{algo}.yaml").read_text()
-            source = f"shipped configs/{algo}.yaml"
         else:
             text = Path(path).read_text()
-            source = path
         data = yaml.safe_load(text) or {}
     except (OSError, yaml.YAMLError) as err:
-        raise TrainConfigError(f"cannot read config {path}: {err}") from err
+        raise TrainConfigError(f"cannot read config {source}: {err}") from err
     if not isinstance(data, dict) or "default" not in data:
         raise TrainConfigError(f"{source} must be a mapping with a 'default' section")
     cfg = _merge(data["default"], data.get(env_id, {}))
@@ -129,6 +134,7 @@ def make_training_env(
     seed: int,
     monitor_dir: Path | None,
     norm_reward: bool,
+    resume: bool = False,
 ) -> Any:
     """The vectorised (and, if configured, normalised) training env."""
     venv = make_vec_env(
@@ -140,10 +146,12 @@ def make_training_env(
         wrapper_kwargs={
             "base": base,
             "scale": cfg["residual_scale"],
-            "include_signals": cfg["include_signals"] and base is not None,
+            "include_signals": cfg["include_signals"],
             "action_repeat": cfg.get("action_repeat", 1),
         },
         monitor_dir=None if monitor_dir is None else str(monitor_dir),
+        # A resumed session appends to the episode logs instead of wiping them.
+        monitor_kwargs={"override_existing": not resume},
     )
     if cfg["normalize"]:
         venv = VecNormalize(
@@ -167,9 +175,13 @@ def train(
     resume: bool = False,
     n_envs: int | None = None,
     progress: bool = True,
+    command: str | None = None,
 ) -> dict[str, Any]:
-    """Train; return a summary (steps, wall time, final evaluation). See the module docstring."""
-    if env_id not in gym.registry:
+    """Train; return a summary (steps, wall time, final evaluation). See the module docstring.
+
+    ``command`` is recorded in the manifest (the CLI passes its own command line).
+    """
+    if env_id not in wipcart.ENV_IDS:
         raise TrainConfigError(f"unknown env id {env_id!r}; valid ids are {list(wipcart.ENV_IDS)}")
     base = None if base in (None, "none") else base
     if base is not None and base not in VARIANTS:
@@ -183,15 +195,21 @@ def train(
         cfg["n_timesteps"] = timesteps
     if cfg["n_timesteps"] < 1 or cfg["n_envs"] < 1:
         raise TrainConfigError("timesteps and n_envs must be >= 1")
+    _check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
     out = Path(out_dir)
     ckpt_dir = out / "checkpoints"
     latest = latest_checkpoint(ckpt_dir)
-    if resume and latest is None:
-        raise TrainConfigError(f"--resume: no checkpoint in {ckpt_dir}")
-    if not resume and (latest is not None or (out / "model.zip").exists()):
+    if resume:
+        if latest is None:
+            raise TrainConfigError(
+                f"--resume: no checkpoint in {ckpt_dir}; drop --resume to start a new run"
+            )
+        _check_same_run(out, env_id, algo, base)
+    elif latest is not None or (out / "model.zip").exists():
         raise TrainConfigError(
             f"{out} already holds a run; pass --resume to continue it or choose another --out"
         )
+    steps_done = int(_CKPT.search(latest.name).group(1)) if resume else 0
     out.mkdir(parents=True, exist_ok=True)
     (out / "monitor").mkdir(exist_ok=True)
     # Small MLPs gain nothing from intra-op threads; one thread leaves the other core to
@@ -199,40 +217,44 @@ def train(
     torch.set_num_threads(1)
 
     # Reward normalisation helps PPO's value function; SAC's entropy target and TD3's
-    # critic want the reward on its own scale.
-    venv = make_training_env(env_id, base, cfg, seed, out / "monitor", norm_reward=algo == "ppo")
-    algo_cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo]
-    kwargs = dict(cfg["hyperparams"])
-    if algo == "td3":
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(1), np.full(1, cfg["action_noise_std"]))
-    try:
-        model = algo_cls(
-            cfg["policy"],
-            venv,
-            seed=seed,
-            verbose=0,
-            device="cpu",
-            tensorboard_log=str(out / "tb"),
-            policy_kwargs=cfg.get("policy_kwargs"),
-            **kwargs,
-        )
-    except TypeError as err:
-        raise TrainConfigError(f"bad hyperparameter for {algo}: {err}") from err
+    # critic want the reward on its own scale. A resumed session seeds its envs anew so
+    # that it does not replay the run's first episodes.
+    venv = make_training_env(
+        env_id,
+        base,
+        cfg,
+        seed + steps_done,
+        out / "monitor",
+        norm_reward=algo == "ppo",
+        resume=resume,
+    )
+    algo_cls = algo_class(algo)
     if resume:
-        steps_done = int(_CKPT.search(latest.name).group(1))
-        model = algo_cls.load(latest, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
-        stats = latest.with_name(f"model_vecnormalize_{steps_done}_steps.pkl")
-        if cfg["normalize"] and stats.exists():
-            venv = VecNormalize.load(str(stats), venv.venv)
-            model.set_env(venv)
-        buffer = latest.with_name(f"model_replay_buffer_{steps_done}_steps.pkl")
-        if algo != "ppo" and buffer.exists():
-            model.load_replay_buffer(buffer)
+        model = _load_checkpoint(algo_cls, latest, steps_done, venv, cfg, out)
+        venv = model.get_env()
+        _trim_eval_log(out / "eval.csv", steps_done)
     else:
-        steps_done = 0
+        kwargs = dict(cfg["hyperparams"])
+        if algo == "td3":
+            kwargs["action_noise"] = NormalActionNoise(
+                np.zeros(1), np.full(1, cfg["action_noise_std"])
+            )
+        try:
+            model = algo_cls(
+                cfg["policy"],
+                venv,
+                seed=seed,
+                verbose=0,
+                device="cpu",
+                tensorboard_log=str(out / "tb"),
+                policy_kwargs=cfg.get("policy_kwargs"),
+                **kwargs,
+            )
+        except TypeError as err:
+            raise TrainConfigError(f"bad hyperparameter for {algo}: {err}") from err
     remaining = cfg["n_timesteps"] - model.num_timesteps
-    manifest = _manifest(env_id, algo, base, cfg, seed)
-    (out / "manifest.json").write_text(json.dumps({**manifest, "complete": False}, indent=2))
+    manifest = _manifest(env_id, algo, base, cfg, seed, command)
+    write_text_atomic(out / "manifest.json", json.dumps({**manifest, "complete": False}, indent=2))
 
     callback = TrainingCallback(out, env_id, base, cfg, off_policy=algo != "ppo")
     start = time.perf_counter()
@@ -246,23 +268,30 @@ def train(
                 tb_log_name="run",
             )
     except KeyboardInterrupt:
-        callback.save_checkpoint(model)
+        # Off-policy learners have trained on every stored step, so the current state is
+        # a consistent checkpoint; PPO's half-collected rollout is not, so it resumes from
+        # its last rollout-boundary checkpoint.
+        if algo != "ppo":
+            callback.save_checkpoint(model)
         raise
+    finally:
+        callback.close()
     wall = time.perf_counter() - start
     callback.save_checkpoint(model)
-    model.save(out / "model.zip")
+    write_atomic(out / "model.zip", model.save)
     if cfg["normalize"]:
-        model.get_env().save(str(out / "vecnormalize.pkl"))
+        write_atomic(out / "vecnormalize.pkl", lambda p: model.get_env().save(str(p)))
     final = callback.evaluate(model)
     manifest.update(
         complete=True,
         timesteps=int(model.num_timesteps),
+        env_steps_approx=int(model.num_timesteps) * int(cfg.get("action_repeat", 1)),
         resumed_from_step=steps_done,
         wall_time_s_this_session=round(wall, 1),
         final_eval=final,
     )
-    (out / "manifest.json").write_text(json.dumps(manifest, indent=2))
-    plot_learning_curve(out)
+    write_text_atomic(out / "manifest.json", json.dumps(manifest, indent=2))
+    plot_learning_curve(out, cfg["eval_episodes"])
     venv.close()
     return {
         "out": str(out),
@@ -270,6 +299,69 @@ def train(
         "wall_time_s": round(wall, 1),
         "final_eval": final,
     }
+
+
+def algo_class(algo: str) -> Any:
+    """The SB3 class of ``algo`` (``ppo``, ``sac`` or ``td3``)."""
+    if algo not in ALGOS:
+        raise TrainConfigError(f"unknown algo {algo!r}; choose one of {list(ALGOS)}")
+    return ALGOS[algo]
+
+
+def _check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
+    if "split" in env_kwargs:
+        raise TrainConfigError("env_kwargs may not set 'split': training always uses 'train'")
+    try:
+        gym.make(env_id, split="train", **env_kwargs).close()
+    except (TypeError, ValueError) as err:
+        raise TrainConfigError(f"bad env_kwargs {env_kwargs}: {err}") from err
+
+
+def _check_same_run(out: Path, env_id: str, algo: str, base: str | None) -> None:
+    path = out / "manifest.json"
+    if not path.exists():
+        raise TrainConfigError(f"--resume: {path} is missing; cannot tell what run this is")
+    old = json.loads(path.read_text())
+    new = {"env_id": env_id, "algo": algo, "base": base or "none"}
+    diff = {k: (old.get(k), v) for k, v in new.items() if old.get(k) != v}
+    if diff:
+        raise TrainConfigError(
+            f"--resume: {out} holds a different run (saved, asked): {diff}; "
+            "resume with the same --env, --algo and --base, or choose another --out"
+        )
+
+
+def _load_checkpoint(
+    algo_cls: Any, latest: Path, steps: int, venv: Any, cfg: dict[str, Any], out: Path
+) -> Any:
+    model = algo_cls.load(latest, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+    if cfg["normalize"]:
+        stats = latest.with_name(f"model_vecnormalize_{steps}_steps.pkl")
+        if not stats.exists():
+            raise TrainConfigError(f"--resume: {stats} is missing beside {latest.name}")
+        model.set_env(VecNormalize.load(str(stats), venv.venv))
+    if algo_cls is not PPO:
+        buffer = latest.with_name(f"model_replay_buffer_{steps}_steps.pkl")
+        if not buffer.exists():
+            raise TrainConfigError(f"--resume: {buffer} is missing beside {latest.name}")
+        model.load_replay_buffer(buffer)
+    return model
+
+
+def _trim_eval_log(path: Path, steps: int) -> None:
+    """Drop learning-curve rows written after the checkpoint the run resumes from."""
+    if not path.exists():
+        return
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    keep = [r for r in rows if int(r["timesteps"]) <= steps]
+    if len(keep) == len(rows):
+        return
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    w.writeheader()
+    w.writerows(keep)
+    write_text_atomic(path, buf.getvalue())
 
 
 def latest_checkpoint(ckpt_dir: Path) -> Path | None:
@@ -282,7 +374,9 @@ def latest_checkpoint(ckpt_dir: Path) -> Path | None:
     return max(found)[1] if found else None
 
 
-def _manifest(env_id: str, algo: str, base: str | None, cfg: dict[str, Any], seed: int) -> dict:
+def _manifest(
+    env_id: str, algo: str, base: str | None, cfg: dict[str, Any], seed: int, command: str | None
+) -> dict:
     versions = {}
     for pkg in ("wipcart", "stable-baselines3", "torch", "gymnasium", "mujoco", "numpy"):
         try:
@@ -294,25 +388,16 @@ def _manifest(env_id: str, algo: str, base: str | None, cfg: dict[str, Any], see
         "env_id": env_id,
         "env_kwargs": {"split": "train", **cfg.get("env_kwargs", {})},
         "algo": algo,
-        "base": base or "none",
-        "residual_scale": cfg["residual_scale"] if base else 1.0,
-        "include_signals": bool(cfg["include_signals"] and base),
+        **residual_settings(base, cfg["residual_scale"], cfg["include_signals"]),
         "normalize": bool(cfg["normalize"]),
         "action_repeat": int(cfg.get("action_repeat", 1)),
         "seed": seed,
         "config": cfg,
         "versions": versions,
         "git_commit": _git_commit(),
-        "command": "wipcart train "
-        + " ".join(
-            [
-                f"--env {env_id}",
-                f"--algo {algo}",
-                f"--base {base or 'none'}",
-                f"--timesteps {cfg['n_timesteps']}",
-                f"--seed {seed}",
-            ]
-        ),
+        "command": command
+        or f"wipcart train --env {env_id} --algo {algo} --base {base or 'none'} "
+        f"--timesteps {cfg['n_timesteps']} --seed {seed}",
     }
 
 
@@ -331,7 +416,12 @@ def _git_commit() -> str | None:
 
 
 class TrainingCallback(BaseCallback):
-    """Periodic checkpoints and learning-curve evaluations (``eval.csv``)."""
+    """Periodic checkpoints and learning-curve evaluations (``eval.csv``).
+
+    Off-policy learners checkpoint between steps (the replay buffer holds every
+    step they trained on). PPO checkpoints when a rollout starts, after the
+    previous one was trained on, so a resume neither skips nor repeats steps.
+    """
 
     def __init__(
         self, out: Path, env_id: str, base: str | None, cfg: dict[str, Any], off_policy: bool
@@ -341,6 +431,14 @@ class TrainingCallback(BaseCallback):
         self.off_policy = off_policy
         self.next_ckpt = self.next_eval = 0
         self.start = time.perf_counter()
+        self.eval_env = gym.make(env_id, split="train", **cfg.get("env_kwargs", {}))
+        self.composer = make_composer(
+            self.eval_env, base, cfg["residual_scale"], cfg["include_signals"]
+        )
+
+    def close(self) -> None:
+        """Release the evaluation env."""
+        self.eval_env.close()
 
     def _on_training_start(self) -> None:
         n = self.model.num_timesteps
@@ -348,12 +446,17 @@ class TrainingCallback(BaseCallback):
         self.next_ckpt = n + self.cfg["checkpoint_freq"]
         self.next_eval = n if n == 0 else n + self.cfg["eval_freq"]
 
+    def _on_rollout_start(self) -> None:
+        if not self.off_policy and self.model.num_timesteps >= self.next_ckpt:
+            self.save_checkpoint(self.model)
+            self.next_ckpt = self.model.num_timesteps + self.cfg["checkpoint_freq"]
+
     def _on_step(self) -> bool:
         n = self.model.num_timesteps
         if n >= self.next_eval:
             self.evaluate(self.model)
             self.next_eval = n + self.cfg["eval_freq"]
-        if n >= self.next_ckpt:
+        if self.off_policy and n >= self.next_ckpt:
             self.save_checkpoint(self.model)
             self.next_ckpt = n + self.cfg["checkpoint_freq"]
         return True
@@ -363,22 +466,16 @@ class TrainingCallback(BaseCallback):
         d = self.out / "checkpoints"
         d.mkdir(exist_ok=True)
         n = model.num_timesteps
-        _atomic(model.save, d / f"model_{n}_steps.zip")
         env = model.get_env()
+        # Statistics and buffer first: a checkpoint counts once its model file exists.
         if isinstance(env, VecNormalize):
-            _atomic(lambda p: env.save(str(p)), d / f"model_vecnormalize_{n}_steps.pkl")
+            write_atomic(d / f"model_vecnormalize_{n}_steps.pkl", lambda p: env.save(str(p)))
         if self.off_policy:
-            _atomic(model.save_replay_buffer, d / f"model_replay_buffer_{n}_steps.pkl")
+            write_atomic(d / f"model_replay_buffer_{n}_steps.pkl", model.save_replay_buffer)
+        write_atomic(d / f"model_{n}_steps.zip", model.save)
 
     def evaluate(self, model: Any) -> dict[str, float]:
         """Deterministic episodes on fixed train-split seeds; appends a row to ``eval.csv``."""
-        env = gym.make(self.env_id, split="train", **self.cfg.get("env_kwargs", {}))
-        composer = make_composer(
-            env,
-            self.base,
-            self.cfg["residual_scale"],
-            bool(self.cfg["include_signals"] and self.base),
-        )
         venv = model.get_env()
         stats = (
             (venv.obs_rms.mean, venv.obs_rms.var)
@@ -386,11 +483,11 @@ class TrainingCallback(BaseCallback):
             else (None, None)
         )
         policy = LearnedPolicy(
-            model, composer, *stats, action_repeat=int(self.cfg.get("action_repeat", 1))
+            model, self.composer, *stats, action_repeat=int(self.cfg.get("action_repeat", 1))
         )
         rms, lengths, falls = [], [], 0
         for i in range(self.cfg["eval_episodes"]):
-            tr = rollout(env, policy, seed=EVAL_SEED0 + i)
+            tr = rollout(self.eval_env, policy, seed=EVAL_SEED0 + i)
             rms.append(float(np.sqrt(np.mean(tr["tracking_error"] ** 2))))
             falls += int(tr["fall"].any())
             lengths.append(tr.steps)
@@ -412,21 +509,14 @@ class TrainingCallback(BaseCallback):
         return row
 
 
-def _atomic(write: Any, path: Path) -> None:
-    """Write through a temporary name so an interrupt never leaves half a file."""
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
-    write(tmp)
-    os.replace(tmp, path)
-
-
-def plot_learning_curve(out: Path) -> Path | None:
+def plot_learning_curve(out: Path, eval_episodes: int) -> Path | None:
     """``learning_curve.png`` from ``eval.csv``: RMS tracking error against env steps."""
     if not (out / "eval.csv").exists():
         return None
-    return plot_learning_curves({out.name: out}, out / "learning_curve.png")
+    return plot_learning_curves({out.name: out}, out / "learning_curve.png", eval_episodes)
 
 
-def plot_learning_curves(runs: dict[str, Path], path: Path) -> Path:
+def plot_learning_curves(runs: dict[str, Path], path: Path, eval_episodes: int) -> Path:
     """One figure of several runs' ``eval.csv``: RMS tracking error against env steps."""
     import matplotlib
 
@@ -448,7 +538,8 @@ def plot_learning_curves(runs: dict[str, Path], path: Path) -> Path:
     ax.set(
         xlabel="env steps",
         ylabel="RMS tracking error [m]",
-        title="learning curve (deterministic, 4 fixed train-split episodes; x: falls)",
+        title=f"learning curve (deterministic, {eval_episodes} fixed train-split episodes; "
+        "x: falls)",
     )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)

@@ -238,8 +238,6 @@ def make(
     ``kwargs`` go to :class:`PaperController`. Unknown names raise ``ValueError``
     listing the valid ones.
     """
-    if name not in VARIANTS:
-        raise ValueError(f"unknown controller {name!r}; valid names are {sorted(VARIANTS)}")
     if env is not None:
         base = env.unwrapped
         params = base.nominal_params

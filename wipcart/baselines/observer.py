@@ -8,8 +8,8 @@ measured, the observer is (Eq. 10-11)::
 so that ``d_hat_dot = -L D d_hat + L (x_dot - A x - B tau_w)`` and the error
 obeys ``e_dot = -L D e``. Choosing ``L = lambda (D^T D)^-1 D^T`` gives
 ``L D = lambda I``: every disturbance component converges at the rate
-``lambda`` (1/s), and the 2 % settling time is ``-ln(0.02) / lambda``
-(3.9 s at the default 1 rad/s: the paper's "approximately 4 s").
+``lambda`` (1/s), and the 2 % settling time is ``-ln(0.02) / lambda``; the
+controllers set lambda = 0.978 1/s for 4.0 s, the paper's "approximately 4 s".
 
 ``D`` has one column for the paper's scalar ``tau_d`` and two (``G``, the two
 rows of Eq. 3-4) for the exact variant; the code is the same. The ODE is

@@ -68,7 +68,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     ),
     "ramp_length_m": ParamSpec(6.0, "m", "ramp length along the slope; a flat top follows"),
     # --- cart ---
-    "cart_mass_kg": ParamSpec(10.0, "kg", "cart mass (chassis; wheels add 0.5 kg)"),
+    "cart_mass_kg": ParamSpec(10.0, "kg", "total cart mass, its two wheels (2 % each) included"),
     "cart_static_friction_n": ParamSpec(
         12.0, "N", "breakaway (static) friction force of the cart", low_inclusive=True
     ),

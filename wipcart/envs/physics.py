@@ -39,9 +39,13 @@ class ForcePulse:
     target: str
     height_m: float = 0.0
 
-    def active(self, time_s: float) -> bool:
-        """Whether the pulse acts at ``time_s`` (start inclusive, end exclusive)."""
-        return self.start_s <= time_s < self.start_s + self.duration_s
+    def steps(self, dt: float) -> tuple[int, float]:
+        """``(first, end)`` control steps of the pulse at period ``dt`` (s): it acts on steps
+        ``first <= k < end``. Counting steps, not comparing accumulated float time, keeps
+        the onset on the step its time names."""
+        first = math.ceil(self.start_s / dt - 1e-9)
+        end_s = self.start_s + self.duration_s
+        return first, math.ceil(end_s / dt - 1e-9) if math.isfinite(end_s) else math.inf
 
 
 class Physics:
@@ -275,7 +279,3 @@ class Physics:
                     w,
                 )
         mujoco.mj_step(self.model, d, self.n_substeps)
-
-    def applied_torque_nm(self) -> float:
-        """Torque the motor applied during the last step (N m, after the actuator's clamp)."""
-        return float(self.data.actuator_force[0])

@@ -98,7 +98,10 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     (``|grip force| > grip_force_limit_n``), or a physics blow-up (non-finite
     state or MuJoCo's bad-acceleration warning; ``info["physics_error"]`` is
     True and the observation is the last finite one). Truncated by the
-    registration's ``max_episode_steps`` (scenario length / 10 ms).
+    registration's ``max_episode_steps`` (scenario length / 10 ms) and, for any
+    control period, by the env itself when the scenario's length is reached
+    (with a period under 10 ms also pass ``max_episode_steps`` to ``gym.make``,
+    or the registered limit cuts the episode short).
 
     ## Randomisation
     ``reset(seed=...)`` draws the episode's parameters from the split's ranges
@@ -109,7 +112,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     ``self.np_random``: the same seed gives the same trajectory bit for bit.
 
     ## Info
-    ``x`` and ``x_ref`` (m), ``tracking_error`` (m), ``tau_d`` (true generalised
+    ``x`` and ``x_ref`` (m), ``tracking_error`` (m), ``pitch_rad`` (the true pitch,
+    free of sensor noise), ``tau_d`` (true generalised
     disturbance ``[d_psi, d_theta]``, N m, on the rows of the paper's Eq. 3-4),
     ``params`` (every parameter of the episode, units in the keys), ``safety``
     (events of this step: ``fall``, ``tilt_margin``, ``torque_saturation``,
@@ -134,7 +138,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
       ``fall_penalty`` (10.0).
     - ``fall_pitch_rad`` (0.7), ``tilt_margin_rad`` (0.35): failure and safety
       thresholds; ``reset_noise_scale`` (0.0 rad).
-    - ``render_mode`` (``"rgb_array"``), ``render_width`` / ``render_height`` (640 x 360).
+    - ``render_mode`` (None or ``"rgb_array"``), ``render_width`` / ``render_height``
+      (640 x 360).
 
     ## Version History
     - v0: initial release.
@@ -227,6 +232,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._obs_high = high
         self._obs_low = -high
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
+        self._max_steps = scenarios.default_max_episode_steps(self.scenario, self.dt)
         self._renderer: mujoco.Renderer | None = None
         self._renderer_model: mujoco.MjModel | None = None
         self._episode_params = self.nominal_params
@@ -235,7 +241,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._bump_onsets: set[int] = set()
         self._noisy = False
         self._bias = np.zeros(4)
-        self._delay: deque[float] = deque()
+        self._delay: deque[tuple[float, bool]] = deque()
+        self._pulse_steps: list[tuple[int, float, ForcePulse]] = []
         self._last_obs = np.zeros(len(OBSERVATION_NAMES), dtype=np.float32)
 
     # ------------------------------------------------------------------ helpers
@@ -243,11 +250,6 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     def dt(self) -> float:
         """Control period (s): MuJoCo's timestep times the substeps per action."""
         return self.physics.control_period_s
-
-    @property
-    def episode_params(self) -> dict[str, float]:
-        """The parameters of the current episode (the dict ``info["params"]`` holds)."""
-        return self._episode_params
 
     def _build_physics(self, p: Mapping[str, float]) -> Physics:
         return Physics(p, with_cart=self.scenario.with_cart, with_ramp=self.scenario.with_ramp)
@@ -316,16 +318,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         split = options.get("split", self.split)
         pinned = options.get("params")
         rng = self.np_random
-        if self.randomize:
-            p = params_mod.sample(
-                rng, self.nominal_params, split, self.scenario.randomized_keys(), pinned
-            )
-        else:
-            if split not in params_mod.SPLITS:
-                raise ValueError(
-                    f"unknown split {split!r}; choose one of {sorted(params_mod.SPLITS)}"
-                )
-            p = params_mod.sample(rng, self.nominal_params, split, (), pinned)
+        keys = self.scenario.randomized_keys() if self.randomize else ()
+        p = params_mod.sample(rng, self.nominal_params, split, keys, pinned)
         if not self.physics.reset(p):
             self.physics = self._build_physics(p)
         physics = self.physics
@@ -348,7 +342,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             if self.scenario.test_force
             else None
         )
-        self._bump_onsets = {math.ceil(b.start_s / self.dt - 1e-9) for b in self._bumps}
+        pulses = [*self._bumps, *(() if self._test_force is None else (self._test_force,))]
+        self._pulse_steps = [(*q.steps(self.dt), q) for q in pulses]
+        self._bump_onsets = {q.steps(self.dt)[0] for q in self._bumps}
         self._bias = self._bias_std * rng.standard_normal(4)
         self._noisy = bool(self._noise_std.any() or self._bias_std.any())
         if self.reset_noise_scale:
@@ -356,7 +352,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
                 -self.reset_noise_scale, self.reset_noise_scale
             )
         mujoco.mj_forward(physics.model, physics.data)
-        self._delay = deque([0.0] * self.action_delay_steps)
+        self._delay = deque([(0.0, False)] * self.action_delay_steps)
         self._step_count = 0
         state = physics.robot_state()
         self._last_obs = self._observe(*state, physics.data.time)
@@ -369,23 +365,21 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         saturated = not (-1.0 <= a <= 1.0)
         a = min(1.0, max(-1.0, a))
         if self.action_delay_steps:
-            self._delay.append(a)
-            a = self._delay.popleft()
+            # The clipping flag travels with the action it belongs to.
+            self._delay.append((a, saturated))
+            a, saturated = self._delay.popleft()
         physics = self.physics
-        t = physics.data.time
+        k = self._step_count
         robot_f = robot_h = cart_f = 0.0
         bump_on = False
-        for b in self._bumps:
-            if b.active(t):
-                bump_on = True
-                if b.target == "robot":
-                    robot_f += b.force_n
-                    robot_h = b.height_m
+        for first, end, q in self._pulse_steps:
+            if first <= k < end:
+                if q.target == "robot":
+                    robot_f += q.force_n
+                    robot_h = q.height_m
                 else:
-                    cart_f += b.force_n
-        if self._test_force is not None and self._test_force.active(t):
-            robot_f += self._test_force.force_n
-            robot_h = self._test_force.height_m
+                    cart_f += q.force_n
+                bump_on = bump_on or q is not self._test_force
         physics.set_pulses(robot_f, robot_h, cart_f)
         physics.step(a * self._tau_max)
         self._step_count += 1
@@ -404,7 +398,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             "tilt_margin": abs(psi) > self.tilt_margin_rad,
             "torque_saturation": saturated or abs(a) >= 1.0,
             "cart_lost": False,
-            "bump_onset": (self._step_count - 1) in self._bump_onsets,
+            "bump_onset": k in self._bump_onsets,
             "physics_error": physics_error,
         }
         info = self._info(state, events, None, a * self._tau_max, bump_on, robot_f + cart_f)
@@ -427,7 +421,10 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         if not math.isfinite(reward):
             reward = -self.fall_penalty
-        return obs.copy(), reward, terminated, False, info
+        # The scenario's length in time, whatever the control period; at the default 10 ms
+        # this is the registered max_episode_steps.
+        truncated = not terminated and self._step_count >= self._max_steps
+        return obs.copy(), reward, terminated, truncated, info
 
     def _info(
         self,
@@ -453,6 +450,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             "x": x,
             "x_ref": x_ref,
             "tracking_error": x_ref - x,
+            "pitch_rad": state[0],
             "tau_d": tau_d,
             "params": dict(self._episode_params),
             "safety": events,

@@ -19,6 +19,7 @@ import numpy as np
 
 import wipcart
 from wipcart.baselines.linear_model import LinearModel
+from wipcart.errors import UsageError
 
 
 def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, float]:
@@ -119,9 +120,9 @@ def run(
     alternating lets both loops see the same drift.
     """
     if steps < 100:
-        raise ValueError(f"steps must be >= 100 for a meaningful rate, got {steps}")
+        raise UsageError(f"--steps must be >= 100 for a meaningful rate, got {steps}")
     if repeats < 1:
-        raise ValueError(f"repeats must be >= 1, got {repeats}")
+        raise UsageError(f"--repeats must be >= 1, got {repeats}")
     envs: dict[str, Any] = {}
     for env_id in env_ids:
         env_rates, bare_rates, ratios = [], [], []

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import concurrent.futures as cf
 import csv
+import hashlib
 import io
 import json
 import math
@@ -33,11 +34,14 @@ import gymnasium as gym
 import numpy as np
 
 import wipcart
+from wipcart.agents.policies import PRETRAINED
 from wipcart.baselines import VARIANTS, make
+from wipcart.envs.params import SPLITS
 from wipcart.errors import UsageError
 from wipcart.experiments import plots, stats
 from wipcart.experiments.metrics import METRIC_COLUMNS, episode_metrics
 from wipcart.experiments.rollout import rollout
+from wipcart.files import json_default, write_atomic, write_text_atomic
 
 REFERENCE_CONTROLLER = "lqr_dob_ff"
 ID_COLUMNS = ("controller", "env_id", "episode", "seed")
@@ -86,15 +90,31 @@ def controller_name(spec: ControllerSpec) -> str:
     """The label of a controller in result files."""
     if isinstance(spec, tuple):
         return spec[0]
-    if spec in VARIANTS or spec in ("residual_pretrained", "pure_rl_pretrained"):
+    if spec in VARIANTS or spec in PRETRAINED:
         return spec
     p = Path(spec)
     return p.parent.name if p.name == "model.zip" else p.stem if p.suffix == ".zip" else p.name
 
 
+def fingerprint(spec: ControllerSpec, env_ids: Sequence[str]) -> str:
+    """What identifies a controller's behaviour: its model files' hash for a learned one."""
+    from wipcart.agents.policies import pretrained_path
+
+    if isinstance(spec, tuple) or spec in VARIANTS:
+        return f"wipcart {wipcart.__version__}"
+    if spec in PRETRAINED:
+        paths = [pretrained_path(env_id, spec) for env_id in env_ids]
+    else:
+        paths = [Path(spec) / "model.zip" if Path(spec).is_dir() else Path(spec)]
+    digest = hashlib.sha256()
+    for path in paths:
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
 def build_policy(spec: ControllerSpec, env: Any) -> Any:
     """A policy for ``env`` from a controller spec; BenchmarkError if it cannot be built."""
-    from wipcart.agents.policies import PRETRAINED, LearnedPolicy, PolicyLoadError, pretrained_path
+    from wipcart.agents.policies import LearnedPolicy, PolicyLoadError, pretrained_path
 
     if isinstance(spec, tuple):
         return spec[1](env)
@@ -112,8 +132,8 @@ def build_policy(spec: ControllerSpec, env: Any) -> Any:
             f"loading {spec} needs the training extra: pip install 'wipcart[train]' ({err})"
         ) from err
     raise BenchmarkError(
-        f"unknown controller {spec!r}; use one of {sorted(VARIANTS)}, 'residual_pretrained', "
-        "'pure_rl_pretrained', or the path of a model.zip saved by `wipcart train`"
+        f"unknown controller {spec!r}; use one of {sorted(VARIANTS)}, one of "
+        f"{sorted(PRETRAINED)}, or the path of a model.zip saved by `wipcart train`"
     )
 
 
@@ -128,10 +148,10 @@ def _validate(
         raise BenchmarkError(f"--episodes must be >= 1, got {episodes}")
     if workers < 1:
         raise BenchmarkError(f"--workers must be >= 1, got {workers}")
-    if split not in ("train", "test", "ood"):
-        raise BenchmarkError(f"--split must be train, test or ood, got {split!r}")
+    if split not in SPLITS:
+        raise BenchmarkError(f"--split must be one of {sorted(SPLITS)}, got {split!r}")
     if not controllers:
-        raise BenchmarkError("no controllers given")
+        raise BenchmarkError("no controllers given; pass --controllers a,b,...")
     names = [controller_name(c) for c in controllers]
     if len(set(names)) != len(names):
         raise BenchmarkError(f"controller names must be unique, got {names}")
@@ -197,12 +217,6 @@ def _fmt(value: Any) -> str:
     return str(value)
 
 
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
-
-
 def _write_csv(path: Path, rows: list[dict[str, Any]], order: list[str]) -> None:
     rank = {name: i for i, name in enumerate(order)}
     # Rows of controllers not in this run stay in the file, after this run's ones.
@@ -222,7 +236,7 @@ def _write_csv(path: Path, rows: list[dict[str, Any]], order: list[str]) -> None
     w.writerow(columns + extra)
     for r in rows:
         w.writerow([_fmt(r.get(k, "")) for k in columns + extra])
-    _write_atomic(path, buf.getvalue())
+    write_text_atomic(path, buf.getvalue())
 
 
 def _read_csv(path: Path) -> list[dict[str, Any]]:
@@ -262,19 +276,33 @@ def benchmark(
         "split": split,
         "seed": seed,
         "wipcart_version": wipcart.__version__,
+        "fingerprints": {
+            n: fingerprint(c, env_ids) for n, c in zip(names, controllers, strict=True)
+        },
     }
     settings_path = out / "benchmark.json"
     if settings_path.exists():
         old = json.loads(settings_path.read_text())
-        if {k: old.get(k) for k in ("env_ids", "split", "seed")} != {
-            k: settings[k] for k in ("env_ids", "split", "seed")
-        }:
+        keys = ("env_ids", "split", "seed", "wipcart_version")
+        if {k: old.get(k) for k in keys} != {k: settings[k] for k in keys}:
             raise BenchmarkError(
-                f"{out} holds a benchmark with other settings ({old}); choose another --out"
+                f"{out} holds a benchmark with other settings "
+                f"({ {k: old.get(k) for k in keys} }); choose another --out"
             )
+        changed = [
+            n
+            for n, f in settings["fingerprints"].items()
+            if old.get("fingerprints", {}).get(n, f) != f
+        ]
+        if changed:
+            raise BenchmarkError(
+                f"{out} holds results of an earlier version of {changed} (the model file "
+                "changed); choose another --out or rename the controller"
+            )
+        settings["fingerprints"] = {**old.get("fingerprints", {}), **settings["fingerprints"]}
     out.mkdir(parents=True, exist_ok=True)
     (out / "traces").mkdir(exist_ok=True)
-    _write_atomic(settings_path, json.dumps(settings, indent=2))
+    write_text_atomic(settings_path, json.dumps(settings, indent=2))
 
     csv_path = out / "episodes.csv"
     rows = _read_csv(csv_path)
@@ -290,9 +318,9 @@ def benchmark(
     wanted = [r for r in rows if r["controller"] in names and int(r["episode"]) < episodes]
     summary = summarize(wanted, names, env_ids)
     summary["settings"] = settings
-    _write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default))
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=json_default))
     summary["markdown"] = summary_markdown(summary)
-    _write_atomic(out / "summary.md", summary["markdown"])
+    write_text_atomic(out / "summary.md", summary["markdown"])
     summary["figures"] = plots.benchmark_figures(out, wanted, names, env_ids)
     return summary
 
@@ -315,9 +343,9 @@ def _run(
         rows.append(result["row"])
         if "trace" in result:
             r = result["row"]
-            np.savez(
+            write_atomic(
                 out / "traces" / f"{r['env_id'].split('/')[1]}__{r['controller']}.npz",
-                **result["trace"],
+                lambda p: np.savez(p, **result["trace"]),
             )
         pending_write += 1
         bar.update(1)
@@ -385,12 +413,6 @@ def summarize(rows: list[dict[str, Any]], names: list[str], env_ids: list[str]) 
             }
         result["envs"][env_id] = env_res
     return result
-
-
-def _json_default(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    raise TypeError(f"not JSON serialisable: {type(value)}")
 
 
 def summary_markdown(summary: dict[str, Any]) -> str:
@@ -490,7 +512,7 @@ def snapshot(
     width: int = 640,
     height: int = 360,
 ) -> str:
-    """Render one PNG of episode 0 of ``env_id`` at ``time_s`` under ``controller``."""
+    """Render one PNG of the nominal episode (``randomize=False``, ``seed``) at ``time_s``."""
     import imageio.v2 as imageio
 
     _validate([env_id], [controller], 1, 1, "test")

@@ -45,6 +45,11 @@ METRIC_COLUMNS: tuple[str, ...] = (
 )
 
 
+def steady_steps(dt: float) -> int:
+    """How many control periods the steady-state window (the last 2 s) spans."""
+    return round(STEADY_WINDOW_S / dt)
+
+
 def match_bumps(trace: Trace) -> tuple[list[dict[str, Any]], int]:
     """One record per bump (true size, detected, latency) and the count of false alarms.
 
@@ -55,7 +60,7 @@ def match_bumps(trace: Trace) -> tuple[list[dict[str, Any]], int]:
     """
     t = trace["time_s"]
     if "ctrl_detector_alarm" in trace.columns:
-        alarm_times = t[np.asarray(trace["ctrl_detector_alarm"], dtype=bool)]
+        alarm_times = trace["ctrl_time_s"][np.asarray(trace["ctrl_detector_alarm"], dtype=bool)]
     else:
         alarm_times = np.zeros(0)
     d = np.column_stack([trace["tau_d_psi_nm"], trace["tau_d_theta_nm"]])
@@ -87,7 +92,7 @@ def match_bumps(trace: Trace) -> tuple[list[dict[str, Any]], int]:
 def episode_metrics(trace: Trace) -> dict[str, float]:
     """The :data:`METRIC_COLUMNS` of one episode."""
     e = trace["tracking_error"]
-    n = round(STEADY_WINDOW_S / trace.dt)
+    n = steady_steps(trace.dt)
     tilt = np.asarray(trace["tilt_margin"], dtype=bool)
     tilt_entries = int(tilt[0]) + int(np.sum(tilt[1:] & ~tilt[:-1]))
     bumps, false_alarms = match_bumps(trace)

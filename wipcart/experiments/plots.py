@@ -41,7 +41,7 @@ def fig6(out: Path, obs: dict[str, Any]) -> str:
     applied = np.where(t >= tr.params["test_force_start_s"], obs["applied_torque_nm"], 0.0)
     fig, ax = plt.subplots(figsize=(6, 3.2))
     ax.plot(t, applied, "k--", label="applied  F h")
-    ax.plot(t, _estimate(tr), "tab:red", label="estimated (reduced-order DOB)")
+    ax.plot(tr["ctrl_time_s"], _estimate(tr), "tab:red", label="estimated (reduced-order DOB)")
     ax.axvline(
         tr.params["test_force_start_s"] + obs["observer_settling_time_s"],
         color="0.6",
@@ -102,13 +102,12 @@ def pitch_estimate_figure(
         a1.plot(tr["time_s"], np.degrees(tr["pitch_rad"]), color=color, label=label)
         if "ctrl_tau_d_hat_nm" in tr.columns:
             est = tr["ctrl_tau_d_hat_nm"]
+            tc = tr["ctrl_time_s"]
             if est.ndim == 1:
-                a2.plot(tr["time_s"], est, color=color, label=f"{label}: tau_d_hat")
+                a2.plot(tc, est, color=color, label=f"{label}: tau_d_hat")
             else:
-                a2.plot(tr["time_s"], est[:, 0], color=color, label=f"{label}: d_psi_hat")
-                a2.plot(
-                    tr["time_s"], est[:, 1], color=color, ls="-.", label=f"{label}: d_theta_hat"
-                )
+                a2.plot(tc, est[:, 0], color=color, label=f"{label}: d_psi_hat")
+                a2.plot(tc, est[:, 1], color=color, ls="-.", label=f"{label}: d_theta_hat")
     ref = next(iter(traces.values()))
     a2.plot(ref["time_s"], ref["tau_d_psi_nm"], "k:", lw=1, label="true d_psi")
     a2.plot(ref["time_s"], ref["tau_d_theta_nm"], "k--", lw=1, label="true d_theta")

@@ -21,11 +21,13 @@ import numpy as np
 import wipcart
 from wipcart.baselines import make
 from wipcart.baselines.identification import identify_disturbance_direction
+from wipcart.baselines.linear_model import GRAVITY_MPS2
 from wipcart.baselines.lqr import calibrated_weights, static_wheel_error_m
 from wipcart.baselines.observer import SETTLING_FRACTION
 from wipcart.experiments import plots
-from wipcart.experiments.metrics import STEADY_WINDOW_S, episode_metrics, match_bumps
+from wipcart.experiments.metrics import episode_metrics, match_bumps, steady_steps
 from wipcart.experiments.rollout import Trace, rollout
+from wipcart.files import json_default, write_text_atomic
 
 FIG7_FORCES_N = (5.0, 10.0, 15.0, 20.0)
 COMPARED = ("lqr", "lqr_dob", "lqr_dob_ff", "lqr_dob_ff_analytic", "lqr_dob_ff_exact")
@@ -65,17 +67,17 @@ def observer_experiment() -> dict[str, Any]:
     p = env.unwrapped.nominal_params
     applied = p["test_force_n"] * p["test_force_height_m"]
     trace = rollout(env, _controller("lqr_dob_ff", env), seed=0)
-    t = trace["time_s"]
+    t = trace["ctrl_time_s"]
     estimate = trace["ctrl_tau_d_hat_nm"]
     settle = settling_time_s(t, estimate, applied, p["test_force_start_s"])
-    final = float(np.mean(estimate[-int(STEADY_WINDOW_S / trace.dt) :]))
+    final = float(np.mean(estimate[-steady_steps(trace.dt) :]))
     offsets = []
     offset_traces = []
     for force in FIG7_FORCES_N:
         tr = rollout(
             env, _controller("lqr", env), seed=0, options={"params": {"test_force_n": force}}
         )
-        n = int(STEADY_WINDOW_S / tr.dt)
+        n = steady_steps(tr.dt)
         offsets.append(
             {
                 "force_n": force,
@@ -105,7 +107,7 @@ def compare_experiment(env_id: str) -> dict[str, Any]:
     for name in COMPARED:
         trace = rollout(env, _controller(name, env), seed=0)
         traces[name] = trace
-        n = round(STEADY_WINDOW_S / trace.dt)
+        n = steady_steps(trace.dt)
         m = episode_metrics(trace)
         rows[name] = {
             "steady_error_m": m["final_tracking_error_m"],
@@ -212,7 +214,7 @@ def calibration() -> dict[str, Any]:
     env = _nominal("wipcart/RampTraverse-v0")
     p = env.unwrapped.nominal_params
     c = make("lqr_dob_ff", env)
-    weight = (p["body_mass_kg"] + p["wheel_mass_kg"]) * 9.81
+    weight = (p["body_mass_kg"] + p["wheel_mass_kg"]) * GRAVITY_MPS2
     return {
         "gravity_torque_nm_per_rad": c.model.gravity_torque_nm_per_rad,
         "wheel_radius_m": p["wheel_radius_m"],
@@ -277,8 +279,8 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         "wall_time_s": elapsed,
         "wipcart_version": wipcart.__version__,
     }
-    _write_atomic(out / "reproduction.json", json.dumps(result, indent=2, default=_jsonable))
-    _write_atomic(out / "reproduction.md", render_markdown(result))
+    write_text_atomic(out / "reproduction.json", json.dumps(result, indent=2, default=json_default))
+    write_text_atomic(out / "reproduction.md", render_markdown(result))
     return result
 
 
@@ -290,20 +292,6 @@ def _monotonic(offsets: list[dict[str, float]]) -> bool:
 
 def _public(d: dict[str, Any]) -> dict[str, Any]:
     return {k: v for k, v in d.items() if not k.startswith("_")}
-
-
-def _jsonable(value: Any) -> Any:
-    if isinstance(value, np.generic):
-        return value.item()
-    if isinstance(value, np.ndarray):
-        return value.tolist()
-    raise TypeError(f"not JSON serialisable: {type(value)}")
-
-
-def _write_atomic(path: Path, text: str) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def render_markdown(result: dict[str, Any]) -> str:

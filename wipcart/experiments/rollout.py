@@ -16,7 +16,11 @@ import numpy as np
 
 @dataclass
 class Trace:
-    """Per-step record of one episode (arrays of length ``steps``) and its episode-level facts."""
+    """Per-step record of one episode (arrays of length ``steps``) and its episode-level facts.
+
+    Row ``k`` holds the env's ``info`` after step ``k`` (``time_s`` = (k + 1) dt) and
+    the policy's signals computed from the observation before it (``ctrl_time_s`` = k dt).
+    """
 
     seed: int
     params: dict[str, float]
@@ -66,8 +70,12 @@ def rollout(
     rows.update(pitch_rad=[], tau_d_psi_nm=[], tau_d_theta_nm=[], bump_active=[])
     signals = getattr(policy, "signals", None)
     signal_rows: dict[str, list[Any]] = {}
+    # The policy acts on the observation of time t; info describes t + dt. Signals are
+    # kept with the time of the observation they came from (ctrl_time_s).
+    obs_times: list[float] = []
     done = False
     while not done:
+        obs_times.append(info["time_s"])
         action = policy(obs)
         if signals is not None:
             for key, value in policy.signals.items():
@@ -78,7 +86,7 @@ def rollout(
             rows[key].append(info[key])
         for key in _SAFETY:
             rows[key].append(info["safety"][key])
-        rows["pitch_rad"].append(float(obs[0]))
+        rows["pitch_rad"].append(info["pitch_rad"])
         rows["tau_d_psi_nm"].append(info["tau_d"][0])
         rows["tau_d_theta_nm"].append(info["tau_d"][1])
         rows["bump_active"].append(info["bump_active"])
@@ -86,6 +94,7 @@ def rollout(
     trace.terminated = bool(terminated)
     trace.truncated = bool(truncated)
     trace.columns = {k: np.asarray(v) for k, v in rows.items()}
+    trace.columns["ctrl_time_s"] = np.asarray(obs_times)
     for key, values in signal_rows.items():
         arr = np.vstack(values)
         trace.columns[f"ctrl_{key}"] = arr[:, 0] if arr.shape[1] == 1 else arr
