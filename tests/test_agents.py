@@ -17,6 +17,37 @@ from wipcart.envs.observation import OBSERVATION_NAMES
 from .conftest import run_episode
 
 
+def _tiny_ppo(out, timesteps, eval_freq, checkpoint_freq, *extra):
+    """A PPO run small enough for a test: 2 envs, rollouts of 2 x 64 decisions."""
+    return [
+        "train",
+        "--env",
+        "wipcart/PushCartRamp-v0",
+        "--algo",
+        "ppo",
+        "--base",
+        "lqr_dob_ff",
+        "--timesteps",
+        str(timesteps),
+        "--out",
+        str(out),
+        "--n-envs",
+        "2",
+        "--set",
+        "hyperparams.n_steps=64",
+        "--set",
+        "hyperparams.batch_size=64",
+        "--set",
+        f"eval_freq={eval_freq}",
+        "--set",
+        "eval_episodes=1",
+        "--set",
+        f"checkpoint_freq={checkpoint_freq}",
+        "--no-progress",
+        *extra,
+    ]
+
+
 def test_zero_residual_reproduces_the_baseline_exactly():
     env = gym.make("wipcart/PushCartRamp-v0")
     baseline_obs, _, _ = run_episode(env, make("lqr_dob_ff", env), seed=3, steps=600)
@@ -110,35 +141,7 @@ def test_each_algo_trains_saves_and_reloads(trained, algo):
 def test_resume_continues_the_step_counter(trained, capsys):
     out = trained["ppo"]
     before = json.loads((out / "manifest.json").read_text())["timesteps"]
-    code = main(
-        [
-            "train",
-            "--env",
-            "wipcart/PushCartRamp-v0",
-            "--algo",
-            "ppo",
-            "--base",
-            "lqr_dob_ff",
-            "--timesteps",
-            "600",
-            "--out",
-            str(out),
-            "--n-envs",
-            "2",
-            "--set",
-            "hyperparams.n_steps=64",
-            "--set",
-            "hyperparams.batch_size=64",
-            "--set",
-            "eval_freq=200",
-            "--set",
-            "eval_episodes=1",
-            "--set",
-            "checkpoint_freq=150",
-            "--resume",
-            "--no-progress",
-        ]
-    )
+    code = main(_tiny_ppo(out, 600, 200, 150, "--resume"))
     assert code == 0
     after = json.loads((out / "manifest.json").read_text())
     assert after["resumed_from_step"] == before
@@ -284,32 +287,7 @@ def test_interrupted_training_resumes_without_lost_or_repeated_steps(tmp_path, m
     from wipcart.agents import train as train_mod
 
     out = tmp_path / "run"
-    args = [
-        "train",
-        "--env",
-        "wipcart/PushCartRamp-v0",
-        "--algo",
-        "ppo",
-        "--base",
-        "lqr_dob_ff",
-        "--timesteps",
-        "640",
-        "--out",
-        str(out),
-        "--n-envs",
-        "2",
-        "--set",
-        "hyperparams.n_steps=64",
-        "--set",
-        "hyperparams.batch_size=64",
-        "--set",
-        "eval_freq=100",
-        "--set",
-        "eval_episodes=1",
-        "--set",
-        "checkpoint_freq=100",
-        "--no-progress",
-    ]
+    args = _tiny_ppo(out, 640, 100, 100)
     real = train_mod.TrainingCallback._on_step
 
     def interrupt(self):

@@ -12,6 +12,26 @@ from wipcart.cli import main
 from wipcart.experiments import harness
 
 
+def _bump_args(out, workers, seed=7, controllers="lqr,lqr_dob_ff"):
+    """The small PushCartBump benchmark the tests below share."""
+    return [
+        "benchmark",
+        "--env",
+        "wipcart/PushCartBump-v0",
+        "--controllers",
+        controllers,
+        "--episodes",
+        "3",
+        "--out",
+        str(out),
+        "--workers",
+        str(workers),
+        "--seed",
+        str(seed),
+        "--no-progress",
+    ]
+
+
 def _rows(path):
     with open(path, newline="") as fh:
         return list(csv.DictReader(fh))
@@ -20,24 +40,7 @@ def _rows(path):
 @pytest.fixture(scope="module")
 def bump_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("bench")
-    code = main(
-        [
-            "benchmark",
-            "--env",
-            "wipcart/PushCartBump-v0",
-            "--controllers",
-            "lqr,lqr_dob_ff",
-            "--episodes",
-            "3",
-            "--out",
-            str(out),
-            "--workers",
-            "2",
-            "--seed",
-            "7",
-            "--no-progress",
-        ]
-    )
+    code = main(_bump_args(out, workers=2))
     assert code == 0
     return out
 
@@ -85,44 +88,10 @@ def test_result_files_and_columns(bump_run):
 
 def test_seed_fixes_the_result_file_bit_for_bit(bump_run, tmp_path):
     again = tmp_path / "again"
-    main(
-        [
-            "benchmark",
-            "--env",
-            "wipcart/PushCartBump-v0",
-            "--controllers",
-            "lqr,lqr_dob_ff",
-            "--episodes",
-            "3",
-            "--out",
-            str(again),
-            "--workers",
-            "1",
-            "--seed",
-            "7",
-            "--no-progress",
-        ]
-    )
+    main(_bump_args(again, workers=1))
     assert (again / "episodes.csv").read_bytes() == (bump_run / "episodes.csv").read_bytes()
     other = tmp_path / "other"
-    main(
-        [
-            "benchmark",
-            "--env",
-            "wipcart/PushCartBump-v0",
-            "--controllers",
-            "lqr,lqr_dob_ff",
-            "--episodes",
-            "3",
-            "--out",
-            str(other),
-            "--workers",
-            "1",
-            "--seed",
-            "8",
-            "--no-progress",
-        ]
-    )
+    main(_bump_args(other, workers=1, seed=8))
     assert (other / "episodes.csv").read_bytes() != (bump_run / "episodes.csv").read_bytes()
 
 
@@ -138,22 +107,7 @@ def test_interrupted_benchmark_resumes_to_the_same_file(bump_run, tmp_path, monk
         return real(task)
 
     monkeypatch.setattr(harness, "_run_task", flaky)
-    args = [
-        "benchmark",
-        "--env",
-        "wipcart/PushCartBump-v0",
-        "--controllers",
-        "lqr,lqr_dob_ff",
-        "--episodes",
-        "3",
-        "--out",
-        str(out),
-        "--workers",
-        "1",
-        "--seed",
-        "7",
-        "--no-progress",
-    ]
+    args = _bump_args(out, workers=1)
     assert main(args) == 130
     partial = _rows(out / "episodes.csv")
     assert len(partial) == 3  # what finished before the interrupt, nothing half-written
@@ -163,22 +117,7 @@ def test_interrupted_benchmark_resumes_to_the_same_file(bump_run, tmp_path, monk
 
 
 def test_resume_refuses_a_directory_with_other_settings(bump_run, capsys):
-    code = main(
-        [
-            "benchmark",
-            "--env",
-            "wipcart/PushCartBump-v0",
-            "--controllers",
-            "lqr",
-            "--episodes",
-            "3",
-            "--out",
-            str(bump_run),
-            "--seed",
-            "99",
-            "--no-progress",
-        ]
-    )
+    code = main(_bump_args(bump_run, workers=1, seed=99, controllers="lqr"))
     assert code == 2
     assert "other settings" in capsys.readouterr().err
 

@@ -18,14 +18,14 @@ import mujoco
 import numpy as np
 
 import wipcart
+from wipcart.baselines import make
 from wipcart.baselines.linear_model import LinearModel
+from wipcart.baselines.lqr import lqr_gains
 from wipcart.errors import UsageError
 
 
 def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, float]:
     """A balancing LQR state feedback in normalised-action units (see :mod:`wipcart.baselines`)."""
-    from wipcart.baselines.lqr import lqr_gains
-
     gains = lqr_gains(LinearModel.from_params(params)) / params["torque_limit_nm"]
     return tuple(float(g) for g in gains)  # type: ignore[return-value]
 
@@ -69,8 +69,6 @@ def bare_rate(env: Any, steps: int) -> float:
 
 def controller_cost(env_id: str, name: str, steps: int, seed: int = 0) -> dict[str, float]:
     """Microseconds per call of a named baseline and per env step, on the same episode."""
-    from wipcart.baselines import make
-
     env = gym.make(env_id)
     controller = make(name, env)
     obs, _ = env.reset(seed=seed)
