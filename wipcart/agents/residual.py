@@ -86,6 +86,11 @@ class ResidualComposer:
         if self.base is not None:
             self.base.reset()
 
+    @property
+    def base_action(self) -> float:
+        """The baseline's normalised action for the last observation (0 without a baseline)."""
+        return self._base_action
+
     def observe(self, obs: np.ndarray) -> np.ndarray:
         """Run the baseline on the env's ``obs`` (once per step) and return the learner's view."""
         if self.base is None:
@@ -161,7 +166,7 @@ class ResidualWrapper(gym.Wrapper):
         total = 0.0
         for _ in range(self.action_repeat):
             env_action = self.composer.compose(action)
-            base_action = self.composer._base_action
+            base_action = self.composer.base_action
             obs, reward, terminated, truncated, info = self.env.step(env_action)
             total += float(reward)
             view = self.composer.observe(obs)

@@ -344,7 +344,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         pulses = [*self._bumps, *(() if self._test_force is None else (self._test_force,))]
         self._pulse_steps = [(*q.steps(self.dt), q) for q in pulses]
-        self._bump_onsets = {q.steps(self.dt)[0] for q in self._bumps}
+        self._bump_onsets = {
+            first for first, _, q in self._pulse_steps if q is not self._test_force
+        }
         self._bias = self._bias_std * rng.standard_normal(4)
         self._noisy = bool(self._noise_std.any() or self._bias_std.any())
         if self.reset_noise_scale:
@@ -356,7 +358,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._step_count = 0
         state = physics.robot_state()
         self._last_obs = self._observe(*state, physics.data.time)
-        info = self._info(state, _no_events(), {}, 0.0, False, 0.0)
+        info = self._info(state, _no_events(), 0.0, False, 0.0)
         info["bump_schedule"] = [dataclasses.asdict(b) for b in self._bumps]
         return self._last_obs.copy(), info
 
@@ -387,7 +389,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         physics_error = not physics.is_finite()
         state = physics.robot_state()
         if physics_error:
-            obs = self._last_obs
+            obs = self._last_obs.copy()
         else:
             obs = self._observe(*state, physics.data.time)
             self._last_obs = obs
@@ -401,7 +403,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             "bump_onset": k in self._bump_onsets,
             "physics_error": physics_error,
         }
-        info = self._info(state, events, None, a * self._tau_max, bump_on, robot_f + cart_f)
+        info = self._info(state, events, a * self._tau_max, bump_on, robot_f + cart_f)
         cart_lost = abs(info["grip_force_n"]) > self._grip_limit
         events["cart_lost"] = cart_lost
         terminated = fell or cart_lost or physics_error
@@ -419,18 +421,15 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             + terms["tilt"]
             + terms["failure"]
         )
-        if not math.isfinite(reward):
-            reward = -self.fall_penalty
         # The scenario's length in time, whatever the control period; at the default 10 ms
         # this is the registered max_episode_steps.
         truncated = not terminated and self._step_count >= self._max_steps
-        return obs.copy(), reward, terminated, truncated, info
+        return obs, reward, terminated, truncated, info
 
     def _info(
         self,
         state: tuple[float, float, float, float],
         events: dict[str, bool],
-        terms: dict[str, float] | None,
         torque_nm: float,
         bump_on: bool,
         external_force_n: float,
@@ -464,7 +463,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             "bump_active": bump_on,
             "external_force_n": external_force_n,
             "time_s": t,
-            "reward_terms": {} if terms is None else terms,
+            "reward_terms": {},  # filled by step()
         }
 
     def render(self) -> np.ndarray | None:
