@@ -12,7 +12,7 @@ from wipcart.agents.policies import LearnedPolicy
 from wipcart.agents.residual import SIGNAL_NAMES, ResidualWrapper
 from wipcart.baselines import make
 from wipcart.cli import main
-from wipcart.envs.observation import OBSERVATION_NAMES
+from wipcart.core.observation import OBSERVATION_NAMES
 
 from .conftest import run_episode
 
@@ -284,25 +284,25 @@ def test_evaluation_adapter_decides_exactly_as_the_training_wrapper():
 
 
 def test_interrupted_training_resumes_without_lost_or_repeated_steps(tmp_path, monkeypatch):
-    from wipcart.agents import train as train_mod
+    from wipcart.agents import callbacks, checkpoints
 
     out = tmp_path / "run"
     args = _tiny_ppo(out, 640, 100, 100)
-    real = train_mod.TrainingCallback._on_step
+    real = callbacks.TrainingCallback._on_step
 
     def interrupt(self):
         if self.model.num_timesteps >= 400:
             raise KeyboardInterrupt
         return real(self)
 
-    monkeypatch.setattr(train_mod.TrainingCallback, "_on_step", interrupt)
+    monkeypatch.setattr(callbacks.TrainingCallback, "_on_step", interrupt)
     assert main(args) == 130
-    checkpoint = train_mod.latest_checkpoint(out / "checkpoints")
-    saved = int(train_mod._CKPT.search(checkpoint.name).group(1))
+    checkpoint = checkpoints.latest_checkpoint(out / "checkpoints")
+    saved = checkpoints.checkpoint_steps(checkpoint)
     assert saved % 128 == 0 and 0 < saved < 400  # a rollout boundary before the interrupt
     logs = sorted((out / "monitor").glob("*.monitor.csv"))
     before = {p.name: p.read_text() for p in logs}
-    monkeypatch.setattr(train_mod.TrainingCallback, "_on_step", real)
+    monkeypatch.setattr(callbacks.TrainingCallback, "_on_step", real)
     assert main([*args, "--resume"]) == 0
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["resumed_from_step"] == saved and manifest["timesteps"] >= 640

@@ -11,11 +11,7 @@ from scipy.integrate import solve_ivp
 
 from wipcart.baselines import VARIANTS, LinearModel, make
 from wipcart.baselines.detector import SafeHold
-from wipcart.baselines.identification import (
-    discretize,
-    fit_disturbance_direction,
-    identify_disturbance_direction,
-)
+from wipcart.baselines.identification import fit_disturbance_direction
 from wipcart.baselines.lqr import lqr_gains, static_wheel_error_m
 from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate, rate_for_settling_time
 from wipcart.envs import params as P
@@ -26,7 +22,7 @@ MODEL = LinearModel.from_params(PARAMS)
 
 def _closed_loop(controller, d: np.ndarray, dt: float, seconds: float, x0=None):
     """Exact ZOH simulation of the linear model with a constant two-row disturbance ``d``."""
-    ad, bd, gamma = discretize(MODEL, dt)
+    ad, bd, gamma = MODEL.discretize(dt)
     gd = gamma @ MODEL.G
     x = np.zeros(4) if x0 is None else np.array(x0, dtype=float)
     xs, taus, hats = [], [], []
@@ -111,7 +107,7 @@ def test_lqr_loop_has_the_lqr_margins_continuous_and_at_10_ms():
     assert np.min(np.abs(1 + np.array(resp))) >= 1 - 1e-9
     gm, pm, *_ = control.stability_margins(loop)
     assert pm >= 60.0 and gm <= 0.5  # documented: PM 77 deg, stable down to 0.20 x gain
-    ad, bd, _ = discretize(MODEL, 0.01)
+    ad, bd, _ = MODEL.discretize(0.01)
     gm_d, pm_d, *_ = control.stability_margins(control.ss(ad, bd, -f.reshape(1, 4), 0, 0.01))
     assert pm_d >= 60.0 and gm_d <= 0.5  # documented: PM 71 deg at 10 ms
     for k in (0.5, 1.0, 4.0):
@@ -159,7 +155,7 @@ def test_paper_feedforward_is_exact_for_a_pitch_row_disturbance_only():
 
 def test_fit_recovers_d_from_noise_free_linear_data():
     dt = 0.01
-    ad, bd, gamma = discretize(MODEL, dt)
+    ad, bd, gamma = MODEL.discretize(dt)
     d_true = MODEL.G @ np.array([1.0, 0.25])
     rng = np.random.default_rng(1)
     x = np.zeros(4)
@@ -177,7 +173,7 @@ def test_fit_recovers_d_from_noise_free_linear_data():
 
 
 def test_identified_d_is_the_force_at_the_handle_not_the_printed_model():
-    d = identify_disturbance_direction(PARAMS).ravel()
+    d = make("lqr_dob_ff", params=PARAMS, dt=0.01).disturbance_direction.ravel()
     force_model = MODEL.G @ np.array(
         [1.0, PARAMS["wheel_radius_m"] / PARAMS["test_force_height_m"]]
     )
@@ -188,7 +184,7 @@ def test_identified_d_is_the_force_at_the_handle_not_the_printed_model():
 
 def test_factory_names_and_errors():
     assert set(VARIANTS) == {"lqr", "lqr_dob", "lqr_dob_ff", "lqr_dob_ff_exact"}
-    with pytest.raises(ValueError, match=r"valid names are \['lqr', 'lqr_dob'"):
+    with pytest.raises(ValueError, match=r"valid ones are \['lqr', 'lqr_dob'"):
         make("pid", params=PARAMS, dt=0.01)
     with pytest.raises(ValueError, match="pass an env"):
         make("lqr")

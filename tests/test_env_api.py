@@ -12,9 +12,11 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import wipcart
 from wipcart.baselines import make
+from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.envs import params as P
-from wipcart.envs.observation import OBSERVATION_NAMES
+from wipcart.envs.env import WipCartEnv
 from wipcart.envs.scenarios import SCENARIOS
+from wipcart.envs.task import SAFETY_EVENTS
 
 from .conftest import run_episode
 
@@ -60,14 +62,9 @@ def test_info_contract():
     assert set(info["params"]) == set(P.PARAM_SPECS)
     assert info["tau_d"].shape == (2,)
     assert info["tracking_error"] == pytest.approx(info["x_ref"] - info["x"], abs=1e-6)
-    assert set(info["safety"]) == {
-        "fall",
-        "tilt_margin",
-        "torque_saturation",
-        "cart_lost",
-        "bump_onset",
-        "physics_error",
-    }
+    assert tuple(info["safety"]) == SAFETY_EVENTS
+    manual = WipCartEnv.__doc__
+    assert all(f"``{key}``" in manual for key in SAFETY_EVENTS)  # the manual lists every event
 
 
 def test_same_seed_gives_bitwise_identical_trajectory():

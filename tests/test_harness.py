@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from wipcart.cli import main
-from wipcart.experiments import harness
+from wipcart.experiments import harness, results
 
 
 def _bump_args(out, workers, seed=7, controllers="lqr,lqr_dob_ff"):
@@ -204,10 +204,10 @@ def test_unreadable_model_file_exits_2(tmp_path, capsys):
 
 
 def test_episode_seed_is_stable_and_distinct():
-    a = [harness.episode_seed(0, "wipcart/PushCartRamp-v0", i) for i in range(100)]
+    a = [results.episode_seed(0, "wipcart/PushCartRamp-v0", i) for i in range(100)]
     assert len(set(a)) == 100
-    assert a == [harness.episode_seed(0, "wipcart/PushCartRamp-v0", i) for i in range(100)]
-    assert harness.episode_seed(0, "wipcart/PullCart-v0", 0) != a[0]
+    assert a == [results.episode_seed(0, "wipcart/PushCartRamp-v0", i) for i in range(100)]
+    assert results.episode_seed(0, "wipcart/PullCart-v0", 0) != a[0]
 
 
 def test_python_api_accepts_a_custom_policy(tmp_path):

@@ -8,8 +8,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from wipcart.baselines.linear_model import GRAVITY_MPS2, LinearModel
+from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import lqr_gains
+from wipcart.core.quantities import GRAVITY_MPS2
 from wipcart.envs import params as P
 from wipcart.envs.physics import Physics
 

@@ -1,8 +1,9 @@
 """wipcart: a wheeled inverted pendulum pushing and pulling a cart, as Gymnasium environments.
 
 Importing ``wipcart`` registers the env ids ``wipcart/<Scenario>-v0`` (see
-:data:`ENV_IDS`); ``gym.make("wipcart:wipcart/PushCartRamp-v0")`` works without
-the import.
+:data:`ENV_IDS`) when Gymnasium is installed; ``gym.make("wipcart:wipcart/PushCartRamp-v0")``
+works without the import. The controllers (:mod:`wipcart.baselines`) need neither
+Gymnasium nor MuJoCo.
 """
 
 from __future__ import annotations
@@ -15,32 +16,14 @@ import sys
 if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
     os.environ.setdefault("MUJOCO_GL", "egl")
 
-from importlib.metadata import PackageNotFoundError, version
-
-import gymnasium as gym
-
-from wipcart.envs.scenarios import SCENARIOS, default_max_episode_steps
+from wipcart.core.version import __version__
+from wipcart.envs.scenarios import ENV_IDS, register_envs
 
 try:
-    __version__ = version("wipcart")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree
-    __version__ = "0.0.0+unknown"
-
-ENV_IDS: tuple[str, ...] = tuple(s.env_id for s in SCENARIOS.values())
-
-
-def _register() -> None:
-    for scenario in SCENARIOS.values():
-        if scenario.env_id in gym.registry:
-            continue
-        gym.register(
-            id=scenario.env_id,
-            entry_point="wipcart.envs.wipcart_env:WipCartEnv",
-            max_episode_steps=default_max_episode_steps(scenario),
-            kwargs={"scenario": scenario.name},
-        )
-
-
-_register()
+    import gymnasium  # noqa: F401 - only to know whether registration is possible
+except ImportError:  # a controller-only install (wipcart.baselines on a robot)
+    pass
+else:
+    register_envs()
 
 __all__ = ["ENV_IDS", "__version__"]

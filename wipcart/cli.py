@@ -1,11 +1,11 @@
 """The ``wipcart`` command line (also ``python -m wipcart``).
 
 Subcommands: ``envs`` (list ids), ``model`` (print a scene's MJCF), ``bench``
-(throughput), ``reproduce`` (the paper's experiments), ``benchmark`` (paired
-evaluation of controllers), ``evaluate`` (one controller, optional video),
-``snapshot`` (a PNG of a scene), ``train`` (learned residual or pure RL
-policies). Errors in the user's input exit with code 2 and a message that says
-how to fix it.
+(throughput), ``reproduce`` (the paper's experiments), ``identify`` (D by
+experiment), ``benchmark`` (paired evaluation of controllers), ``evaluate`` (one
+controller, optional video), ``snapshot`` (a PNG of a scene), ``train`` (learned
+residual or pure RL policies). Errors in the user's input exit with code 2 and
+a message that says how to fix it.
 """
 
 from __future__ import annotations
@@ -14,21 +14,24 @@ import argparse
 import json
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-import wipcart
-from wipcart.errors import UsageError
+from wipcart.core.checks import parse_assignments
+from wipcart.core.errors import UsageError
+from wipcart.core.version import __version__
+from wipcart.envs.scenarios import ENV_IDS
 
 
 def _cmd_envs(args: argparse.Namespace) -> int:
-    for env_id in wipcart.ENV_IDS:
+    for env_id in ENV_IDS:
         print(env_id)
     return 0
 
 
 def _cmd_model(args: argparse.Namespace) -> int:
-    from wipcart.envs import model, params
+    from wipcart.envs import model, params, scenarios
 
-    scenario = _scenario_from_id(args.env)
+    scenario = scenarios.by_env_id(args.env, UsageError)
     try:
         p = params.nominal({**scenario.param_defaults, **_parse_params(args.param)})
     except ValueError as err:
@@ -72,9 +75,9 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> int:
-    from wipcart.experiments import harness
+    from wipcart.experiments import evaluate
 
-    result = harness.evaluate(
+    result = evaluate.evaluate(
         env_id=args.env,
         controller=args.controller,
         episodes=args.episodes,
@@ -87,10 +90,10 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def _cmd_snapshot(args: argparse.Namespace) -> int:
-    from wipcart.experiments import harness
+    from wipcart.experiments import evaluate
 
     print(
-        harness.snapshot(
+        evaluate.snapshot(
             args.env, args.out, args.controller, args.time, width=args.width, height=args.height
         )
     )
@@ -98,9 +101,10 @@ def _cmd_snapshot(args: argparse.Namespace) -> int:
 
 
 def _cmd_train(args: argparse.Namespace) -> int:
-    from wipcart.agents import train
+    from wipcart.agents import training
+    from wipcart.experiments import plots
 
-    result = train.train(
+    result = training.train(
         env_id=args.env,
         algo=args.algo,
         base=args.base,
@@ -114,7 +118,23 @@ def _cmd_train(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         command=" ".join(["wipcart", *args.argv]),
     )
+    plots.plot_learning_curve(Path(result["out"]))
     print(json.dumps(result, indent=2))
+    return 0
+
+
+def _cmd_identify(args: argparse.Namespace) -> int:
+    from wipcart.calibration import identify
+    from wipcart.envs import params
+
+    try:
+        p = params.nominal(_parse_params(args.param))
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    entry = identify.identify(p)
+    if args.write:
+        identify.write_entry(entry)
+    print(json.dumps(entry, indent=2))
     return 0
 
 
@@ -127,24 +147,12 @@ def _split_list(text: str) -> list[str]:
 
 def _parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
     out: dict[str, float] = {}
-    for pair in pairs or ():
-        key, sep, value = pair.partition("=")
-        if not sep:
-            raise UsageError(f"--param takes KEY=VALUE, got {pair!r}")
+    for key, value in parse_assignments(pairs, "--param").items():
         try:
             out[key] = float(value)
         except ValueError:
             raise UsageError(f"--param {key} needs a number, got {value!r}") from None
     return out
-
-
-def _scenario_from_id(env_id: str):
-    from wipcart.envs import scenarios
-
-    for s in scenarios.SCENARIOS.values():
-        if s.env_id == env_id:
-            return s
-    raise UsageError(f"unknown env id {env_id!r}; valid ids are {list(wipcart.ENV_IDS)}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -154,7 +162,7 @@ def build_parser() -> argparse.ArgumentParser:
         description="Wheeled inverted pendulum pushing/pulling a cart: envs, paper baseline, "
         "benchmark and training.",
     )
-    parser.add_argument("--version", action="version", version=f"wipcart {wipcart.__version__}")
+    parser.add_argument("--version", action="version", version=f"wipcart {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     p = sub.add_parser("envs", help="list the registered env ids")
@@ -207,6 +215,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=360)
     p.set_defaults(func=_cmd_snapshot)
+
+    p = sub.add_parser(
+        "identify", help="identify the disturbance direction D by experiment (the paper's way)"
+    )
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="robot parameter")
+    p.add_argument(
+        "--write", action="store_true", help="store the result in the shipped calibration data"
+    )
+    p.set_defaults(func=_cmd_identify)
 
     p = sub.add_parser("train", help="train an SB3 policy (residual on a baseline, or pure RL)")
     p.add_argument("--env", default="wipcart/PushCartRamp-v0")

@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
+from wipcart.agents.algorithms import TrainConfigError, algo_class
 from wipcart.agents.residual import ResidualComposer, make_composer
-from wipcart.errors import UsageError
+from wipcart.core.errors import UsageError
 
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
 # Controller names of the shipped policies and the suffix of their directory.
@@ -91,8 +92,6 @@ class LearnedPolicy:
         """Load ``model.zip`` (or its run directory) with its manifest, for ``env``."""
         model_path, manifest = read_manifest(path)
         import torch
-
-        from wipcart.agents.train import TrainConfigError, algo_class
 
         # One observation at a time gains nothing from intra-op threads, and OpenMP
         # threads in the harness's forked workers crawl (seen: 7 % CPU per worker).

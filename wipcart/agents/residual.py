@@ -21,7 +21,8 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from wipcart.baselines import PaperController, make
+from wipcart.baselines import PaperController
+from wipcart.calibration.factory import controller
 
 SIGNAL_NAMES: tuple[str, ...] = (
     "base_d_psi_hat_nm",
@@ -126,8 +127,8 @@ def make_composer(
     env: gym.Env, base: str | None, scale: float, include_signals: bool
 ) -> ResidualComposer:
     """A composer for ``env`` with the baseline named ``base`` (or None for pure RL)."""
-    controller = None if base in (None, "none") else make(base, env)
-    return ResidualComposer(controller, scale, include_signals)
+    base_controller = None if base in (None, "none") else controller(base, env)
+    return ResidualComposer(base_controller, scale, include_signals)
 
 
 class ResidualWrapper(gym.Wrapper):

@@ -14,7 +14,7 @@ closed loop's steady wheel error for any constant disturbance: at rest
 the wheel offset that this needs (DESIGN.md, "Known subtlety").
 
 Controllers take the observation vector (names in
-:data:`wipcart.envs.observation.OBSERVATION_NAMES`) and return torques; they do
+:data:`wipcart.core.observation.OBSERVATION_NAMES`) and return torques; they do
 not depend on Gymnasium.
 """
 
@@ -27,11 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from wipcart.baselines import calibrated
 from wipcart.baselines.detector import DEFAULT_THRESHOLD_NM, SafeHold, SuddenForceDetector
-from wipcart.baselines.identification import identify_disturbance_direction
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import lqr_gains
 from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate, rate_for_settling_time
+from wipcart.core.checks import check_choice
+from wipcart.core.observation import N_STATE, REF_WHEEL_ANGLE, REF_WHEEL_RATE
 
 OBSERVER_SETTLING_S = 4.0  # the paper's Fig. 6: "settling time is approximately 4 s"
 
@@ -78,7 +80,8 @@ class PaperController:
         2 % settling time of the observer error (s); sets ``L``.
     disturbance_direction : {"identified", "analytic"} or (4, 1) array
         The scalar observer's ``D``: fitted from the known-force experiment
-        (:mod:`~wipcart.baselines.identification`, the paper's way), Eq. 3-4's
+        (:mod:`~wipcart.baselines.identification`, the paper's way; the shipped
+        result for this robot, :mod:`~wipcart.baselines.calibrated`), Eq. 3-4's
         ``G [1, 1]``, or given.
     detector_threshold_nm : float
         Alarm level of :class:`~wipcart.baselines.detector.SuddenForceDetector`.
@@ -100,9 +103,7 @@ class PaperController:
         hold_s: float = 1.5,
         resume_speed_mps: float = 0.25,
     ) -> None:
-        if name not in VARIANTS:
-            raise ValueError(f"unknown controller {name!r}; valid names are {sorted(VARIANTS)}")
-        self.name = name
+        self.name = check_choice(name, sorted(VARIANTS), "controller")
         self.variant = VARIANTS[name]
         self.dt = float(dt)
         self.model = LinearModel.from_params(params)
@@ -110,26 +111,18 @@ class PaperController:
         self._gains = tuple(float(g) for g in self.gains)
         self.torque_limit_nm = float(params["torque_limit_nm"])
         m = self.model
-        if isinstance(disturbance_direction, str):
-            if disturbance_direction == "identified":
-                d_scalar = identify_disturbance_direction(params)
-            elif disturbance_direction == "analytic":
-                d_scalar = m.D_analytic
-            else:
-                raise ValueError(
-                    f"disturbance_direction must be 'identified', 'analytic' or a (4, 1) array, "
-                    f"got {disturbance_direction!r}"
-                )
-        else:
-            d_scalar = np.asarray(disturbance_direction, dtype=float).reshape(4, 1)
-        self.disturbance_direction = d_scalar
         rate = rate_for_settling_time(observer_settling_s)
         self.observer: DisturbanceObserver | None = None
+        self.disturbance_direction: np.ndarray | None = None
+        self.fifth_gain = 0.0
+        if self.variant.observer == "scalar":
+            d_scalar = _scalar_direction(disturbance_direction, m, params)
+            self.disturbance_direction = d_scalar
+            b = m.B.ravel()
+            self.fifth_gain = float(-(b @ d_scalar.ravel()) / (b @ b))
         if self.variant.observer != "none":
-            D = d_scalar if self.variant.observer == "scalar" else m.G
+            D = self.disturbance_direction if self.variant.observer == "scalar" else m.G
             self.observer = DisturbanceObserver(m.A, m.B, D, gain_for_rate(D, rate), self.dt)
-        b = m.B.ravel()
-        self.fifth_gain = float(-(b @ d_scalar.ravel()) / (b @ b))
         self.detector: SuddenForceDetector | None = None
         self.hold = SafeHold(hold_s, resume_speed_mps, m.wheel_radius_m, self.dt)
         if self.variant.detector:
@@ -175,9 +168,9 @@ class PaperController:
     def torque(self, obs: np.ndarray) -> float:
         """Wheel torque (N m, within the limit) for the observation vector ``obs``."""
         self._advance()
-        x = np.array(obs[:4], dtype=float)
+        x = np.array(obs[:N_STATE], dtype=float)
         psi, theta, dpsi, dtheta = x.tolist()
-        theta_ref, rate_ref = float(obs[4]), float(obs[5])
+        theta_ref, rate_ref = float(obs[REF_WHEEL_ANGLE]), float(obs[REF_WHEEL_RATE])
         sig = self.signals
         if self.detector is not None:
             if self.detector.observe(x):
@@ -223,6 +216,19 @@ class PaperController:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The env action: torque over the torque limit, shape (1,), float32."""
         return np.array([self.torque(obs) / self.torque_limit_nm], dtype=np.float32)
+
+
+def _scalar_direction(given: Any, model: LinearModel, params: Mapping[str, float]) -> np.ndarray:
+    """The scalar observer's ``D`` (4 x 1) from the ``disturbance_direction`` argument."""
+    if not isinstance(given, str):
+        return np.asarray(given, dtype=float).reshape(4, 1)
+    if given == "identified":
+        return calibrated.lookup("D_handforce", params, height_m=params["test_force_height_m"])
+    if given == "analytic":
+        return model.D_analytic
+    raise ValueError(
+        f"disturbance_direction must be 'identified', 'analytic' or a (4, 1) array, got {given!r}"
+    )
 
 
 def make(

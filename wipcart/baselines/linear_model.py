@@ -20,8 +20,13 @@ import dataclasses
 from collections.abc import Mapping
 
 import numpy as np
+from scipy.signal import cont2discrete
 
-GRAVITY_MPS2 = 9.81
+from wipcart.core.quantities import (
+    gravity_torque_nm_per_rad,
+    reflected_rotor_inertia_kgm2,
+    robot_mass_kg,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,14 +70,14 @@ class LinearModel:
         m_w = params["wheel_mass_kg"]
         r_w = params["wheel_radius_m"]
         l_g = params["com_height_m"]
-        rotor = params["gear_ratio"] ** 2 * params["rotor_inertia_kgm2"]
+        rotor = reflected_rotor_inertia_kgm2(params)
         c_w = params["wheel_damping_nms"]
         m11 = m_g * l_g**2 + params["body_inertia_kgm2"] + rotor
         m12 = m_g * r_w * l_g - rotor
         m22 = (m_g + m_w) * r_w**2 + params["wheel_inertia_kgm2"] + rotor
         mass = np.array([[m11, m12], [m12, m22]])
         minv = np.linalg.inv(mass)
-        gl = m_g * GRAVITY_MPS2 * l_g
+        gl = gravity_torque_nm_per_rad(params)
         stiffness = np.array([[gl, 0.0], [0.0, 0.0]])
         damping = c_w * np.array([[1.0, -1.0], [-1.0, 1.0]])
         a = np.zeros((4, 4))
@@ -91,5 +96,23 @@ class LinearModel:
             mass_matrix=mass,
             gravity_torque_nm_per_rad=gl,
             wheel_radius_m=r_w,
-            total_mass_kg=m_g + m_w,
+            total_mass_kg=robot_mass_kg(params),
         )
+
+    def discretize(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Zero-order-hold ``(A_d, B_d, Gamma)`` at period ``dt`` (s), ``B_d = Gamma B``."""
+        ad, gamma = zero_order_hold(self.A, dt)
+        return ad, gamma @ self.B, gamma
+
+
+def zero_order_hold(a: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(Phi, Gamma)`` of ``x_dot = a x + u`` with ``u`` held over ``dt`` (s): ``Phi = e^(a dt)``
+    and ``Gamma = int_0^dt e^(a s) ds``, so ``x[k+1] = Phi x[k] + Gamma u[k]`` exactly.
+
+    Any input matrix ``b`` of ``x_dot = a x + b u`` enters as ``Gamma @ b``.
+    """
+    a = np.atleast_2d(np.asarray(a, dtype=float))
+    n = a.shape[0]
+    eye = np.eye(n)
+    phi, gamma, *_ = cont2discrete((a, eye, eye, np.zeros((n, n))), dt, method="zoh")
+    return phi, gamma

@@ -21,7 +21,8 @@ import control
 import numpy as np
 from scipy.optimize import brentq
 
-from wipcart.baselines.linear_model import GRAVITY_MPS2, LinearModel
+from wipcart.baselines.linear_model import LinearModel
+from wipcart.core.quantities import GRAVITY_MPS2
 
 PITCH_WEIGHT = 100.0
 PITCH_RATE_WEIGHT = 1.0

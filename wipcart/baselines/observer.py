@@ -23,7 +23,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.linalg import expm
+
+from wipcart.baselines.linear_model import zero_order_hold
 
 SETTLING_FRACTION = 0.02
 
@@ -79,13 +80,7 @@ class DisturbanceObserver:
         self.F = F
         self.Gx = -L @ D @ L - L @ A
         self.Gu = -L @ np.asarray(B, dtype=float).reshape(4, 1)
-        # Exact ZOH discretisation: the top-right block of expm([[F, I], [0, 0]] dt).
-        aug = np.zeros((2 * m, 2 * m))
-        aug[:m, :m] = F * dt
-        aug[:m, m:] = np.eye(m) * dt
-        e = expm(aug)
-        self.Phi = e[:m, :m]
-        gamma = e[:m, m:]
+        self.Phi, gamma = zero_order_hold(F, dt)
         self.Gamma_x = gamma @ self.Gx
         self.Gamma_u = (gamma @ self.Gu).ravel()
         # One product per update: z+ = [Gamma_x | Gamma_u | Phi] @ [x, tau, z].

@@ -36,6 +36,8 @@ from collections.abc import Mapping
 
 import mujoco
 
+from wipcart.core.quantities import reflected_rotor_inertia_kgm2
+
 CART_WHEEL_RADIUS_M = 0.05
 CART_LENGTH_M = 0.6  # between the cart's wheel axles
 CART_WHEEL_MASS_FRACTION = 0.02  # of cart_mass_kg, per wheel
@@ -110,7 +112,7 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
     l_g = p["com_height_m"]
     i_yy = p["body_inertia_kgm2"]
     i_wa = p["wheel_inertia_kgm2"]
-    armature = p["gear_ratio"] ** 2 * p["rotor_inertia_kgm2"]
+    armature = reflected_rotor_inertia_kgm2(p)
     tau_max = p["torque_limit_nm"]
     mu = p["wheel_ground_friction"]
     top = max(l_g * 2.0, h + 0.15)  # drawn height of the torso above the axle

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from wipcart.core.checks import check_choice
+
 
 @dataclasses.dataclass(frozen=True)
 class ParamSpec:
@@ -124,6 +126,12 @@ SPLITS: dict[str, dict[str, tuple[float, float]]] = {
     },
 }
 SPLITS["test"] = dict(SPLITS["train"])
+SPLIT_NAMES: tuple[str, ...] = ("train", "test", "ood")
+
+
+def check_split(split: str, error: type[Exception] = ValueError) -> str:
+    """Return ``split`` if it is one of :data:`SPLIT_NAMES`; else raise ``error``."""
+    return check_choice(split, SPLIT_NAMES, "split", error)
 
 
 def split_ranges(split: str) -> dict[str, tuple[float, float]]:
@@ -132,9 +140,7 @@ def split_ranges(split: str) -> dict[str, tuple[float, float]]:
     The kinetic friction range is reported in newtons (static range times the
     fraction range) so that users can check samples against it.
     """
-    if split not in SPLITS:
-        raise ValueError(f"unknown split {split!r}; choose one of {sorted(SPLITS)}")
-    ranges = dict(SPLITS[split])
+    ranges = dict(SPLITS[check_split(split)])
     f_lo, f_hi = ranges.pop(KINETIC_FRACTION_KEY)
     s_lo, s_hi = ranges["cart_static_friction_n"]
     ranges["cart_kinetic_friction_n"] = (s_lo * f_lo, s_hi * f_hi)
@@ -143,11 +149,9 @@ def split_ranges(split: str) -> dict[str, tuple[float, float]]:
 
 def check_keys(keys: Any, what: str) -> None:
     """Raise ``ValueError`` naming the valid keys if any of ``keys`` is not a parameter."""
-    unknown = sorted(set(keys) - set(PARAM_SPECS))
-    if unknown:
-        raise ValueError(
-            f"unknown {what} {unknown}; valid keys are {list(PARAM_SPECS)} "
-            "(see wipcart.envs.params.PARAM_SPECS for units)"
+    for key in sorted(set(keys) - set(PARAM_SPECS)):
+        check_choice(
+            key, PARAM_SPECS, what, hint=" (see wipcart.envs.params.PARAM_SPECS for units)"
         )
 
 
@@ -205,8 +209,7 @@ def sample(
     ``pinned`` values win over both. The same random draws are made whatever is
     pinned, so pinning one parameter does not shift the samples of the others.
     """
-    if split not in SPLITS:
-        raise ValueError(f"unknown split {split!r}; choose one of {sorted(SPLITS)}")
+    check_split(split)
     wanted = set(keys)
     if "cart_kinetic_friction_n" in wanted:
         wanted.add(KINETIC_FRACTION_KEY)

@@ -16,36 +16,12 @@ from __future__ import annotations
 import bisect
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
-from wipcart.baselines.linear_model import GRAVITY_MPS2
+from wipcart.core.quantities import robot_weight_n
 from wipcart.envs import model as scene
-
-
-@dataclass(frozen=True)
-class ForcePulse:
-    """A horizontal force pulse: ``force_n`` (N, +x forward) on ``target`` for a while.
-
-    ``target`` is ``"robot"`` (applied on the body axis ``height_m`` above the
-    axle) or ``"cart"`` (applied at the cart's centre of mass).
-    """
-
-    start_s: float
-    duration_s: float
-    force_n: float
-    target: str
-    height_m: float = 0.0
-
-    def steps(self, dt: float) -> tuple[int, float]:
-        """``(first, end)`` control steps of the pulse at period ``dt`` (s): it acts on steps
-        ``first <= k < end``. Counting steps, not comparing accumulated float time, keeps
-        the onset on the step its time names."""
-        first = math.ceil(self.start_s / dt - 1e-9)
-        end_s = self.start_s + self.duration_s
-        return first, math.ceil(end_s / dt - 1e-9) if math.isfinite(end_s) else math.inf
 
 
 class Physics:
@@ -123,7 +99,7 @@ class Physics:
         self.n_substeps = round(params["control_period_s"] / m.opt.timestep)
         self.control_period_s = self.n_substeps * m.opt.timestep
         self.wheel_radius_m = params["wheel_radius_m"]
-        self._weight_n = (params["body_mass_kg"] + params["wheel_mass_kg"]) * GRAVITY_MPS2
+        self._weight_n = robot_weight_n(params)
         if self.with_ramp and params["ramp_slope_deg"] > 0:
             self._slope_breaks, self._slopes = scene.slope_profile(params)
         else:

@@ -10,49 +10,8 @@ import dataclasses
 import math
 from collections.abc import Mapping
 
-import numpy as np
-
-from wipcart.envs.physics import ForcePulse
-
-
-@dataclasses.dataclass(frozen=True)
-class BumpConfig:
-    """Random bumps (an obstacle or a person) as horizontal force pulses.
-
-    Bump start times form a Poisson process of ``rate_hz`` after ``earliest_s``;
-    each bump hits the robot (on its body axis, at a uniform height in
-    ``height_range_m`` above the axle) or the cart with equal probability, from
-    the front or the back, with a uniform magnitude and duration.
-    """
-
-    rate_hz: float = 0.25
-    earliest_s: float = 2.0
-    magnitude_range_n: tuple[float, float] = (60.0, 140.0)
-    duration_range_s: tuple[float, float] = (0.05, 0.15)
-    height_range_m: tuple[float, float] = (0.3, 0.9)
-    min_gap_s: float = 1.0
-
-    def sample(self, rng: np.random.Generator, episode_s: float) -> tuple[ForcePulse, ...]:
-        """Draw a bump schedule for an episode of ``episode_s`` seconds from ``rng``."""
-        pulses = []
-        t = self.earliest_s
-        while True:
-            t += max(self.min_gap_s, float(rng.exponential(1.0 / self.rate_hz)))
-            if t >= episode_s - 0.5:
-                break
-            magnitude = float(rng.uniform(*self.magnitude_range_n))
-            sign = 1.0 if rng.random() < 0.5 else -1.0
-            target = "robot" if rng.random() < 0.5 else "cart"
-            pulses.append(
-                ForcePulse(
-                    start_s=round(t, 2),
-                    duration_s=float(rng.uniform(*self.duration_range_s)),
-                    force_n=sign * magnitude,
-                    target=target,
-                    height_m=float(rng.uniform(*self.height_range_m)) if target == "robot" else 0.0,
-                )
-            )
-        return tuple(pulses)
+from wipcart.core.checks import check_choice
+from wipcart.envs.disturbances import BumpConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -198,14 +157,40 @@ _ID_NAMES = {
 }
 
 
+ENV_IDS: tuple[str, ...] = tuple(s.env_id for s in SCENARIOS.values())
+ENTRY_POINT = "wipcart.envs.env:WipCartEnv"
+
+
 def get(name: str) -> Scenario:
     """Return the scenario called ``name``; the error lists the valid names."""
-    try:
-        return SCENARIOS[name]
-    except KeyError:
-        raise ValueError(f"unknown scenario {name!r}; choose one of {sorted(SCENARIOS)}") from None
+    return SCENARIOS[check_choice(name, sorted(SCENARIOS), "scenario")]
+
+
+def check_env_id(env_id: str, error: type[Exception] = ValueError) -> str:
+    """Return ``env_id`` if wipcart registers it; else raise ``error`` listing the ids."""
+    return check_choice(env_id, ENV_IDS, "env id", error)
+
+
+def by_env_id(env_id: str, error: type[Exception] = ValueError) -> Scenario:
+    """The scenario registered as ``env_id``."""
+    check_env_id(env_id, error)
+    return next(s for s in SCENARIOS.values() if s.env_id == env_id)
 
 
 def default_max_episode_steps(scenario: Scenario, control_period_s: float = 0.01) -> int:
     """Episode length in env steps at ``control_period_s``."""
     return math.ceil(scenario.episode_s / control_period_s - 1e-9)
+
+
+def register_envs() -> None:
+    """Register every scenario with Gymnasium as ``wipcart/<Scenario>-v0`` (idempotent)."""
+    import gymnasium as gym
+
+    for scenario in SCENARIOS.values():
+        if scenario.env_id not in gym.registry:
+            gym.register(
+                id=scenario.env_id,
+                entry_point=ENTRY_POINT,
+                max_episode_steps=default_max_episode_steps(scenario),
+                kwargs={"scenario": scenario.name},
+            )

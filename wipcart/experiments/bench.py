@@ -17,11 +17,12 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-import wipcart
-from wipcart.baselines import make
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import lqr_gains
-from wipcart.errors import UsageError
+from wipcart.calibration import factory
+from wipcart.core.errors import UsageError
+from wipcart.core.version import __version__
+from wipcart.envs.scenarios import ENV_IDS
 
 
 def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, float]:
@@ -70,7 +71,7 @@ def bare_rate(env: Any, steps: int) -> float:
 def controller_cost(env_id: str, name: str, steps: int, seed: int = 0) -> dict[str, float]:
     """Microseconds per call of a named baseline and per env step, on the same episode."""
     env = gym.make(env_id)
-    controller = make(name, env)
+    controller = factory.controller(name, env)
     obs, _ = env.reset(seed=seed)
     ctrl_s = env_s = 0.0
     for _ in range(steps):
@@ -108,9 +109,7 @@ def reference_rate(steps: int, env_id: str = "InvertedPendulum-v5") -> float | N
     return steps / (time.perf_counter() - start)
 
 
-def run(
-    steps: int = 20000, env_ids: tuple[str, ...] = wipcart.ENV_IDS, repeats: int = 3
-) -> dict[str, Any]:
+def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3) -> dict[str, Any]:
     """Measure every env id; returns the JSON-ready report printed by ``wipcart bench``.
 
     Each id is measured ``repeats`` times, the env and the bare loop alternating,
@@ -155,7 +154,7 @@ def run(
             "processor": platform.processor() or platform.machine(),
             "mujoco": mujoco.__version__,
             "gymnasium": gym.__version__,
-            "wipcart": wipcart.__version__,
+            "wipcart": __version__,
         },
     }
     return report

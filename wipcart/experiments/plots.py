@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import json
 from pathlib import Path
 from typing import Any
 
@@ -11,7 +13,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from wipcart.experiments.rollout import Trace
+from wipcart.evaluation.rollout import Trace
 
 _STYLE = {
     "lqr": ("tab:gray", "LQR only"),
@@ -212,3 +214,39 @@ def benchmark_figures(
         ax.legend(fontsize=7)
         files.append(_save(fig, out / f"{short}_episode0.png"))
     return files
+
+
+def plot_learning_curve(out: Path) -> Path | None:
+    """``learning_curve.png`` of a run directory from its ``eval.csv`` and ``manifest.json``."""
+    if not (out / "eval.csv").exists():
+        return None
+    episodes = json.loads((out / "manifest.json").read_text())["config"]["eval_episodes"]
+    return plot_learning_curves({out.name: out}, out / "learning_curve.png", episodes)
+
+
+def plot_learning_curves(runs: dict[str, Path], path: Path, eval_episodes: int) -> Path:
+    """One figure of several runs' ``eval.csv``: RMS tracking error against env steps."""
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    for label, run in runs.items():
+        repeat = json.loads((run / "manifest.json").read_text()).get("action_repeat", 1)
+        with open(run / "eval.csv", newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        steps = [int(r["timesteps"]) * repeat for r in rows]
+        rms = [float(r["rms_tracking_error_m"]) for r in rows]
+        ax.plot(steps, rms, "o-", ms=3, label=label)
+        # RMS over an episode cut short by a fall looks small; mark those points.
+        fell = [(x, y) for x, y, r in zip(steps, rms, rows, strict=True) if int(r["falls"])]
+        if fell:
+            ax.plot(*zip(*fell, strict=True), "kx", ms=8)
+    ax.set(
+        xlabel="env steps",
+        ylabel="RMS tracking error [m]",
+        title=f"learning curve (deterministic, {eval_episodes} fixed train-split episodes; "
+        "x: falls)",
+    )
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

@@ -18,16 +18,15 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-import wipcart
-from wipcart.baselines import make
-from wipcart.baselines.identification import identify_disturbance_direction
-from wipcart.baselines.linear_model import GRAVITY_MPS2
 from wipcart.baselines.lqr import calibrated_weights, static_wheel_error_m
 from wipcart.baselines.observer import SETTLING_FRACTION
+from wipcart.calibration.factory import controller
+from wipcart.core.files import json_default, write_text_atomic
+from wipcart.core.quantities import robot_weight_n
+from wipcart.core.version import __version__
+from wipcart.evaluation.metrics import episode_metrics, match_bumps, steady_steps
+from wipcart.evaluation.rollout import Trace, rollout
 from wipcart.experiments import plots
-from wipcart.experiments.metrics import episode_metrics, match_bumps, steady_steps
-from wipcart.experiments.rollout import Trace, rollout
-from wipcart.files import json_default, write_text_atomic
 
 FIG7_FORCES_N = (5.0, 10.0, 15.0, 20.0)
 COMPARED = ("lqr", "lqr_dob", "lqr_dob_ff", "lqr_dob_ff_analytic", "lqr_dob_ff_exact")
@@ -53,8 +52,8 @@ def settling_time_s(t: np.ndarray, y: np.ndarray, target: float, start_s: float)
 
 def _controller(name: str, env: Any) -> Any:
     if name == "lqr_dob_ff_analytic":
-        return make("lqr_dob_ff", env, disturbance_direction="analytic")
-    return make(name, env)
+        return controller("lqr_dob_ff", env, disturbance_direction="analytic")
+    return controller(name, env)
 
 
 def _nominal(env_id: str) -> Any:
@@ -92,7 +91,7 @@ def observer_experiment() -> dict[str, Any]:
         "estimate_final_nm": final,
         "observer_settling_time_s": settle,
         "observer_steady_error_rel": abs(final - applied) / abs(applied),
-        "designed_settling_time_s": make("lqr_dob_ff", env).observer.settling_time_s,
+        "designed_settling_time_s": _controller("lqr_dob_ff", env).observer.settling_time_s,
         "offsets": offsets,
         "_trace": trace,
         "_offset_traces": offset_traces,
@@ -213,8 +212,8 @@ def calibration() -> dict[str, Any]:
     """The LQR weight rule, the gains and the identified vs analytic D."""
     env = _nominal("wipcart/RampTraverse-v0")
     p = env.unwrapped.nominal_params
-    c = make("lqr_dob_ff", env)
-    weight = (p["body_mass_kg"] + p["wheel_mass_kg"]) * GRAVITY_MPS2
+    c = _controller("lqr_dob_ff", env)
+    weight = robot_weight_n(p)
     return {
         "gravity_torque_nm_per_rad": c.model.gravity_torque_nm_per_rad,
         "wheel_radius_m": p["wheel_radius_m"],
@@ -227,7 +226,7 @@ def calibration() -> dict[str, Any]:
             [z.real, z.imag]
             for z in np.linalg.eigvals(c.model.A + c.model.B @ c.gains.reshape(1, 4))
         ],
-        "D_identified": identify_disturbance_direction(p).ravel().tolist(),
+        "D_identified": c.disturbance_direction.ravel().tolist(),
         "D_analytic": c.model.D_analytic.ravel().tolist(),
         "D_force_model_G_h_rw_over_h": (
             c.model.G @ np.array([1.0, p["wheel_radius_m"] / p["test_force_height_m"]])
@@ -277,7 +276,7 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         "calibration": cal,
         "figures": figures,
         "wall_time_s": elapsed,
-        "wipcart_version": wipcart.__version__,
+        "wipcart_version": __version__,
     }
     write_text_atomic(out / "reproduction.json", json.dumps(result, indent=2, default=json_default))
     write_text_atomic(out / "reproduction.md", render_markdown(result))

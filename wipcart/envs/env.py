@@ -1,10 +1,14 @@
-"""The Gymnasium environment: a wheeled inverted pendulum pushing and pulling a cart."""
+"""The Gymnasium environment: a wheeled inverted pendulum pushing and pulling a cart.
+
+Glue only: :mod:`~wipcart.envs.physics` simulates, :mod:`~wipcart.envs.task` sets the
+reference, the pulses, the reward and the episode's end, :mod:`~wipcart.envs.sensors`
+perturbs what the policy sees, :mod:`~wipcart.envs.rendering` draws frames.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections import deque
 from collections.abc import Mapping
 from typing import Any, ClassVar
 
@@ -12,13 +16,16 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
+from wipcart.core.checks import check_choice
+from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.envs import params as params_mod
-from wipcart.envs import scenarios
-from wipcart.envs.observation import OBSERVATION_NAMES, SENSOR_NAMES
-from wipcart.envs.physics import ForcePulse, Physics
+from wipcart.envs import scenarios, spaces
+from wipcart.envs.physics import Physics
+from wipcart.envs.rendering import SceneRenderer
+from wipcart.envs.sensors import ActionDelay, Sensors
+from wipcart.envs.task import Reward, Task, no_events
 
-ARROW_M_PER_N = 0.005  # drawn length of a force arrow (0.5 m per 100 N)
-_RESET_OPTIONS = frozenset({"params", "split"})
+_RESET_OPTIONS = ("params", "split")
 
 
 class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -173,79 +180,52 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         **unknown: Any,
     ) -> None:
         if unknown:
+            # Worded as Python's own TypeError: wrappers such as TorchRL's GymEnv match
+            # "unexpected keyword argument 'frameskip'" to drop kwargs the env lacks.
+            first, *rest = sorted(unknown)
+            also = f" (also {rest})" if rest else ""
             raise TypeError(
-                f"WipCartEnv got unknown keyword argument(s) {sorted(unknown)}; valid ones are "
-                f"{sorted(_CONSTRUCTOR_KWARGS)}. Physical parameters go inside params={{...}}."
+                f"WipCartEnv.__init__() got an unexpected keyword argument {first!r}{also}; "
+                f"valid ones are {sorted(_CONSTRUCTOR_KWARGS)}. Physical parameters go inside "
+                "params={...}."
             )
         self.scenario = scenarios.get(scenario)
-        if split not in params_mod.SPLITS:
-            raise ValueError(f"unknown split {split!r}; choose one of {sorted(params_mod.SPLITS)}")
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+        self.split = params_mod.check_split(split)
+        if render_mode is not None:
+            check_choice(render_mode, self.metadata["render_modes"], "render_mode")
+        if not (math.isfinite(reset_noise_scale) and reset_noise_scale >= 0):
             raise ValueError(
-                f"render_mode={render_mode!r} is not supported; use None or 'rgb_array'"
+                f"reset_noise_scale must be a finite number >= 0, got {reset_noise_scale!r}"
             )
-        for name, value in (
-            ("tracking_weight", tracking_weight),
-            ("tracking_cap_m", tracking_cap_m),
-            ("effort_weight", effort_weight),
-            ("tilt_weight", tilt_weight),
-            ("fall_penalty", fall_penalty),
-            ("reset_noise_scale", reset_noise_scale),
-        ):
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not math.isfinite(healthy_reward):
-            raise ValueError(f"healthy_reward must be finite, got {healthy_reward!r}")
-        if not (0 < fall_pitch_rad < math.pi / 2 and 0 < tilt_margin_rad <= fall_pitch_rad):
-            raise ValueError(
-                "need 0 < tilt_margin_rad <= fall_pitch_rad < pi/2, got "
-                f"tilt_margin_rad={tilt_margin_rad!r}, fall_pitch_rad={fall_pitch_rad!r}"
-            )
-        if int(action_delay_steps) != action_delay_steps or action_delay_steps < 0:
-            raise ValueError(
-                f"action_delay_steps must be an integer >= 0, got {action_delay_steps!r}"
-            )
-        self._noise_std = _sensor_vector(sensor_noise_std, "sensor_noise_std")
-        self._bias_std = _sensor_vector(sensor_bias_std, "sensor_bias_std")
+        self.reward = Reward(
+            healthy_reward,
+            tracking_weight,
+            tracking_cap_m,
+            effort_weight,
+            tilt_weight,
+            fall_penalty,
+        )
+        self.task = Task(self.scenario, fall_pitch_rad, tilt_margin_rad)
+        self.delay = ActionDelay(action_delay_steps)
+        self.sensors = Sensors(sensor_noise_std, sensor_bias_std)
 
         self.nominal_params = params_mod.nominal({**self.scenario.param_defaults, **(params or {})})
-        self.split = split
         self.randomize = randomize
-        self.action_delay_steps = int(action_delay_steps)
-        self.healthy_reward = float(healthy_reward)
-        self.tracking_weight = float(tracking_weight)
-        self._tracking_cap_sq = float(tracking_cap_m) ** 2
-        self.effort_weight = float(effort_weight)
-        self.tilt_weight = float(tilt_weight)
-        self.fall_penalty = float(fall_penalty)
-        self.fall_pitch_rad = float(fall_pitch_rad)
-        self.tilt_margin_rad = float(tilt_margin_rad)
         self.reset_noise_scale = float(reset_noise_scale)
         self.render_mode = render_mode
-        self.render_width = int(render_width)
-        self.render_height = int(render_height)
+        self._renderer = SceneRenderer(render_width, render_height)
 
         self.physics = self._build_physics(self.nominal_params)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        high = self._observation_bounds()
+        self.action_space = spaces.action_space()
+        high = spaces.observation_bounds(self.physics.model, self.nominal_params)
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float32)
         self._obs_high = high
         self._obs_low = -high
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
         self._max_steps = scenarios.default_max_episode_steps(self.scenario, self.dt)
-        self._renderer: mujoco.Renderer | None = None
-        self._renderer_model: mujoco.MjModel | None = None
         self._episode_params = self.nominal_params
-        self._bumps: tuple[ForcePulse, ...] = ()
-        self._test_force: ForcePulse | None = None
-        self._bump_onsets: set[int] = set()
-        self._noisy = False
-        self._bias = np.zeros(4)
-        self._delay: deque[tuple[float, bool]] = deque()
-        self._pulse_steps: list[tuple[int, float, ForcePulse]] = []
         self._last_obs = np.zeros(len(OBSERVATION_NAMES), dtype=np.float32)
 
-    # ------------------------------------------------------------------ helpers
     @property
     def dt(self) -> float:
         """Control period (s): MuJoCo's timestep times the substeps per action."""
@@ -254,37 +234,11 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     def _build_physics(self, p: Mapping[str, float]) -> Physics:
         return Physics(p, with_cart=self.scenario.with_cart, with_ramp=self.scenario.with_ramp)
 
-    def _reference(self, t_s: float) -> tuple[float, float, float]:
-        s = self.scenario
-        return scenarios.min_jerk(t_s, s.move_start_s, s.move_duration_s, s.goal_m)
-
-    def _observation_bounds(self) -> np.ndarray:
-        """Finite bounds: the ground's length, and speeds far past what the motor can reach."""
-        x_max = float(self.physics.model.geom("ground").size[0])  # m, half-length of the plane
-        v_max, a_max = 20.0, 100.0  # m/s, m/s^2
-        r_w = self.nominal_params["wheel_radius_m"]
-        return np.array(
-            (
-                math.pi,
-                x_max / r_w,
-                100.0,
-                v_max / r_w,
-                x_max / r_w,
-                v_max / r_w,
-                a_max / r_w,
-                2 * x_max,
-                2 * v_max,
-            ),
-            dtype=np.float32,
-        )
-
-    def _observe(self, psi: float, thw: float, dpsi: float, dthw: float, t: float) -> np.ndarray:
+    def _observe(self, state: tuple[float, float, float, float], t: float) -> np.ndarray:
         """The observation for the true state at time ``t`` (sensor noise and bias added)."""
-        if self._noisy:
-            n = (self._bias + self._noise_std * self.np_random.standard_normal(4)).tolist()
-            psi, thw, dpsi, dthw = psi + n[0], thw + n[1], dpsi + n[2], dthw + n[3]
+        psi, thw, dpsi, dthw = self.sensors.read(self.np_random, state)
         r_w = self._r_w
-        x_ref, v_ref, a_ref = self._reference(t)
+        x_ref, v_ref, a_ref = self.task.reference(t)
         obs = np.array(
             (
                 psi,
@@ -303,18 +257,13 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         np.minimum(obs, self._obs_high, out=obs)
         return np.maximum(obs, self._obs_low, out=obs)
 
-    # ------------------------------------------------------------------ gym API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         options = options or {}
-        unknown = set(options) - _RESET_OPTIONS
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {sorted(unknown)}; "
-                f"valid ones are {sorted(_RESET_OPTIONS)}"
-            )
+        for key in sorted(set(options) - set(_RESET_OPTIONS)):
+            check_choice(key, _RESET_OPTIONS, "reset option")
         split = options.get("split", self.split)
         pinned = options.get("params")
         rng = self.np_random
@@ -327,61 +276,29 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._r_w = p["wheel_radius_m"]
         self._tau_max = physics.torque_limit_nm
         self._grip_limit = p["grip_force_limit_n"]
-
-        self._bumps = (
-            self.scenario.bumps.sample(rng, self.scenario.episode_s) if self.scenario.bumps else ()
-        )
-        self._test_force = (
-            ForcePulse(
-                p["test_force_start_s"],
-                math.inf,
-                p["test_force_n"],
-                "robot",
-                p["test_force_height_m"],
-            )
-            if self.scenario.test_force
-            else None
-        )
-        pulses = [*self._bumps, *(() if self._test_force is None else (self._test_force,))]
-        self._pulse_steps = [(*q.steps(self.dt), q) for q in pulses]
-        self._bump_onsets = {
-            first for first, _, q in self._pulse_steps if q is not self._test_force
-        }
-        self._bias = self._bias_std * rng.standard_normal(4)
-        self._noisy = bool(self._noise_std.any() or self._bias_std.any())
+        self.task.new_episode(rng, p, self.dt)
+        self.sensors.new_episode(rng)
         if self.reset_noise_scale:
-            physics.data.qpos[physics.model.joint("pitch").qposadr[0]] = rng.uniform(
+            physics.data.qpos[physics.pitch_qposadr] = rng.uniform(
                 -self.reset_noise_scale, self.reset_noise_scale
             )
         mujoco.mj_forward(physics.model, physics.data)
-        self._delay = deque([(0.0, False)] * self.action_delay_steps)
+        self.delay.reset()
         self._step_count = 0
         state = physics.robot_state()
-        self._last_obs = self._observe(*state, physics.data.time)
-        info = self._info(state, _no_events(), 0.0, False, 0.0)
-        info["bump_schedule"] = [dataclasses.asdict(b) for b in self._bumps]
+        self._last_obs = self._observe(state, physics.data.time)
+        info = self._info(state, no_events(), 0.0, False, 0.0)
+        info["bump_schedule"] = [dataclasses.asdict(b) for b in self.task.bumps]
         return self._last_obs.copy(), info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        a = _action_value(action)
-        saturated = not (-1.0 <= a <= 1.0)
-        a = min(1.0, max(-1.0, a))
-        if self.action_delay_steps:
-            # The clipping flag travels with the action it belongs to.
-            self._delay.append((a, saturated))
-            a, saturated = self._delay.popleft()
+        a = spaces.action_value(action)
+        clipped = not (-1.0 <= a <= 1.0)
+        # The clipping flag travels with the action it belongs to.
+        a, clipped = self.delay.push(min(1.0, max(-1.0, a)), clipped)
         physics = self.physics
         k = self._step_count
-        robot_f = robot_h = cart_f = 0.0
-        bump_on = False
-        for first, end, q in self._pulse_steps:
-            if first <= k < end:
-                if q.target == "robot":
-                    robot_f += q.force_n
-                    robot_h = q.height_m
-                else:
-                    cart_f += q.force_n
-                bump_on = bump_on or q is not self._test_force
+        robot_f, robot_h, cart_f, bump_on = self.task.pulses(k)
         physics.set_pulses(robot_f, robot_h, cart_f)
         physics.step(a * self._tau_max)
         self._step_count += 1
@@ -391,29 +308,15 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         if physics_error:
             obs = self._last_obs.copy()
         else:
-            obs = self._observe(*state, physics.data.time)
+            obs = self._observe(state, physics.data.time)
             self._last_obs = obs
         psi = state[0]
-        fell = abs(psi) > self.fall_pitch_rad
-        events = {
-            "fall": fell,
-            "tilt_margin": abs(psi) > self.tilt_margin_rad,
-            "torque_saturation": saturated or abs(a) >= 1.0,
-            "cart_lost": False,
-            "bump_onset": k in self._bump_onsets,
-            "physics_error": physics_error,
-        }
+        events = self.task.events(psi, a, clipped, k, physics_error)
         info = self._info(state, events, a * self._tau_max, bump_on, robot_f + cart_f)
-        cart_lost = abs(info["grip_force_n"]) > self._grip_limit
-        events["cart_lost"] = cart_lost
-        terminated = fell or cart_lost or physics_error
-        e = info["tracking_error"]
-        terms = info["reward_terms"]
-        terms["healthy"] = self.healthy_reward
-        terms["tracking"] = -self.tracking_weight * min(e * e, self._tracking_cap_sq)
-        terms["effort"] = -self.effort_weight * a * a
-        terms["tilt"] = -self.tilt_weight * psi * psi
-        terms["failure"] = -self.fall_penalty if terminated else 0.0
+        events["cart_lost"] = abs(info["grip_force_n"]) > self._grip_limit
+        terminated = events["fall"] or events["cart_lost"] or physics_error
+        terms = self.reward.terms(info["tracking_error"], a, psi, terminated)
+        info["reward_terms"] = terms
         reward = (
             terms["healthy"]
             + terms["tracking"]
@@ -437,7 +340,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         """Ground truth of this step; tracking terms use the true state, not the sensors."""
         physics = self.physics
         t = physics.data.time
-        x_ref = self._reference(t)[0]
+        x_ref = self.task.reference(t)[0]
         x = self._r_w * state[1]
         grip = physics.grip_force_n()
         slope = physics.slope_under_robot_rad()
@@ -470,37 +373,10 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         """An RGB frame (H x W x 3, uint8) from the side camera that follows the robot."""
         if self.render_mode != "rgb_array":
             return None
-        model = self.physics.model
-        if self._renderer is None or self._renderer_model is not model:
-            if self._renderer is not None:
-                self._renderer.close()
-            self._renderer = mujoco.Renderer(model, self.render_height, self.render_width)
-            self._renderer_model = model
-        self._renderer.update_scene(self.physics.data, camera="side")
-        scene = self._renderer.scene
-        # External forces (the known test force, bumps) as red arrows ending where they act.
-        for point, force in self.physics.pulse_points():
-            if scene.ngeom >= scene.maxgeom:
-                break
-            tail = point - np.array([force * ARROW_M_PER_N, 0.0, 0.0])
-            geom = scene.geoms[scene.ngeom]
-            mujoco.mjv_initGeom(
-                geom,
-                mujoco.mjtGeom.mjGEOM_ARROW,
-                np.zeros(3),
-                np.zeros(3),
-                np.zeros(9),
-                np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32),
-            )
-            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_ARROW, 0.02, tail, point)
-            scene.ngeom += 1
-        return self._renderer.render()
+        return self._renderer.render(self.physics)
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-            self._renderer_model = None
+        self._renderer.close()
 
 
 _CONSTRUCTOR_KWARGS = frozenset(
@@ -509,49 +385,3 @@ _CONSTRUCTOR_KWARGS = frozenset(
         + WipCartEnv.__init__.__code__.co_kwonlyargcount
     ]
 )
-
-
-def _no_events() -> dict[str, bool]:
-    return {
-        "fall": False,
-        "tilt_margin": False,
-        "torque_saturation": False,
-        "cart_lost": False,
-        "bump_onset": False,
-        "physics_error": False,
-    }
-
-
-def _sensor_vector(values: Mapping[str, float] | None, what: str) -> np.ndarray:
-    vec = np.zeros(4)
-    if not values:
-        return vec
-    unknown = sorted(set(values) - set(SENSOR_NAMES))
-    if unknown:
-        raise ValueError(
-            f"{what} has unknown sensor(s) {unknown}; valid ones are {list(SENSOR_NAMES)}"
-        )
-    for name, std in values.items():
-        if not (math.isfinite(std) and std >= 0):
-            raise ValueError(f"{what}[{name!r}] must be a finite std >= 0, got {std!r}")
-        vec[SENSOR_NAMES.index(name)] = std
-    return vec
-
-
-def _action_value(action: Any) -> float:
-    """The scalar of a (1,)-shaped (or scalar) action; ValueError otherwise or if not finite."""
-    if type(action) is np.ndarray and action.shape == (1,):
-        a = float(action[0])
-    else:
-        arr = np.asarray(action, dtype=np.float64)
-        if arr.shape not in ((1,), ()):
-            raise ValueError(
-                f"action must have shape (1,) (normalised wheel torque), got shape {arr.shape}"
-            )
-        a = float(arr.reshape(()))
-    if not math.isfinite(a):
-        raise ValueError(
-            f"action {a!r} is not finite; wipcart rejects NaN/inf actions instead of passing them "
-            "to the physics. Check the policy's output."
-        )
-    return a

@@ -14,7 +14,7 @@ from typing import Any
 
 import numpy as np
 
-from wipcart.experiments.rollout import Trace
+from wipcart.evaluation.rollout import Trace
 
 STEADY_WINDOW_S = 2.0
 # An alarm up to DETECT_WINDOW_S after a bump's end detects it. A bump's consequences
@@ -23,26 +23,27 @@ STEADY_WINDOW_S = 2.0
 DETECT_WINDOW_S = 0.3
 AFTERMATH_WINDOW_S = 1.0
 
-# Columns of episodes.csv after the identifying ones, in order.
-METRIC_COLUMNS: tuple[str, ...] = (
-    "rms_tracking_error_m",
-    "max_tracking_error_m",
-    "final_tracking_error_m",
-    "fell",
-    "safety_events",
-    "tilt_margin_entries",
-    "cart_lost",
-    "physics_error",
-    "torque_saturation_fraction",
-    "bumps",
-    "collisions_detected",
-    "collisions_missed",
-    "false_alarms",
-    "detection_latency_mean_s",
-    "peak_grip_force_n",
-    "energy_n2m2s",
-    "episode_steps",
-)
+# Every per-episode metric and its type, in the order of episodes.csv's columns.
+METRIC_TYPES: dict[str, type] = {
+    "rms_tracking_error_m": float,
+    "max_tracking_error_m": float,
+    "final_tracking_error_m": float,
+    "fell": int,
+    "safety_events": int,
+    "tilt_margin_entries": int,
+    "cart_lost": int,
+    "physics_error": int,
+    "torque_saturation_fraction": float,
+    "bumps": int,
+    "collisions_detected": int,
+    "collisions_missed": int,
+    "false_alarms": int,
+    "detection_latency_mean_s": float,
+    "peak_grip_force_n": float,
+    "energy_n2m2s": float,
+    "episode_steps": int,
+}
+METRIC_COLUMNS: tuple[str, ...] = tuple(METRIC_TYPES)
 
 
 def steady_steps(dt: float) -> int:

@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from wipcart.envs.task import SAFETY_EVENTS
+
 
 @dataclass
 class Trace:
@@ -35,7 +37,9 @@ class Trace:
         return self.columns[key]
 
 
-_INFO_SCALARS = (
+# Per-step columns of a Trace, copied from info; plus pitch_rad, tau_d_psi_nm,
+# tau_d_theta_nm, bump_active, the SAFETY_EVENTS flags and ctrl_* signals.
+INFO_COLUMNS: tuple[str, ...] = (
     "time_s",
     "x",
     "x_ref",
@@ -47,7 +51,16 @@ _INFO_SCALARS = (
     "external_force_n",
     "slope_rad",
 )
-_SAFETY = ("fall", "tilt_margin", "torque_saturation", "cart_lost", "bump_onset", "physics_error")
+# What the benchmark keeps of episode 0 of each controller, as an example trajectory.
+EXAMPLE_TRACE_COLUMNS: tuple[str, ...] = (
+    "time_s",
+    "x",
+    "x_ref",
+    "tracking_error",
+    "pitch_rad",
+    "torque_nm",
+    "grip_force_n",
+)
 
 
 def rollout(
@@ -66,7 +79,7 @@ def rollout(
         bump_schedule=info["bump_schedule"],
         dt=env.unwrapped.dt,
     )
-    rows: dict[str, list[Any]] = {k: [] for k in (*_INFO_SCALARS, *_SAFETY)}
+    rows: dict[str, list[Any]] = {k: [] for k in (*INFO_COLUMNS, *SAFETY_EVENTS)}
     rows.update(pitch_rad=[], tau_d_psi_nm=[], tau_d_theta_nm=[], bump_active=[])
     signals = getattr(policy, "signals", None)
     signal_rows: dict[str, list[Any]] = {}
@@ -82,9 +95,9 @@ def rollout(
                 signal_rows.setdefault(key, []).append(np.array(value, dtype=float).ravel())
         obs, _, terminated, truncated, info = env.step(action)
         done = terminated or truncated
-        for key in _INFO_SCALARS:
+        for key in INFO_COLUMNS:
             rows[key].append(info[key])
-        for key in _SAFETY:
+        for key in SAFETY_EVENTS:
             rows[key].append(info["safety"][key])
         rows["pitch_rad"].append(info["pitch_rad"])
         rows["tau_d_psi_nm"].append(info["tau_d"][0])

@@ -1,0 +1,148 @@
+"""The import stairs (docs/design.md, "Architecture"): no cycles, no import down the wrong way,
+controllers free of Gymnasium and MuJoCo, no source file over 400 lines."""
+
+from __future__ import annotations
+
+import ast
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1] / "wipcart"
+# Floor of each top-level part of the package; a module may import lower floors and its own
+# package. The root __init__ (registration, public names) is the package's face: nothing in
+# the package imports it.
+FLOORS = {
+    "core": 0,
+    "envs": 1,
+    "baselines": 1,
+    "evaluation": 2,
+    "calibration": 3,
+    "agents": 4,
+    "experiments": 5,
+    "cli": 6,
+    "__main__": 7,
+}
+
+
+def _module_name(path: Path) -> str:
+    parts = path.relative_to(ROOT.parent).with_suffix("").parts
+    return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
+
+
+MODULES = {_module_name(p): p for p in ROOT.rglob("*.py")}
+
+
+def _imports(path: Path) -> set[str]:
+    """Every wipcart module ``path`` imports, at the top or inside functions."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found |= {a.name for a in node.names if a.name.split(".")[0] == "wipcart"}
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            if node.module.split(".")[0] == "wipcart":
+                # "from wipcart.envs import params" imports the module wipcart.envs.params.
+                for alias in node.names:
+                    sub = f"{node.module}.{alias.name}"
+                    found.add(sub if sub in MODULES else node.module)
+    return found
+
+
+GRAPH = {name: _imports(path) for name, path in MODULES.items()}
+
+
+def _part(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[1] if len(parts) > 1 else None
+
+
+def test_every_part_has_a_floor():
+    assert {_part(m) for m in GRAPH} - {None} == set(FLOORS)
+
+
+def test_no_import_runs_down_the_stairs_the_wrong_way():
+    wrong = []
+    for module, imported in GRAPH.items():
+        here = _part(module)
+        if here is None:
+            continue  # the root __init__ may import what it registers and exports
+        for target in imported:
+            there = _part(target)
+            if there is None:
+                wrong.append(f"{module} imports the package root {target}")
+            elif there != here and FLOORS[there] >= FLOORS[here]:
+                wrong.append(f"{module} (floor {FLOORS[here]}) imports {target} ({FLOORS[there]})")
+    assert not wrong, "\n".join(sorted(wrong))
+
+
+def test_no_import_cycle_between_modules():
+    state: dict[str, int] = {}  # 1 = on the stack, 2 = done
+
+    def visit(module: str, stack: list[str]) -> None:
+        state[module] = 1
+        for target in sorted(GRAPH.get(module, ())):
+            if target == module or target not in GRAPH:
+                continue
+            if state.get(target) == 1:
+                cycle = [*stack[stack.index(target) :], target] if target in stack else [target]
+                pytest.fail("import cycle: " + " -> ".join(cycle))
+            if target not in state:
+                visit(target, [*stack, target])
+        state[module] = 2
+
+    for module in sorted(GRAPH):
+        if module not in state:
+            visit(module, [module])
+
+
+def test_no_source_file_is_over_400_lines():
+    long = {
+        str(p.relative_to(ROOT)): n
+        for p in ROOT.rglob("*.py")
+        if (n := len(p.read_text().splitlines())) > 400
+    }
+    assert not long
+
+
+def test_baselines_run_on_arrays_without_gymnasium_or_mujoco():
+    code = textwrap.dedent(
+        """
+        import sys
+        for blocked in ("gymnasium", "mujoco"):
+            sys.modules[blocked] = None  # any import of them now raises ImportError
+        import numpy as np
+        from wipcart.baselines import VARIANTS, make
+        from wipcart.envs.params import nominal
+
+        params = nominal()
+        obs = np.zeros(9)
+        obs[0] = 0.02  # leaning forward: the controllers must drive the wheel forward
+        for name in VARIANTS:
+            c = make(name, params=params, dt=0.01)
+            torques = [c.torque(obs) for _ in range(50)]
+            assert all(np.isfinite(torques)) and torques[0] > 0, (name, torques[:3])
+        assert "mujoco" not in sys.modules or sys.modules["mujoco"] is None
+        print(sorted(VARIANTS))
+        """
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert "lqr_dob_ff" in done.stdout
+
+
+def test_loading_a_saved_policy_does_not_import_the_training_stack():
+    code = (
+        "import sys; import wipcart.agents.policies; "
+        "print(sorted(m for m in sys.modules if m.startswith('wipcart.agents')))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    loaded = eval(done.stdout)  # a printed list of module names
+    assert not {
+        "wipcart.agents.training",
+        "wipcart.agents.callbacks",
+        "wipcart.agents.config",
+    } & set(loaded)

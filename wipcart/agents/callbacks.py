@@ -1,0 +1,105 @@
+"""The training callback: periodic checkpoints and learning-curve evaluations (``eval.csv``)."""
+
+from __future__ import annotations
+
+import csv
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.vec_env import VecNormalize
+
+from wipcart.agents.checkpoints import save_checkpoint
+from wipcart.agents.policies import LearnedPolicy
+from wipcart.agents.residual import make_composer
+from wipcart.evaluation.rollout import rollout
+
+EVAL_SEED0 = 900_000  # learning-curve episodes: train split, seeds kept apart from benchmarks
+
+
+class TrainingCallback(BaseCallback):
+    """Periodic checkpoints and learning-curve evaluations (``eval.csv``).
+
+    Off-policy learners checkpoint between steps (the replay buffer holds every
+    step they trained on). PPO checkpoints when a rollout starts, after the
+    previous one was trained on, so a resume neither skips nor repeats steps.
+    """
+
+    def __init__(
+        self, out: Path, env_id: str, base: str | None, cfg: dict[str, Any], off_policy: bool
+    ) -> None:
+        super().__init__()
+        self.out, self.env_id, self.base, self.cfg = out, env_id, base, cfg
+        self.off_policy = off_policy
+        self.next_ckpt = self.next_eval = 0
+        self.start = time.perf_counter()
+        self.eval_env = gym.make(env_id, split="train", **cfg.get("env_kwargs", {}))
+        self.composer = make_composer(
+            self.eval_env, base, cfg["residual_scale"], cfg["include_signals"]
+        )
+
+    def close(self) -> None:
+        """Release the evaluation env."""
+        self.eval_env.close()
+
+    def _on_training_start(self) -> None:
+        n = self.model.num_timesteps
+        self.start = time.perf_counter()
+        self.next_ckpt = n + self.cfg["checkpoint_freq"]
+        self.next_eval = n if n == 0 else n + self.cfg["eval_freq"]
+
+    def _on_rollout_start(self) -> None:
+        if not self.off_policy and self.model.num_timesteps >= self.next_ckpt:
+            self.save_checkpoint(self.model)
+            self.next_ckpt = self.model.num_timesteps + self.cfg["checkpoint_freq"]
+
+    def _on_step(self) -> bool:
+        n = self.model.num_timesteps
+        if n >= self.next_eval:
+            self.evaluate(self.model)
+            self.next_eval = n + self.cfg["eval_freq"]
+        if self.off_policy and n >= self.next_ckpt:
+            self.save_checkpoint(self.model)
+            self.next_ckpt = n + self.cfg["checkpoint_freq"]
+        return True
+
+    def save_checkpoint(self, model: Any) -> None:
+        """A checkpoint of ``model`` now (:func:`~wipcart.agents.checkpoints.save_checkpoint`)."""
+        save_checkpoint(self.out, model, self.off_policy)
+
+    def evaluate(self, model: Any) -> dict[str, float]:
+        """Deterministic episodes on fixed train-split seeds; appends a row to ``eval.csv``."""
+        venv = model.get_env()
+        stats = (
+            (venv.obs_rms.mean, venv.obs_rms.var)
+            if isinstance(venv, VecNormalize)
+            else (None, None)
+        )
+        policy = LearnedPolicy(
+            model, self.composer, *stats, action_repeat=int(self.cfg.get("action_repeat", 1))
+        )
+        rms, lengths, falls = [], [], 0
+        for i in range(self.cfg["eval_episodes"]):
+            tr = rollout(self.eval_env, policy, seed=EVAL_SEED0 + i)
+            rms.append(float(np.sqrt(np.mean(tr["tracking_error"] ** 2))))
+            falls += int(tr["fall"].any())
+            lengths.append(tr.steps)
+        row = {
+            "timesteps": int(model.num_timesteps),
+            "wall_time_s": round(time.perf_counter() - self.start, 1),
+            "rms_tracking_error_m": float(np.mean(rms)),
+            "falls": falls,
+            "mean_episode_steps": float(np.mean(lengths)),
+        }
+        path = self.out / "eval.csv"
+        new = not path.exists()
+        with open(path, "a", newline="") as fh:
+            w = csv.DictWriter(fh, fieldnames=list(row))
+            if new:
+                w.writeheader()
+            w.writerow(row)
+        self.logger.record("eval/rms_tracking_error_m", row["rms_tracking_error_m"])
+        return row

@@ -1,0 +1,85 @@
+"""Training configuration: the shipped YAML files, ``--set`` overrides and their validation.
+
+``wipcart/agents/configs/<algo>.yaml`` has a ``default`` section and optional
+sections per env id; ``--set dotted.key=VALUE`` (a YAML value) overrides any
+entry. Unknown keys and impossible values are refused before any training step.
+"""
+
+from __future__ import annotations
+
+import copy
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from wipcart.agents.algorithms import ALGOS, TrainConfigError
+from wipcart.core.checks import check_choice, parse_assignments
+
+CONFIG_KEYS = frozenset(
+    {
+        "n_envs",
+        "n_timesteps",
+        "residual_scale",
+        "include_signals",
+        "normalize",
+        "checkpoint_freq",
+        "eval_freq",
+        "eval_episodes",
+        "policy",
+        "policy_kwargs",
+        "hyperparams",
+        "action_noise_std",
+        "action_repeat",
+        "env_kwargs",
+    }
+)
+
+
+def load_config(
+    algo: str, env_id: str, path: str | None = None, overrides: Sequence[str] | None = None
+) -> dict[str, Any]:
+    """The merged config for ``env_id``: file's ``default``, then its ``env_id`` section, then
+    ``overrides`` (``dotted.key=YAML value``)."""
+    check_choice(algo, ALGOS, "algo", TrainConfigError)
+    source = f"shipped configs/{algo}.yaml" if path is None else path
+    try:
+        if path is None:
+            text = resources.files("wipcart.agents").joinpath(f"configs/{algo}.yaml").read_text()
+        else:
+            text = Path(path).read_text()
+        data = yaml.safe_load(text) or {}
+    except (OSError, yaml.YAMLError) as err:
+        raise TrainConfigError(f"cannot read config {source}: {err}") from err
+    if not isinstance(data, dict) or "default" not in data:
+        raise TrainConfigError(f"{source} must be a mapping with a 'default' section")
+    cfg = _merge(data["default"], data.get(env_id, {}))
+    for key, raw in parse_assignments(overrides, "--set").items():
+        node = cfg
+        parts = key.split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = yaml.safe_load(raw)
+    unknown = sorted(set(cfg) - CONFIG_KEYS)
+    if unknown:
+        raise TrainConfigError(
+            f"unknown config key(s) {unknown} in {source}; valid ones are {sorted(CONFIG_KEYS)}"
+        )
+    for key in ("n_envs", "n_timesteps", "checkpoint_freq", "eval_freq", "eval_episodes"):
+        if not isinstance(cfg.get(key), int) or cfg[key] < 1:
+            raise TrainConfigError(
+                f"config {key} must be a whole number >= 1, got {cfg.get(key)!r}"
+            )
+    return cfg
+
+
+def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, value in extra.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merge(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out

@@ -1,0 +1,269 @@
+"""``wipcart train``: SB3 training of residual (or pure RL) policies with checkpoints and resume.
+
+A run directory holds, when training ends: ``model.zip``, ``vecnormalize.pkl``
+(if normalised), ``manifest.json``, ``eval.csv`` (RMS tracking error of
+deterministic evaluation episodes against steps), ``monitor/`` (episode
+returns), ``tb/`` (TensorBoard) and ``checkpoints/``; the command line adds
+``learning_curve.png``. Timesteps count agent decisions (``action_repeat`` env
+steps each); PPO rounds the total up to whole rollouts.
+
+``--resume`` loads the newest checkpoint (model, normalisation statistics and,
+for SAC/TD3, the replay buffer), drops learning-curve rows written after it,
+appends to the episode logs and trains the remaining steps
+(:mod:`wipcart.agents.checkpoints`).
+"""
+
+from __future__ import annotations
+
+import json
+import platform
+import subprocess
+import time
+from collections.abc import Sequence
+from importlib.metadata import version
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.noise import NormalActionNoise
+from stable_baselines3.common.vec_env import VecNormalize
+
+from wipcart.agents.algorithms import OFF_POLICY, TrainConfigError, algo_class
+from wipcart.agents.callbacks import TrainingCallback
+from wipcart.agents.checkpoints import (
+    check_same_run,
+    checkpoint_steps,
+    latest_checkpoint,
+    load_checkpoint,
+    trim_eval_log,
+)
+from wipcart.agents.config import load_config
+from wipcart.agents.residual import ResidualWrapper, residual_settings
+from wipcart.baselines import VARIANTS
+from wipcart.core.checks import check_choice
+from wipcart.core.files import write_atomic, write_text_atomic
+from wipcart.envs.scenarios import check_env_id
+
+
+def make_training_env(
+    env_id: str,
+    base: str | None,
+    cfg: dict[str, Any],
+    seed: int,
+    monitor_dir: Path | None,
+    norm_reward: bool,
+    resume: bool = False,
+) -> Any:
+    """The vectorised (and, if configured, normalised) training env."""
+    venv = make_vec_env(
+        env_id,
+        n_envs=cfg["n_envs"],
+        seed=seed,
+        env_kwargs={"split": "train", **cfg.get("env_kwargs", {})},
+        wrapper_class=ResidualWrapper,
+        wrapper_kwargs={
+            "base": base,
+            "scale": cfg["residual_scale"],
+            "include_signals": cfg["include_signals"],
+            "action_repeat": cfg.get("action_repeat", 1),
+        },
+        monitor_dir=None if monitor_dir is None else str(monitor_dir),
+        # A resumed session appends to the episode logs instead of wiping them.
+        monitor_kwargs={"override_existing": not resume},
+    )
+    if cfg["normalize"]:
+        venv = VecNormalize(
+            venv,
+            norm_obs=True,
+            norm_reward=norm_reward,
+            gamma=cfg["hyperparams"].get("gamma", 0.99),
+        )
+    return venv
+
+
+def train(
+    env_id: str,
+    algo: str = "ppo",
+    base: str | None = "lqr_dob_ff",
+    timesteps: int | None = None,
+    seed: int = 0,
+    out_dir: str = "runs/train",
+    config: str | None = None,
+    overrides: Sequence[str] | None = None,
+    resume: bool = False,
+    n_envs: int | None = None,
+    progress: bool = True,
+    command: str | None = None,
+) -> dict[str, Any]:
+    """Train; return a summary (steps, wall time, final evaluation). See the module docstring.
+
+    ``command`` is recorded in the manifest (the CLI passes its own command line).
+    """
+    check_env_id(env_id, TrainConfigError)
+    base = None if base in (None, "none") else base
+    if base is not None:
+        check_choice(base, ["none", *sorted(VARIANTS)], "--base", TrainConfigError)
+    cfg = load_config(algo, env_id, config, overrides)
+    if n_envs is not None:
+        cfg["n_envs"] = n_envs
+    if timesteps is not None:
+        cfg["n_timesteps"] = timesteps
+    if cfg["n_timesteps"] < 1 or cfg["n_envs"] < 1:
+        raise TrainConfigError("timesteps and n_envs must be >= 1")
+    _check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
+    out = Path(out_dir)
+    ckpt_dir = out / "checkpoints"
+    latest = latest_checkpoint(ckpt_dir)
+    if resume:
+        if latest is None:
+            raise TrainConfigError(
+                f"--resume: no checkpoint in {ckpt_dir}; drop --resume to start a new run"
+            )
+        check_same_run(out, env_id, algo, base)
+    elif latest is not None or (out / "model.zip").exists():
+        raise TrainConfigError(
+            f"{out} already holds a run; pass --resume to continue it or choose another --out"
+        )
+    steps_done = checkpoint_steps(latest) if resume else 0
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "monitor").mkdir(exist_ok=True)
+    # Small MLPs gain nothing from intra-op threads; one thread leaves the other core to
+    # the envs and makes runs repeatable.
+    torch.set_num_threads(1)
+
+    # Reward normalisation helps PPO's value function; SAC's entropy target and TD3's
+    # critic want the reward on its own scale. A resumed session seeds its envs anew so
+    # that it does not replay the run's first episodes.
+    venv = make_training_env(
+        env_id,
+        base,
+        cfg,
+        seed + steps_done,
+        out / "monitor",
+        norm_reward=algo == "ppo",
+        resume=resume,
+    )
+    algo_cls = algo_class(algo)
+    off_policy = algo in OFF_POLICY
+    if resume:
+        model = load_checkpoint(algo_cls, latest, steps_done, venv, cfg, out, off_policy)
+        venv = model.get_env()
+        trim_eval_log(out / "eval.csv", steps_done)
+    else:
+        kwargs = dict(cfg["hyperparams"])
+        if algo == "td3":
+            kwargs["action_noise"] = NormalActionNoise(
+                np.zeros(1), np.full(1, cfg["action_noise_std"])
+            )
+        try:
+            model = algo_cls(
+                cfg["policy"],
+                venv,
+                seed=seed,
+                verbose=0,
+                device="cpu",
+                tensorboard_log=str(out / "tb"),
+                policy_kwargs=cfg.get("policy_kwargs"),
+                **kwargs,
+            )
+        except TypeError as err:
+            raise TrainConfigError(f"bad hyperparameter for {algo}: {err}") from err
+    remaining = cfg["n_timesteps"] - model.num_timesteps
+    manifest = _manifest(env_id, algo, base, cfg, seed, command)
+    write_text_atomic(out / "manifest.json", json.dumps({**manifest, "complete": False}, indent=2))
+
+    callback = TrainingCallback(out, env_id, base, cfg, off_policy=off_policy)
+    start = time.perf_counter()
+    try:
+        if remaining > 0:
+            model.learn(
+                total_timesteps=remaining,
+                callback=callback,
+                progress_bar=progress,
+                reset_num_timesteps=not resume,
+                tb_log_name="run",
+            )
+    except KeyboardInterrupt:
+        # Off-policy learners have trained on every stored step, so the current state is
+        # a consistent checkpoint; PPO's half-collected rollout is not, so it resumes from
+        # its last rollout-boundary checkpoint.
+        if off_policy:
+            callback.save_checkpoint(model)
+        raise
+    finally:
+        callback.close()
+    wall = time.perf_counter() - start
+    callback.save_checkpoint(model)
+    write_atomic(out / "model.zip", model.save)
+    if cfg["normalize"]:
+        write_atomic(out / "vecnormalize.pkl", lambda p: model.get_env().save(str(p)))
+    final = callback.evaluate(model)
+    manifest.update(
+        complete=True,
+        timesteps=int(model.num_timesteps),
+        env_steps_approx=int(model.num_timesteps) * int(cfg.get("action_repeat", 1)),
+        resumed_from_step=steps_done,
+        wall_time_s_this_session=round(wall, 1),
+        final_eval=final,
+    )
+    write_text_atomic(out / "manifest.json", json.dumps(manifest, indent=2))
+    venv.close()
+    return {
+        "out": str(out),
+        "timesteps": int(model.num_timesteps),
+        "wall_time_s": round(wall, 1),
+        "final_eval": final,
+    }
+
+
+def _check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
+    if "split" in env_kwargs:
+        raise TrainConfigError("env_kwargs may not set 'split': training always uses 'train'")
+    try:
+        gym.make(env_id, split="train", **env_kwargs).close()
+    except (TypeError, ValueError) as err:
+        raise TrainConfigError(f"bad env_kwargs {env_kwargs}: {err}") from err
+
+
+def _manifest(
+    env_id: str, algo: str, base: str | None, cfg: dict[str, Any], seed: int, command: str | None
+) -> dict:
+    versions = {}
+    for pkg in ("wipcart", "stable-baselines3", "torch", "gymnasium", "mujoco", "numpy"):
+        try:
+            versions[pkg] = version(pkg)
+        except Exception:
+            versions[pkg] = None
+    versions["python"] = platform.python_version()
+    return {
+        "env_id": env_id,
+        "env_kwargs": {"split": "train", **cfg.get("env_kwargs", {})},
+        "algo": algo,
+        **residual_settings(base, cfg["residual_scale"], cfg["include_signals"]),
+        "normalize": bool(cfg["normalize"]),
+        "action_repeat": int(cfg.get("action_repeat", 1)),
+        "seed": seed,
+        "config": cfg,
+        "versions": versions,
+        "git_commit": _git_commit(),
+        "command": command
+        or f"wipcart train --env {env_id} --algo {algo} --base {base or 'none'} "
+        f"--timesteps {cfg['n_timesteps']} --seed {seed}",
+    }
+
+
+def _git_commit() -> str | None:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            check=True,
+            cwd=Path(__file__).resolve().parent,
+            timeout=5,
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None

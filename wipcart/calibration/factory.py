@@ -1,0 +1,27 @@
+"""Named baselines for an env: the shipped calibration where it fits the robot, else identified.
+
+Everything above the controllers (training, the benchmark, the reproduction)
+builds baselines with :func:`controller`, so that a changed robot gets its own
+``D``, identified in the simulator, instead of an error.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from wipcart.baselines import VARIANTS, PaperController, make
+from wipcart.baselines.calibrated import NotCalibrated
+from wipcart.calibration.identify import handforce_direction
+
+
+def controller(name: str, env: Any, **kwargs: Any) -> PaperController:
+    """The baseline ``name`` (:data:`wipcart.baselines.VARIANTS`) for ``env``'s nominal robot."""
+    try:
+        return make(name, env, **kwargs)
+    except NotCalibrated:
+        p = env.unwrapped.nominal_params
+        d = handforce_direction(p, p["test_force_height_m"])
+        return make(name, env, **{**kwargs, "disturbance_direction": d})
+
+
+__all__ = ["VARIANTS", "controller"]

@@ -1,0 +1,10 @@
+"""Floor 0 of wipcart's import stairs: shared names and helpers that import nothing else of wipcart.
+
+- :mod:`~wipcart.core.quantities`: gravity and the quantities derived from the robot's parameters;
+- :mod:`~wipcart.core.observation`: the observation vector's names and indices;
+- :mod:`~wipcart.core.checks`: ``check_choice`` and the one ``KEY=VALUE`` parser;
+- :mod:`~wipcart.core.errors`: :class:`UsageError` (exit code 2 on the command line);
+- :mod:`~wipcart.core.files`: atomic writes and JSON of numpy values.
+
+See docs/design.md, "Architecture", for what each floor may import.
+"""

@@ -1,0 +1,57 @@
+"""Frames of a scene from its side camera, with the external forces drawn as arrows."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from wipcart.envs.physics import Physics
+
+ARROW_M_PER_N = 0.005  # drawn length of a force arrow (0.5 m per 100 N)
+
+
+class SceneRenderer:
+    """An offscreen renderer (EGL or OSMesa when headless) of ``width`` x ``height`` pixels.
+
+    It keeps its GL context across episodes and makes a new one only when the env
+    compiles a new model.
+    """
+
+    def __init__(self, width: int, height: int) -> None:
+        self.width, self.height = int(width), int(height)
+        self._renderer: mujoco.Renderer | None = None
+        self._model: mujoco.MjModel | None = None
+
+    def render(self, physics: Physics) -> np.ndarray:
+        """An RGB frame (H x W x 3, uint8) of ``physics`` now."""
+        model = physics.model
+        if self._renderer is None or self._model is not model:
+            self.close()
+            self._renderer = mujoco.Renderer(model, self.height, self.width)
+            self._model = model
+        self._renderer.update_scene(physics.data, camera="side")
+        scene = self._renderer.scene
+        # External forces (the known test force, bumps) as red arrows ending where they act.
+        for point, force in physics.pulse_points():
+            if scene.ngeom >= scene.maxgeom:
+                break
+            tail = point - np.array([force * ARROW_M_PER_N, 0.0, 0.0])
+            geom = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(
+                geom,
+                mujoco.mjtGeom.mjGEOM_ARROW,
+                np.zeros(3),
+                np.zeros(3),
+                np.zeros(9),
+                np.array([0.9, 0.1, 0.1, 1.0], dtype=np.float32),
+            )
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_ARROW, 0.02, tail, point)
+            scene.ngeom += 1
+        return self._renderer.render()
+
+    def close(self) -> None:
+        """Release the GL context."""
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+            self._model = None

@@ -1,0 +1,76 @@
+"""What stands between the true state and the policy: sensor noise and bias, and action delay."""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Mapping
+
+import numpy as np
+
+from wipcart.core.checks import check_choice
+from wipcart.core.observation import N_STATE, SENSOR_NAMES
+
+
+def sensor_vector(values: Mapping[str, float] | None, what: str) -> np.ndarray:
+    """Standard deviations per sensor (each in its sensor's unit) as a vector in sensor order."""
+    vec = np.zeros(N_STATE)
+    for name, std in (values or {}).items():
+        check_choice(name, SENSOR_NAMES, f"sensor in {what}")
+        if not (math.isfinite(std) and std >= 0):
+            raise ValueError(f"{what}[{name!r}] must be a finite std >= 0, got {std!r}")
+        vec[SENSOR_NAMES.index(name)] = std
+    return vec
+
+
+class Sensors:
+    """White noise per reading and a bias drawn per episode, on the four sensors.
+
+    Parameters
+    ----------
+    noise_std, bias_std : mapping of sensor name to std, optional
+        In each sensor's unit (rad, rad/s).
+    """
+
+    def __init__(
+        self, noise_std: Mapping[str, float] | None, bias_std: Mapping[str, float] | None
+    ) -> None:
+        self.noise_std = sensor_vector(noise_std, "sensor_noise_std")
+        self.bias_std = sensor_vector(bias_std, "sensor_bias_std")
+        self.noisy = bool(self.noise_std.any() or self.bias_std.any())
+        self.bias = np.zeros(N_STATE)
+
+    def new_episode(self, rng: np.random.Generator) -> None:
+        """Draw this episode's bias (the draw is made even without bias, so that switching
+        bias on does not shift the episode's other random numbers)."""
+        self.bias = self.bias_std * rng.standard_normal(N_STATE)
+
+    def read(
+        self, rng: np.random.Generator, state: tuple[float, float, float, float]
+    ) -> tuple[float, float, float, float]:
+        """The sensors' readings of the true ``state``."""
+        if not self.noisy:
+            return state
+        n = (self.bias + self.noise_std * rng.standard_normal(N_STATE)).tolist()
+        return state[0] + n[0], state[1] + n[1], state[2] + n[2], state[3] + n[3]
+
+
+class ActionDelay:
+    """A queue that makes each action act ``steps`` control periods after it was given."""
+
+    def __init__(self, steps: int) -> None:
+        if int(steps) != steps or steps < 0:
+            raise ValueError(f"action_delay_steps must be an integer >= 0, got {steps!r}")
+        self.steps = int(steps)
+        self._queue: deque[tuple[float, bool]] = deque()
+
+    def reset(self) -> None:
+        """Start the episode with ``steps`` zero actions in flight."""
+        self._queue = deque([(0.0, False)] * self.steps)
+
+    def push(self, action: float, clipped: bool) -> tuple[float, bool]:
+        """Queue ``action`` (with its clipping flag); return the one that acts now."""
+        if not self.steps:
+            return action, clipped
+        self._queue.append((action, clipped))
+        return self._queue.popleft()

@@ -1,0 +1,148 @@
+"""The task of an episode: its reference move, which pulses act when, its reward and its end.
+
+dm_control's split: :mod:`~wipcart.envs.physics` knows the robot and the forces,
+this module knows what the robot is asked to do and how it is judged, and
+:mod:`~wipcart.envs.env` glues both to Gymnasium.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+
+import numpy as np
+
+from wipcart.envs import scenarios
+from wipcart.envs.disturbances import ForcePulse
+
+# Keys of info["safety"], one flag per step; the episode metrics count them.
+SAFETY_EVENTS: tuple[str, ...] = (
+    "fall",
+    "tilt_margin",
+    "torque_saturation",
+    "cart_lost",
+    "bump_onset",
+    "physics_error",
+)
+# The events that end an episode (terminated=True).
+FAILURE_EVENTS: tuple[str, ...] = ("fall", "cart_lost", "physics_error")
+REWARD_TERMS: tuple[str, ...] = ("healthy", "tracking", "effort", "tilt", "failure")
+
+
+def no_events() -> dict[str, bool]:
+    """A step without any safety event."""
+    return dict.fromkeys(SAFETY_EVENTS, False)
+
+
+@dataclasses.dataclass(frozen=True)
+class Reward:
+    """Reward weights (see the env's manual, "Rewards"); validated on construction."""
+
+    healthy_reward: float = 1.0
+    tracking_weight: float = 0.1  # 1/m^2
+    tracking_cap_m: float = 3.0
+    effort_weight: float = 0.001
+    tilt_weight: float = 0.01  # 1/rad^2
+    fall_penalty: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ("tracking_weight", "tracking_cap_m", "effort_weight", "tilt_weight"):
+            _check_non_negative(name, getattr(self, name))
+        _check_non_negative("fall_penalty", self.fall_penalty)
+        if not math.isfinite(self.healthy_reward):
+            raise ValueError(f"healthy_reward must be finite, got {self.healthy_reward!r}")
+
+    def terms(self, e_m: float, action: float, psi_rad: float, failed: bool) -> dict[str, float]:
+        """The reward's terms for tracking error ``e_m``, normalised ``action`` and pitch."""
+        return {
+            "healthy": self.healthy_reward,
+            "tracking": -self.tracking_weight * min(e_m * e_m, self.tracking_cap_m**2),
+            "effort": -self.effort_weight * action * action,
+            "tilt": -self.tilt_weight * psi_rad * psi_rad,
+            "failure": -self.fall_penalty if failed else 0.0,
+        }
+
+
+def _check_non_negative(name: str, value: float) -> None:
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+
+
+class Task:
+    """Reference, pulse schedule and judgement of the episodes of one scenario.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        What the scene holds and the reference move.
+    fall_pitch_rad, tilt_margin_rad : float
+        Pitch beyond which the robot has fallen, and the safety margin before it (rad).
+    """
+
+    def __init__(
+        self, scenario: scenarios.Scenario, fall_pitch_rad: float, tilt_margin_rad: float
+    ) -> None:
+        if not (0 < fall_pitch_rad < math.pi / 2 and 0 < tilt_margin_rad <= fall_pitch_rad):
+            raise ValueError(
+                "need 0 < tilt_margin_rad <= fall_pitch_rad < pi/2, got "
+                f"tilt_margin_rad={tilt_margin_rad!r}, fall_pitch_rad={fall_pitch_rad!r}"
+            )
+        self.scenario = scenario
+        self.fall_pitch_rad = float(fall_pitch_rad)
+        self.tilt_margin_rad = float(tilt_margin_rad)
+        self.bumps: tuple[ForcePulse, ...] = ()
+        self.test_force: ForcePulse | None = None
+        self._pulse_steps: list[tuple[int, float, ForcePulse]] = []
+        self._bump_onsets: set[int] = set()
+
+    def reference(self, t_s: float) -> tuple[float, float, float]:
+        """Reference wheel displacement (m), velocity (m/s) and acceleration (m/s^2) at ``t_s``."""
+        s = self.scenario
+        return scenarios.min_jerk(t_s, s.move_start_s, s.move_duration_s, s.goal_m)
+
+    def new_episode(self, rng: np.random.Generator, params: Mapping[str, float], dt: float) -> None:
+        """Draw the bump schedule from ``rng`` and place every pulse on its control steps."""
+        s = self.scenario
+        self.bumps = s.bumps.sample(rng, s.episode_s) if s.bumps else ()
+        self.test_force = (
+            ForcePulse(
+                params["test_force_start_s"],
+                math.inf,
+                params["test_force_n"],
+                "robot",
+                params["test_force_height_m"],
+            )
+            if s.test_force
+            else None
+        )
+        pulses = [*self.bumps, *(() if self.test_force is None else (self.test_force,))]
+        self._pulse_steps = [(*q.steps(dt), q) for q in pulses]
+        self._bump_onsets = {first for first, _, q in self._pulse_steps if q is not self.test_force}
+
+    def pulses(self, k: int) -> tuple[float, float, float, bool]:
+        """``(robot force N, its height m, cart force N, a bump acts)`` on control step ``k``."""
+        robot_f = robot_h = cart_f = 0.0
+        bump_on = False
+        for first, end, q in self._pulse_steps:
+            if first <= k < end:
+                if q.target == "robot":
+                    robot_f += q.force_n
+                    robot_h = q.height_m
+                else:
+                    cart_f += q.force_n
+                bump_on = bump_on or q is not self.test_force
+        return robot_f, robot_h, cart_f, bump_on
+
+    def events(
+        self, psi_rad: float, action: float, clipped: bool, k: int, physics_error: bool
+    ) -> dict[str, bool]:
+        """The safety events of step ``k`` (``cart_lost`` is set by the env from the grip)."""
+        return {
+            "fall": abs(psi_rad) > self.fall_pitch_rad,
+            "tilt_margin": abs(psi_rad) > self.tilt_margin_rad,
+            "torque_saturation": clipped or abs(action) >= 1.0,
+            "cart_lost": False,
+            "bump_onset": k in self._bump_onsets,
+            "physics_error": physics_error,
+        }

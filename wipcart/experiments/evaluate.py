@@ -1,0 +1,140 @@
+"""One controller on one env: metrics of a few episodes, a video of the first (``wipcart
+evaluate``), and a picture of a scene (``wipcart snapshot``)."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from wipcart.evaluation.metrics import METRIC_COLUMNS, episode_metrics
+from wipcart.evaluation.rollout import rollout
+from wipcart.experiments.results import episode_seed
+from wipcart.experiments.specs import (
+    BenchmarkError,
+    ControllerSpec,
+    build_policy,
+    controller_name,
+    validate,
+)
+
+VIDEO_FRAME_EVERY = 4
+
+
+def evaluate(
+    env_id: str,
+    controller: ControllerSpec,
+    episodes: int = 1,
+    split: str = "test",
+    seed: int = 0,
+    video: str | None = None,
+) -> dict[str, Any]:
+    """Metrics of ``controller`` on benchmark episodes; optionally a video of the first."""
+    validate([env_id], [controller], episodes, 1, split)
+    if video is not None and Path(video).suffix.lower() not in (".mp4", ".gif"):
+        raise BenchmarkError(f"--video must end in .mp4 or .gif, got {video!r}")
+    env = (
+        gym.make(env_id, render_mode="rgb_array", render_width=480, render_height=270)
+        if video
+        else gym.make(env_id)
+    )
+    policy = build_policy(controller, env)
+    results = []
+    for i in range(episodes):
+        s = episode_seed(seed, env_id, i)
+        frames: list[np.ndarray] = []
+        if video is not None and i == 0:
+            trace = _rollout_with_frames(env, policy, s, split, frames)
+            _write_video(video, frames, fps=env.metadata["render_fps"] // VIDEO_FRAME_EVERY)
+        else:
+            trace = rollout(env, policy, seed=s, options={"split": split})
+        results.append({"episode": i, "seed": s, **episode_metrics(trace)})
+    env.close()
+    means = {
+        k: float(np.mean([r[k] for r in results]))
+        for k in METRIC_COLUMNS
+        if all(math.isfinite(r[k]) for r in results)
+    }
+    return {
+        "env_id": env_id,
+        "controller": controller_name(controller),
+        "split": split,
+        "episodes": results,
+        "mean": means,
+        "video": video,
+    }
+
+
+def snapshot(
+    env_id: str,
+    out: str,
+    controller: ControllerSpec = "lqr_dob_ff_exact",
+    time_s: float = 0.0,
+    seed: int = 0,
+    width: int = 640,
+    height: int = 360,
+) -> str:
+    """Render one PNG of the nominal episode (``randomize=False``, ``seed``) at ``time_s``."""
+    import imageio.v2 as imageio
+
+    validate([env_id], [controller], 1, 1, "test")
+    env = gym.make(
+        env_id, randomize=False, render_mode="rgb_array", render_width=width, render_height=height
+    )
+    policy = build_policy(controller, env)
+    obs, _ = env.reset(seed=seed)
+    if hasattr(policy, "reset"):
+        policy.reset()
+    while env.unwrapped.physics.time_s < time_s - 1e-9:
+        obs, _, terminated, truncated, _ = env.step(policy(obs))
+        if terminated or truncated:
+            break
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    imageio.imwrite(out, env.render())
+    env.close()
+    return out
+
+
+def _rollout_with_frames(
+    env: Any, policy: Any, seed: int, split: str, frames: list[np.ndarray]
+) -> Any:
+    """A rollout that also renders every VIDEO_FRAME_EVERY-th step (25 fps at 10 ms)."""
+
+    class Recorder:
+        def __init__(self) -> None:
+            self.k = 0
+            self.signals = getattr(policy, "signals", {})
+
+        def reset(self) -> None:
+            if hasattr(policy, "reset"):
+                policy.reset()
+
+        def __call__(self, obs: np.ndarray) -> np.ndarray:
+            if self.k % VIDEO_FRAME_EVERY == 0:
+                frames.append(env.render())
+            self.k += 1
+            action = policy(obs)
+            self.signals = getattr(policy, "signals", {})
+            return action
+
+    recorder = Recorder()
+    return rollout(env, recorder, seed=seed, options={"split": split})
+
+
+def _write_video(path: str, frames: list[np.ndarray], fps: int) -> None:
+    import imageio.v2 as imageio
+
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    if path.lower().endswith(".gif"):
+        imageio.mimsave(path, frames[::2], duration=2.0 / fps, loop=0)
+    else:
+        try:
+            imageio.mimsave(path, frames, fps=fps, macro_block_size=8)
+        except (ImportError, ValueError, RuntimeError) as err:
+            raise BenchmarkError(
+                f"writing {path} needs an ffmpeg backend (pip install imageio-ffmpeg), or use .gif"
+                f" ({err})"
+            ) from err

@@ -1,0 +1,91 @@
+"""Statistics of a benchmark and its markdown tables: per controller, and paired against the
+reference controller (:data:`REFERENCE_CONTROLLER`)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from wipcart.experiments import stats
+
+REFERENCE_CONTROLLER = "lqr_dob_ff"
+SUMMARY_METRICS = (
+    "rms_tracking_error_m",
+    "max_tracking_error_m",
+    "final_tracking_error_m",
+    "safety_events",
+    "fell",
+    "energy_n2m2s",
+)
+
+
+def summarize(rows: list[dict[str, Any]], names: list[str], env_ids: list[str]) -> dict[str, Any]:
+    """Mean and IQM with 95 % bootstrap CIs per controller, and paired comparisons."""
+    reference = REFERENCE_CONTROLLER if REFERENCE_CONTROLLER in names else names[0]
+    result: dict[str, Any] = {"reference_controller": reference, "envs": {}}
+    for env_id in env_ids:
+        by_ctrl = {
+            n: sorted(
+                (r for r in rows if r["env_id"] == env_id and r["controller"] == n),
+                key=lambda r: int(r["episode"]),
+            )
+            for n in names
+        }
+        env_res: dict[str, Any] = {"controllers": {}, "comparisons": {}}
+        for n, rs in by_ctrl.items():
+            env_res["controllers"][n] = {
+                m: stats.summarize([float(r[m]) for r in rs]) for m in SUMMARY_METRICS
+            }
+            env_res["controllers"][n]["episodes"] = len(rs)
+        ref_rows = by_ctrl[reference]
+        for n, rs in by_ctrl.items():
+            if n == reference or len(rs) != len(ref_rows):
+                continue
+            env_res["comparisons"][n] = {
+                m: stats.compare([float(r[m]) for r in rs], [float(r[m]) for r in ref_rows])
+                for m in ("rms_tracking_error_m", "final_tracking_error_m", "safety_events")
+            }
+        result["envs"][env_id] = env_res
+    return result
+
+
+def summary_markdown(summary: dict[str, Any]) -> str:
+    """A table per env: mean [95 % CI] and IQM per controller, and the paired comparison."""
+    ref = summary["reference_controller"]
+    s = summary["settings"]
+    lines = [
+        f"Benchmark: {s['episodes']} paired episodes per controller, split `{s['split']}`, "
+        f"seed {s['seed']}. Mean [95 % bootstrap CI]; IQM = interquartile mean. "
+        f"Comparisons are paired against `{ref}` (lower is better).",
+    ]
+    for env_id, env_res in summary["envs"].items():
+        lines += [
+            "",
+            f"### {env_id}",
+            "",
+            "| controller | RMS error [m] | IQM RMS [m] | final error [m] | max error [m] "
+            "| falls | safety events / ep | Δ RMS vs ref [m] | P(better than ref) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
+        for name, res in env_res["controllers"].items():
+            rms = res["rms_tracking_error_m"]
+            cmp_ = env_res["comparisons"].get(name, {}).get("rms_tracking_error_m")
+            delta = (
+                f"{cmp_['mean_difference']:+.3f} [{cmp_['difference_ci_low']:+.3f}, "
+                f"{cmp_['difference_ci_high']:+.3f}]"
+                if cmp_
+                else "reference"
+                if name == ref
+                else "-"
+            )
+            poi = f"{cmp_['probability_of_improvement']:.2f}" if cmp_ else "-"
+            lines.append(
+                f"| `{name}` | {_ci(rms)} | {rms['iqm']:.3f} | "
+                f"{_ci(res['final_tracking_error_m'])} | {_ci(res['max_tracking_error_m'])} | "
+                f"{round(res['fell']['mean'] * res['episodes'])}/{res['episodes']} | "
+                f"{res['safety_events']['mean']:.2f} | {delta} | {poi} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def _ci(s: dict[str, float]) -> str:
+    return f"{s['mean']:.3f} [{s['mean_ci_low']:.3f}, {s['mean_ci_high']:.3f}]"
