@@ -28,7 +28,7 @@ import wipcart  # noqa: F401 - registers the wipcart/* env ids
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--env", default="wipcart/PushCartRamp-v0")
+    parser.add_argument("--env", default="wipcart/PushCartRamp-v1")
     parser.add_argument("--frames", type=int, default=102_400, help="env steps (whole batches)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", type=Path, default=Path("runs/torchrl_ppo"))

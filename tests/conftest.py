@@ -31,6 +31,6 @@ def run_episode(env, controller, seed: int, steps: int | None = None):
 @pytest.fixture
 def lqr_env():
     """A RampTraverse env with nominal parameters and its plain LQR controller."""
-    env = gym.make("wipcart/RampTraverse-v0", randomize=False)
+    env = gym.make("wipcart/RampTraverse-v1", randomize=False)
     yield env, make("lqr", env)
     env.close()

@@ -22,7 +22,7 @@ def _tiny_ppo(out, timesteps, eval_freq, checkpoint_freq, *extra):
     return [
         "train",
         "--env",
-        "wipcart/PushCartRamp-v0",
+        "wipcart/PushCartRamp-v1",
         "--algo",
         "ppo",
         "--base",
@@ -49,9 +49,9 @@ def _tiny_ppo(out, timesteps, eval_freq, checkpoint_freq, *extra):
 
 
 def test_zero_residual_reproduces_the_baseline_exactly():
-    env = gym.make("wipcart/PushCartRamp-v0")
+    env = gym.make("wipcart/PushCartRamp-v1")
     baseline_obs, _, _ = run_episode(env, make("lqr_dob_ff", env), seed=3, steps=600)
-    wrapped = ResidualWrapper(gym.make("wipcart/PushCartRamp-v0"), "lqr_dob_ff", scale=0.3)
+    wrapped = ResidualWrapper(gym.make("wipcart/PushCartRamp-v1"), "lqr_dob_ff", scale=0.3)
     obs, _ = wrapped.reset(seed=3)
     seq = [obs[: len(OBSERVATION_NAMES)]]
     for _ in range(600):
@@ -62,7 +62,7 @@ def test_zero_residual_reproduces_the_baseline_exactly():
 
 def test_residual_adds_scaled_torque_and_the_observer_sees_it():
     env = ResidualWrapper(
-        gym.make("wipcart/ObserverTest-v0", randomize=False), "lqr_dob", scale=0.3
+        gym.make("wipcart/ObserverTest-v1", randomize=False), "lqr_dob", scale=0.3
     )
     obs, _ = env.reset(seed=0)
     assert obs.shape == (len(OBSERVATION_NAMES) + len(SIGNAL_NAMES),)
@@ -76,7 +76,7 @@ def test_residual_adds_scaled_torque_and_the_observer_sees_it():
 
 
 def test_pure_rl_acts_alone():
-    env = ResidualWrapper(gym.make("wipcart/ObserverTest-v0"), None)
+    env = ResidualWrapper(gym.make("wipcart/ObserverTest-v1"), None)
     env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([0.5], dtype=np.float32))
     assert info["torque_nm"] == pytest.approx(15.0)
@@ -92,7 +92,7 @@ def trained(tmp_path_factory):
             [
                 "train",
                 "--env",
-                "wipcart/PushCartRamp-v0",
+                "wipcart/PushCartRamp-v1",
                 "--algo",
                 algo,
                 "--base",
@@ -130,7 +130,7 @@ def test_each_algo_trains_saves_and_reloads(trained, algo):
     assert manifest["timesteps"] >= 300
     assert manifest["versions"]["stable-baselines3"]
     assert (out / "vecnormalize.pkl").exists() and (out / "learning_curve.png").exists()
-    env = gym.make("wipcart/PushCartRamp-v0")
+    env = gym.make("wipcart/PushCartRamp-v1")
     policy = LearnedPolicy.load(out / "model.zip", env)
     obs, _ = env.reset(seed=0)
     policy.reset()
@@ -152,9 +152,9 @@ def test_resume_continues_the_step_counter(trained, capsys):
             [
                 "train",
                 "--env",
-                "wipcart/PushCartRamp-v0",
+                "wipcart/PushCartRamp-v1",
                 "--timesteps",
-                "10",
+                "20000",
                 "--out",
                 str(out),
                 "--no-progress",
@@ -171,7 +171,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         [
             "benchmark",
             "--env",
-            "wipcart/PushCartRamp-v0",
+            "wipcart/PushCartRamp-v1",
             "--controllers",
             f"lqr_dob_ff,{trained['sac'] / 'model.zip'}",
             "--episodes",
@@ -185,7 +185,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
     )
     assert code == 0
     summary = json.loads((out / "summary.json").read_text())
-    assert set(summary["envs"]["wipcart/PushCartRamp-v0"]["controllers"]) == {
+    assert set(summary["envs"]["wipcart/PushCartRamp-v1"]["controllers"]) == {
         "lqr_dob_ff",
         trained["sac"].name,
     }
@@ -194,11 +194,17 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--env", "wipcart/Nope-v0"], "unknown env id"),
+        (["--env", "wipcart/Nope-v1"], "unknown env id"),
         (["--base", "pid"], "unknown --base 'pid'"),
         (["--set", "learning_rat=1"], "unknown config key(s) ['learning_rat']"),
         (["--set", "hyperparams.learning_rat=1"], "bad hyperparameter for ppo"),
         (["--config", "/no/such.yaml"], "cannot read config"),
+        (["--set", "hyperparams.learning_rate=abc"], "bad hyperparameter for ppo"),
+        (["--set", "hyperparams.batch_size=-1"], "bad hyperparameter for ppo"),
+        (["--set", "hyperparams=[1"], "not a YAML value"),
+        (["--set", "hyperparams=3"], "hyperparams must be a mapping"),
+        (["--timesteps", "100"], "less than one PPO rollout"),
+        (["--algo", "sac", "--timesteps", "50"], "ends within the warm-up"),
     ],
 )
 def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, message):
@@ -207,9 +213,9 @@ def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, messag
         [
             "train",
             "--env",
-            "wipcart/PushCartRamp-v0",
+            "wipcart/PushCartRamp-v1",
             "--timesteps",
-            "100",
+            "4096",
             "--out",
             str(out),
             "--no-progress",
@@ -217,22 +223,40 @@ def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, messag
         ]
     )
     assert code == 2
-    assert message in capsys.readouterr().err
-    assert not (out / "model.zip").exists() and not (out / "checkpoints").exists()
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err and len(err.strip().splitlines()) == 1
+    assert not out.exists()  # no half-made output folder
+
+
+def test_resuming_a_finished_run_is_refused_and_changes_nothing(trained, capsys):
+    out = trained["sac"]
+    before = (out / "eval.csv").read_text()
+    args = ["train", "--algo", "sac", "--timesteps", "300", "--out", str(out), "--resume"]
+    args += ["--set", "hyperparams.learning_starts=100"]
+    assert main([*args, "--no-progress"]) == 2
+    assert "is complete" in capsys.readouterr().err
+    assert (out / "eval.csv").read_text() == before
+
+
+def test_help_shows_the_defaults(capsys):
+    with pytest.raises(SystemExit):
+        main(["train", "--help"])
+    text = capsys.readouterr().out
+    assert "(default: ppo)" in text and "(default: wipcart/PushCartRamp-v1)" in text
 
 
 def test_the_shipped_residual_loads_and_acts(tmp_path):
     from wipcart.agents.policies import pretrained_path, read_manifest
 
-    path = pretrained_path("wipcart/PushCartRamp-v0")
+    path = pretrained_path("wipcart/PushCartRamp-v1", "residual_handforce_pretrained")
     _, manifest = read_manifest(path)
-    assert manifest["complete"] and manifest["base"] == "lqr_dob_ff"
+    assert manifest["complete"] and manifest["base"] == "lqr_dob_ff_handforce"
     out = tmp_path / "bench"
     # Two workers: the forked processes run torch too (one thread each, see LearnedPolicy).
     args = [
         "benchmark",
         "--controllers",
-        "residual_pretrained",
+        "residual_handforce_pretrained",
         "--episodes",
         "2",
         "--out",
@@ -243,7 +267,7 @@ def test_the_shipped_residual_loads_and_acts(tmp_path):
     ]
     assert main(args) == 0
     rows = (out / "episodes.csv").read_text().splitlines()
-    assert len(rows) == 3 and all(r.startswith("residual_pretrained,") for r in rows[1:])
+    assert len(rows) == 3 and all(r.startswith("residual_handforce_pretrained,") for r in rows[1:])
 
 
 class _Scripted:
@@ -267,13 +291,13 @@ class _Recorder(gym.Wrapper):
 
 
 def test_evaluation_adapter_decides_exactly_as_the_training_wrapper():
-    inner = _Recorder(gym.make("wipcart/PushCartRamp-v0"))
+    inner = _Recorder(gym.make("wipcart/PushCartRamp-v1"))
     wrapper = ResidualWrapper(inner, "lqr_dob_ff", scale=0.4, action_repeat=5)
     model = _Scripted(wrapper.observation_space)
     view, _ = wrapper.reset(seed=5)
     for _ in range(40):
         view, *_ = wrapper.step(model.predict(view)[0])
-    env = _Recorder(gym.make("wipcart/PushCartRamp-v0"))
+    env = _Recorder(gym.make("wipcart/PushCartRamp-v1"))
     policy = LearnedPolicy(model, ResidualWrapper(env, "lqr_dob_ff", 0.4).composer, action_repeat=5)
     obs, _ = env.reset(seed=5)
     policy.reset()

@@ -121,7 +121,7 @@ def test_baselines_run_on_arrays_without_gymnasium_or_mujoco():
         obs = np.zeros(9)
         obs[0] = 0.02  # leaning forward: the controllers must drive the wheel forward
         for name in VARIANTS:
-            c = make(name, params=params, dt=0.01)
+            c = make(name, params=params, dt=0.01, env_id="wipcart/PushCartRamp-v1")
             torques = [c.torque(obs) for _ in range(50)]
             assert all(np.isfinite(torques)) and torques[0] > 0, (name, torques[:3])
         assert "mujoco" not in sys.modules or sys.modules["mujoco"] is None

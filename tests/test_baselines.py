@@ -10,9 +10,14 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from wipcart.baselines import VARIANTS, LinearModel, make
+from wipcart.baselines.calibrated import NotCalibrated
 from wipcart.baselines.detector import SafeHold
-from wipcart.baselines.identification import fit_disturbance_direction
-from wipcart.baselines.lqr import lqr_gains, static_wheel_error_m
+from wipcart.baselines.identification import (
+    compensating_direction,
+    equivalent_pitch_row,
+    fit_disturbance_direction,
+)
+from wipcart.baselines.lqr import lqr_gains, sampled_loop_margins, static_wheel_error_m
 from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate, rate_for_settling_time
 from wipcart.envs import params as P
 
@@ -59,7 +64,7 @@ def test_linear_model_matches_the_mass_matrix_derivation():
 def test_observer_converges_to_a_constant_disturbance_at_the_designed_rate(two_rows):
     dt = 0.001
     name = "lqr_dob_ff_exact" if two_rows else "lqr_dob"
-    c = make(name, params=PARAMS, dt=dt, disturbance_direction="analytic")
+    c = make(name, params=PARAMS, dt=dt, disturbance_direction=MODEL.D_analytic)
     d = np.array([3.0, -2.0]) if two_rows else 4.0 * np.array([1.0, 1.0])  # along D if scalar
     target = d if two_rows else np.array([4.0])
     _, _, hats = _closed_loop(c, d, dt, seconds=25.0)
@@ -128,7 +133,7 @@ def test_calibration_rule_gives_the_documented_uncompensated_error():
 
 
 def test_theta_ff_is_eq_15_to_the_last_digit():
-    c = make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction="analytic")
+    c = make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction=MODEL.D_analytic)
     f1, f2 = c.gains[0], c.gains[1]
     gl = PARAMS["body_mass_kg"] * 9.81 * PARAMS["com_height_m"]
     for tau_hat in (3.7, -12.25, 0.0):
@@ -151,6 +156,80 @@ def test_paper_feedforward_is_exact_for_a_pitch_row_disturbance_only():
     c.reset()
     xs, _, _ = _closed_loop(c, np.array([0.0, -5.8]), 0.01, seconds=80.0)
     assert abs(xs[-1, 1]) > 1.0  # a wheel-row torque is not what Eq. 12-15 assume
+
+
+HAND = np.array([20.0 * 0.6, 20.0 * 0.1])  # 20 N at the hands, 0.6 m up: [F h, F r_w]
+SLOPE = np.array([0.0, -MODEL.total_mass_kg * 9.81 * 0.1 * math.sin(math.radians(10))])
+
+
+@pytest.mark.parametrize("source", ["shipped", "closed_form"])
+@pytest.mark.parametrize("d", [HAND, SLOPE, HAND + SLOPE], ids=["hand", "slope", "both"])
+def test_the_papers_controller_leaves_no_steady_wheel_error(source, d):
+    direction = None
+    if source == "closed_form":
+        direction = compensating_direction(MODEL, lqr_gains(MODEL))
+    c = make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction=direction)
+    xs, _, _ = _closed_loop(c, d, 0.01, seconds=100.0)
+    uncompensated, _, _ = _closed_loop(make("lqr", params=PARAMS, dt=0.01), d, 0.01, 100.0)
+    # Closed form: zero to numerical precision; identified by experiment: within 0.1 % of
+    # the offset that the plain LQR leaves (the fit is 0.003 % off the closed form).
+    tolerance = 1e-6 if source == "closed_form" else 1e-3 * abs(uncompensated[-1, 1])
+    assert abs(xs[-1, 1]) < tolerance
+    assert abs(uncompensated[-1, 1]) > 3.0
+
+
+def test_identified_d_matches_the_closed_form_within_2_percent():
+    shipped = make("lqr_dob_ff", params=PARAMS, dt=0.01).disturbance_direction.ravel()
+    closed = compensating_direction(MODEL, lqr_gains(MODEL)).ravel()
+    assert shipped[:2].tolist() == [0.0, 0.0]
+    np.testing.assert_allclose(shipped[2:], closed[2:], rtol=0.02)
+    # The closed form's defining properties: D = G v with u . v = 1 and k = (D^T D)^-1 D^T G = u.
+    u = equivalent_pitch_row(MODEL, lqr_gains(MODEL))
+    d = closed.reshape(4, 1)
+    np.testing.assert_allclose(np.linalg.solve(d.T @ d, d.T @ MODEL.G).ravel(), u, rtol=1e-12)
+
+
+def test_paper_with_the_closed_form_d_is_the_exact_two_row_compensator():
+    direction = compensating_direction(MODEL, lqr_gains(MODEL))
+    paper = make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction=direction)
+    exact = make("lqr_dob_ff_exact", params=PARAMS, dt=0.01)
+    rng = np.random.default_rng(4)
+    obs = np.zeros(9)
+    for _ in range(500):  # any sequence of states and references, not only equilibria
+        obs[:6] = rng.normal(scale=[0.05, 1.0, 0.3, 2.0, 1.0, 0.5])
+        a, b = paper.torque(obs), exact.torque(obs)
+        assert a == pytest.approx(b, rel=1e-9, abs=1e-9)
+        assert paper.signals["theta_ff_rad"] == pytest.approx(
+            exact.signals["theta_ff_rad"], rel=1e-9, abs=1e-12
+        )
+
+
+def test_reference_feedforward_tracks_a_constant_acceleration_exactly():
+    dt, accel = 0.001, 2.0  # rad/s^2: the wheel speeds up at 0.2 m/s^2
+    (_, m12), (_, m22) = MODEL.mass_matrix
+    psi_ff = (m12 + m22) * accel / MODEL.gravity_torque_nm_per_rad
+    ad, bd, _ = MODEL.discretize(dt)
+    errors = {}
+    for name in ("lqr_dob_ff", "lqr_dob_ff_2dof"):
+        c = make(name, params=PARAMS, dt=dt)
+        x = np.array([psi_ff, 0.0, 0.0, 0.0])  # already leaning as the feedforward asks
+        obs = np.zeros(9)
+        for k in range(2000):
+            t = k * dt
+            obs[:4], obs[4:7] = x, (0.5 * accel * t * t, accel * t, accel)
+            x = ad @ x + bd.ravel() * c.torque(obs)
+        errors[name] = abs(x[1] - 0.5 * accel * (2000 * dt) ** 2)
+    assert errors["lqr_dob_ff_2dof"] < 1e-3 < 0.1 < errors["lqr_dob_ff"]
+
+
+def test_sampled_loop_margins_tell_robust_from_unstable_gains():
+    f = lqr_gains(MODEL)
+    good = sampled_loop_margins(MODEL, f, 0.01)
+    assert good["robust"] and good["spectral_radius"] < 1.0
+    assert not sampled_loop_margins(MODEL, -f, 0.01)["robust"]
+    # Too stiff for 10 ms: fine at the nominal gain, unstable at twice it or one period late.
+    stiff = lqr_gains(MODEL, [1e4, 1e6, 1.0, 1e3])
+    assert not sampled_loop_margins(MODEL, stiff, 0.01)["robust"]
 
 
 def test_fit_recovers_d_from_noise_free_linear_data():
@@ -183,13 +262,22 @@ def test_identified_d_is_the_force_at_the_handle_not_the_printed_model():
 
 
 def test_factory_names_and_errors():
-    assert set(VARIANTS) == {"lqr", "lqr_dob", "lqr_dob_ff", "lqr_dob_ff_exact"}
+    assert set(VARIANTS) >= {"lqr", "lqr_dob", "lqr_dob_ff", "lqr_dob_ff_exact"}
     with pytest.raises(ValueError, match=r"valid ones are \['lqr', 'lqr_dob'"):
         make("pid", params=PARAMS, dt=0.01)
     with pytest.raises(ValueError, match="pass an env"):
         make("lqr")
-    with pytest.raises(ValueError, match="disturbance_direction"):
-        make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction="guess")
+    with pytest.raises(ValueError, match=r"disturbance_direction takes an array.*analytic"):
+        make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction="analytic")
+    with pytest.raises(ValueError, match="disturbance_direction must be 4 finite numbers"):
+        make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction=[0.0, 1.0])
+    with pytest.raises(ValueError, match="tuned per scenario"):
+        make("lqr_dob_ff_tuned", params=PARAMS, dt=0.01)
+    heavier = {**PARAMS, "body_mass_kg": 40.0}
+    with pytest.raises(NotCalibrated, match="wipcart identify"):
+        make("lqr_dob_ff", params=heavier, dt=0.01)
+    with pytest.raises(NotCalibrated, match="wipcart tune"):
+        make("lqr_dob_ff_tuned", params=heavier, dt=0.01, env_id="wipcart/PullCart-v1")
     c = make("lqr_dob_ff", params=PARAMS, dt=0.01)
     action = c(np.zeros(9, dtype=np.float32))
     assert action.shape == (1,) and action.dtype == np.float32

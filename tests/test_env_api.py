@@ -16,7 +16,7 @@ from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.envs import params as P
 from wipcart.envs.env import WipCartEnv
 from wipcart.envs.scenarios import SCENARIOS
-from wipcart.envs.task import SAFETY_EVENTS
+from wipcart.envs.task import COST_EVENTS, SAFETY_EVENTS
 
 from .conftest import run_episode
 
@@ -31,7 +31,7 @@ def test_checkers_pass_without_warnings(env_id):
 
 
 def test_both_make_forms_work_and_register_time_limits():
-    env = gym.make("wipcart:wipcart/PushCartRamp-v0")
+    env = gym.make("wipcart:wipcart/PushCartRamp-v1")
     assert env.spec.max_episode_steps == 1600
     for scenario in SCENARIOS.values():
         spec = gym.spec(scenario.env_id)
@@ -39,7 +39,7 @@ def test_both_make_forms_work_and_register_time_limits():
 
 
 def test_spaces_and_names_derive_from_the_model():
-    env = gym.make("wipcart/PushCartRamp-v0", params={"torque_limit_nm": 25.0})
+    env = gym.make("wipcart/PushCartRamp-v1", params={"torque_limit_nm": 25.0})
     base = env.unwrapped
     assert base.observation_names == OBSERVATION_NAMES
     assert env.observation_space.shape == (len(OBSERVATION_NAMES),)
@@ -53,13 +53,14 @@ def test_spaces_and_names_derive_from_the_model():
 
 
 def test_info_contract():
-    env = gym.make("wipcart/PushCartBump-v0")
+    env = gym.make("wipcart/PushCartBump-v1")
     _, info = env.reset(seed=3)
     assert info["bump_schedule"], "PushCartBump must schedule bumps"
+    assert set(info["params"]) == set(P.PARAM_SPECS)  # at reset only: steps stay lean
     _, _, _, _, info = env.step(np.zeros(1, dtype=np.float32))
-    for key in ("x", "x_ref", "tracking_error", "tau_d", "params", "safety", "grip_force_n"):
+    for key in ("x", "x_ref", "tracking_error", "tau_d", "safety", "grip_force_n", "cost"):
         assert key in info
-    assert set(info["params"]) == set(P.PARAM_SPECS)
+    assert "params" not in info and "bump_schedule" not in info
     assert info["tau_d"].shape == (2,)
     assert info["tracking_error"] == pytest.approx(info["x_ref"] - info["x"], abs=1e-6)
     assert tuple(info["safety"]) == SAFETY_EVENTS
@@ -68,11 +69,11 @@ def test_info_contract():
 
 
 def test_same_seed_gives_bitwise_identical_trajectory():
-    env = gym.make("wipcart/PushCartRamp-v0")
+    env = gym.make("wipcart/PushCartRamp-v1")
     recorded, _, actions = run_episode(env, make("lqr", env), seed=123, steps=1000)
     assert len(actions) == 1000
     for _ in range(2):
-        replay = gym.make("wipcart/PushCartRamp-v0")
+        replay = gym.make("wipcart/PushCartRamp-v1")
         obs, _ = replay.reset(seed=123)
         seq = [obs]
         for a in actions:
@@ -85,7 +86,7 @@ def test_same_seed_gives_bitwise_identical_trajectory():
 
 @pytest.mark.parametrize("split", ["train", "test", "ood"])
 def test_seeds_sample_cart_inside_the_split(split):
-    env = gym.make("wipcart/PushCartRamp-v0")
+    env = gym.make("wipcart/PushCartRamp-v1")
     ranges = P.split_ranges(split)
     masses = set()
     for seed in range(20):
@@ -109,7 +110,7 @@ def test_seeds_sample_cart_inside_the_split(split):
 
 
 def test_pinned_params_are_honoured_and_do_not_shift_other_draws():
-    env = gym.make("wipcart/PushCartRamp-v0")
+    env = gym.make("wipcart/PushCartRamp-v1")
     _, free = env.reset(seed=5)
     _, pinned = env.reset(seed=5, options={"params": {"cart_mass_kg": 21.5}})
     assert pinned["params"]["cart_mass_kg"] == 21.5
@@ -118,15 +119,15 @@ def test_pinned_params_are_honoured_and_do_not_shift_other_draws():
 
 
 def test_randomize_false_keeps_nominal_values():
-    env = gym.make("wipcart/PushCartRamp-v0", randomize=False)
+    env = gym.make("wipcart/PushCartRamp-v1", randomize=False)
     _, info = env.reset(seed=11)
     assert info["params"]["cart_mass_kg"] == P.PARAM_SPECS["cart_mass_kg"].default
 
 
 def test_sensor_noise_bias_and_action_delay():
-    clean = gym.make("wipcart/ObserverTest-v0", randomize=False)
+    clean = gym.make("wipcart/ObserverTest-v1", randomize=False)
     noisy = gym.make(
-        "wipcart/ObserverTest-v0",
+        "wipcart/ObserverTest-v1",
         randomize=False,
         sensor_noise_std={"pitch_rad": 0.01},
         sensor_bias_std={"wheel_angle_rad": 0.1},
@@ -136,7 +137,7 @@ def test_sensor_noise_bias_and_action_delay():
     assert o_noisy[0] != o_clean[0] and o_noisy[1] != o_clean[1]
     assert o_noisy[2] == o_clean[2]  # rates unperturbed
 
-    delayed = gym.make("wipcart/ObserverTest-v0", randomize=False, action_delay_steps=3)
+    delayed = gym.make("wipcart/ObserverTest-v1", randomize=False, action_delay_steps=3)
     delayed.reset(seed=0)
     torques = [delayed.step(np.array([0.5], dtype=np.float32))[4]["torque_nm"] for _ in range(4)]
     assert torques == [0.0, 0.0, 0.0, pytest.approx(15.0)]
@@ -144,7 +145,7 @@ def test_sensor_noise_bias_and_action_delay():
 
 def test_render_shows_the_scene():
     env = gym.make(
-        "wipcart/PushCartRamp-v0", render_mode="rgb_array", render_width=160, render_height=90
+        "wipcart/PushCartRamp-v1", render_mode="rgb_array", render_width=160, render_height=90
     )
     env.reset(seed=0)
     frame = env.render()
@@ -154,8 +155,8 @@ def test_render_shows_the_scene():
 
 
 def test_reward_is_its_terms_and_staying_up_never_costs_more_than_it_earns():
-    env = gym.make("wipcart/PushCartRamp-v0", randomize=False)
-    controller = make("lqr_dob_ff", env)  # runs metres past the goal: large errors
+    env = gym.make("wipcart/PushCartRamp-v1", randomize=False)
+    controller = make("lqr_dob_ff_handforce", env)  # runs metres past the goal: large errors
     obs, _ = env.reset(seed=0)
     controller.reset()
     worst_error = 0.0
@@ -170,7 +171,7 @@ def test_reward_is_its_terms_and_staying_up_never_costs_more_than_it_earns():
 
 
 def test_bumps_start_on_the_step_their_time_names():
-    env = gym.make("wipcart/PushCartBump-v0")
+    env = gym.make("wipcart/PushCartBump-v1")
     _, info = env.reset(seed=2)
     bump = info["bump_schedule"][0]
     first = round(bump["start_s"] / env.unwrapped.dt)
@@ -184,8 +185,37 @@ def test_bumps_start_on_the_step_their_time_names():
 
 
 def test_a_longer_control_period_keeps_the_scenario_length():
-    env = gym.make("wipcart/ObserverTest-v0", params={"control_period_s": 0.02})
+    env = gym.make("wipcart/ObserverTest-v1", params={"control_period_s": 0.02})
     assert env.unwrapped.dt == pytest.approx(0.02)
     _, infos, _ = run_episode(env, make("lqr", env), seed=0)
     assert len(infos) - 1 == 600  # 12 s at 20 ms, not the 1200 steps registered for 10 ms
     assert infos[-1]["time_s"] == pytest.approx(12.0)
+
+
+def test_cost_flags_the_steps_with_a_safety_event_the_policy_caused():
+    env = gym.make("wipcart/PushCartBump-v1")
+    env.reset(seed=1)
+    costs = []
+    for _ in range(600):
+        _, _, terminated, _, info = env.step(np.array([0.6], dtype=np.float32))  # falls
+        costs.append(info["cost"])
+        assert info["cost"] == float(any(info["safety"][e] for e in COST_EVENTS))
+        if terminated:
+            break
+    assert costs[-1] == 1.0 and costs[0] == 0.0
+    assert "bump_onset" not in COST_EVENTS
+
+
+def test_a_new_cart_needs_no_recompilation_and_gives_the_fresh_models_trajectory():
+    env = gym.make("wipcart/PushCartRamp-v1", render_mode="rgb_array", render_width=64)
+    env.reset(seed=5)
+    env.render()
+    model, renderer = env.unwrapped.physics.model, env.unwrapped._renderer._renderer
+    run_episode(env, make("lqr", env), seed=6, steps=200)  # other carts first
+    after, _, _ = run_episode(env, make("lqr", env), seed=7, steps=300)
+    assert env.unwrapped.physics.model is model  # written in place, not recompiled
+    env.render()
+    assert env.unwrapped._renderer._renderer is renderer  # the GL context is kept
+    fresh_env = gym.make("wipcart/PushCartRamp-v1")
+    fresh, _, _ = run_episode(fresh_env, make("lqr", fresh_env), seed=7, steps=300)
+    assert np.array_equal(after, fresh)

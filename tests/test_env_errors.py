@@ -11,7 +11,7 @@ from wipcart.envs import params as P
 
 @pytest.fixture
 def env():
-    e = gym.make("wipcart/PushCartRamp-v0")
+    e = gym.make("wipcart/PushCartRamp-v1")
     e.reset(seed=0)
     return e
 
@@ -38,7 +38,7 @@ def test_out_of_range_action_is_clipped_and_counted(env):
 
 def test_unknown_constructor_kwarg_names_the_valid_ones():
     with pytest.raises(TypeError, match=r"valid ones are .*tracking_weight"):
-        gym.make("wipcart/PushCartRamp-v0", cart_mass_kg=3.0)
+        gym.make("wipcart/PushCartRamp-v1", cart_mass_kg=3.0)
 
 
 @pytest.mark.parametrize(
@@ -55,7 +55,7 @@ def test_unknown_constructor_kwarg_names_the_valid_ones():
 )
 def test_impossible_parameters_are_rejected(override, message):
     with pytest.raises(ValueError, match=message):
-        gym.make("wipcart/PushCartRamp-v0", params=override)
+        gym.make("wipcart/PushCartRamp-v1", params=override)
 
 
 def test_impossible_pinned_parameter_at_reset(env):
@@ -66,31 +66,31 @@ def test_impossible_pinned_parameter_at_reset(env):
 
 
 def test_unknown_split_option_and_scenario():
-    e = gym.make("wipcart/PushCartRamp-v0")
+    e = gym.make("wipcart/PushCartRamp-v1")
     with pytest.raises(ValueError, match="unknown split 'val'"):
         e.reset(seed=0, options={"split": "val"})
     with pytest.raises(ValueError, match="unknown reset option"):
         e.reset(seed=0, options={"params": {}, "sigma": 1})
     with pytest.raises(ValueError, match="unknown split"):
-        gym.make("wipcart/PushCartRamp-v0", split="val")
+        gym.make("wipcart/PushCartRamp-v1", split="val")
     with pytest.raises(ValueError, match="unknown scenario 'fly'"):
-        gym.make("wipcart/PushCartRamp-v0", scenario="fly")
+        gym.make("wipcart/PushCartRamp-v1", scenario="fly")
 
 
 def test_bad_options_of_the_constructor():
     with pytest.raises(ValueError, match="unknown sensor"):
-        gym.make("wipcart/ObserverTest-v0", sensor_noise_std={"cart_x": 0.1})
+        gym.make("wipcart/ObserverTest-v1", sensor_noise_std={"cart_x": 0.1})
     with pytest.raises(ValueError, match="action_delay_steps"):
-        gym.make("wipcart/ObserverTest-v0", action_delay_steps=-1)
+        gym.make("wipcart/ObserverTest-v1", action_delay_steps=-1)
     with pytest.raises(ValueError, match="tilt_margin_rad <= fall_pitch_rad"):
-        gym.make("wipcart/ObserverTest-v0", fall_pitch_rad=0.2)
+        gym.make("wipcart/ObserverTest-v1", fall_pitch_rad=0.2)
     with pytest.raises(ValueError, match="render_mode"), pytest.warns(UserWarning):
-        gym.make("wipcart/ObserverTest-v0", render_mode="depth_array")
+        gym.make("wipcart/ObserverTest-v1", render_mode="depth_array")
 
 
 def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log to the working directory
-    e = gym.make("wipcart/PushCartRamp-v0", params={"grip_stiffness_npm": 1e9})
+    e = gym.make("wipcart/PushCartRamp-v1", params={"grip_stiffness_npm": 1e9})
     obs0, _ = e.reset(seed=0)
     obs, reward, terminated, truncated, info = e.step(np.array([1.0], dtype=np.float32))
     assert terminated and not truncated
@@ -102,3 +102,25 @@ def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):
 def test_validate_lists_units_for_each_error():
     with pytest.raises(ValueError, match=r"must lie in \(0.0, inf\)"):
         P.nominal({"grip_height_m": -0.1})
+
+
+@pytest.mark.parametrize(
+    ("env_id", "params", "message"),
+    [
+        ("wipcart/PushCartRamp-v1", {"ramp_start_m": 0.5}, "the cart's rear wheel .* inside"),
+        ("wipcart/RampTraverse-v1", {"ramp_start_m": -1.0}, "the robot's wheel would start"),
+        ("wipcart/PushCartRamp-v1", {"grip_reach_m": 0.05}, "inside the robot's wheel"),
+    ],
+)
+def test_a_scene_that_cannot_start_is_refused_at_make(env_id, params, message):
+    with pytest.raises(ValueError, match=message) as err:
+        gym.make(env_id, params=params)
+    assert ">=" in str(err.value) or "at least" in str(err.value)  # it names the fix
+
+
+def test_a_scene_that_cannot_start_is_refused_at_reset():
+    env = gym.make("wipcart/PushCartRamp-v1")
+    with pytest.raises(ValueError, match="set ramp_start_m >="):
+        env.reset(seed=0, options={"params": {"ramp_start_m": 0.9}})
+    obs, _ = env.reset(seed=0)  # the env is still usable
+    assert env.observation_space.contains(obs)

@@ -9,15 +9,17 @@ import numpy as np
 import pytest
 
 from wipcart.cli import main
-from wipcart.experiments import harness, results
+from wipcart.evaluation import rollout
+from wipcart.experiments import harness
+from wipcart.experiments.specs import BenchmarkError
 
 
-def _bump_args(out, workers, seed=7, controllers="lqr,lqr_dob_ff"):
+def _bump_args(out, workers, seed=1, controllers="lqr,lqr_dob_ff"):
     """The small PushCartBump benchmark the tests below share."""
     return [
         "benchmark",
         "--env",
-        "wipcart/PushCartBump-v0",
+        "wipcart/PushCartBump-v1",
         "--controllers",
         controllers,
         "--episodes",
@@ -78,12 +80,12 @@ def test_result_files_and_columns(bump_run):
     ):
         assert col in header
     summary = json.loads((bump_run / "summary.json").read_text())
-    res = summary["envs"]["wipcart/PushCartBump-v0"]
+    res = summary["envs"]["wipcart/PushCartBump-v1"]
     assert set(res["controllers"]) == {"lqr", "lqr_dob_ff"}
     assert "lqr" in res["comparisons"]
     assert "| `lqr_dob_ff` |" in (bump_run / "summary.md").read_text()
-    assert (bump_run / "PushCartBump-v0_distributions.png").stat().st_size > 10_000
-    assert (bump_run / "PushCartBump-v0_episode0.png").stat().st_size > 10_000
+    assert (bump_run / "PushCartBump-v1_distributions.png").stat().st_size > 10_000
+    assert (bump_run / "PushCartBump-v1_episode0.png").stat().st_size > 10_000
 
 
 def test_seed_fixes_the_result_file_bit_for_bit(bump_run, tmp_path):
@@ -126,7 +128,7 @@ def test_resume_refuses_a_directory_with_other_settings(bump_run, capsys):
     ("args", "message"),
     [
         (["--controllers", "lqr,pid"], "unknown controller 'pid'"),
-        (["--env", "wipcart/Flying-v0"], "unknown env id 'wipcart/Flying-v0'"),
+        (["--env", "wipcart/Flying-v1"], "unknown env id 'wipcart/Flying-v1'"),
         (["--episodes", "0"], "--episodes must be >= 1"),
     ],
 )
@@ -135,7 +137,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
     base = [
         "benchmark",
         "--env",
-        "wipcart/PushCartRamp-v0",
+        "wipcart/PushCartRamp-v1",
         "--controllers",
         "lqr",
         "--episodes",
@@ -163,7 +165,7 @@ def test_unreadable_model_file_exits_2(tmp_path, capsys):
                 "base": "lqr_dob_ff",
                 "residual_scale": 0.3,
                 "include_signals": True,
-                "env_id": "wipcart/PushCartRamp-v0",
+                "env_id": "wipcart/PushCartRamp-v1",
                 "normalize": False,
             }
         )
@@ -204,10 +206,10 @@ def test_unreadable_model_file_exits_2(tmp_path, capsys):
 
 
 def test_episode_seed_is_stable_and_distinct():
-    a = [results.episode_seed(0, "wipcart/PushCartRamp-v0", i) for i in range(100)]
+    a = [rollout.episode_seed(0, "wipcart/PushCartRamp-v1", i) for i in range(100)]
     assert len(set(a)) == 100
-    assert a == [results.episode_seed(0, "wipcart/PushCartRamp-v0", i) for i in range(100)]
-    assert results.episode_seed(0, "wipcart/PullCart-v0", 0) != a[0]
+    assert a == [rollout.episode_seed(0, "wipcart/PushCartRamp-v1", i) for i in range(100)]
+    assert rollout.episode_seed(0, "wipcart/PullCart-v1", 0) != a[0]
 
 
 def test_python_api_accepts_a_custom_policy(tmp_path):
@@ -215,14 +217,14 @@ def test_python_api_accepts_a_custom_policy(tmp_path):
         return lambda obs: np.zeros(1, dtype=np.float32)  # falls: a real, bad controller
 
     summary = harness.benchmark(
-        ["wipcart/ObserverTest-v0"],
+        ["wipcart/ObserverTest-v1"],
         ["lqr", ("do_nothing", factory)],
         episodes=2,
         out_dir=tmp_path,
         workers=1,
         progress=False,
     )
-    res = summary["envs"]["wipcart/ObserverTest-v0"]["controllers"]
+    res = summary["envs"]["wipcart/ObserverTest-v1"]["controllers"]
     assert res["do_nothing"]["fell"]["mean"] == 1.0
     assert res["lqr"]["fell"]["mean"] == 0.0
 
@@ -233,7 +235,7 @@ def test_evaluate_writes_a_video(tmp_path):
         [
             "evaluate",
             "--env",
-            "wipcart/ObserverTest-v0",
+            "wipcart/ObserverTest-v1",
             "--controller",
             "lqr_dob_ff",
             "--video",
@@ -242,3 +244,53 @@ def test_evaluate_writes_a_video(tmp_path):
     )
     assert code == 0
     assert video.stat().st_size > 20_000
+
+
+def _still(env):
+    return lambda obs: np.zeros(1, dtype=np.float32)
+
+
+def _lean(env):
+    return lambda obs: np.full(1, 0.05, dtype=np.float32)
+
+
+def test_another_factory_under_the_same_name_never_reuses_results(tmp_path):
+    kwargs = {"episodes": 1, "workers": 1, "progress": False}
+    env = ["wipcart/ObserverTest-v1"]
+    first = harness.benchmark(env, [("mine", _still)], out_dir=tmp_path / "a", **kwargs)
+    # Same process, same name, another factory: the policy cache must not hand back _still.
+    second = harness.benchmark(env, [("mine", _lean)], out_dir=tmp_path / "b", **kwargs)
+    energy = [
+        s["envs"][env[0]]["controllers"]["mine"]["energy_n2m2s"]["mean"] for s in (first, second)
+    ]
+    assert energy[0] == 0.0 < energy[1]
+    with pytest.raises(BenchmarkError, match="another version of \\['mine'\\]"):
+        harness.benchmark(env, [("mine", _lean)], out_dir=tmp_path / "a", **kwargs)
+
+
+def test_changed_source_never_reuses_results(tmp_path, monkeypatch):
+    from wipcart.experiments import specs
+
+    kwargs = {"episodes": 1, "workers": 1, "progress": False, "out_dir": tmp_path}
+    harness.benchmark(["wipcart/ObserverTest-v1"], ["lqr"], **kwargs)
+    monkeypatch.setattr(specs, "source_digest", lambda: "edited")
+    with pytest.raises(BenchmarkError, match="wipcart's source changed"):
+        harness.benchmark(["wipcart/ObserverTest-v1"], ["lqr"], **kwargs)
+
+
+def test_evaluate_prints_strict_json(capsys):
+    assert main(["evaluate", "--env", "wipcart/ObserverTest-v1", "--controller", "lqr"]) == 0
+
+    def refuse(constant):
+        raise AssertionError(f"non-standard JSON constant {constant}")
+
+    result = json.loads(capsys.readouterr().out, parse_constant=refuse)
+    assert result["episodes"][0]["detection_latency_mean_s"] is None  # no detector: no latency
+
+
+def test_snapshot_outside_the_episode_is_refused(tmp_path, capsys):
+    args = ["snapshot", "--env", "wipcart/PullCart-v1", "--out", str(tmp_path / "a.png")]
+    assert main([*args, "--time", "30"]) == 2
+    assert "--time must lie within the episode, 0 to 14 s" in capsys.readouterr().err
+    assert main([*args, "--time", "-1"]) == 2
+    assert not (tmp_path / "a.png").exists()

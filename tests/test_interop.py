@@ -9,7 +9,7 @@ import pytest
 
 import wipcart  # noqa: F401 - registers the env ids
 
-ENV_ID = "wipcart/PushCartRamp-v0"
+ENV_ID = "wipcart/PushCartRamp-v1"
 STEPS = 50  # a random policy falls after ~50-300 steps; these seeds stay up for 50
 
 

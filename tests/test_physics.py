@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import math
 
+import gymnasium as gym
 import mujoco
 import numpy as np
 import pytest
 
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import lqr_gains
+from wipcart.calibration.factory import controller as make
 from wipcart.core.quantities import GRAVITY_MPS2
+from wipcart.envs import model as scene
 from wipcart.envs import params as P
 from wipcart.envs.physics import Physics
 
@@ -48,7 +51,7 @@ def test_finite_difference_linearisation_matches_analytic_model():
     reduce[0, 2] = reduce[1, 2] = reduce[1, 3] = 1.0
     reduce[2, 6] = reduce[3, 6] = reduce[3, 7] = 1.0
     a_d = reduce @ a_full @ embed
-    b_d = reduce @ b_full
+    b_d = reduce @ b_full[:, [m.actuator("wheel_motor").id]]
     h = m.opt.timestep
     # MuJoCo's semi-implicit Euler: v+ = v + h a(q, v), so the continuous-time rows of the
     # accelerations are (A_d - [0 I]) / h exactly (a matrix logarithm would add O(h) terms).
@@ -132,7 +135,7 @@ def test_cart_breaks_away_above_static_friction_and_resistance_drops():
 
 
 def test_pulse_maps_to_the_generalised_disturbance():
-    """At a tilted pose, the pulse's xfrc_applied equals MuJoCo's own force-at-a-point, and
+    """At a tilted pose, the pulse actuators' force equals MuJoCo's own force-at-a-point, and
     disturbance_nm maps it onto the paper's rows through the rolling kinematics."""
     p = P.nominal()
     physics = Physics(p, with_cart=False, with_ramp=False)
@@ -141,17 +144,9 @@ def test_pulse_maps_to_the_generalised_disturbance():
     d.qpos[m.joint("pitch").qposadr[0]] = psi
     mujoco.mj_forward(m, d)
     physics.set_pulses(force, height, 0.0)
+    mujoco.mj_forward(m, d)
     body = m.body("robot").id
-    qfrc_pulse = np.zeros(m.nv)
-    mujoco.mj_applyFT(
-        m,
-        d,
-        d.xfrc_applied[body, :3].copy(),
-        d.xfrc_applied[body, 3:].copy(),
-        d.xipos[body].copy(),
-        body,
-        qfrc_pulse,
-    )
+    qfrc_pulse = d.qfrc_actuator.copy()  # the motor's command is zero: the pulse actuators
     point = d.xpos[body] + height * np.array([np.sin(psi), 0.0, np.cos(psi)])
     qfrc_point = np.zeros(m.nv)
     mujoco.mj_applyFT(m, d, np.array([force, 0.0, 0.0]), np.zeros(3), point, body, qfrc_point)
@@ -162,3 +157,98 @@ def test_pulse_maps_to_the_generalised_disturbance():
     assert d_psi == pytest.approx(qfrc_point[qp] - qfrc_point[qw])
     assert d_theta == pytest.approx(p["wheel_radius_m"] * qfrc_point[qx] + qfrc_point[qw])
     assert d_psi == pytest.approx(force * height * np.cos(psi))
+
+
+def _mujoco_rows(
+    physics: Physics, d: mujoco.MjData, slope: float
+) -> tuple[float, float, float] | None:
+    """``(d_psi, d_theta, slope)`` from what MuJoCo applies in ``d``, a fresh ``mj_forward`` of
+    the returned state: the tendon's part of qfrc_passive, the pulse actuators through the
+    sites' Jacobians, gravity on root_z, mapped to the rows along the ground at MuJoCo's own
+    contact normal; None while the wheel is off the ground (the rows assume rolling). Wedged
+    in a concave corner the wheel touches two faces: the one nearest ``slope`` is taken."""
+    m = physics.model
+    dofs = [m.joint(n).dofadr[0] for n in ("root_x", "root_z", "pitch")]
+    q = np.zeros(m.nv)
+    if physics.with_cart:
+        q[dofs] += d.qfrc_passive[dofs]  # no joint damping on these three dofs: the tendon
+    for name in scene.PULSE_SITES:
+        jacp = np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jacp, None, m.site(name).id)
+        q += jacp.T @ np.array([d.ctrl[m.actuator(name).id], 0.0, 0.0])
+    weight = sum(m.body_mass[m.body(b).id] for b in ("robot", "wheel")) * GRAVITY_MPS2
+    q[dofs[1]] -= weight
+    wheel = m.geom("wheel").id
+    normals = [
+        (c.frame[:3] if c.geom2 == wheel else -c.frame[:3])
+        for c in d.contact[: d.ncon]
+        if wheel in (c.geom1, c.geom2)
+    ]
+    if not normals:
+        return None
+    alpha = min((math.atan2(-n[0], n[2]) for n in normals), key=lambda a: abs(a - slope))
+    r_w = physics.wheel_radius_m
+    return q[dofs[2]], r_w * (math.cos(alpha) * q[dofs[0]] + math.sin(alpha) * q[dofs[1]]), alpha
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs", "seed"),
+    [
+        ("wipcart/PushCartRamp-v1", {"params": {"ramp_length_m": 1.0}, "randomize": False}, 0),
+        ("wipcart/PushCartBump-v1", {}, 4),  # bumps on the robot and on the cart
+    ],
+    ids=["over both fillets", "bumps"],
+)
+def test_tau_d_and_grip_are_what_mujoco_applies_at_the_returned_state(env_id, kwargs, seed):
+    env = gym.make(env_id, **kwargs)
+    physics = env.unwrapped.physics
+    controller = make("lqr_dob_ff", env)
+    obs, info = env.reset(seed=seed)
+    slopes, worst, airborne = set(), np.zeros(2), 0
+    probe = mujoco.MjData(physics.model)
+    done = False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(controller(obs))
+        done = terminated or truncated
+        probe.qpos[:], probe.qvel[:] = physics.data.qpos, physics.data.qvel
+        probe.ctrl[:], probe.xfrc_applied[:] = physics.data.ctrl, physics.data.xfrc_applied
+        mujoco.mj_forward(physics.model, probe)
+        rows = _mujoco_rows(physics, probe, info["slope_rad"])
+        if rows is None:  # the wheel hops over the ramp's top edge for a few steps
+            airborne += 1
+            continue
+        d_psi, d_theta, alpha = rows
+        worst = np.maximum(worst, np.abs(info["tau_d"] - (d_psi, d_theta)))
+        slopes.add(round(alpha, 3))
+        assert info["slope_rad"] == pytest.approx(alpha, abs=1e-6)
+        # The grip force is the tendon's force recomputed from scratch at the returned state.
+        p = physics.params
+        tendon = -p["grip_stiffness_npm"] * (probe.ten_length[0] - p["grip_reach_m"])
+        tendon -= p["grip_damping_nspm"] * probe.ten_velocity[0]
+        assert info["grip_force_n"] == pytest.approx(tendon, abs=1e-6)
+    assert np.all(worst < 0.1), worst  # N m per row
+    assert airborne < 20
+    if "ramp_length_m" in kwargs.get("params", {}):
+        assert len(slopes) > 10  # flat, both fillets' chords, the face, the top
+
+
+def _breakaway_time(control_period_s: float) -> float:
+    """When a cart pushed at 1.2 x its static friction first moves 1 mm (s), interpolated."""
+    p = P.nominal({"physics_timestep_s": 0.001, "control_period_s": control_period_s})
+    physics = Physics(p, with_cart=True, with_ramp=False)
+    physics.model.tendon_stiffness[0] = physics.model.tendon_damping[0] = 0.0
+    x0, t_prev, x_prev = physics.cart_x_m(), 0.0, 0.0
+    while physics.time_s < 2.0:
+        physics.set_pulses(0.0, 0.0, 1.2 * p["cart_static_friction_n"])
+        physics.step(0.0)
+        x = physics.cart_x_m() - x0
+        if x > 1e-3:
+            return t_prev + (1e-3 - x_prev) / (x - x_prev) * (physics.time_s - t_prev)
+        t_prev, x_prev = physics.time_s, x
+    raise AssertionError("the cart never broke away")
+
+
+def test_cart_friction_acts_at_the_physics_rate_whatever_the_control_period():
+    fast, slow = _breakaway_time(0.005), _breakaway_time(0.010)
+    assert 0.0 < fast < 1.0
+    assert abs(fast - slow) < 0.002

@@ -14,7 +14,7 @@ REQUIRED = (
     "observer_steady_error_rel",
     "ramp_error_no_ff_m",
     "ramp_error_ff_m",
-    "ramp_error_ff_exact_m",
+    "ramp_error_lqr_dob_ff_exact_m",
     "cart_ramp_steady_error_m",
 )
 
@@ -38,9 +38,10 @@ def test_writes_json_markdown_and_the_six_figures(report):
         assert f"]({name})" in md
 
 
-def test_observer_estimate_settles_near_4_s(report):
-    s = report[1]["summary"]
-    assert s["observer_steady_error_rel"] < 0.05
+def test_observer_estimate_settles_near_4_s_at_a_height_not_identified_on(report):
+    s, obs = report[1]["summary"], report[1]["observer"]
+    assert obs["height_m"] not in obs["identification_heights_m"]
+    assert s["observer_steady_error_rel"] < 0.05  # against the force's u . d
     assert 3.0 <= s["observer_settling_time_s"] <= 5.0
 
 
@@ -54,25 +55,30 @@ def test_offsets_grow_with_the_disturbance(report):
 def test_ramp_errors(report):
     s = report[1]["summary"]
     assert 0.3 <= s["ramp_error_no_ff_m"] <= 0.5  # paper 0.4 m, by the calibration rule
-    assert s["ramp_error_ff_exact_m"] < 0.05
-    # The paper's Eq. 15 over-compensates a slope on this model (reproduction.md explains).
-    assert s["ramp_error_ff_m"] > s["ramp_error_no_ff_m"]
+    assert s["ramp_error_ff_m"] <= 0.15  # paper 0.1 m, with the identified D
+    assert s["cart_ramp_steady_error_m"] <= 0.2  # paper 0.12 m
+    # The ablations: a D that is not the equivalent pitch torque's over-compensates a slope.
+    assert s["ramp_error_lqr_dob_ff_handforce_m"] > s["ramp_error_no_ff_m"]
+    assert s["ramp_error_lqr_dob_ff_analytic_m"] > s["ramp_error_no_ff_m"]
+    assert s["D_identified_rel_error"] < 0.02
 
 
 def test_cart_ramp_breakaway_and_overshoot(report):
     r = report[1]
-    brk = r["cart_ramp"]["breakaway"]["lqr_dob_ff_exact"]
+    brk = r["cart_ramp"]["breakaway"]["lqr_dob_ff"]
     assert 1.0 < brk["time_s"] < 6.0
     assert brk["grip_peak_n"] - brk["grip_dip_after_n"] >= 0.5  # static friction gives way
     assert brk["max_overshoot_after_m"] > 0.0
-    assert r["summary"]["cart_ramp_steady_error_exact_m"] < 0.05
 
 
 def test_detector_catches_bumps_and_stays_quiet_without_them(report):
     det = report[1]["detector"]
     assert det["bumps"] > 50
-    assert det["detection_rate_above_1_5x_threshold"] >= 0.95
+    # Measured on held-out test episodes, not on the seeds the threshold was chosen on (95 %
+    # there, 99 % in the first release, which measured on those seeds).
+    assert det["detection_rate_above_1_5x_threshold"] >= 0.9
     assert det["latency_median_s"] <= 0.1
-    assert det["alarms_not_near_a_bump"] == 0
+    # 1 alarm far from any bump in 30 held-out episodes (0 on the threshold's seeds).
+    assert det["alarms_not_near_a_bump"] <= 0.1 * det["episodes"]
     for per_env in det["false_alarms_bump_free"].values():
         assert sum(per_env.values()) == 0

@@ -1,7 +1,7 @@
 """wipcart: a wheeled inverted pendulum pushing and pulling a cart, as Gymnasium environments.
 
-Importing ``wipcart`` registers the env ids ``wipcart/<Scenario>-v0`` (see
-:data:`ENV_IDS`) when Gymnasium is installed; ``gym.make("wipcart:wipcart/PushCartRamp-v0")``
+Importing ``wipcart`` registers the env ids ``wipcart/<Scenario>-v1`` (see
+:data:`ENV_IDS`) when Gymnasium is installed; ``gym.make("wipcart:wipcart/PushCartRamp-v1")``
 works without the import. The controllers (:mod:`wipcart.baselines`) need neither
 Gymnasium nor MuJoCo.
 """

@@ -2,23 +2,28 @@
 
 Subcommands: ``envs`` (list ids), ``model`` (print a scene's MJCF), ``bench``
 (throughput), ``reproduce`` (the paper's experiments), ``identify`` (D by
-experiment), ``benchmark`` (paired evaluation of controllers), ``evaluate`` (one
-controller, optional video), ``snapshot`` (a PNG of a scene), ``train`` (learned
-residual or pure RL policies). Errors in the user's input exit with code 2 and
+experiment), ``tune`` (the tuned classical row), ``benchmark`` (paired
+evaluation of controllers), ``evaluate`` (one controller, optional video),
+``snapshot`` (a PNG of a scene), ``train`` (learned residual or pure RL
+policies), ``sweep`` (a grid of trainings and benchmarks on Ray), ``leaderboard``
+(its tables across seeds). Errors in the user's input exit with code 2 and
 a message that says how to fix it.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
+from wipcart.agents.algorithms import ALGOS
 from wipcart.core.checks import parse_assignments
 from wipcart.core.errors import UsageError
+from wipcart.core.files import json_text
 from wipcart.core.version import __version__
+from wipcart.envs.params import SPLIT_NAMES
 from wipcart.envs.scenarios import ENV_IDS
 
 
@@ -44,7 +49,7 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from wipcart.experiments import bench
 
     report = bench.run(steps=args.steps, repeats=args.repeats)
-    print(json.dumps(report, indent=2))
+    print(json_text(report))
     return 0
 
 
@@ -52,7 +57,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     from wipcart.experiments import reproduce
 
     result = reproduce.run(args.out)
-    print(json.dumps(result["summary"], indent=2))
+    print(json_text(result["summary"]))
     print(f"wrote {args.out}/reproduction.json, reproduction.md and figures", file=sys.stderr)
     return 0
 
@@ -69,6 +74,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         workers=args.workers,
         seed=args.seed,
         progress=not args.no_progress,
+        env_kwargs=_parse_yaml_values(args.env_arg, "--env-arg"),
     )
     print(summary["markdown"])
     return 0
@@ -85,7 +91,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
         seed=args.seed,
         video=args.video,
     )
-    print(json.dumps(result, indent=2))
+    print(json_text(result))
     return 0
 
 
@@ -119,7 +125,49 @@ def _cmd_train(args: argparse.Namespace) -> int:
         command=" ".join(["wipcart", *args.argv]),
     )
     plots.plot_learning_curve(Path(result["out"]))
-    print(json.dumps(result, indent=2))
+    print(json_text(result))
+    return 0
+
+
+def _cmd_tune(args: argparse.Namespace) -> int:
+    from wipcart.calibration import tune
+
+    result = tune.search(
+        args.env,
+        trials=args.trials,
+        episodes=args.episodes,
+        seed=args.seed,
+        workers=args.workers,
+        params=_parse_params(args.param),
+    )
+    if args.write:
+        tune.write_entry(result["entry"])
+    if args.out:
+        print(f"wrote {tune.save(result, Path(args.out))}", file=sys.stderr)
+    print(json_text(result["entry"]))
+    return 0
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from wipcart.experiments import sweep
+
+    result = sweep.run_sweep(
+        args.config,
+        args.out,
+        address=args.address,
+        num_cpus=args.num_cpus,
+        progress=not args.no_progress,
+    )
+    print(json_text({k: v for k, v in result.items() if k != "leaderboard"}))
+    print(f"leaderboard: {Path(args.out) / 'leaderboard' / 'leaderboard.md'}", file=sys.stderr)
+    return 1 if result.get("failed") else 0
+
+
+def _cmd_leaderboard(args: argparse.Namespace) -> int:
+    from wipcart.experiments import leaderboard
+
+    leaderboard.write_leaderboard(args.dir)
+    print((Path(args.dir) / "leaderboard" / "leaderboard.md").read_text())
     return 0
 
 
@@ -134,7 +182,7 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     entry = identify.identify(p)
     if args.write:
         identify.write_entry(entry)
-    print(json.dumps(entry, indent=2))
+    print(json_text(entry))
     return 0
 
 
@@ -143,6 +191,18 @@ def _split_list(text: str) -> list[str]:
     if not items:
         raise UsageError(f"expected a comma-separated list, got {text!r}")
     return items
+
+
+def _parse_yaml_values(pairs: Sequence[str] | None, option: str) -> dict[str, Any]:
+    import yaml
+
+    out: dict[str, Any] = {}
+    for key, value in parse_assignments(pairs, option).items():
+        try:
+            out[key] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise UsageError(f"{option} {key}: {value!r} is not a YAML value") from None
+    return out
 
 
 def _parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
@@ -155,6 +215,15 @@ def _parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
     return out
 
 
+def _command(sub: Any, name: str, summary: str) -> argparse.ArgumentParser:
+    return sub.add_parser(
+        name,
+        help=summary,
+        description=summary,
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``wipcart`` command."""
     parser = argparse.ArgumentParser(
@@ -165,59 +234,82 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"wipcart {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
-    p = sub.add_parser("envs", help="list the registered env ids")
+    p = _command(sub, "envs", "list the registered env ids")
     p.set_defaults(func=_cmd_envs)
 
-    p = sub.add_parser("model", help="print the MJCF of a scenario's scene")
-    p.add_argument("--env", default="wipcart/PushCartRamp-v0", help="env id")
+    p = _command(sub, "model", "print the MJCF of a scenario's scene")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="parameter override")
     p.set_defaults(func=_cmd_model)
 
-    p = sub.add_parser("bench", help="throughput: env steps/s vs a bare mj_step loop (JSON)")
+    p = _command(sub, "bench", "throughput: env steps/s vs a bare mj_step loop (JSON)")
     p.add_argument("--steps", type=int, default=20000, help="steps per measurement")
     p.add_argument("--repeats", type=int, default=3, help="measurements per id (medians)")
     p.set_defaults(func=_cmd_bench)
 
-    p = sub.add_parser("reproduce", help="run the paper's experiments; write a report")
+    p = _command(sub, "reproduce", "run the paper's experiments; write a report")
     p.add_argument("--out", default="reproduction", help="output directory")
     p.set_defaults(func=_cmd_reproduce)
 
-    p = sub.add_parser("benchmark", help="paired evaluation of controllers on scenarios")
-    p.add_argument("--env", default="wipcart/PushCartRamp-v0", help="env id(s), comma-separated")
+    p = _command(sub, "benchmark", "paired evaluation of controllers on scenarios")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id(s), comma-separated")
     p.add_argument(
         "--controllers",
         default="lqr,lqr_dob_ff,lqr_dob_ff_exact",
-        help="comma-separated: baseline names, residual_pretrained, pure_rl_pretrained, or paths "
-        "to model.zip files written by `wipcart train`",
+        help="comma-separated: baseline names, shipped policies (*_pretrained), or paths to "
+        "model.zip files written by `wipcart train`",
     )
-    p.add_argument("--episodes", type=int, default=100)
-    p.add_argument("--split", default="test", choices=["train", "test", "ood"])
+    p.add_argument("--episodes", type=int, default=100, help="paired episodes per env")
+    p.add_argument("--split", default="test", choices=SPLIT_NAMES, help="randomisation split")
     p.add_argument("--out", default="benchmark", help="output directory (resumable)")
-    p.add_argument("--workers", type=int, default=2)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument("--seed", type=int, default=0, help="seed of the episode set")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--env-arg",
+        action="append",
+        metavar="KEY=VALUE",
+        help="gym.make keyword (YAML value), e.g. action_delay_steps=1 or "
+        "'sensor_noise_std={pitch_rad: 0.002}'",
+    )
     p.set_defaults(func=_cmd_benchmark)
 
-    p = sub.add_parser("evaluate", help="evaluate one controller; optional video")
-    p.add_argument("--env", default="wipcart/PushCartRamp-v0")
-    p.add_argument("--controller", default="lqr_dob_ff")
-    p.add_argument("--episodes", type=int, default=1)
-    p.add_argument("--split", default="test", choices=["train", "test", "ood"])
-    p.add_argument("--seed", type=int, default=0)
+    p = _command(sub, "evaluate", "evaluate one controller; optional video")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
+    p.add_argument("--controller", default="lqr_dob_ff", help="controller spec (see benchmark)")
+    p.add_argument("--episodes", type=int, default=1, help="episodes of the benchmark's set")
+    p.add_argument("--split", default="test", choices=SPLIT_NAMES, help="randomisation split")
+    p.add_argument("--seed", type=int, default=0, help="seed of the episode set")
     p.add_argument("--video", default=None, help="write the first episode as .mp4 or .gif")
     p.set_defaults(func=_cmd_evaluate)
 
-    p = sub.add_parser("snapshot", help="render a PNG of the nominal episode (seed 0) at a time")
-    p.add_argument("--env", default="wipcart/PushCartRamp-v0")
+    p = _command(sub, "snapshot", "render a PNG of the nominal episode (seed 0) at a time")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
     p.add_argument("--out", required=True, help="PNG file to write")
-    p.add_argument("--controller", default="lqr_dob_ff_exact")
+    p.add_argument("--controller", default="lqr_dob_ff", help="controller spec (see benchmark)")
     p.add_argument("--time", type=float, default=0.0, help="seconds into the episode")
-    p.add_argument("--width", type=int, default=640)
-    p.add_argument("--height", type=int, default=360)
+    p.add_argument("--width", type=int, default=640, help="pixels")
+    p.add_argument("--height", type=int, default=360, help="pixels")
     p.set_defaults(func=_cmd_snapshot)
 
-    p = sub.add_parser(
-        "identify", help="identify the disturbance direction D by experiment (the paper's way)"
+    p = _command(
+        sub, "sweep", "train and benchmark a YAML grid of jobs on Ray (local or a cluster)"
+    )
+    p.add_argument("config", help="sweep YAML (see docs/sweeps.md)")
+    p.add_argument("--out", required=True, help="output directory (resumable)")
+    p.add_argument(
+        "--address", default=None, help="Ray cluster address (default: RAY_ADDRESS or local)"
+    )
+    p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray (default: all)")
+    p.add_argument("--no-progress", action="store_true", help="no progress line")
+    p.set_defaults(func=_cmd_sweep)
+
+    p = _command(sub, "leaderboard", "tables and figures of a sweep directory, across seeds")
+    p.add_argument("dir", help="a directory written by `wipcart sweep`")
+    p.set_defaults(func=_cmd_leaderboard)
+
+    p = _command(
+        sub, "identify", "identify the disturbance direction D by experiment (the paper's way)"
     )
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="robot parameter")
     p.add_argument(
@@ -225,12 +317,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=_cmd_identify)
 
-    p = sub.add_parser("train", help="train an SB3 policy (residual on a baseline, or pure RL)")
-    p.add_argument("--env", default="wipcart/PushCartRamp-v0")
-    p.add_argument("--algo", default="ppo", choices=["ppo", "sac", "td3"])
+    p = _command(
+        sub, "tune", "search lqr_dob_ff_tuned's gains, observer and feedforward (train split)"
+    )
+    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
+    p.add_argument("--param", action="append", metavar="KEY=VALUE", help="nominal parameter")
+    p.add_argument("--trials", type=int, default=100, help="Optuna trials")
+    p.add_argument("--episodes", type=int, default=16, help="train episodes per trial")
+    p.add_argument("--seed", type=int, default=0, help="sampler seed")
+    p.add_argument("--workers", type=int, default=2, help="processes running episodes")
+    p.add_argument("--out", default=None, help="directory for the trial log (CSV)")
+    p.add_argument("--write", action="store_true", help="store the result in the shipped data")
+    p.set_defaults(func=_cmd_tune)
+
+    p = _command(sub, "train", "train an SB3 policy (residual on a baseline, or pure RL)")
+    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
+    p.add_argument("--algo", default="ppo", choices=sorted(ALGOS), help="learning algorithm")
     p.add_argument("--base", default="lqr_dob_ff", help="baseline under the residual, or 'none'")
     p.add_argument("--timesteps", type=int, default=None, help="default: the config's")
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=int, default=0, help="training seed")
     p.add_argument("--out", default="runs/train", help="output directory")
     p.add_argument("--config", default=None, help="YAML config (default: the shipped one)")
     p.add_argument(

@@ -17,8 +17,13 @@ ALGOS: dict[str, tuple[str, str]] = {
     "ppo": ("stable_baselines3", "PPO"),
     "sac": ("stable_baselines3", "SAC"),
     "td3": ("stable_baselines3", "TD3"),
+    "ars": ("sb3_contrib", "ARS"),  # augmented random search, linear policy (Mania et al.)
+    "recurrent_ppo": ("sb3_contrib", "RecurrentPPO"),  # an LSTM policy: memory of the cart
 }
+# Learn from a replay buffer after every step; checkpoint anywhere. The others update
+# between rollouts (ARS: between evaluations of its perturbations), checkpoint there.
 OFF_POLICY = frozenset({"sac", "td3"})
+RECURRENT = frozenset({"recurrent_ppo"})
 
 
 class TrainConfigError(UsageError):
@@ -26,6 +31,17 @@ class TrainConfigError(UsageError):
 
 
 def algo_class(algo: str) -> Any:
-    """The SB3 class of ``algo``; :class:`TrainConfigError` for an unknown name."""
-    module, cls = ALGOS[check_choice(algo, ALGOS, "algo", TrainConfigError)]
-    return getattr(importlib.import_module(module), cls)
+    """The SB3 class of ``algo``; :class:`TrainConfigError` for an unknown name. Off-policy
+    learners can warm up with a zero residual (:mod:`wipcart.agents.warm_start`)."""
+    module, name = ALGOS[check_choice(algo, ALGOS, "algo", TrainConfigError)]
+    try:
+        cls = getattr(importlib.import_module(module), name)
+    except ImportError as err:
+        raise TrainConfigError(
+            f"{algo} needs {module}: pip install -c constraints.txt 'wipcart[train]' ({err})"
+        ) from err
+    if algo in OFF_POLICY:
+        from wipcart.agents.warm_start import with_zero_warmup
+
+        return with_zero_warmup(cls)
+    return cls

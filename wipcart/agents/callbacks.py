@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -15,6 +16,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from wipcart.agents.checkpoints import save_checkpoint
 from wipcart.agents.policies import LearnedPolicy
 from wipcart.agents.residual import make_composer
+from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import rollout
 
 EVAL_SEED0 = 900_000  # learning-curve episodes: train split, seeds kept apart from benchmarks
@@ -29,16 +31,27 @@ class TrainingCallback(BaseCallback):
     """
 
     def __init__(
-        self, out: Path, env_id: str, base: str | None, cfg: dict[str, Any], off_policy: bool
+        self,
+        out: Path,
+        env_id: str,
+        base: str | None,
+        cfg: dict[str, Any],
+        off_policy: bool,
+        on_checkpoint: Callable[[Path], None] | None = None,
     ) -> None:
         super().__init__()
         self.out, self.env_id, self.base, self.cfg = out, env_id, base, cfg
         self.off_policy = off_policy
+        self.on_checkpoint = on_checkpoint
         self.next_ckpt = self.next_eval = 0
         self.start = time.perf_counter()
         self.eval_env = gym.make(env_id, split="train", **cfg.get("env_kwargs", {}))
         self.composer = make_composer(
-            self.eval_env, base, cfg["residual_scale"], cfg["include_signals"]
+            self.eval_env,
+            base,
+            cfg["residual_scale"],
+            cfg["include_signals"],
+            cfg.get("hold_zero", False),
         )
 
     def close(self) -> None:
@@ -52,23 +65,29 @@ class TrainingCallback(BaseCallback):
         self.next_eval = n if n == 0 else n + self.cfg["eval_freq"]
 
     def _on_rollout_start(self) -> None:
-        if not self.off_policy and self.model.num_timesteps >= self.next_ckpt:
-            self.save_checkpoint(self.model)
-            self.next_ckpt = self.model.num_timesteps + self.cfg["checkpoint_freq"]
+        # Between rollouts the policy is the one being learned (during ARS's rollouts it
+        # holds a perturbed candidate): evaluate and checkpoint there.
+        if not self.off_policy:
+            self._due(self.model.num_timesteps)
 
     def _on_step(self) -> bool:
-        n = self.model.num_timesteps
+        if self.off_policy:
+            self._due(self.model.num_timesteps)
+        return True
+
+    def _due(self, n: int) -> None:
         if n >= self.next_eval:
             self.evaluate(self.model)
             self.next_eval = n + self.cfg["eval_freq"]
-        if self.off_policy and n >= self.next_ckpt:
+        if n >= self.next_ckpt:
             self.save_checkpoint(self.model)
             self.next_ckpt = n + self.cfg["checkpoint_freq"]
-        return True
 
     def save_checkpoint(self, model: Any) -> None:
         """A checkpoint of ``model`` now (:func:`~wipcart.agents.checkpoints.save_checkpoint`)."""
         save_checkpoint(self.out, model, self.off_policy)
+        if self.on_checkpoint is not None:
+            self.on_checkpoint(self.out)
 
     def evaluate(self, model: Any) -> dict[str, float]:
         """Deterministic episodes on fixed train-split seeds; appends a row to ``eval.csv``."""
@@ -84,8 +103,9 @@ class TrainingCallback(BaseCallback):
         rms, lengths, falls = [], [], 0
         for i in range(self.cfg["eval_episodes"]):
             tr = rollout(self.eval_env, policy, seed=EVAL_SEED0 + i)
-            rms.append(float(np.sqrt(np.mean(tr["tracking_error"] ** 2))))
-            falls += int(tr["fall"].any())
+            m = episode_metrics(tr)  # a failure is scored over the registered length
+            rms.append(m["rms_tracking_error_m"])
+            falls += m["failed"]
             lengths.append(tr.steps)
         row = {
             "timesteps": int(model.num_timesteps),

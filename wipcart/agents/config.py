@@ -34,6 +34,12 @@ CONFIG_KEYS = frozenset(
         "action_noise_std",
         "action_repeat",
         "env_kwargs",
+        "hold_zero",
+        "residual_penalty",
+        "cost_penalty",
+        "zero_init_actor",
+        "critic_warmup_steps",
+        "warmup_noise_std",
     }
 )
 
@@ -61,7 +67,13 @@ def load_config(
         parts = key.split(".")
         for part in parts[:-1]:
             node = node.setdefault(part, {})
-        node[parts[-1]] = yaml.safe_load(raw)
+            if not isinstance(node, dict):
+                raise TrainConfigError(f"--set {key}: {part!r} is not a section of the config")
+        try:
+            node[parts[-1]] = yaml.safe_load(raw)
+        except yaml.YAMLError as err:
+            problem = str(err).splitlines()[0]
+            raise TrainConfigError(f"--set {key}={raw}: not a YAML value ({problem})") from None
     unknown = sorted(set(cfg) - CONFIG_KEYS)
     if unknown:
         raise TrainConfigError(
@@ -72,6 +84,9 @@ def load_config(
             raise TrainConfigError(
                 f"config {key} must be a whole number >= 1, got {cfg.get(key)!r}"
             )
+    for key in ("hyperparams", "policy_kwargs", "env_kwargs"):
+        if cfg.get(key) is not None and not isinstance(cfg[key], dict):
+            raise TrainConfigError(f"config {key} must be a mapping, got {cfg[key]!r}")
     return cfg
 
 

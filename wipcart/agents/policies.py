@@ -18,12 +18,16 @@ from typing import Any
 import numpy as np
 
 from wipcart.agents.algorithms import TrainConfigError, algo_class
-from wipcart.agents.residual import ResidualComposer, make_composer
+from wipcart.agents.residual import LEGACY_SIGNALS, ResidualComposer, make_composer
+from wipcart.core.checks import check_choice
 from wipcart.core.errors import UsageError
 
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
-# Controller names of the shipped policies and the suffix of their directory.
-PRETRAINED = {"residual_pretrained": "", "pure_rl_pretrained": "_pure_rl"}
+# Controller names of the shipped policies and their directory in pretrained/<Scenario>/.
+PRETRAINED = {
+    "residual_handforce_pretrained": "residual_handforce",
+    "pure_rl_pretrained": "pure_rl",
+}
 
 
 class PolicyLoadError(UsageError):
@@ -68,11 +72,15 @@ class LearnedPolicy:
         self.signals: dict[str, Any] = {}
         self._step = 0
         self._residual = np.zeros(1, dtype=np.float32)
+        # A recurrent policy (RecurrentPPO) carries its LSTM state through the episode.
+        self._recurrent = hasattr(getattr(model, "policy", None), "lstm_actor")
+        self._lstm_state: Any = None
 
     def reset(self) -> None:
-        """Start an episode: reset the baseline under the residual."""
+        """Start an episode: reset the baseline under the residual (and the LSTM's memory)."""
         self.composer.reset()
         self._step = 0
+        self._lstm_state = None
 
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         view = self.composer.observe(obs)
@@ -80,7 +88,14 @@ class LearnedPolicy:
         if self._step % self.action_repeat == 0:
             if self.obs_mean is not None:
                 view = np.clip((view - self.obs_mean) / self.obs_std, -self.clip_obs, self.clip_obs)
-            self._residual, _ = self.model.predict(view.astype(np.float32), deterministic=True)
+            view = view.astype(np.float32)
+            if self._recurrent:
+                start = np.array([self._lstm_state is None])
+                self._residual, self._lstm_state = self.model.predict(
+                    view, state=self._lstm_state, episode_start=start, deterministic=True
+                )
+            else:
+                self._residual, _ = self.model.predict(view, deterministic=True)
         self._step += 1
         env_action = self.composer.compose(self._residual)
         if self.composer.base is not None:
@@ -111,7 +126,12 @@ class LearnedPolicy:
         except Exception as err:  # a truncated or foreign zip: say so, not a traceback
             raise PolicyLoadError(f"cannot read SB3 model {model_path}: {err}") from err
         composer = make_composer(
-            env, manifest["base"], manifest["residual_scale"], manifest["include_signals"]
+            env,
+            manifest["base"],
+            manifest["residual_scale"],
+            manifest["include_signals"],
+            manifest.get("hold_zero", False),
+            tuple(manifest.get("signals", LEGACY_SIGNALS)),
         )
         mean = var = None
         clip, eps = 10.0, 1e-8
@@ -169,13 +189,15 @@ def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
     return model_path, manifest
 
 
-def pretrained_path(env_id: str, name: str = "residual_pretrained") -> Path:
-    """The shipped policy ``name`` for ``env_id``; PolicyLoadError if none is shipped."""
-    if name not in PRETRAINED:
-        raise PolicyLoadError(f"unknown pretrained policy {name!r}; shipped: {sorted(PRETRAINED)}")
-    d = PRETRAINED_DIR / (env_id.split("/")[-1] + PRETRAINED[name])
+def pretrained_path(env_id: str, name: str) -> Path:
+    """The shipped policy ``name`` for ``env_id``'s scenario; PolicyLoadError if none is."""
+    check_choice(name, sorted(PRETRAINED), "pretrained policy", PolicyLoadError)
+    scenario = env_id.split("/")[-1].rsplit("-v", 1)[0]
+    d = PRETRAINED_DIR / scenario / PRETRAINED[name]
     if not (d / "model.zip").is_file():
-        shipped = sorted(p.name for p in PRETRAINED_DIR.glob("*") if (p / "model.zip").is_file())
+        shipped = sorted(
+            f"{p.parent.parent.name}/{p.parent.name}" for p in PRETRAINED_DIR.glob("*/*/model.zip")
+        )
         raise PolicyLoadError(
             f"no {name} policy is shipped for {env_id}; shipped: {shipped or 'none'}"
         )

@@ -9,8 +9,13 @@ exactly at evaluation what it saw in training.
 The learner's observation is the env's observation, followed, if
 ``include_signals``, by the baseline's internal signals: the disturbance
 estimate (two entries; the scalar observer fills the first), the reference
-shift ``theta_ff`` (rad) and the baseline's own action (normalised torque).
-With ``base=None`` the learner acts alone (pure RL) and ``scale`` is 1.
+shift ``theta_ff`` (rad), the baseline's own action (normalised torque) and
+whether its safe hold is active (0/1). With ``base=None`` the learner acts
+alone (pure RL) and ``scale`` is 1.
+
+``hold_zero``: while the baseline's collision detector holds the reference (a
+bump was detected), the residual is zero, so that the learner cannot undo the
+safe reaction; the baseline alone acts until the hold ends.
 """
 
 from __future__ import annotations
@@ -29,19 +34,29 @@ SIGNAL_NAMES: tuple[str, ...] = (
     "base_d_theta_hat_nm",
     "base_theta_ff_rad",
     "base_action",
+    "base_safe_hold",
 )
 # Observation bounds of the signals: far beyond what a standing robot produces.
-_SIGNAL_HIGH = np.array([1e3, 1e3, 1e4, 1.0], dtype=np.float32)
+_SIGNAL_HIGH = np.array([1e3, 1e3, 1e4, 1.0, 1.0], dtype=np.float32)
 
 
-def residual_settings(base: str | None, scale: float, include_signals: bool) -> dict[str, Any]:
+# Policies trained before the safe-hold flag joined the signals saw the first four.
+LEGACY_SIGNALS = SIGNAL_NAMES[:4]
+
+
+def residual_settings(
+    base: str | None, scale: float, include_signals: bool, hold_zero: bool = False
+) -> dict[str, Any]:
     """What a residual really uses: without a baseline the policy acts alone (scale 1, no
-    signals). Training records these in the manifest; evaluation rebuilds from them."""
+    signals, no hold). Training records these in the manifest; evaluation rebuilds from them."""
     alone = base in (None, "none")
+    signals = bool(include_signals) and not alone
     return {
         "base": "none" if alone else base,
         "residual_scale": 1.0 if alone else float(scale),
-        "include_signals": bool(include_signals) and not alone,
+        "include_signals": signals,
+        "signals": list(SIGNAL_NAMES) if signals else [],
+        "hold_zero": bool(hold_zero) and not alone,
     }
 
 
@@ -58,28 +73,44 @@ class ResidualComposer:
     include_signals : bool
         Append the baseline's internal signals to the learner's observation
         (ignored without a baseline).
+    hold_zero : bool
+        Zero the residual while the baseline's safe hold is active.
     """
 
-    def __init__(self, base: PaperController | None, scale: float, include_signals: bool) -> None:
+    def __init__(
+        self,
+        base: PaperController | None,
+        scale: float,
+        include_signals: bool,
+        hold_zero: bool = False,
+        signals: tuple[str, ...] = SIGNAL_NAMES,
+    ) -> None:
         if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"residual scale must be > 0, got {scale!r}")
+        if tuple(signals) != SIGNAL_NAMES[: len(signals)]:
+            raise ValueError(f"signals must be a prefix of {SIGNAL_NAMES}, got {signals!r}")
         self.base = base
-        settings = residual_settings(None if base is None else "base", scale, include_signals)
+        self._n_signals = len(signals)
+        settings = residual_settings(
+            None if base is None else "base", scale, include_signals, hold_zero
+        )
         self.scale = settings["residual_scale"]
         self.include_signals = settings["include_signals"]
+        self.hold_zero = settings["hold_zero"]
         self._base_action = 0.0
         self._extra = np.zeros(len(SIGNAL_NAMES), dtype=np.float32)
 
     @property
     def n_signals(self) -> int:
         """How many entries the learner's observation has beyond the env's."""
-        return len(SIGNAL_NAMES) if self.include_signals else 0
+        return self._n_signals if self.include_signals else 0
 
     def observation_space(self, env_space: gym.spaces.Box) -> gym.spaces.Box:
         """The learner's observation space for an env with ``env_space``."""
         if not self.include_signals:
             return env_space
-        high = np.concatenate([env_space.high, _SIGNAL_HIGH]).astype(np.float32)
+        high = np.concatenate([env_space.high, _SIGNAL_HIGH[: self.n_signals]])
+        high = high.astype(np.float32)
         return gym.spaces.Box(-high, high, dtype=np.float32)
 
     def reset(self) -> None:
@@ -106,12 +137,15 @@ class ResidualComposer:
         extra[1] = d_hat[1] if len(d_hat) > 1 else 0.0
         extra[2] = sig["theta_ff_rad"]
         extra[3] = self._base_action
+        extra[4] = float(sig["safe_hold"])
         np.clip(extra, -_SIGNAL_HIGH, _SIGNAL_HIGH, out=extra)
-        return np.concatenate([obs, extra])
+        return np.concatenate([obs, extra[: self._n_signals]])
 
     def compose(self, action: np.ndarray) -> np.ndarray:
         """The env action for the learned ``action`` after the last :meth:`observe`."""
         a = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        if self.hold_zero and self.base.hold.active:
+            a = 0.0
         env_action = np.array(
             [min(1.0, max(-1.0, self._base_action + self.scale * a))], dtype=np.float32
         )
@@ -124,11 +158,16 @@ class ResidualComposer:
 
 
 def make_composer(
-    env: gym.Env, base: str | None, scale: float, include_signals: bool
+    env: gym.Env,
+    base: str | None,
+    scale: float,
+    include_signals: bool,
+    hold_zero: bool = False,
+    signals: tuple[str, ...] = SIGNAL_NAMES,
 ) -> ResidualComposer:
     """A composer for ``env`` with the baseline named ``base`` (or None for pure RL)."""
     base_controller = None if base in (None, "none") else controller(base, env)
-    return ResidualComposer(base_controller, scale, include_signals)
+    return ResidualComposer(base_controller, scale, include_signals, hold_zero, signals)
 
 
 class ResidualWrapper(gym.Wrapper):
@@ -139,7 +178,12 @@ class ResidualWrapper(gym.Wrapper):
     shortens the horizon the learner must assign credit over without slowing
     the balance loop. ``info["base_action"]`` and ``info["residual_action"]``
     record both parts of the last step. A zero action reproduces the baseline
-    exactly.
+    exactly. ``residual_penalty`` ``w`` subtracts ``w a_res^2`` per env step from the
+    reward, ``a_res`` the normalised torque the residual really added (a penalty on the
+    residual's size, Johannink et al. 2019); ``cost_penalty`` ``c`` subtracts ``c`` on every
+    env step with a safety event (``info["cost"]``: tilt margin, saturation, failure), a
+    fixed-multiplier stand-in for a constrained learner; ``hold_zero`` as in
+    :class:`ResidualComposer`.
     """
 
     def __init__(
@@ -149,12 +193,20 @@ class ResidualWrapper(gym.Wrapper):
         scale: float = 0.3,
         include_signals: bool = True,
         action_repeat: int = 1,
+        hold_zero: bool = False,
+        residual_penalty: float = 0.0,
+        cost_penalty: float = 0.0,
     ) -> None:
         super().__init__(env)
         if int(action_repeat) != action_repeat or action_repeat < 1:
             raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
-        self.composer = make_composer(env, base, scale, include_signals)
+        for name, value in (("residual_penalty", residual_penalty), ("cost_penalty", cost_penalty)):
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+        self.cost_penalty = float(cost_penalty)
+        self.composer = make_composer(env, base, scale, include_signals, hold_zero)
         self.action_repeat = int(action_repeat)
+        self.residual_penalty = float(residual_penalty)
         self.observation_space = self.composer.observation_space(env.observation_space)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
@@ -169,10 +221,12 @@ class ResidualWrapper(gym.Wrapper):
             env_action = self.composer.compose(action)
             base_action = self.composer.base_action
             obs, reward, terminated, truncated, info = self.env.step(env_action)
-            total += float(reward)
+            residual = float(env_action[0]) - base_action
+            total += float(reward) - self.residual_penalty * residual * residual
+            total -= self.cost_penalty * info["cost"]
             view = self.composer.observe(obs)
             if terminated or truncated:
                 break
         info["base_action"] = base_action
-        info["residual_action"] = float(env_action[0]) - base_action
+        info["residual_action"] = residual
         return view, total, terminated, truncated, info

@@ -19,7 +19,7 @@ import json
 import platform
 import subprocess
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from importlib.metadata import version
 from pathlib import Path
 from typing import Any
@@ -27,6 +27,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch
+from stable_baselines3.common.callbacks import CallbackList
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecNormalize
@@ -42,6 +43,7 @@ from wipcart.agents.checkpoints import (
 )
 from wipcart.agents.config import load_config
 from wipcart.agents.residual import ResidualWrapper, residual_settings
+from wipcart.agents.warm_start import CriticWarmup, zero_last_actor_layer
 from wipcart.baselines import VARIANTS
 from wipcart.core.checks import check_choice
 from wipcart.core.files import write_atomic, write_text_atomic
@@ -69,6 +71,9 @@ def make_training_env(
             "scale": cfg["residual_scale"],
             "include_signals": cfg["include_signals"],
             "action_repeat": cfg.get("action_repeat", 1),
+            "hold_zero": cfg.get("hold_zero", False),
+            "residual_penalty": cfg.get("residual_penalty", 0.0),
+            "cost_penalty": cfg.get("cost_penalty", 0.0),
         },
         monitor_dir=None if monitor_dir is None else str(monitor_dir),
         # A resumed session appends to the episode logs instead of wiping them.
@@ -97,10 +102,13 @@ def train(
     n_envs: int | None = None,
     progress: bool = True,
     command: str | None = None,
+    on_checkpoint: Callable[[Path], None] | None = None,
 ) -> dict[str, Any]:
     """Train; return a summary (steps, wall time, final evaluation). See the module docstring.
 
-    ``command`` is recorded in the manifest (the CLI passes its own command line).
+    ``command`` is recorded in the manifest (the CLI passes its own command line);
+    ``on_checkpoint(out_dir)`` is called after every checkpoint is written (a sweep on a
+    cluster copies the run directory home from there).
     """
     check_env_id(env_id, TrainConfigError)
     base = None if base in (None, "none") else base
@@ -114,6 +122,7 @@ def train(
     if cfg["n_timesteps"] < 1 or cfg["n_envs"] < 1:
         raise TrainConfigError("timesteps and n_envs must be >= 1")
     _check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
+    check_budget(algo, cfg)
     out = Path(out_dir)
     ckpt_dir = out / "checkpoints"
     latest = latest_checkpoint(ckpt_dir)
@@ -123,11 +132,21 @@ def train(
                 f"--resume: no checkpoint in {ckpt_dir}; drop --resume to start a new run"
             )
         check_same_run(out, env_id, algo, base)
+        done = json.loads((out / "manifest.json").read_text())
+        if done.get("complete") and done.get("timesteps", 0) >= cfg["n_timesteps"]:
+            raise TrainConfigError(
+                f"--resume: {out} is complete ({done['timesteps']} of {cfg['n_timesteps']} "
+                "steps); pass a larger --timesteps to train on"
+            )
     elif latest is not None or (out / "model.zip").exists():
         raise TrainConfigError(
             f"{out} already holds a run; pass --resume to continue it or choose another --out"
         )
     steps_done = checkpoint_steps(latest) if resume else 0
+    algo_cls = algo_class(algo)
+    if not resume:  # a bad hyperparameter fails here, before any file is written
+        dry = make_training_env(env_id, base, cfg, seed, None, norm_reward=False)
+        _new_model(algo, algo_cls, dry, cfg, seed, None).env.close()
     out.mkdir(parents=True, exist_ok=True)
     (out / "monitor").mkdir(exist_ok=True)
     # Small MLPs gain nothing from intra-op threads; one thread leaves the other core to
@@ -146,42 +165,25 @@ def train(
         norm_reward=algo == "ppo",
         resume=resume,
     )
-    algo_cls = algo_class(algo)
     off_policy = algo in OFF_POLICY
     if resume:
         model = load_checkpoint(algo_cls, latest, steps_done, venv, cfg, out, off_policy)
         venv = model.get_env()
         trim_eval_log(out / "eval.csv", steps_done)
     else:
-        kwargs = dict(cfg["hyperparams"])
-        if algo == "td3":
-            kwargs["action_noise"] = NormalActionNoise(
-                np.zeros(1), np.full(1, cfg["action_noise_std"])
-            )
-        try:
-            model = algo_cls(
-                cfg["policy"],
-                venv,
-                seed=seed,
-                verbose=0,
-                device="cpu",
-                tensorboard_log=str(out / "tb"),
-                policy_kwargs=cfg.get("policy_kwargs"),
-                **kwargs,
-            )
-        except TypeError as err:
-            raise TrainConfigError(f"bad hyperparameter for {algo}: {err}") from err
+        model = _new_model(algo, algo_cls, venv, cfg, seed, str(out / "tb"))
     remaining = cfg["n_timesteps"] - model.num_timesteps
     manifest = _manifest(env_id, algo, base, cfg, seed, command)
     write_text_atomic(out / "manifest.json", json.dumps({**manifest, "complete": False}, indent=2))
 
-    callback = TrainingCallback(out, env_id, base, cfg, off_policy=off_policy)
+    _warm_start(model, algo, cfg, fresh=not resume)
+    callback = TrainingCallback(out, env_id, base, cfg, off_policy, on_checkpoint)
     start = time.perf_counter()
     try:
         if remaining > 0:
             model.learn(
                 total_timesteps=remaining,
-                callback=callback,
+                callback=CallbackList([callback, CriticWarmup(cfg.get("critic_warmup_steps", 0))]),
                 progress_bar=progress,
                 reset_num_timesteps=not resume,
                 tb_log_name="run",
@@ -219,6 +221,57 @@ def train(
     }
 
 
+def _new_model(
+    algo: str, algo_cls: Any, venv: Any, cfg: dict[str, Any], seed: int, tb: str | None
+) -> Any:
+    kwargs = dict(cfg["hyperparams"])
+    if algo == "td3":
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(1), np.full(1, cfg["action_noise_std"]))
+    try:
+        return algo_cls(
+            cfg["policy"],
+            venv,
+            seed=seed,
+            verbose=0,
+            device="cpu",
+            tensorboard_log=tb,
+            policy_kwargs=cfg.get("policy_kwargs"),
+            **kwargs,
+        )
+    except (TypeError, ValueError, AssertionError) as err:
+        venv.close()
+        raise TrainConfigError(f"bad hyperparameter for {algo}: {err}") from err
+
+
+def _warm_start(model: Any, algo: str, cfg: dict[str, Any], fresh: bool) -> None:
+    """The options of :mod:`wipcart.agents.warm_start` (the critic warm-up is a callback)."""
+    if fresh and cfg.get("zero_init_actor") and algo != "ars":  # ARS: zero_policy
+        zero_last_actor_layer(model)
+    if algo in OFF_POLICY:
+        model.warmup_noise_std = cfg.get("warmup_noise_std")
+
+
+def check_budget(algo: str, cfg: dict[str, Any]) -> None:
+    """Refuse a budget too small to learn anything: less than one PPO rollout, or no step
+    past an off-policy learner's warm-up."""
+    hp = cfg["hyperparams"]
+    n = cfg["n_timesteps"]
+    if algo in ("ppo", "recurrent_ppo"):
+        rollout = int(hp.get("n_steps", 2048 if algo == "ppo" else 128)) * cfg["n_envs"]
+        if n < rollout:
+            raise TrainConfigError(
+                f"--timesteps {n} is less than one PPO rollout (n_steps x n_envs = {rollout}); "
+                "raise --timesteps or lower hyperparams.n_steps"
+            )
+    elif algo in OFF_POLICY:
+        warmup = int(hp.get("learning_starts", 100))
+        if n <= warmup:
+            raise TrainConfigError(
+                f"--timesteps {n} ends within the warm-up (learning_starts = {warmup}); "
+                "raise --timesteps or lower hyperparams.learning_starts"
+            )
+
+
 def _check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
     if "split" in env_kwargs:
         raise TrainConfigError("env_kwargs may not set 'split': training always uses 'train'")
@@ -242,7 +295,9 @@ def _manifest(
         "env_id": env_id,
         "env_kwargs": {"split": "train", **cfg.get("env_kwargs", {})},
         "algo": algo,
-        **residual_settings(base, cfg["residual_scale"], cfg["include_signals"]),
+        **residual_settings(
+            base, cfg["residual_scale"], cfg["include_signals"], cfg.get("hold_zero", False)
+        ),
         "normalize": bool(cfg["normalize"]),
         "action_repeat": int(cfg.get("action_repeat", 1)),
         "seed": seed,

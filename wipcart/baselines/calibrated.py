@@ -1,21 +1,22 @@
-"""Calibration results shipped as data: identified disturbance directions, by robot.
+"""Calibration results shipped as data: identified disturbance directions and tuned parameters.
 
-The experiments that produce them need the simulator, so they run once, above
-the controllers (``wipcart identify``, :mod:`wipcart.calibration.identify`),
-and their results are written to ``wipcart/baselines/data/*.json``. A
-controller's constructor then takes plain arrays and runs no simulation.
+The experiments and searches that produce them need the simulator, so they run
+once, above the controllers (``wipcart identify`` and ``wipcart tune``,
+:mod:`wipcart.calibration`), and their results live in
+``wipcart/baselines/data/*.json``. A controller's constructor then takes plain
+arrays and runs no simulation.
 
-An entry holds for one robot: the parameters that enter its linear model and
-the experiments (:data:`ROBOT_KEYS`), the control and physics periods, and the
-result. :func:`lookup` refuses a robot it does not know, so a changed robot
-never silently gets another robot's ``D``.
+Each entry holds, for one robot, the parameters that its linear model and the
+experiments depend on (:data:`ROBOT_KEYS`). A lookup refuses a robot it has no
+entry for (:class:`NotCalibrated`), so a changed robot never silently gets
+another robot's ``D`` or gains.
 """
 
 from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,8 +24,7 @@ import numpy as np
 
 DATA_DIR = Path(__file__).parent / "data"
 IDENTIFIED_FILE = DATA_DIR / "identified.json"
-# What the identification depends on: the robot alone on flat ground, its timing and
-# the height of the known force.
+TUNED_FILE = DATA_DIR / "tuned.json"
 ROBOT_KEYS: tuple[str, ...] = (
     "body_mass_kg",
     "wheel_mass_kg",
@@ -37,6 +37,8 @@ ROBOT_KEYS: tuple[str, ...] = (
     "wheel_damping_nms",
     "torque_limit_nm",
     "wheel_ground_friction",
+    "ramp_slope_deg",
+    "ramp_length_m",
     "control_period_s",
     "physics_timestep_s",
 )
@@ -51,26 +53,71 @@ def robot_key(params: Mapping[str, float]) -> dict[str, float]:
     return {k: float(params[k]) for k in ROBOT_KEYS}
 
 
+def same_weights(a: Sequence[float] | None, b: Sequence[float] | None) -> bool:
+    """LQR weights equal up to the rounding of a JSON round trip."""
+    if a is None or b is None:
+        return a is b
+    return bool(np.allclose(a, b, rtol=1e-9, atol=0.0))
+
+
 @functools.cache
-def _entries(path: Path) -> tuple[dict[str, Any], ...]:
+def entries(path: Path) -> tuple[dict[str, Any], ...]:
+    """The entries of a shipped data file (empty if there is none)."""
     if not path.exists():
         return ()
     return tuple(json.loads(path.read_text())["entries"])
 
 
-def lookup(kind: str, params: Mapping[str, float], **conditions: Any) -> np.ndarray:
-    """The shipped result ``kind`` (e.g. ``"D_handforce"``) for the robot of ``params``.
-
-    ``conditions`` must also match the entry (e.g. the experiment's force height).
-    Raises :class:`NotCalibrated` if no entry matches.
-    """
+def _find(path: Path, params: Mapping[str, float], what: str, fix: str, **match: Any) -> dict:
     key = robot_key(params)
-    for entry in _entries(IDENTIFIED_FILE):
-        if entry["robot"] == key and all(entry.get(k) == v for k, v in conditions.items()):
-            if kind in entry:
-                return np.asarray(entry[kind], dtype=float).reshape(4, 1)
-    raise NotCalibrated(
-        f"no shipped {kind} for this robot ({IDENTIFIED_FILE.name} holds the nominal one); "
-        "identify it for yours with wipcart.calibration.identify (or `wipcart identify "
-        "--param KEY=VALUE`), and pass it as disturbance_direction=..."
+    for entry in entries(path):
+        if entry["robot"] != key:
+            continue
+        if all(
+            same_weights(entry.get(k), v) if k == "q_diag" else entry.get(k) == v
+            for k, v in match.items()
+        ):
+            return entry
+    raise NotCalibrated(f"{path.name} ships no {what} for this robot and these settings; {fix}")
+
+
+def identified_direction(params: Mapping[str, float], q_diag: Sequence[float]) -> np.ndarray:
+    """The paper's ``D`` (4 x 1), identified by experiment for this robot and LQR weights."""
+    entry = _find(
+        IDENTIFIED_FILE,
+        params,
+        "identified D",
+        "identify it with `wipcart identify --param KEY=VALUE` or let "
+        "wipcart.calibration.factory.controller do it, and pass disturbance_direction=...",
+        q_diag=list(q_diag),
     )
+    return np.asarray(entry["D_identified"], dtype=float).reshape(4, 1)
+
+
+def handforce_direction(params: Mapping[str, float], height_m: float) -> np.ndarray:
+    """The ablation's ``D`` (4 x 1): fitted to a hand force's acceleration signature."""
+    entry = _find(
+        IDENTIFIED_FILE,
+        params,
+        "hand-force D",
+        "identify it with wipcart.calibration.identify.handforce_direction",
+        handforce_height_m=float(height_m),
+    )
+    return np.asarray(entry["D_handforce"], dtype=float).reshape(4, 1)
+
+
+def tuned_settings(params: Mapping[str, float], env_id: str) -> dict[str, Any]:
+    """``lqr_dob_ff_tuned``'s shipped parameters for ``env_id`` (from ``wipcart tune``)."""
+    entry = _find(
+        TUNED_FILE,
+        params,
+        f"tuned parameters for {env_id!r}",
+        f"search them with `wipcart tune --env {env_id} --param KEY=VALUE --write`",
+        env_id=env_id,
+    )
+    return {
+        "q_diag": entry["q_diag"],
+        "observer_settling_s": entry["observer_settling_s"],
+        "reference_feedforward": entry["reference_feedforward"],
+        "disturbance_direction": np.asarray(entry["D_identified"], dtype=float).reshape(4, 1),
+    }

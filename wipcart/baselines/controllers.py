@@ -1,21 +1,36 @@
 """The paper's controller and its variants, by name (seed Eq. 7-15).
 
-| name | feedback | observer | compensation | detector |
-|---|---|---|---|---|
-| ``lqr`` | Eq. 7 | - | - | - |
-| ``lqr_dob`` | Eq. 7 | scalar tau_d (Eq. 10-11) | fifth term ``f5 tau_d_hat`` (ref. [1]) | yes |
-| ``lqr_dob_ff`` | Eq. 7 | scalar tau_d | reference shift theta_ff of Eq. 15 (the paper) | yes |
-| ``lqr_dob_ff_exact`` | Eq. 7 | both rows d = [d_psi, d_theta] | exact static shift | yes |
+| name | observer | compensation | scalar observer's ``D`` |
+|---|---|---|---|
+| ``lqr`` | - (no detector) | - (Eq. 7 only) | - |
+| ``lqr_dob`` | scalar tau_d (Eq. 10-11) | fifth term ``f5 tau_d_hat`` (ref. [1]) | identified |
+| ``lqr_dob_ff`` | scalar tau_d | reference shift theta_ff, Eq. 15 (**the paper**) | identified |
+| ``lqr_dob_ff_handforce`` | scalar tau_d | Eq. 15 (ablation) | fitted to a hand force |
+| ``lqr_dob_ff_analytic`` | scalar tau_d | Eq. 15 (ablation) | ``G [1, 1]`` (Eq. 3-4) |
+| ``lqr_dob_ff_exact`` | both rows ``d`` | exact static shift | - (closed form) |
+| ``lqr_dob_ff_2dof`` | scalar tau_d | Eq. 15 + reference feedforward | identified |
+| ``lqr_dob_ff_tuned`` | scalar tau_d | Eq. 15, feedforward on/off | identified for its gains |
+
+``lqr_dob_ff_tuned`` takes its LQR weights, observer settling time and
+feedforward switch from the search of ``wipcart tune`` on the scenario's train
+split (shipped in ``data/tuned.json``).
+
+The paper's ``D`` is identified by experiment (:mod:`~wipcart.baselines.identification`):
+the ``D`` whose Eq. 15 leaves no steady wheel error after a known force at the
+hands at two heights and standing on a known slope. Its scalar estimate is then
+the equivalent pitch torque ``u . d`` of any constant disturbance, and Eq. 15
+applied to it equals the exact shift of the two-row variant: with the
+closed-form ``D`` the two are the same compensator (tested to the last digits).
 
 The fifth-term gain cancels the part of the estimated disturbance the wheel
-torque reaches directly, ``f5 = -(B^T B)^-1 B^T D``. The exact shift zeroes the
-closed loop's steady wheel error for any constant disturbance: at rest
-``tau_w = -d_theta`` and ``M_g g l_g psi = tau_w - d_psi``, and Eq. 7 is solved for
-the wheel offset that this needs (DESIGN.md, "Known subtlety").
+torque reaches directly, ``f5 = -(B^T B)^-1 B^T D``. The two-degree-of-freedom
+reference feedforward follows the reference's acceleration at zero pitch
+acceleration: the wheel needs ``tau_ff = m22 theta_dd_ref + c_w theta_d_ref`` and
+the body the lean ``psi_ff = (m12 + m22) theta_dd_ref / (M_g g l_g)``; ``tau_ff``
+is added and ``psi - psi_ff`` regulated.
 
-Controllers take the observation vector (names in
-:data:`wipcart.core.observation.OBSERVATION_NAMES`) and return torques; they do
-not depend on Gymnasium.
+Controllers take the observation vector (indices in :mod:`wipcart.core.observation`)
+and return torques; they do not depend on Gymnasium or MuJoCo.
 """
 
 from __future__ import annotations
@@ -30,12 +45,17 @@ import numpy as np
 from wipcart.baselines import calibrated
 from wipcart.baselines.detector import DEFAULT_THRESHOLD_NM, SafeHold, SuddenForceDetector
 from wipcart.baselines.linear_model import LinearModel
-from wipcart.baselines.lqr import lqr_gains
+from wipcart.baselines.lqr import calibrated_weights, lqr_gains
 from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate, rate_for_settling_time
 from wipcart.core.checks import check_choice
-from wipcart.core.observation import N_STATE, REF_WHEEL_ANGLE, REF_WHEEL_RATE
+from wipcart.core.observation import N_STATE, REF_WHEEL_ACCEL, REF_WHEEL_ANGLE, REF_WHEEL_RATE
 
 OBSERVER_SETTLING_S = 4.0  # the paper's Fig. 6: "settling time is approximately 4 s"
+DIRECTIONS = ("identified", "handforce", "analytic")  # a Variant's scalar-observer D
+# What the search of ``wipcart tune`` chooses for lqr_dob_ff_tuned.
+TUNED_KEYS = frozenset(
+    {"q_diag", "observer_settling_s", "reference_feedforward", "disturbance_direction"}
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,18 +66,42 @@ class Variant:
     compensation: str  # "none", "fifth_term", "feedforward" or "exact"
     detector: bool
     doc: str
+    direction: str | None = None  # the scalar observer's D, one of DIRECTIONS
+    reference_feedforward: bool = False
+    tuned: bool = False  # parameters from the shipped search for the env's scenario
+
+    def __post_init__(self) -> None:
+        if (self.observer == "scalar") != (self.direction in DIRECTIONS):
+            raise ValueError(f"a scalar observer needs a direction of {DIRECTIONS}: {self}")
 
 
 VARIANTS: dict[str, Variant] = {
     "lqr": Variant("none", "none", False, "LQR state feedback only (Eq. 7)"),
     "lqr_dob": Variant(
-        "scalar", "fifth_term", True, "LQR + scalar observer, estimate as a fifth feedback term"
+        "scalar", "fifth_term", True, "LQR + observer, estimate as a fifth term", "identified"
     ),
     "lqr_dob_ff": Variant(
-        "scalar", "feedforward", True, "the paper: LQR + scalar observer + Eq. 15 feedforward"
+        "scalar", "feedforward", True, "the paper: LQR + observer + Eq. 15", "identified"
+    ),
+    "lqr_dob_ff_handforce": Variant(
+        "scalar", "feedforward", True, "the paper, D fitted to a hand force", "handforce"
+    ),
+    "lqr_dob_ff_analytic": Variant(
+        "scalar", "feedforward", True, "the paper, D = G [1, 1] of Eq. 3-4", "analytic"
     ),
     "lqr_dob_ff_exact": Variant(
-        "two_row", "exact", True, "LQR + two-row observer + exact static reference shift"
+        "two_row", "exact", True, "two-row observer + exact shift (= the paper, closed-form D)"
+    ),
+    "lqr_dob_ff_2dof": Variant(
+        "scalar", "feedforward", True, "the paper + reference feedforward", "identified", True
+    ),
+    "lqr_dob_ff_tuned": Variant(
+        "scalar",
+        "feedforward",
+        True,
+        "the paper, tuned on the train split",
+        "identified",
+        tuned=True,
     ),
 }
 
@@ -74,17 +118,20 @@ class PaperController:
         Control period (s).
     name : str
         One of :data:`VARIANTS`.
-    q_diag, r : optional
-        LQR weights; default: the calibrated rule of :mod:`wipcart.baselines.lqr`.
+    q_diag : sequence of 4 floats, optional
+        LQR state weights (R = 1, which fixes their scale); default: the calibrated
+        rule of :mod:`wipcart.baselines.lqr`.
     observer_settling_s : float
         2 % settling time of the observer error (s); sets ``L``.
-    disturbance_direction : {"identified", "analytic"} or (4, 1) array
-        The scalar observer's ``D``: fitted from the known-force experiment
-        (:mod:`~wipcart.baselines.identification`, the paper's way; the shipped
-        result for this robot, :mod:`~wipcart.baselines.calibrated`), Eq. 3-4's
-        ``G [1, 1]``, or given.
+    disturbance_direction : (4, 1) array, optional
+        The scalar observer's ``D``; default: the variant's (``identified`` and
+        ``handforce`` from the shipped data of :mod:`~wipcart.baselines.calibrated`,
+        which raises :class:`~wipcart.baselines.calibrated.NotCalibrated` for an
+        unknown robot; ``analytic`` from the model).
+    reference_feedforward : bool, optional
+        Add the two-degree-of-freedom reference feedforward; default: the variant's.
     detector_threshold_nm : float
-        Alarm level of :class:`~wipcart.baselines.detector.SuddenForceDetector`.
+        Alarm level of :class:`~wipcart.baselines.detector.SuddenForceDetector` (N m).
     hold_s, resume_speed_mps : float
         Safe reaction: reference hold time (s) and catch-up speed (m/s).
     """
@@ -96,41 +143,58 @@ class PaperController:
         name: str = "lqr_dob_ff",
         *,
         q_diag: Any = None,
-        r: float = 1.0,
         observer_settling_s: float = OBSERVER_SETTLING_S,
-        disturbance_direction: Any = "identified",
+        disturbance_direction: Any = None,
+        reference_feedforward: bool | None = None,
         detector_threshold_nm: float = DEFAULT_THRESHOLD_NM,
         hold_s: float = 1.5,
         resume_speed_mps: float = 0.25,
     ) -> None:
-        self.name = check_choice(name, sorted(VARIANTS), "controller")
-        self.variant = VARIANTS[name]
+        self.name = check_choice(name, VARIANTS, "controller")
+        self.variant = v = VARIANTS[name]
         self.dt = float(dt)
-        self.model = LinearModel.from_params(params)
-        self.gains = lqr_gains(self.model, q_diag, r)
+        self.model = m = LinearModel.from_params(params)
+        self.q_diag = np.asarray(calibrated_weights(m) if q_diag is None else q_diag, dtype=float)
+        self.gains = lqr_gains(m, self.q_diag)
         self._gains = tuple(float(g) for g in self.gains)
         self.torque_limit_nm = float(params["torque_limit_nm"])
-        m = self.model
-        rate = rate_for_settling_time(observer_settling_s)
+        self.reference_feedforward = (
+            v.reference_feedforward
+            if reference_feedforward is None
+            else bool(reference_feedforward)
+        )
+        m12, m22 = m.mass_matrix[0, 1], m.mass_matrix[1, 1]
+        self._ff = (m22, m.wheel_damping_nms, (m12 + m22) / m.gravity_torque_nm_per_rad)
         self.observer: DisturbanceObserver | None = None
         self.disturbance_direction: np.ndarray | None = None
         self.fifth_gain = 0.0
-        if self.variant.observer == "scalar":
-            d_scalar = _scalar_direction(disturbance_direction, m, params)
-            self.disturbance_direction = d_scalar
+        if v.observer == "scalar":
+            if disturbance_direction is None:
+                d = self._direction(v.direction, params)
+            else:
+                d = _as_direction(disturbance_direction)
+            self.disturbance_direction = np.asarray(d, dtype=float).reshape(4, 1)
             b = m.B.ravel()
-            self.fifth_gain = float(-(b @ d_scalar.ravel()) / (b @ b))
-        if self.variant.observer != "none":
-            D = self.disturbance_direction if self.variant.observer == "scalar" else m.G
+            self.fifth_gain = float(-(b @ self.disturbance_direction.ravel()) / (b @ b))
+        if v.observer != "none":
+            D = self.disturbance_direction if v.observer == "scalar" else m.G
+            rate = rate_for_settling_time(observer_settling_s)
             self.observer = DisturbanceObserver(m.A, m.B, D, gain_for_rate(D, rate), self.dt)
-        self.detector: SuddenForceDetector | None = None
         self.hold = SafeHold(hold_s, resume_speed_mps, m.wheel_radius_m, self.dt)
-        if self.variant.detector:
+        self.detector: SuddenForceDetector | None = None
+        if v.detector:
             self.detector = SuddenForceDetector(
                 m.A, m.B, m.G, self.dt, threshold_nm=detector_threshold_nm
             )
         self.signals: dict[str, Any] = {}
         self.reset()
+
+    def _direction(self, kind: str, params: Mapping[str, float]) -> np.ndarray:
+        if kind == "identified":
+            return calibrated.identified_direction(params, self.q_diag)
+        if kind == "handforce":
+            return calibrated.handforce_direction(params, params["test_force_height_m"])
+        return self.model.D_analytic
 
     def reset(self) -> None:
         """Start a new episode: zero estimates, no alarm, follow the command."""
@@ -152,7 +216,7 @@ class PaperController:
 
     def compensation(self, d_hat: np.ndarray) -> tuple[float, float]:
         """``(theta_shift_rad, extra_torque_nm)`` for the estimate ``d_hat`` (N m)."""
-        f1, f2 = self.gains[0], self.gains[1]
+        f1, f2 = self._gains[0], self._gains[1]
         gl = self.model.gravity_torque_nm_per_rad
         kind = self.variant.compensation
         if kind == "feedforward":
@@ -184,7 +248,19 @@ class PaperController:
             shift, extra = self.compensation(d_hat)
             sig["tau_d_hat_nm"] = d_hat
         f1, f2, f3, f4 = self._gains
-        raw = f1 * psi + f2 * (theta - theta_ref - shift) + f3 * dpsi + f4 * (dtheta - rate_ref)
+        psi_ff = 0.0
+        if self.reference_feedforward and not self.hold.active:
+            # A held or catching-up reference does not accelerate.
+            accel = float(obs[REF_WHEEL_ACCEL])
+            m22, c_w, lean = self._ff
+            extra += m22 * accel + c_w * rate_ref
+            psi_ff = lean * accel
+        raw = (
+            f1 * (psi - psi_ff)
+            + f2 * (theta - theta_ref - shift)
+            + f3 * dpsi
+            + f4 * (dtheta - rate_ref)
+        )
         raw += extra
         if not math.isfinite(raw):
             raise FloatingPointError(f"{self.name} computed a non-finite torque from obs={obs!r}")
@@ -218,17 +294,26 @@ class PaperController:
         return np.array([self.torque(obs) / self.torque_limit_nm], dtype=np.float32)
 
 
-def _scalar_direction(given: Any, model: LinearModel, params: Mapping[str, float]) -> np.ndarray:
-    """The scalar observer's ``D`` (4 x 1) from the ``disturbance_direction`` argument."""
-    if not isinstance(given, str):
-        return np.asarray(given, dtype=float).reshape(4, 1)
-    if given == "identified":
-        return calibrated.lookup("D_handforce", params, height_m=params["test_force_height_m"])
-    if given == "analytic":
-        return model.D_analytic
-    raise ValueError(
-        f"disturbance_direction must be 'identified', 'analytic' or a (4, 1) array, got {given!r}"
-    )
+def _as_direction(value: Any) -> np.ndarray:
+    if isinstance(value, str):
+        variants: dict[str, str] = {}
+        for n, v in VARIANTS.items():
+            if v.direction and not (v.tuned or v.reference_feedforward):
+                variants.setdefault(v.direction, n)
+        raise ValueError(
+            f"disturbance_direction takes an array; for the named directions use the variants "
+            f"{variants}, or pass e.g. LinearModel.from_params(params).D_analytic"
+        )
+    try:
+        d = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        d = np.zeros(0)
+    if d.size != 4 or not np.isfinite(d).all() or not d.any():
+        raise ValueError(
+            "disturbance_direction must be 4 finite numbers, not all zero (a (4, 1) D of "
+            f"Eq. 5, 1/(kg m^2)); got {value!r}"
+        )
+    return d.reshape(4, 1)
 
 
 def make(
@@ -237,17 +322,30 @@ def make(
     *,
     params: Mapping[str, float] | None = None,
     dt: float | None = None,
+    env_id: str | None = None,
     **kwargs: Any,
 ) -> PaperController:
-    """Build the named controller for ``env`` (nominal parameters and dt) or ``params`` and ``dt``.
+    """Build the named controller for ``env`` (nominal parameters, dt and id) or for
+    ``params``, ``dt`` and (for ``lqr_dob_ff_tuned``) ``env_id``.
 
-    ``kwargs`` go to :class:`PaperController`. Unknown names raise ``ValueError``
-    listing the valid ones.
+    ``kwargs`` go to :class:`PaperController` and win over a tuned variant's shipped
+    settings. Unknown names raise ``ValueError`` listing the valid ones.
     """
     if env is not None:
         base = env.unwrapped
-        params = base.nominal_params
-        dt = base.dt
+        params, dt = base.nominal_params, base.dt
+        env_id = base.spec.id if base.spec is not None else env_id
     if params is None or dt is None:
         raise ValueError("pass an env, or both params= and dt=")
+    check_choice(name, VARIANTS, "controller")
+    if VARIANTS[name].tuned and not TUNED_KEYS <= set(kwargs):
+        if env_id is None:
+            raise ValueError(
+                "lqr_dob_ff_tuned is tuned per scenario: pass env_id= (or an env made with "
+                "gym.make, whose spec names it)"
+            )
+        shipped = calibrated.tuned_settings(params, env_id)
+        if "q_diag" in kwargs and "disturbance_direction" not in kwargs:
+            del shipped["disturbance_direction"]  # identified for the shipped gains, not these
+        kwargs = {**shipped, **kwargs}
     return PaperController(params, dt, name, **kwargs)

@@ -52,6 +52,8 @@ class LinearModel:
         ``r_w`` (m).
     total_mass_kg : float
         ``M_g + m_w`` (kg), the mass a slope pulls back along the path.
+    wheel_damping_nms : float
+        ``c_w`` (N m s/rad), viscous friction between body and wheel.
     """
 
     A: np.ndarray
@@ -62,6 +64,7 @@ class LinearModel:
     gravity_torque_nm_per_rad: float
     wheel_radius_m: float
     total_mass_kg: float
+    wheel_damping_nms: float
 
     @classmethod
     def from_params(cls, params: Mapping[str, float]) -> LinearModel:
@@ -97,6 +100,7 @@ class LinearModel:
             gravity_torque_nm_per_rad=gl,
             wheel_radius_m=r_w,
             total_mass_kg=robot_mass_kg(params),
+            wheel_damping_nms=c_w,
         )
 
     def discretize(self, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

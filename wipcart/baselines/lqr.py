@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any
 
 import control
 import numpy as np
@@ -95,3 +96,32 @@ def calibrated_weights(model: LinearModel) -> np.ndarray:
 
     log_q = brentq(error, math.log(1e-3), math.log(1e4), xtol=1e-10)
     return np.array([PITCH_WEIGHT, math.exp(log_q), PITCH_RATE_WEIGHT, WHEEL_RATE_WEIGHT])
+
+
+MARGIN_GAIN_RANGE = (0.5, 2.0)  # 6 dB either way
+
+
+def sampled_loop_margins(model: LinearModel, gains: np.ndarray, dt: float) -> dict[str, Any]:
+    """Robustness of Eq. 7 sampled at ``dt`` (s) with zero-order hold, on the linear model.
+
+    Returns the closed loop's spectral radius at the nominal gain, the largest one over
+    gains scaled by every factor in :data:`MARGIN_GAIN_RANGE` (0.5-2, 6 dB either way, on
+    a log grid), and with one extra control period of delay in the loop; ``robust`` is
+    True when all three are below 1.
+    """
+    ad, bd, _ = model.discretize(dt)
+    f = np.asarray(gains, dtype=float).reshape(1, 4)
+
+    def radius(a: np.ndarray) -> float:
+        return float(np.max(np.abs(np.linalg.eigvals(a))))
+
+    nominal = radius(ad + bd @ f)
+    scaled = max(radius(ad + bd @ (k * f)) for k in np.geomspace(*MARGIN_GAIN_RANGE, 25))
+    # One period late: the torque computed from x[k] acts over [k+1, k+2).
+    delayed = radius(np.block([[ad, bd], [f, np.zeros((1, 1))]]))
+    return {
+        "spectral_radius": nominal,
+        "spectral_radius_gain_0_5_to_2": scaled,
+        "spectral_radius_one_period_delay": delayed,
+        "robust": max(nominal, scaled, delayed) < 1.0,
+    }

@@ -2,35 +2,145 @@
 
 ``wipcart identify`` runs these experiments for the nominal robot (or one given
 with ``--param``) and prints the entry that :mod:`wipcart.baselines.calibrated`
-ships in ``wipcart/baselines/data/identified.json`` (``--write`` updates it).
+ships in ``wipcart/baselines/data/identified.json`` (``--write`` stores it).
 
-Hand-force experiment (``D_handforce``): the robot stands on flat ground under
-LQR; a horizontal force steps on at height ``h`` on the body axis; the fit of
-:func:`wipcart.baselines.identification.fit_pooled` gives ``D``.
+The paper's ``D`` (``D_identified``): three experiments under the plain LQR of
+the controller's gains, each held until the robot rests, then averaged over
+the last 2 s:
+
+1. and 2. a known horizontal force of :data:`FORCE_N` at the hands, at each of
+   :data:`HEIGHTS_M` above the axle (the observer test of Fig. 6 uses another
+   height, 0.6 m, so that it checks the fit rather than repeats it);
+3. standing still on the robot's ramp (``ramp_slope_deg``), after driving up to
+   :data:`SLOPE_GOAL_M`.
+
+Each gives a rest state and its wheel offset; the least-squares fit of
+:func:`wipcart.baselines.identification.fit_compensating_direction` is the ``D``
+whose Eq. 15 leaves no steady wheel error in them. The entry also carries the
+closed form, which the fit must match (tests: within 2 %).
+
+The ablation's ``D`` (``D_handforce``): the robot stands under LQR while forces
+of :data:`HANDFORCE_FORCES_N` step on at ``test_force_height_m``; the fit of the
+one-step prediction residual (:func:`~wipcart.baselines.identification.fit_pooled`).
 """
 
 from __future__ import annotations
 
 import functools
 import json
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from wipcart.baselines import calibrated
-from wipcart.baselines.identification import fit_pooled
+from wipcart.baselines.identification import (
+    compensating_direction,
+    fit_compensating_direction,
+    fit_pooled,
+    steady_residual,
+)
 from wipcart.baselines.linear_model import LinearModel
-from wipcart.baselines.lqr import lqr_gains
+from wipcart.baselines.lqr import calibrated_weights, lqr_gains
 from wipcart.core.files import write_text_atomic
+from wipcart.envs.params import nominal
 from wipcart.envs.physics import Physics
+from wipcart.envs.scenarios import min_jerk
 
-IDENTIFICATION_FORCES_N: tuple[float, ...] = (-30.0, -15.0, 15.0, 30.0)
-QUIET_S = 1.0  # standing still before each force steps on
-FORCE_S = 6.0  # how long each force acts
+FORCE_N = 20.0
+HEIGHTS_M: tuple[float, float] = (0.4, 0.8)
+SLOPE_RAMP_START_M = 0.5
+SLOPE_GOAL_M = 2.5
+MOVE_S = (1.0, 5.0)  # start and duration of the drive up the ramp
+REST_S = 40.0  # long enough for the slowest closed-loop mode (0.28 1/s) to settle
+AVERAGE_S = 2.0
+HANDFORCE_FORCES_N: tuple[float, ...] = (-30.0, -15.0, 15.0, 30.0)
+QUIET_S = 1.0  # standing still before each hand force steps on
+FORCE_S = 6.0  # how long each hand force acts
 
 
-def standing_record(
+def rest_experiment(
+    params: Mapping[str, float],
+    gains: np.ndarray,
+    force_n: float = 0.0,
+    height_m: float = 0.0,
+    on_slope: bool = False,
+) -> dict[str, Any]:
+    """Run one experiment under LQR ``gains``; its rest state, averaged over the last 2 s.
+
+    Returns the state ``[psi, theta_w, psi_dot, theta_w_dot]``, the wheel torque (N m),
+    the wheel offset ``theta_w - theta_ref`` (rad) and the true generalised
+    disturbance ``[d_psi, d_theta]`` (N m) at rest, for the record.
+    """
+    p = {**params, "ramp_start_m": SLOPE_RAMP_START_M}
+    physics = Physics(p, with_cart=False, with_ramp=on_slope)
+    dt, r_w = physics.control_period_s, p["wheel_radius_m"]
+    f1, f2, f3, f4 = (float(g) for g in gains)
+    limit = physics.torque_limit_nm
+    n = round(REST_S / dt)
+    n_avg = round(AVERAGE_S / dt)
+    rows = []
+    for k in range(n):
+        t = k * dt
+        pos, vel, _ = min_jerk(t, *MOVE_S, SLOPE_GOAL_M) if on_slope else (0.0, 0.0, 0.0)
+        ref, ref_rate = pos / r_w, vel / r_w
+        physics.set_pulses(force_n if t >= QUIET_S else 0.0, height_m, 0.0)
+        psi, theta, dpsi, dtheta = physics.robot_state()
+        tau = f1 * psi + f2 * (theta - ref) + f3 * dpsi + f4 * (dtheta - ref_rate)
+        tau = min(limit, max(-limit, tau))
+        if k >= n - n_avg:
+            rows.append([psi, theta, dpsi, dtheta, tau, theta - ref, *physics.disturbance_nm()])
+        physics.step(tau)
+    mean = np.mean(rows, axis=0)
+    return {
+        "force_n": force_n,
+        "height_m": height_m,
+        "slope_deg": p["ramp_slope_deg"] if on_slope else 0.0,
+        "state": mean[:4].tolist(),
+        "torque_nm": float(mean[4]),
+        "wheel_offset_rad": float(mean[5]),
+        "true_d_nm": mean[6:8].tolist(),
+    }
+
+
+def experiments(params: Mapping[str, float], gains: np.ndarray) -> list[dict[str, Any]]:
+    """The three identification experiments (two hand heights, the slope) under ``gains``."""
+    runs = [rest_experiment(params, gains, FORCE_N, h) for h in HEIGHTS_M]
+    if params["ramp_slope_deg"] > 0:
+        runs.append(rest_experiment(params, gains, on_slope=True))
+    return runs
+
+
+def _robot(params: Mapping[str, float]) -> tuple[tuple[str, float], ...]:
+    # What the experiments depend on, and what the shipped data are keyed by: the same
+    # robot under another scenario's defaults is the same identification.
+    return tuple(sorted(calibrated.robot_key(params).items()))
+
+
+@functools.lru_cache(maxsize=256)
+def _paper(key: tuple[tuple[str, float], ...], q_diag: tuple[float, ...]) -> tuple:
+    params = nominal(dict(key))
+    model = LinearModel.from_params(params)
+    gains = lqr_gains(model, q_diag)
+    runs = experiments(params, gains)
+    residuals = [steady_residual(model, e["state"], e["torque_nm"]) for e in runs]
+    offsets = [e["wheel_offset_rad"] for e in runs]
+    d = fit_compensating_direction(np.array(residuals), np.array(offsets), model, gains)
+    return d, runs
+
+
+def paper_direction(
+    params: Mapping[str, float], q_diag: Sequence[float] | None = None
+) -> tuple[np.ndarray, list[dict[str, Any]]]:
+    """The paper's ``D`` (4 x 1) identified by experiment for the LQR weights ``q_diag``
+    (default: the calibrated ones), and the experiments' records."""
+    model = LinearModel.from_params(params)
+    q = tuple(float(v) for v in (calibrated_weights(model) if q_diag is None else q_diag))
+    d, runs = _paper(_robot(params), q)
+    return d.copy(), [dict(r) for r in runs]
+
+
+def handforce_record(
     params: Mapping[str, float], force_n: float, height_m: float, gains: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(states, torques, tau_d)`` of the robot standing under LQR while ``force_n`` (N) acts
@@ -55,32 +165,44 @@ def standing_record(
 
 @functools.lru_cache(maxsize=32)
 def _handforce(key: tuple[tuple[str, float], ...], height_m: float) -> np.ndarray:
-    params = dict(key)
+    params = nominal(dict(key))
     model = LinearModel.from_params(params)
     gains = lqr_gains(model)
-    records = [standing_record(params, f, height_m, gains) for f in IDENTIFICATION_FORCES_N]
+    records = [handforce_record(params, f, height_m, gains) for f in HANDFORCE_FORCES_N]
     return fit_pooled(records, model, params["control_period_s"])
 
 
 def handforce_direction(params: Mapping[str, float], height_m: float) -> np.ndarray:
     """``D`` (4 x 1) fitted to the acceleration signature of a hand force at ``height_m``."""
-    return _handforce(tuple(sorted(params.items())), float(height_m)).copy()
+    return _handforce(_robot(params), float(height_m)).copy()
 
 
 def identify(params: Mapping[str, float]) -> dict[str, Any]:
     """Run every identification experiment for the robot of ``params``; the data entry."""
+    model = LinearModel.from_params(params)
+    q = calibrated_weights(model)
+    d, runs = paper_direction(params, q)
     height = params["test_force_height_m"]
     return {
         "robot": calibrated.robot_key(params),
-        "height_m": height,
+        "q_diag": q.tolist(),
+        "D_identified": d.ravel().tolist(),
+        "D_closed_form": compensating_direction(model, lqr_gains(model, q)).ravel().tolist(),
+        "experiments": runs,
+        "handforce_height_m": height,
         "D_handforce": handforce_direction(params, height).ravel().tolist(),
-        "command": "wipcart identify",
+        "command": "wipcart identify --write",
     }
 
 
 def write_entry(entry: dict[str, Any]) -> None:
     """Store ``entry`` in the shipped data file, replacing one for the same robot."""
     path = calibrated.IDENTIFIED_FILE
-    data = json.loads(path.read_text())
+    data = json.loads(path.read_text()) if path.exists() else {"entries": []}
+    data["about"] = (
+        "Disturbance directions D (4 x 1, 1/(kg m^2)) identified by experiment per robot; "
+        "written by `wipcart identify --write`, read by wipcart.baselines.calibrated."
+    )
     data["entries"] = [e for e in data["entries"] if e["robot"] != entry["robot"]] + [entry]
     write_text_atomic(path, json.dumps(data, indent=2) + "\n")
+    calibrated.entries.cache_clear()

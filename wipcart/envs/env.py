@@ -20,10 +20,11 @@ from wipcart.core.checks import check_choice
 from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.envs import params as params_mod
 from wipcart.envs import scenarios, spaces
+from wipcart.envs.geometry import check_scene
 from wipcart.envs.physics import Physics
 from wipcart.envs.rendering import SceneRenderer
 from wipcart.envs.sensors import ActionDelay, Sensors
-from wipcart.envs.task import Reward, Task, no_events
+from wipcart.envs.task import COST_EVENTS, FAILURE_EVENTS, Reward, Task, no_events
 
 _RESET_OPTIONS = ("params", "split")
 
@@ -42,16 +43,17 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | id | scene |
     |---|---|
-    | ``wipcart/ObserverTest-v0`` | robot stands; a known horizontal force steps on (Fig. 5) |
-    | ``wipcart/RampTraverse-v0`` | no cart; drive 2.5 m, from flat up a 10 deg ramp |
-    | ``wipcart/PushCartRamp-v0`` | push a randomised cart 2.5 m, up the ramp |
-    | ``wipcart/PullCart-v0`` | pull a randomised cart 2 m backwards on flat ground |
-    | ``wipcart/PushCartBump-v0`` | push a randomised cart 2.5 m on flat ground; random bumps |
+    | ``wipcart/ObserverTest-v1`` | robot stands; a known horizontal force steps on (Fig. 5) |
+    | ``wipcart/RampTraverse-v1`` | no cart; drive 2.5 m, from flat up a 10 deg ramp |
+    | ``wipcart/PushCartRamp-v1`` | push a randomised cart 2.5 m, up the ramp |
+    | ``wipcart/PullCart-v1`` | pull a randomised cart 2 m backwards on flat ground |
+    | ``wipcart/PushCartBump-v1`` | push a randomised cart 2.5 m on flat ground; random bumps |
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: the wheel torque as a fraction of the torque
     limit (``torque_limit_nm``, the actuator's ``ctrlrange`` in the model),
-    held for one control period (``dt`` = ``control_period_s``, 10 ms). Values
+    held for one control period (``dt`` = ``control_period_s``, 10 ms; MuJoCo
+    integrates it in steps of ``physics_timestep_s``, 2 ms). Values
     outside [-1, 1] are clipped (and counted as torque saturation); NaN or inf
     raises ``ValueError`` so that a broken policy never reaches the physics; a
     wrong shape raises ``ValueError``.
@@ -98,7 +100,10 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Starting State
     At rest, upright, at wheel displacement 0; the cart (if any) rests in front
     of the robot with the grip spring at its rest length.
-    ``reset_noise_scale`` adds uniform noise (rad) to the initial pitch.
+    ``reset_noise_scale`` adds uniform noise (rad) to the initial pitch. A scene
+    whose wheels would start inside the ramp (``ramp_start_m`` too small for the
+    robot and the cart, ``grip_reach_m`` too short) raises ``ValueError`` at
+    ``make`` or ``reset``, naming the fix.
 
     ## Episode End
     Terminated on a failure: a fall (``|psi| > fall_pitch_rad``), a lost cart
@@ -119,16 +124,26 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     ``self.np_random``: the same seed gives the same trajectory bit for bit.
 
     ## Info
-    ``x`` and ``x_ref`` (m), ``tracking_error`` (m), ``pitch_rad`` (the true pitch,
-    free of sensor noise), ``tau_d`` (true generalised
-    disturbance ``[d_psi, d_theta]``, N m, on the rows of the paper's Eq. 3-4),
-    ``params`` (every parameter of the episode, units in the keys), ``safety``
-    (events of this step: ``fall``, ``tilt_margin``, ``torque_saturation``,
-    ``cart_lost``, ``bump_onset``, ``physics_error``), ``torque_nm`` (applied),
-    ``grip_force_n`` (+ push, - pull), ``cart_x_m``, ``cart_velocity_mps``,
-    ``axle_x_m``, ``slope_rad``, ``bump_active``, ``external_force_n`` (pulse
-    force on robot + cart now), ``time_s``, ``reward_terms``; at reset also
-    ``bump_schedule`` (list of dicts).
+    Every step: ``x`` and ``x_ref`` (m), ``tracking_error`` (m), ``pitch_rad`` (the
+    true pitch, free of sensor noise), ``tau_d``, ``safety`` (events of this step:
+    ``fall``, ``tilt_margin``, ``torque_saturation``, ``cart_lost``, ``bump_onset``,
+    ``physics_error``), ``cost`` (1.0 on a step with a safety event other than
+    ``bump_onset``, else 0.0, for constrained RL as in safety-gymnasium),
+    ``torque_nm`` (applied), ``grip_force_n`` (+ push, - pull), ``cart_x_m``,
+    ``cart_velocity_mps``, ``axle_x_m``, ``slope_rad`` (at the wheel's contact),
+    ``bump_active``, ``external_force_n`` (pulse force on robot + cart now),
+    ``time_s``, ``physics_error``, ``reward_terms``. At reset only (they do not
+    change within an episode, and copying them every step cost more than the rest
+    of the info): ``params`` (every parameter of the episode, units in the keys)
+    and ``bump_schedule`` (list of dicts). Every value describes the state the step
+    returns.
+
+    ``tau_d = [d_psi, d_theta]`` (N m) is the true external disturbance on the two
+    rows of the paper's Eq. 3-4: the grip force at the hand, the pulses on the body
+    and the slope's gravity (``-(M_g + m_w) g r_w sin alpha`` on the wheel row, with
+    the slope at the wheel's contact), mapped through the rolling kinematics along
+    the ground. It is not everything a disturbance observer sees: the model
+    mismatch (the nonlinear terms, the tyre's compliance) adds to its estimate.
 
     ## Arguments
     ``gym.make(id, **kwargs)`` with:
@@ -149,6 +164,13 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
       (640 x 360).
 
     ## Version History
+    - v1: the cart's static-to-kinetic friction drop acts at every physics step (a
+      piecewise-linear Stribeck curve), so the cart's motion no longer depends on
+      the control period; pulses on the robot turn with the body within a step;
+      2 ms physics step (was 1 ms); ``tau_d``, the grip force and the slope
+      describe the returned state (the slope at the wheel's contact); ``params``
+      and ``bump_schedule`` at reset only; ``cost``; scenes whose wheels would
+      start inside the ramp are refused.
     - v0: initial release.
     """
 
@@ -210,6 +232,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self.sensors = Sensors(sensor_noise_std, sensor_bias_std)
 
         self.nominal_params = params_mod.nominal({**self.scenario.param_defaults, **(params or {})})
+        self._check_scene(self.nominal_params)
         self.randomize = randomize
         self.reset_noise_scale = float(reset_noise_scale)
         self.render_mode = render_mode
@@ -219,11 +242,11 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = spaces.action_space()
         high = spaces.observation_bounds(self.physics.model, self.nominal_params)
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float32)
-        self._obs_high = high
-        self._obs_low = -high
+        self._bounds = (-high, high)
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
-        self._max_steps = scenarios.default_max_episode_steps(self.scenario, self.dt)
-        self._episode_params = self.nominal_params
+        # The scenario's length in control periods; an episode that ends early is scored
+        # over this many steps (wipcart.evaluation.metrics).
+        self.episode_steps = scenarios.default_max_episode_steps(self.scenario, self.dt)
         self._last_obs = np.zeros(len(OBSERVATION_NAMES), dtype=np.float32)
 
     @property
@@ -234,28 +257,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     def _build_physics(self, p: Mapping[str, float]) -> Physics:
         return Physics(p, with_cart=self.scenario.with_cart, with_ramp=self.scenario.with_ramp)
 
-    def _observe(self, state: tuple[float, float, float, float], t: float) -> np.ndarray:
-        """The observation for the true state at time ``t`` (sensor noise and bias added)."""
-        psi, thw, dpsi, dthw = self.sensors.read(self.np_random, state)
-        r_w = self._r_w
-        x_ref, v_ref, a_ref = self.task.reference(t)
-        obs = np.array(
-            (
-                psi,
-                thw,
-                dpsi,
-                dthw,
-                x_ref / r_w,
-                v_ref / r_w,
-                a_ref / r_w,
-                x_ref - r_w * thw,
-                v_ref - r_w * dthw,
-            ),
-            dtype=np.float32,
-        )
-        # Only a state already past the fall limit or a blow-up can reach the bounds.
-        np.minimum(obs, self._obs_high, out=obs)
-        return np.maximum(obs, self._obs_low, out=obs)
+    def _check_scene(self, p: Mapping[str, float]) -> None:
+        s = self.scenario
+        check_scene(p, with_cart=s.with_cart, with_ramp=s.with_ramp)
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -269,14 +273,14 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         rng = self.np_random
         keys = self.scenario.randomized_keys() if self.randomize else ()
         p = params_mod.sample(rng, self.nominal_params, split, keys, pinned)
+        self._check_scene(p)
         if not self.physics.reset(p):
             self.physics = self._build_physics(p)
         physics = self.physics
-        self._episode_params = p
         self._r_w = p["wheel_radius_m"]
         self._tau_max = physics.torque_limit_nm
         self._grip_limit = p["grip_force_limit_n"]
-        self.task.new_episode(rng, p, self.dt)
+        self.task.new_episode(rng, p, self.dt, self.episode_steps)
         self.sensors.new_episode(rng)
         if self.reset_noise_scale:
             physics.data.qpos[physics.pitch_qposadr] = rng.uniform(
@@ -285,9 +289,11 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         mujoco.mj_forward(physics.model, physics.data)
         self.delay.reset()
         self._step_count = 0
-        state = physics.robot_state()
-        self._last_obs = self._observe(state, physics.data.time)
-        info = self._info(state, no_events(), 0.0, False, 0.0)
+        self._readings = physics.readings()
+        info = self._info(self._readings, 0.0, False, 0.0)
+        info.update(safety=no_events(), physics_error=False, reward_terms={})
+        self._last_obs = self.sensors.observe(rng, self._state, self._ref, self._r_w, self._bounds)
+        info["params"] = dict(p)
         info["bump_schedule"] = [dataclasses.asdict(b) for b in self.task.bumps]
         return self._last_obs.copy(), info
 
@@ -302,21 +308,28 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         physics.set_pulses(robot_f, robot_h, cart_f)
         physics.step(a * self._tau_max)
         self._step_count += 1
-
         physics_error = not physics.is_finite()
-        state = physics.robot_state()
+        if physics_error:
+            # MuJoCo reset the state to the rest pose: report the last finite state.
+            readings = self._readings
+        else:
+            readings = self._readings = physics.readings()
+        info = self._info(readings, a * self._tau_max, bump_on, robot_f + cart_f)
+        psi = info["pitch_rad"]
         if physics_error:
             obs = self._last_obs.copy()
+            info["tau_d"] = np.array((math.nan, math.nan))
         else:
-            obs = self._observe(state, physics.data.time)
-            self._last_obs = obs
-        psi = state[0]
+            obs = self._last_obs = self.sensors.observe(
+                self.np_random, self._state, self._ref, self._r_w, self._bounds
+            )
         events = self.task.events(psi, a, clipped, k, physics_error)
-        info = self._info(state, events, a * self._tau_max, bump_on, robot_f + cart_f)
         events["cart_lost"] = abs(info["grip_force_n"]) > self._grip_limit
-        terminated = events["fall"] or events["cart_lost"] or physics_error
-        terms = self.reward.terms(info["tracking_error"], a, psi, terminated)
-        info["reward_terms"] = terms
+        info["safety"] = events
+        info["physics_error"] = physics_error
+        info["cost"] = float(any(events[e] for e in COST_EVENTS))
+        terminated = any(events[e] for e in FAILURE_EVENTS)
+        terms = info["reward_terms"] = self.reward.terms(info["tracking_error"], a, psi, terminated)
         reward = (
             terms["healthy"]
             + terms["tracking"]
@@ -326,47 +339,34 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         )
         # The scenario's length in time, whatever the control period; at the default 10 ms
         # this is the registered max_episode_steps.
-        truncated = not terminated and self._step_count >= self._max_steps
+        truncated = not terminated and self._step_count >= self.episode_steps
         return obs, reward, terminated, truncated, info
 
     def _info(
-        self,
-        state: tuple[float, float, float, float],
-        events: dict[str, bool],
-        torque_nm: float,
-        bump_on: bool,
-        external_force_n: float,
+        self, readings: tuple[float, ...], torque_nm: float, bump_on: bool, external_force_n: float
     ) -> dict[str, Any]:
-        """Ground truth of this step; tracking terms use the true state, not the sensors."""
-        physics = self.physics
-        t = physics.data.time
-        x_ref = self.task.reference(t)[0]
-        x = self._r_w * state[1]
-        grip = physics.grip_force_n()
-        slope = physics.slope_under_robot_rad()
-        if events["physics_error"]:
-            tau_d = np.array((math.nan, math.nan))
-        else:
-            tau_d = np.array(physics.disturbance_nm(grip, slope))
+        """Ground truth of this step from the physics' readings; tracking terms use the true
+        state, not the sensors. Also keeps the state and reference for the observation."""
+        psi, theta, dpsi, dtheta, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
+        t = self.physics.data.time
+        self._state = (psi, theta, dpsi, dtheta)
+        self._ref = ref = self.task.reference(t)
+        x = self._r_w * theta
         return {
             "x": x,
-            "x_ref": x_ref,
-            "tracking_error": x_ref - x,
-            "pitch_rad": state[0],
-            "tau_d": tau_d,
-            "params": dict(self._episode_params),
-            "safety": events,
-            "physics_error": events["physics_error"],
+            "x_ref": ref[0],
+            "tracking_error": ref[0] - x,
+            "pitch_rad": psi,
+            "tau_d": np.array((d_psi, d_theta)),
             "torque_nm": torque_nm,
             "grip_force_n": grip,
-            "cart_x_m": physics.cart_x_m(),
-            "cart_velocity_mps": physics.cart_velocity_mps(),
-            "axle_x_m": physics.axle_x_m(),
+            "cart_x_m": cart_x,
+            "cart_velocity_mps": cart_v,
+            "axle_x_m": axle_x,
             "slope_rad": slope,
             "bump_active": bump_on,
             "external_force_n": external_force_n,
             "time_s": t,
-            "reward_terms": {},  # filled by step()
         }
 
     def render(self) -> np.ndarray | None:

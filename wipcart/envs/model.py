@@ -21,11 +21,19 @@ Scene (sagittal plane, x forward/uphill, z up, pitch about +y)
   independent, as the parameter names in newtons say: the static part is the
   wheels' joint ``frictionloss`` (a true stick constraint), the viscous part
   their ``damping``; the drop from static to kinetic friction once the cart
-  rolls is a velocity-dependent force applied by :class:`~wipcart.envs.physics.Physics`.
+  rolls is an actuator on the chassis with a velocity bias clamped by its force range
+  (a piecewise-linear Stribeck curve: the resistance falls linearly from static to
+  kinetic over the first ``cart_stribeck_velocity_mps`` of speed). MuJoCo applies
+  it every physics step, so the cart's motion does not depend on the control
+  period. The cart's parameters (:data:`CART_KEYS`) are written into the compiled
+  model (:func:`set_cart`): a new cart costs no recompilation.
 - ``grip``: a spatial tendon from the robot's ``hand`` (on the body axis,
   ``grip_height_m`` above the axle) to the cart's ``handle``, with the arms'
   stiffness and damping and the arm length as rest length. It pushes and
   pulls; its force is the grip force.
+- Pulses on the robot (bumps, the known test force) are horizontal world-frame
+  forces at a point of the body axis, applied by two site actuators
+  (:data:`PULSE_SITES`); pulses on the cart act at its centre of mass.
 """
 
 from __future__ import annotations
@@ -37,17 +45,20 @@ from collections.abc import Mapping
 import mujoco
 
 from wipcart.core.quantities import reflected_rotor_inertia_kgm2
+from wipcart.envs.geometry import (
+    CART_COG_HEIGHT_M,
+    CART_HANDLE_TO_AXLE_M,
+    CART_LENGTH_M,
+    CART_WHEEL_MASS_FRACTION,
+    CART_WHEEL_RADIUS_M,
+    ground_polyline,
+)
+from wipcart.envs.params import PARAM_SPECS
 
-CART_WHEEL_RADIUS_M = 0.05
-CART_LENGTH_M = 0.6  # between the cart's wheel axles
-CART_WHEEL_MASS_FRACTION = 0.02  # of cart_mass_kg, per wheel
-CART_COG_HEIGHT_M = 0.15  # above the cart's axles
-# Parameters that are not in the compiled model: they act from Python (friction
-# drop, grip limit, the test force) or set the env's control period.
+# Parameters that are not in the compiled model: they act from Python (grip limit,
+# the test force) or set the env's control period.
 NON_MODEL_KEYS = frozenset(
     {
-        "cart_kinetic_friction_n",
-        "cart_stribeck_velocity_mps",
         "grip_force_limit_n",
         "test_force_n",
         "test_force_height_m",
@@ -55,49 +66,34 @@ NON_MODEL_KEYS = frozenset(
         "control_period_s",
     }
 )
+# The cart's parameters: set_cart writes them into a compiled model. Models are compiled
+# with the default cart and then set, so that a model's solver statistics (computed
+# once, at compile time) never depend on which cart it was compiled for.
+CART_KEYS = (
+    "cart_mass_kg",
+    "cart_static_friction_n",
+    "cart_kinetic_friction_n",
+    "cart_viscous_nspm",
+    "cart_stribeck_velocity_mps",
+)
+CART_WHEELS = ("cart_wheel_rear", "cart_wheel_front")
 HAND_NAME = "hand"
 HANDLE_NAME = "handle"
+WORLD_SITE = "world"
+# A horizontal force F at height h on the body axis is F (1 - h/S) at the axle plus F h/S
+# at height S: the same force and moment for every pitch. Two world-frame site actuators
+# apply it, so MuJoCo turns its moment with the body at every physics step.
+PULSE_SITES = ("pulse_axle", "pulse_top")
+PULSE_SPAN_M = 1.0
 
 
-FILLET_RADIUS_M = 1.5  # rounding of the ramp's foot and top edge
-FILLET_SEGMENTS = 8
-TOP_LENGTH_M = 20.0
+SOLREF_S = 0.004  # contact and friction time constant (s); at least 2 physics steps
 
 
-def ground_polyline(params: Mapping[str, float]) -> list[tuple[float, float]]:
-    """Vertices ``(x, z)`` (m) of the ground surface from the foot of the ramp to its far end.
-
-    Left of the first vertex the ground is the plane z = 0. The ramp's straight
-    face would meet the plane at ``ramp_start_m``; its foot and top edge are
-    rounded with radius :data:`FILLET_RADIUS_M` (as chords of the arc), so that a
-    wheel rolling on does not take a kink: with sharp corners the impact read as
-    a 15-23 N m bump to the collision detector.
-    """
-    alpha = math.radians(params["ramp_slope_deg"])
-    x_foot = params["ramp_start_m"]
-    length = params["ramp_length_m"]
-    x_top, z_top = x_foot + length * math.cos(alpha), length * math.sin(alpha)
-    r = FILLET_RADIUS_M
-    t = r * math.tan(alpha / 2)  # tangent length from a corner to the arc's ends
-    foot = [
-        (x_foot - t + r * math.sin(a), r - r * math.cos(a))
-        for a in (alpha * i / FILLET_SEGMENTS for i in range(FILLET_SEGMENTS + 1))
-    ]
-    top = [
-        (x_top + t - r * math.sin(a), z_top - r + r * math.cos(a))
-        for a in (
-            alpha * (FILLET_SEGMENTS - i) / FILLET_SEGMENTS for i in range(FILLET_SEGMENTS + 1)
-        )
-    ]
-    return [*foot, *top, (x_top + t + TOP_LENGTH_M, z_top)]
-
-
-def slope_profile(params: Mapping[str, float]) -> tuple[list[float], list[float]]:
-    """``(x_breaks, slopes)``: the slope (rad) of each polyline segment and where segments start."""
-    pts = ground_polyline(params)
-    xs = [p[0] for p in pts[:-1]]
-    slopes = [math.atan2(b[1] - a[1], b[0] - a[0]) for a, b in itertools.pairwise(pts)]
-    return xs, slopes
+def solref_s(params: Mapping[str, float]) -> float:
+    """The constraints' time constant: :data:`SOLREF_S`, or two physics steps if longer
+    (MuJoCo's stability limit)."""
+    return max(SOLREF_S, 2 * params["physics_timestep_s"])
 
 
 def _f(*values: float) -> str:
@@ -134,19 +130,17 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
 
     cart = ""
     tendon = ""
+    drops = ""
     if with_cart:
         r_c = CART_WHEEL_RADIUS_M
-        m_c = p["cart_mass_kg"]
-        m_cw = CART_WHEEL_MASS_FRACTION * m_c
-        m_chassis = m_c - 2 * m_cw
-        i_chassis = m_chassis * (CART_LENGTH_M**2 + 0.3**2) / 12.0
-        i_cw = 0.5 * m_cw * r_c**2
-        # Resistance per wheel, as a torque at the wheel joint: the force in newtons
-        # times the wheel radius, shared between the two wheels.
-        frictionloss = 0.5 * p["cart_static_friction_n"] * r_c
-        damping = 0.5 * p["cart_viscous_nspm"] * r_c**2
+        c = cart_fields(p)
+        m_chassis, i_chassis = c["chassis_mass_kg"], c["chassis_inertia_kgm2"]
+        m_cw, i_cw = c["wheel_mass_kg"], c["wheel_inertia_kgm2"]
+        frictionloss, damping = c["frictionloss_nm"], c["damping_nms"]
+        drops = f"""
+    <general name="cart_drop" joint="cart_x" gainprm="0" biastype="affine" biasprm="0 0 {c["drop_gain_nspm"]:.9g}" forcelimited="true" forcerange="{_f(-c["drop_force_n"], c["drop_force_n"])}"/>"""
         x_handle = p["grip_reach_m"]
-        x_rear = x_handle + 0.08
+        x_rear = x_handle + CART_HANDLE_TO_AXLE_M
         x_mid = x_rear + CART_LENGTH_M / 2
         handle_z = r_w + h - r_c  # in the cart frame (origin at axle height)
         cart = f"""
@@ -209,15 +203,16 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
   <default>
     <!-- Stiff contacts: with MuJoCo's default solref (0.02 s) the tyre creeps and the
          linearised dynamics differ from the rigid-rolling model by 5-7 %. -->
-    <geom contype="0" conaffinity="0" condim="3" solref="{_f(4 * p["physics_timestep_s"], 1)}"
+    <geom contype="0" conaffinity="0" condim="3" solref="{_f(solref_s(p), 1)}"
           solimp="0.99 0.999 0.001"/>
     <default class="cart_wheel">
-      <joint type="hinge" axis="0 1 0" solreffriction="{_f(4 * p["physics_timestep_s"], 1)}"
+      <joint type="hinge" axis="0 1 0" solreffriction="{_f(solref_s(p), 1)}"
              solimpfriction="0.99 0.999 0.001"/>
     </default>
   </default>
   <worldbody>
     <light name="sun" pos="0 -3 6" dir="0 0.4 -1" directional="true"/>
+    <site name="{WORLD_SITE}" pos="0 0 0" size="0.001" rgba="0 0 0 0"/>
     <geom name="ground" type="plane" size="60 2 0.1" material="ground" contype="0" conaffinity="1"/>{ramp_geoms}
     <body name="robot" pos="{_f(0, 0, r_w)}">
       <camera name="side" mode="track" pos="{_f(0.9, -4.0, 1.2)}" xyaxes="1 0 0 0 0.2 1"/>
@@ -229,6 +224,8 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
       <geom name="head" type="sphere" pos="{_f(0, 0, top + 0.1)}" size="0.09" material="body"/>
       <geom name="arm" type="capsule" fromto="{_f(0, 0, h + 0.12, 0, 0, h)}" size="0.03" material="body"/>
       <site name="{HAND_NAME}" pos="{_f(0, 0, h)}" size="0.03" rgba="0.9 0.2 0.2 1"/>
+      <site name="{PULSE_SITES[0]}" pos="0 0 0" size="0.001" rgba="0 0 0 0"/>
+      <site name="{PULSE_SITES[1]}" pos="{_f(0, 0, PULSE_SPAN_M)}" size="0.001" rgba="0 0 0 0"/>
       <site name="com" pos="{_f(0, 0, l_g)}" size="0.02" rgba="1 1 0 1"/>
       <body name="wheel" pos="0 0 0">
         <joint name="wheel" type="hinge" axis="0 1 0" armature="{armature:.9g}"
@@ -242,25 +239,78 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
     </body>{cart}
   </worldbody>{tendon}
   <actuator>
-    <motor name="wheel_motor" joint="wheel" gear="1" ctrlrange="{_f(-tau_max, tau_max)}"/>
+    <motor name="wheel_motor" joint="wheel" gear="1" ctrlrange="{_f(-tau_max, tau_max)}"/>{drops}
+    <general name="{PULSE_SITES[0]}" site="{PULSE_SITES[0]}" refsite="{WORLD_SITE}" gear="1 0 0 0 0 0"/>
+    <general name="{PULSE_SITES[1]}" site="{PULSE_SITES[1]}" refsite="{WORLD_SITE}" gear="1 0 0 0 0 0"/>
   </actuator>
 </mujoco>
 """
 
 
+def cart_fields(params: Mapping[str, float]) -> dict[str, float]:
+    """The compiled model's cart quantities for ``params`` (the MJCF's number format).
+
+    The static friction and the drag act per wheel, as torques at the wheel joint: the
+    force in newtons times the wheel radius, shared between the two wheels. The drop from
+    static to kinetic friction acts on the chassis (it rolls at the wheels' speed): a
+    force along the motion that grows with the speed and saturates at static minus
+    kinetic at the Stribeck speed. On the chassis, not the light wheels, its positive
+    feedback stays far inside what the implicit integrator damps at a 2 ms step.
+    """
+    r_c = CART_WHEEL_RADIUS_M
+    m_c = params["cart_mass_kg"]
+    m_cw = CART_WHEEL_MASS_FRACTION * m_c
+    m_chassis = m_c - 2 * m_cw
+    drop = params["cart_static_friction_n"] - params["cart_kinetic_friction_n"]
+    values = {
+        "chassis_mass_kg": m_chassis,
+        "chassis_inertia_kgm2": m_chassis * (CART_LENGTH_M**2 + 0.3**2) / 12.0,
+        "wheel_mass_kg": m_cw,
+        "wheel_inertia_kgm2": 0.5 * m_cw * r_c**2,
+        "frictionloss_nm": 0.5 * params["cart_static_friction_n"] * r_c,
+        "damping_nms": 0.5 * params["cart_viscous_nspm"] * r_c**2,
+        "drop_force_n": drop,
+        "drop_gain_nspm": drop / params["cart_stribeck_velocity_mps"],
+        # The wheel's share of the cart when it rolls (see set_cart).
+        "rolling_inertia_kgm2": 0.5 * m_c * r_c**2,
+    }
+    return {k: float(f"{v:.9g}") for k, v in values.items()}
+
+
+def set_cart(model: mujoco.MjModel, params: Mapping[str, float]) -> None:
+    """Write the cart of ``params`` (:data:`CART_KEYS`) into a compiled model with a cart."""
+    c = cart_fields(params)
+    chassis = model.body("cart").id
+    model.body_mass[chassis] = c["chassis_mass_kg"]
+    model.body_inertia[chassis] = c["chassis_inertia_kgm2"]
+    for name in CART_WHEELS:
+        body = model.body(name).id
+        model.body_mass[body] = c["wheel_mass_kg"]
+        model.body_inertia[body] = c["wheel_inertia_kgm2"]
+        dof = model.joint(name).dofadr[0]
+        model.dof_frictionloss[dof] = c["frictionloss_nm"]
+        model.dof_damping[dof] = c["damping_nms"]
+    act = model.actuator("cart_drop").id
+    model.actuator_biasprm[act, 2] = c["drop_gain_nspm"]
+    model.actuator_forcerange[act] = (-c["drop_force_n"], c["drop_force_n"])
+    # Masses enter the constants MuJoCo derives at qpos0 (subtree masses, invweights).
+    mujoco.mj_setConst(model, mujoco.MjData(model))
+    # MuJoCo scales a constraint's softness by the inverse inertia it computes at qpos0
+    # without contacts, where a cart wheel spins freely (4000 1/(kg m^2)). Rolling, the
+    # wheel carries half the cart: with that inertia the wheels' frictionloss holds a
+    # sub-breakaway push (creep < 0.1 mm/s instead of 30 mm/s).
+    for name in CART_WHEELS:
+        model.dof_invweight0[model.joint(name).dofadr[0]] = 1.0 / c["rolling_inertia_kgm2"]
+
+
 def build_model(
     params: Mapping[str, float], *, with_cart: bool, with_ramp: bool = True
 ) -> mujoco.MjModel:
-    """Compile the scene for ``params`` (see :func:`scene_xml`)."""
+    """Compile the scene for ``params`` (see :func:`scene_xml`), the cart set afterwards."""
+    reference = {**params, **{k: PARAM_SPECS[k].default for k in CART_KEYS}}
     model = mujoco.MjModel.from_xml_string(
-        scene_xml(params, with_cart=with_cart, with_ramp=with_ramp)
+        scene_xml(reference, with_cart=with_cart, with_ramp=with_ramp)
     )
     if with_cart:
-        # MuJoCo scales a constraint's softness by the inverse inertia it computes at
-        # qpos0 without contacts, where a cart wheel spins freely (4000 1/(kg m^2)).
-        # Rolling, the wheel carries half the cart: with that inertia the wheels'
-        # frictionloss holds a sub-breakaway push (creep < 0.1 mm/s instead of 30 mm/s).
-        rolling_inertia = 0.5 * params["cart_mass_kg"] * CART_WHEEL_RADIUS_M**2
-        for name in ("cart_wheel_rear", "cart_wheel_front"):
-            model.dof_invweight0[model.joint(name).dofadr[0]] = 1.0 / rolling_inertia
+        set_cart(model, params)
     return model

@@ -97,7 +97,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
     "test_force_start_s": ParamSpec(2.0, "s", "time the known force steps on", low_inclusive=True),
     # --- timing ---
     "control_period_s": ParamSpec(0.01, "s", "env step (one action held this long)"),
-    "physics_timestep_s": ParamSpec(0.001, "s", "MuJoCo integration step"),
+    "physics_timestep_s": ParamSpec(0.002, "s", "MuJoCo integration step"),
 }
 
 # Keys that change the env's dt; pinning them per episode would change the

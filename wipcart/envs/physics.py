@@ -13,7 +13,6 @@ physics/task split). Conventions (DESIGN.md, "Coordinates"):
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Mapping
 
@@ -22,6 +21,7 @@ import numpy as np
 
 from wipcart.core.quantities import robot_weight_n
 from wipcart.envs import model as scene
+from wipcart.envs.geometry import GroundProfile
 
 
 class Physics:
@@ -53,15 +53,14 @@ class Physics:
             self._cart_body = m.body("cart").id
             self._qcx = m.jnt_qposadr[m.joint("cart_x").id]
             self._vcx = m.jnt_dofadr[m.joint("cart_x").id]
-            self._cart_wheel_dofs = [
-                m.jnt_dofadr[m.joint(n).id] for n in ("cart_wheel_rear", "cart_wheel_front")
-            ]
             self._hand = m.site(scene.HAND_NAME).id
             self._handle = m.site(scene.HANDLE_NAME).id
         self.torque_limit_nm = float(m.actuator_ctrlrange[0, 1])
         d = self.data
         # Views into MjData's persistent buffers: reading them costs no lookups per step.
-        self._qpos, self._qvel = d.qpos, d.qvel
+        self._qpos, self._qvel, self._ctrl = d.qpos, d.qvel, d.ctrl
+        self._ten_length, self._ten_velocity = d.ten_length, d.ten_velocity
+        self._pulse_ctrl = [m.actuator(name).id for name in scene.PULSE_SITES]
         self._axle_xpos = d.xpos[self._robot_body]
         if with_cart:
             self._hand_xpos = d.site_xpos[self._hand]
@@ -76,19 +75,24 @@ class Physics:
         ]
         self._set_params(params)
 
-    def _model_params(self, params: Mapping[str, float]) -> dict[str, float]:
-        return {k: v for k, v in params.items() if k not in scene.NON_MODEL_KEYS}
+    def _compiled_params(self, params: Mapping[str, float]) -> dict[str, float]:
+        skip = scene.NON_MODEL_KEYS | set(scene.CART_KEYS)
+        return {k: v for k, v in params.items() if k not in skip}
 
     def reset(self, params: Mapping[str, float]) -> bool:
         """Reset to the rest state with ``params``; False if they need a new model (build anew).
 
-        Parameters that live outside the compiled model (the friction drop, the
-        grip limit, the test force) change without recompiling.
+        The cart's parameters are written into the compiled model
+        (:func:`~wipcart.envs.model.set_cart`) and those outside it (the grip limit, the test
+        force) are kept here, so a new cart or force needs no recompilation; the robot, the
+        ramp and the timing do.
         """
-        if self._model_params(params) != self._model_params(self.params):
+        if self._compiled_params(params) != self._compiled_params(self.params):
             return False
         if params["control_period_s"] != self.params["control_period_s"]:
             return False
+        if self.with_cart and any(params[k] != self.params[k] for k in scene.CART_KEYS):
+            scene.set_cart(self.model, params)
         mujoco.mj_resetData(self.model, self.data)
         self._set_params(params)
         return True
@@ -100,23 +104,14 @@ class Physics:
         self.control_period_s = self.n_substeps * m.opt.timestep
         self.wheel_radius_m = params["wheel_radius_m"]
         self._weight_n = robot_weight_n(params)
-        if self.with_ramp and params["ramp_slope_deg"] > 0:
-            self._slope_breaks, self._slopes = scene.slope_profile(params)
-        else:
-            self._slope_breaks, self._slopes = [math.inf], [0.0]
+        self._ground = GroundProfile(
+            params if self.with_ramp and params["ramp_slope_deg"] > 0 else None
+        )
         if self.with_cart:
             self._grip_k = params["grip_stiffness_npm"]
             self._grip_c = params["grip_damping_nspm"]
             self._grip_l0 = params["grip_reach_m"]
-            # Static -> kinetic drop, shared by the two wheels, as a wheel-joint torque (N m).
-            self._stribeck_torque_nm = (
-                0.5
-                * (params["cart_static_friction_n"] - params["cart_kinetic_friction_n"])
-                * scene.CART_WHEEL_RADIUS_M
-            )
-            self._stribeck_omega = params["cart_stribeck_velocity_mps"] / scene.CART_WHEEL_RADIUS_M
-        self._pulse_on_robot = 0.0  # horizontal pulse force on the robot (N)
-        self._pulse_height_m = 0.0
+        self._pulses = (0.0, 0.0, 0.0)  # as set: robot force (N), its height (m), cart force (N)
         mujoco.mj_forward(m, self.data)
 
     # ------------------------------------------------------------------ readings
@@ -136,18 +131,10 @@ class Physics:
         """Horizontal world position of the axle (m); not ``r_w theta_w`` on a slope."""
         return float(self._qpos[self._qx])
 
-    def slope_under_robot_rad(self) -> float:
-        """Ground slope under the axle (rad, uphill positive)."""
-        k = bisect.bisect_right(self._slope_breaks, float(self._qpos[self._qx])) - 1
-        return self._slopes[k] if k >= 0 else 0.0
-
     def grip_force_n(self) -> float:
-        """Force the arms transmit along hand -> handle (N): positive pushes, negative pulls."""
-        if not self.with_cart:
-            return 0.0
-        d = self.data
-        stretch = float(d.ten_length[0]) - self._grip_l0
-        return -self._grip_k * stretch - self._grip_c * float(d.ten_velocity[0])
+        """Force the arms transmit along hand -> handle (N): positive pushes, negative pulls;
+        the tendon's spring-damper force at the state :meth:`robot_state` returns."""
+        return self.readings()[4]
 
     def cart_x_m(self) -> float:
         """Horizontal world position of the cart's reference point (m); 0 without a cart."""
@@ -166,74 +153,78 @@ class Physics:
         w = self._warnings
         return w[0].number + w[1].number + w[2].number == 0
 
-    def disturbance_nm(
-        self, grip_force_n: float | None = None, slope_rad: float | None = None
-    ) -> tuple[float, float]:
+    def disturbance_nm(self) -> tuple[float, float]:
         """True generalised disturbance ``(d_psi, d_theta)`` (N m) on the rows of Eq. 3-4.
 
-        Sums the slope's gravity along the path, the grip force at the hand and
-        any force pulse on the robot, each mapped through the rolling kinematics
-        ``x = r_w theta_w`` along the local ground direction. A caller that has
-        already read the grip force and the slope passes them in.
+        The external forces that act on the robot, mapped to the two rows through the
+        rolling kinematics ``x = r_w theta_w`` along the ground at the wheel's contact:
+        the slope's gravity (``-W r_w sin alpha`` on the wheel row), the grip force at
+        the hand and any force pulse on the body. It is not the model mismatch that a
+        disturbance observer also sees (the nonlinear terms, the tyre's compliance).
         """
-        psi = float(self._qpos[self.pitch_qposadr])
-        alpha = self.slope_under_robot_rad() if slope_rad is None else slope_rad
+        return self.readings()[6:8]
+
+    def readings(self) -> tuple[float, ...]:
+        """Everything a step reports, read in one pass: ``(psi, theta_w, psi_dot,
+        theta_w_dot, grip force N, slope rad, d_psi N m, d_theta N m, cart x m, cart
+        velocity m/s, axle x m)``."""
+        q, v = self._qpos, self._qvel
+        psi, dpsi = float(q[self.pitch_qposadr]), float(v[self._vp])
+        theta, dtheta = psi + float(q[self._qw]), dpsi + float(v[self._vw])
+        ax, _, az = self._axle_xpos.tolist()
         r_w = self.wheel_radius_m
-        ca, sa = math.cos(alpha), math.sin(alpha)
+        alpha = self._ground.slope_at_contact(ax, az, r_w)
         # Horizontal pulse on the body axis, pulse_height above the axle.
-        fx = self._pulse_on_robot
+        fx, height, _ = self._pulses
         fz = 0.0
-        d_psi = fx * self._pulse_height_m * math.cos(psi)
-        d_theta = -self._weight_n * r_w * sa
+        d_psi = fx * height * math.cos(psi) if fx else 0.0
+        grip = cart_x = cart_v = 0.0
         if self.with_cart:
+            grip = -self._grip_k * (float(self._ten_length[0]) - self._grip_l0)
+            grip -= self._grip_c * float(self._ten_velocity[0])
             hx, _, hz = self._hand_xpos.tolist()
             cx, _, cz = self._handle_xpos.tolist()
-            ax, _, az = self._axle_xpos.tolist()
             dx, dz = cx - hx, cz - hz
-            grip = self.grip_force_n() if grip_force_n is None else grip_force_n
             f = grip / (math.hypot(dx, dz) or 1.0)
             gx, gz = -f * dx, -f * dz  # force of the cart on the hand
             d_psi += (hz - az) * gx - (hx - ax) * gz
             fx += gx
             fz += gz
-        d_theta += r_w * (fx * ca + fz * sa)
-        return d_psi, d_theta
+            cart_x, cart_v = float(q[self._qcx]), float(v[self._vcx])
+        sa = math.sin(alpha)
+        d_theta = r_w * (fx * math.cos(alpha) + fz * sa) - self._weight_n * r_w * sa
+        return psi, theta, dpsi, dtheta, grip, alpha, d_psi, d_theta, cart_x, cart_v, ax
 
     # ------------------------------------------------------------------ forces
     def set_pulses(self, robot_force_n: float, robot_height_m: float, cart_force_n: float) -> None:
         """Apply horizontal pulse forces (N) for the next step; zeros remove them.
 
-        The robot force acts on the body axis ``robot_height_m`` above the axle,
-        the cart force at the cart's centre of mass. MuJoCo's ``xfrc_applied``
-        acts at a body's CoM, so the robot force carries the moment of its offset.
+        The robot force acts on the body axis ``robot_height_m`` above the axle (split
+        between the two pulse actuators, :data:`wipcart.envs.model.PULSE_SITES`), the cart
+        force at the cart's centre of mass.
         """
-        d = self.data
-        self._pulse_on_robot = robot_force_n
-        self._pulse_height_m = robot_height_m
-        frc = d.xfrc_applied[self._robot_body]
-        if robot_force_n:
-            psi = float(self._qpos[self.pitch_qposadr])
-            com_height = self.params["com_height_m"]
-            # Moment about +y of a +x force applied (h - l_g) above the CoG along the body axis.
-            frc[0] = robot_force_n
-            frc[4] = robot_force_n * (robot_height_m - com_height) * math.cos(psi)
-        else:
-            frc[0] = 0.0
-            frc[4] = 0.0
+        pulses = (robot_force_n, robot_height_m, cart_force_n)
+        if pulses == self._pulses:
+            return  # most steps: nothing acts, as on the step before
+        self._pulses = pulses
+        share = robot_height_m / scene.PULSE_SPAN_M
+        low, high = self._pulse_ctrl
+        self._ctrl[low] = robot_force_n * (1.0 - share)
+        self._ctrl[high] = robot_force_n * share
         if self.with_cart:
-            d.xfrc_applied[self._cart_body, 0] = cart_force_n
+            self.data.xfrc_applied[self._cart_body, 0] = cart_force_n
 
     def pulse_points(self) -> list[tuple[np.ndarray, float]]:
         """``(world point, horizontal force N)`` of each pulse acting now, for drawing arrows."""
         d = self.data
         out = []
-        if self._pulse_on_robot:
+        force, h, _ = self._pulses
+        if force:
             psi = float(self._qpos[self.pitch_qposadr])
-            h = self._pulse_height_m
             out.append(
                 (
                     self._axle_xpos + h * np.array([math.sin(psi), 0.0, math.cos(psi)]),
-                    self._pulse_on_robot,
+                    force,
                 )
             )
         if self.with_cart and d.xfrc_applied[self._cart_body, 0]:
@@ -242,16 +233,17 @@ class Physics:
 
     def step(self, torque_nm: float) -> None:
         """Hold ``torque_nm`` (clamped to the actuator's range) for one control period."""
-        d = self.data
-        d.ctrl[0] = torque_nm
+        self._ctrl[0] = torque_nm
+        mujoco.mj_step(self.model, self.data, self.n_substeps)
+        self.refresh()
+
+    def refresh(self) -> None:
+        """Bring body, site and tendon positions (and the tendon's velocity) to the state
+        :meth:`robot_state` returns: after ``mj_step`` they still describe the state before
+        its last substep, and every reading (grip force, disturbance, slope) uses them."""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
         if self.with_cart:
-            # Friction falls from static to kinetic as the cart rolls: the wheels'
-            # frictionloss holds the static level, this term gives back the
-            # difference once they turn (zero-order hold over the control period).
-            for dof in self._cart_wheel_dofs:
-                w = float(d.qvel[dof])
-                d.qfrc_applied[dof] = math.copysign(
-                    self._stribeck_torque_nm * (1.0 - math.exp(-((w / self._stribeck_omega) ** 2))),
-                    w,
-                )
-        mujoco.mj_step(self.model, d, self.n_substeps)
+            mujoco.mj_comPos(m, d)  # the tendon's Jacobian needs it
+            mujoco.mj_tendon(m, d)
+            mujoco.mj_fwdVelocity(m, d)

@@ -21,7 +21,7 @@ class Scenario:
     Attributes
     ----------
     name : str
-        Short name, also the registered id without ``wipcart/`` and ``-v0``.
+        Short name, also the registered id without ``wipcart/`` and ``-v1``.
     with_cart : bool
         The robot grips a cart (push for a positive goal, pull for a negative one).
     with_ramp : bool
@@ -55,7 +55,7 @@ class Scenario:
     @property
     def env_id(self) -> str:
         """The registered Gymnasium id."""
-        return f"wipcart/{_ID_NAMES[self.name]}-v0"
+        return f"wipcart/{_ID_NAMES[self.name]}-v1"
 
     def randomized_keys(self) -> frozenset[str]:
         """Parameter keys that this scenario's randomisation may change."""
@@ -183,7 +183,7 @@ def default_max_episode_steps(scenario: Scenario, control_period_s: float = 0.01
 
 
 def register_envs() -> None:
-    """Register every scenario with Gymnasium as ``wipcart/<Scenario>-v0`` (idempotent)."""
+    """Register every scenario with Gymnasium as ``wipcart/<Scenario>-v1`` (idempotent)."""
     import gymnasium as gym
 
     for scenario in SCENARIOS.values():

@@ -54,6 +54,38 @@ class Sensors:
         n = (self.bias + self.noise_std * rng.standard_normal(N_STATE)).tolist()
         return state[0] + n[0], state[1] + n[1], state[2] + n[2], state[3] + n[3]
 
+    def observe(
+        self,
+        rng: np.random.Generator,
+        state: tuple[float, float, float, float],
+        ref: tuple[float, float, float],
+        wheel_radius_m: float,
+        bounds: tuple[np.ndarray, np.ndarray],
+    ) -> np.ndarray:
+        """The observation (float32, in :data:`~wipcart.core.observation.OBSERVATION_NAMES`
+        order) of the true ``state`` and the reference ``(x, v, a)`` (m, m/s, m/s^2)."""
+        psi, thw, dpsi, dthw = self.read(rng, state)
+        x_ref, v_ref, a_ref = ref
+        r_w = wheel_radius_m
+        obs = np.array(
+            (
+                psi,
+                thw,
+                dpsi,
+                dthw,
+                x_ref / r_w,
+                v_ref / r_w,
+                a_ref / r_w,
+                x_ref - r_w * thw,
+                v_ref - r_w * dthw,
+            ),
+            dtype=np.float32,
+        )
+        # Only a state already past the fall limit or a blow-up can reach the bounds
+        # (two ufuncs cost half of one np.clip).
+        np.minimum(obs, bounds[1], out=obs)
+        return np.maximum(obs, bounds[0], out=obs)
+
 
 class ActionDelay:
     """A queue that makes each action act ``steps`` control periods after it was given."""

@@ -27,6 +27,9 @@ SAFETY_EVENTS: tuple[str, ...] = (
 )
 # The events that end an episode (terminated=True).
 FAILURE_EVENTS: tuple[str, ...] = ("fall", "cart_lost", "physics_error")
+# The events that make info["cost"] 1 (constrained RL): all but bump_onset, which marks an
+# external bump, not something the policy did.
+COST_EVENTS: tuple[str, ...] = tuple(e for e in SAFETY_EVENTS if e != "bump_onset")
 REWARD_TERMS: tuple[str, ...] = ("healthy", "tracking", "effort", "tilt", "failure")
 
 
@@ -93,7 +96,7 @@ class Task:
         self.tilt_margin_rad = float(tilt_margin_rad)
         self.bumps: tuple[ForcePulse, ...] = ()
         self.test_force: ForcePulse | None = None
-        self._pulse_steps: list[tuple[int, float, ForcePulse]] = []
+        self._per_step: list[tuple[float, float, float, bool]] = [(0.0, 0.0, 0.0, False)]
         self._bump_onsets: set[int] = set()
 
     def reference(self, t_s: float) -> tuple[float, float, float]:
@@ -101,8 +104,10 @@ class Task:
         s = self.scenario
         return scenarios.min_jerk(t_s, s.move_start_s, s.move_duration_s, s.goal_m)
 
-    def new_episode(self, rng: np.random.Generator, params: Mapping[str, float], dt: float) -> None:
-        """Draw the bump schedule from ``rng`` and place every pulse on its control steps."""
+    def new_episode(
+        self, rng: np.random.Generator, params: Mapping[str, float], dt: float, steps: int
+    ) -> None:
+        """Draw the bump schedule from ``rng``; tabulate every pulse on its control steps."""
         s = self.scenario
         self.bumps = s.bumps.sample(rng, s.episode_s) if s.bumps else ()
         self.test_force = (
@@ -117,22 +122,27 @@ class Task:
             else None
         )
         pulses = [*self.bumps, *(() if self.test_force is None else (self.test_force,))]
-        self._pulse_steps = [(*q.steps(dt), q) for q in pulses]
-        self._bump_onsets = {first for first, _, q in self._pulse_steps if q is not self.test_force}
+        spans = [(*q.steps(dt), q) for q in pulses]
+        self._bump_onsets = {first for first, _, q in spans if q is not self.test_force}
+        table = []
+        for k in range(steps + 1):
+            robot_f = robot_h = cart_f = 0.0
+            bump_on = False
+            for first, end, q in spans:
+                if first <= k < end:
+                    if q.target == "robot":
+                        robot_f += q.force_n
+                        robot_h = q.height_m
+                    else:
+                        cart_f += q.force_n
+                    bump_on = bump_on or q is not self.test_force
+            table.append((robot_f, robot_h, cart_f, bump_on))
+        self._per_step = table
 
     def pulses(self, k: int) -> tuple[float, float, float, bool]:
-        """``(robot force N, its height m, cart force N, a bump acts)`` on control step ``k``."""
-        robot_f = robot_h = cart_f = 0.0
-        bump_on = False
-        for first, end, q in self._pulse_steps:
-            if first <= k < end:
-                if q.target == "robot":
-                    robot_f += q.force_n
-                    robot_h = q.height_m
-                else:
-                    cart_f += q.force_n
-                bump_on = bump_on or q is not self.test_force
-        return robot_f, robot_h, cart_f, bump_on
+        """``(robot force N, its height m, cart force N, a bump acts)`` on control step ``k``
+        (after the scenario's end, the last step's: only the test force lasts)."""
+        return self._per_step[min(k, len(self._per_step) - 1)]
 
     def events(
         self, psi_rad: float, action: float, clipped: bool, k: int, physics_error: bool

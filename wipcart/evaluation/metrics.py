@@ -1,10 +1,23 @@
-"""Per-episode metrics of a :class:`~wipcart.experiments.rollout.Trace` (DESIGN.md, Evaluation).
+"""Per-episode metrics of a :class:`~wipcart.evaluation.rollout.Trace` (docs/design.md, Scoring).
 
 Error definitions used everywhere: *final* (steady-state) error = mean |e| over
 the last 2 s of the episode, after the reference has stopped; *RMS* and *max*
-error over the whole episode. Safety events count, per episode: a fall, a lost
-cart, a physics blow-up, each entry into the tilt margin, each missed bump and
-each false alarm of the collision detector.
+error over the whole episode.
+
+Scores cannot be gamed by ending early. An episode that ends in a failure (a
+fall, a lost cart, a physics blow-up) is scored over the scenario's registered
+length: every step it did not live counts the error ``max(|e_end|,
+FAILURE_ERROR_M)``, as if the robot had stayed that far off.
+:data:`FAILURE_ERROR_M` is twice the longest reference move (5 m), so ending
+early never scores better than living on with errors below 5 m, and a robot that
+falls early scores worse than one that stands still and does nothing (whose
+error never exceeds the move). A failure in the last moments of an episode adds
+little, as the steps it loses are few. RMS, max and final error, and everything
+built on them (IQM, probability of improvement, CVaR), use the completed error.
+
+Safety events count, per episode: a failure (once), each entry into the tilt
+margin (the one that ends in a fall is the fall), each missed bump and each
+false alarm of the collision detector.
 """
 
 from __future__ import annotations
@@ -14,9 +27,13 @@ from typing import Any
 
 import numpy as np
 
+from wipcart.envs.scenarios import SCENARIOS
+from wipcart.envs.task import FAILURE_EVENTS
 from wipcart.evaluation.rollout import Trace
 
 STEADY_WINDOW_S = 2.0
+# Twice the longest reference move of the scenarios (2.5 m): see the module docstring.
+FAILURE_ERROR_M = 2.0 * max(abs(s.goal_m) for s in SCENARIOS.values())
 # An alarm up to DETECT_WINDOW_S after a bump's end detects it. A bump's consequences
 # (the cart struck into motion, then caught by the grip) last about a second: later
 # alarms up to AFTERMATH_WINDOW_S belong to the bump and are not counted as false.
@@ -28,6 +45,7 @@ METRIC_TYPES: dict[str, type] = {
     "rms_tracking_error_m": float,
     "max_tracking_error_m": float,
     "final_tracking_error_m": float,
+    "failed": int,
     "fell": int,
     "safety_events": int,
     "tilt_margin_entries": int,
@@ -90,29 +108,37 @@ def match_bumps(trace: Trace) -> tuple[list[dict[str, Any]], int]:
     return records, int((~used).sum())
 
 
+def completed_error(trace: Trace) -> np.ndarray:
+    """The tracking error magnitude (m) over the registered length: a failed episode's
+    missing steps count ``max(|e_end|, FAILURE_ERROR_M)`` (module docstring)."""
+    e = np.abs(np.asarray(trace["tracking_error"], dtype=float))
+    missing = trace.registered_steps - len(e)
+    if not trace.terminated or missing <= 0:
+        return e
+    return np.concatenate([e, np.full(missing, max(float(e[-1]), FAILURE_ERROR_M))])
+
+
 def episode_metrics(trace: Trace) -> dict[str, float]:
     """The :data:`METRIC_COLUMNS` of one episode."""
-    e = trace["tracking_error"]
+    e = completed_error(trace)
     n = steady_steps(trace.dt)
     tilt = np.asarray(trace["tilt_margin"], dtype=bool)
-    tilt_entries = int(tilt[0]) + int(np.sum(tilt[1:] & ~tilt[:-1]))
+    fell = bool(trace["fall"].any())
+    # The tilt-margin entry that ends in a fall is the fall: count it once.
+    tilt_entries = int(tilt[0]) + int(np.sum(tilt[1:] & ~tilt[:-1])) - int(fell and tilt[-1])
     bumps, false_alarms = match_bumps(trace)
     detected = [b for b in bumps if b["detected"]]
-    fell = bool(trace["fall"].any())
     cart_lost = bool(trace["cart_lost"].any())
     physics_error = bool(trace["physics_error"].any())
+    failed = any(bool(trace[event].any()) for event in FAILURE_EVENTS)
     missed = len(bumps) - len(detected)
     return {
         "rms_tracking_error_m": float(np.sqrt(np.mean(e**2))),
-        "max_tracking_error_m": float(np.max(np.abs(e))),
-        "final_tracking_error_m": float(np.mean(np.abs(e[-n:]))),
+        "max_tracking_error_m": float(np.max(e)),
+        "final_tracking_error_m": float(np.mean(e[-n:])),
+        "failed": int(failed),
         "fell": int(fell),
-        "safety_events": int(fell)
-        + int(cart_lost)
-        + int(physics_error)
-        + tilt_entries
-        + missed
-        + false_alarms,
+        "safety_events": int(failed) + tilt_entries + missed + false_alarms,
         "tilt_margin_entries": tilt_entries,
         "cart_lost": int(cart_lost),
         "physics_error": int(physics_error),

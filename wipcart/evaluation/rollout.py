@@ -7,6 +7,7 @@ baselines' internal signals) its entries are recorded too.
 
 from __future__ import annotations
 
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -28,6 +29,7 @@ class Trace:
     params: dict[str, float]
     bump_schedule: list[dict[str, Any]]
     dt: float
+    registered_steps: int  # the scenario's length; metrics score failures over it
     steps: int = 0
     terminated: bool = False
     truncated: bool = False
@@ -63,6 +65,17 @@ EXAMPLE_TRACE_COLUMNS: tuple[str, ...] = (
 )
 
 
+def episode_seed(seed: int, env_id: str, episode: int) -> int:
+    """The seed of ``episode`` of ``env_id`` in a set of episodes numbered from ``seed``.
+
+    Every controller evaluated with the same ``seed`` faces the same episodes (the env
+    draws all of an episode's randomness from this seed); another ``seed`` gives another,
+    disjoint set (the benchmark uses 0, the tuning search 1).
+    """
+    state = np.random.SeedSequence([seed, zlib.crc32(env_id.encode()), episode]).generate_state(1)
+    return int(state[0])
+
+
 def rollout(
     env: Any,
     policy: Callable[[np.ndarray], np.ndarray],
@@ -78,6 +91,7 @@ def rollout(
         params=dict(info["params"]),
         bump_schedule=info["bump_schedule"],
         dt=env.unwrapped.dt,
+        registered_steps=env.unwrapped.episode_steps,
     )
     rows: dict[str, list[Any]] = {k: [] for k in (*INFO_COLUMNS, *SAFETY_EVENTS)}
     rows.update(pitch_rad=[], tau_d_psi_nm=[], tau_d_theta_nm=[], bump_active=[])

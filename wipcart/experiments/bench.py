@@ -2,9 +2,10 @@
 
 Both loops run the same state-feedback law, written in plain Python floats, so
 that the robot stays up and the episode is the scene the env is for; the bare
-loop reads the state straight from ``MjData`` and calls ``mj_step`` with the
-env's number of substeps, so the ratio of the two rates is what the Python
-layer (action checks, forces, observation, reward, info) costs.
+loop reads the state straight from ``MjData`` and makes exactly the MuJoCo calls
+of an env step (``mj_step`` with the env's number of substeps, then the kinematics
+refresh that makes the readings consistent), so the ratio of the two rates is
+what the Python layer (action checks, forces, observation, reward, info) costs.
 """
 
 from __future__ import annotations
@@ -48,9 +49,11 @@ def env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, Any]:
 
 
 def bare_rate(env: Any, steps: int) -> float:
-    """Loops per second of ``mj_step(model, data, n_substeps)`` on the env's current model."""
+    """Loops per second of the MuJoCo calls of one env step on the env's current model:
+    ``mj_step(model, data, n_substeps)`` and the kinematics refresh after it."""
     physics = env.unwrapped.physics
     model, data, n = physics.model, physics.data, physics.n_substeps
+    refresh = physics.refresh
     f1, f2, f3, f4 = _feedback_gains(physics.params)
     tau_max = physics.torque_limit_nm
     mujoco.mj_resetData(model, data)
@@ -65,6 +68,7 @@ def bare_rate(env: Any, steps: int) -> float:
         dpsi = qvel[vp]
         ctrl[0] = tau_max * (f1 * psi + f2 * (psi + qpos[qw]) + f3 * dpsi + f4 * (dpsi + qvel[vw]))
         mujoco.mj_step(model, data, n)
+        refresh()
     return steps / (time.perf_counter() - start)
 
 
@@ -141,13 +145,13 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
         }
     controllers = {
         name: controller_cost(env_id, name, steps)
-        for env_id in ("wipcart/RampTraverse-v0",)
+        for env_id in ("wipcart/RampTraverse-v1",)
         for name in ("lqr_dob_ff", "lqr_dob_ff_exact")
     }
     report: dict[str, Any] = {
         "steps_per_measurement": steps,
         "envs": envs,
-        "baseline_controllers_on_RampTraverse-v0": controllers,
+        "baseline_controllers_on_RampTraverse-v1": controllers,
         "reference": {"InvertedPendulum-v5_steps_per_s": _round(reference_rate(steps))},
         "machine": {
             "python": platform.python_version(),

@@ -10,9 +10,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from wipcart.envs.scenarios import by_env_id
 from wipcart.evaluation.metrics import METRIC_COLUMNS, episode_metrics
-from wipcart.evaluation.rollout import rollout
-from wipcart.experiments.results import episode_seed
+from wipcart.evaluation.rollout import episode_seed, rollout
 from wipcart.experiments.specs import (
     BenchmarkError,
     ControllerSpec,
@@ -71,7 +71,7 @@ def evaluate(
 def snapshot(
     env_id: str,
     out: str,
-    controller: ControllerSpec = "lqr_dob_ff_exact",
+    controller: ControllerSpec = "lqr_dob_ff",
     time_s: float = 0.0,
     seed: int = 0,
     width: int = 640,
@@ -81,6 +81,11 @@ def snapshot(
     import imageio.v2 as imageio
 
     validate([env_id], [controller], 1, 1, "test")
+    length_s = by_env_id(env_id).episode_s
+    if not 0.0 <= time_s <= length_s:
+        raise BenchmarkError(
+            f"--time must lie within the episode, 0 to {length_s:g} s; got {time_s}"
+        )
     env = gym.make(
         env_id, randomize=False, render_mode="rgb_array", render_width=width, render_height=height
     )

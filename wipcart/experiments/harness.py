@@ -17,19 +17,19 @@ from __future__ import annotations
 import concurrent.futures as cf
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from wipcart.core.files import json_default, write_atomic, write_text_atomic
+from wipcart.core.files import json_text, write_atomic, write_text_atomic
 from wipcart.core.version import __version__
 from wipcart.evaluation.metrics import episode_metrics
-from wipcart.evaluation.rollout import EXAMPLE_TRACE_COLUMNS, rollout
+from wipcart.evaluation.rollout import EXAMPLE_TRACE_COLUMNS, episode_seed, rollout
 from wipcart.experiments import plots
-from wipcart.experiments.results import episode_seed, read_csv, write_csv
+from wipcart.experiments.results import read_csv, write_csv
 from wipcart.experiments.specs import (
     BenchmarkError,
     ControllerSpec,
@@ -40,21 +40,21 @@ from wipcart.experiments.specs import (
 )
 from wipcart.experiments.summary import summarize, summary_markdown
 
-TRACE_EPISODES = 1  # example trajectories kept per controller and env (episode 0)
+# Built policies per process, keyed by the spec's fingerprint: another factory or model
+# under the same name is another key.
+_CACHE: dict[tuple[str, str, str], tuple[Any, Any]] = {}
 
-_CACHE: dict[tuple[str, str], tuple[Any, Any]] = {}
 
-
-def _run_task(task: tuple[ControllerSpec, str, int, int, str, bool]) -> dict[str, Any]:
-    spec, env_id, episode, seed, split, keep_trace = task
-    key = (controller_name(spec), env_id)
+def _run_task(task: tuple) -> dict[str, Any]:
+    spec, fp, env_id, env_kwargs, episode, seed, split, keep_trace = task
+    key = (fp, env_id, json.dumps(env_kwargs, sort_keys=True))
     if key not in _CACHE:
-        env = gym.make(env_id)
+        env = gym.make(env_id, **env_kwargs)
         _CACHE[key] = (env, build_policy(spec, env))
     env, policy = _CACHE[key]
     trace = rollout(env, policy, seed=seed, options={"split": split})
     row: dict[str, Any] = {
-        "controller": key[0],
+        "controller": controller_name(spec),
         "env_id": env_id,
         "episode": episode,
         "seed": seed,
@@ -78,28 +78,35 @@ def benchmark(
     workers: int = 2,
     seed: int = 0,
     progress: bool = True,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Run (or resume) the paired benchmark; write the result files; return the summary."""
+    """Run (or resume) the paired benchmark; write the result files; return the summary.
+
+    ``env_kwargs`` go to every ``gym.make`` (e.g. ``sensor_noise_std``,
+    ``action_delay_steps`` for a robustness test); the controllers are built for the
+    env's nominal robot, so they do not know of them.
+    """
     env_ids = list(env_ids)
     controllers = list(controllers)
-    validate(env_ids, controllers, episodes, workers, split)
+    env_kwargs = dict(env_kwargs or {})
+    validate(env_ids, controllers, episodes, workers, split, env_kwargs)
     names = [controller_name(c) for c in controllers]
     out = Path(out_dir)
+    fps = {n: fingerprint(c, env_ids) for n, c in zip(names, controllers, strict=True)}
     settings = {
         "env_ids": env_ids,
         "controllers": names,
         "episodes": episodes,
         "split": split,
         "seed": seed,
+        "env_kwargs": env_kwargs,
         "wipcart_version": __version__,
-        "fingerprints": {
-            n: fingerprint(c, env_ids) for n, c in zip(names, controllers, strict=True)
-        },
+        "fingerprints": fps,
     }
     settings_path = out / "benchmark.json"
     if settings_path.exists():
         old = json.loads(settings_path.read_text())
-        keys = ("env_ids", "split", "seed", "wipcart_version")
+        keys = ("env_ids", "split", "seed", "env_kwargs", "wipcart_version")
         if {k: old.get(k) for k in keys} != {k: settings[k] for k in keys}:
             raise BenchmarkError(
                 f"{out} holds a benchmark with other settings "
@@ -112,10 +119,10 @@ def benchmark(
         ]
         if changed:
             raise BenchmarkError(
-                f"{out} holds results of an earlier version of {changed} (the model file "
-                "changed); choose another --out or rename the controller"
+                f"{out} holds results of another version of {changed} (its spec, model files "
+                "or wipcart's source changed since); choose another --out or rename the controller"
             )
-        settings["fingerprints"] = {**old.get("fingerprints", {}), **settings["fingerprints"]}
+        settings["fingerprints"] = {**old.get("fingerprints", {}), **fps}
     out.mkdir(parents=True, exist_ok=True)
     (out / "traces").mkdir(exist_ok=True)
     write_text_atomic(settings_path, json.dumps(settings, indent=2))
@@ -124,7 +131,8 @@ def benchmark(
     rows = read_csv(csv_path)
     done = {(r["controller"], r["env_id"], int(r["episode"])) for r in rows}
     tasks = [
-        (spec, env_id, i, episode_seed(seed, env_id, i), split, i < TRACE_EPISODES)
+        # Episode 0 of each controller keeps its trace, as an example trajectory.
+        (spec, fps[name], env_id, env_kwargs, i, episode_seed(seed, env_id, i), split, i == 0)
         for env_id in env_ids
         for spec, name in zip(controllers, names, strict=True)
         for i in range(episodes)
@@ -134,7 +142,7 @@ def benchmark(
     wanted = [r for r in rows if r["controller"] in names and int(r["episode"]) < episodes]
     summary = summarize(wanted, names, env_ids)
     summary["settings"] = settings
-    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=json_default))
+    write_text_atomic(out / "summary.json", json_text(summary))
     summary["markdown"] = summary_markdown(summary)
     write_text_atomic(out / "summary.md", summary["markdown"])
     summary["figures"] = plots.benchmark_figures(out, wanted, names, env_ids)

@@ -19,8 +19,10 @@ _STYLE = {
     "lqr": ("tab:gray", "LQR only"),
     "lqr_dob": ("tab:purple", "LQR + DOB (5th term)"),
     "lqr_dob_ff": ("tab:red", "paper: DOB + FF (identified D)"),
-    "lqr_dob_ff_analytic": ("tab:orange", "paper: DOB + FF (analytic D)"),
-    "lqr_dob_ff_exact": ("tab:blue", "exact compensation"),
+    "lqr_dob_ff_handforce": ("tab:brown", "ablation: D fitted to a hand force"),
+    "lqr_dob_ff_analytic": ("tab:orange", "ablation: D = G [1, 1]"),
+    "lqr_dob_ff_exact": ("tab:blue", "exact compensation (two rows)"),
+    "lqr_dob_ff_2dof": ("tab:green", "paper + reference feedforward"),
 }
 
 
@@ -40,9 +42,15 @@ def fig6(out: Path, obs: dict[str, Any]) -> str:
     """Applied and estimated disturbance torque (ObserverTest)."""
     tr = obs["_trace"]
     t = tr["time_s"]
-    applied = np.where(t >= tr.params["test_force_start_s"], obs["applied_torque_nm"], 0.0)
+    on = t >= tr.params["test_force_start_s"]
     fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.plot(t, applied, "k--", label="applied  F h")
+    ax.plot(t, np.where(on, obs["applied_torque_nm"], 0.0), "k:", label="moment  F h")
+    ax.plot(
+        t,
+        np.where(on, obs["equivalent_pitch_torque_nm"], 0.0),
+        "k--",
+        label="equivalent pitch torque  u . d",
+    )
     ax.plot(tr["ctrl_time_s"], _estimate(tr), "tab:red", label="estimated (reduced-order DOB)")
     ax.axvline(
         tr.params["test_force_start_s"] + obs["observer_settling_time_s"],
@@ -133,7 +141,7 @@ def reproduction_figures(
     cart_break: dict[str, dict[str, float]],
 ) -> list[str]:
     """Write the six figures; return their file names."""
-    shown = ("lqr", "lqr_dob_ff", "lqr_dob_ff_analytic", "lqr_dob_ff_exact")
+    shown = ("lqr", "lqr_dob_ff", "lqr_dob_ff_handforce", "lqr_dob_ff_analytic", "lqr_dob_ff_2dof")
     ramp_tr = {k: ramp["_traces"][k] for k in shown}
     cart_tr = {k: cart["_traces"][k] for k in shown}
     marks = sorted({b["time_s"] for b in cart_break.values() if np.isfinite(b["time_s"])})
@@ -145,7 +153,7 @@ def reproduction_figures(
         ),
         pitch_estimate_figure(
             out,
-            {k: ramp_tr[k] for k in ("lqr_dob_ff", "lqr_dob_ff_exact")},
+            {k: ramp_tr[k] for k in ("lqr_dob_ff", "lqr_dob_ff_handforce")},
             "fig11_ramp_pitch_estimate.png",
             "Fig. 11: inclination and estimated disturbance, ramp",
         ),
@@ -157,7 +165,7 @@ def reproduction_figures(
         ),
         pitch_estimate_figure(
             out,
-            {k: cart_tr[k] for k in ("lqr_dob_ff", "lqr_dob_ff_exact")},
+            {k: cart_tr[k] for k in ("lqr_dob_ff", "lqr_dob_ff_handforce")},
             "fig14_cart_pitch_estimate.png",
             "Fig. 14: cart up the ramp (dashed: breakaway)",
             marks,

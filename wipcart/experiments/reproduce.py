@@ -8,7 +8,6 @@ after the reference has stopped.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
@@ -18,20 +17,30 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from wipcart.baselines.identification import compensating_direction, equivalent_pitch_row
 from wipcart.baselines.lqr import calibrated_weights, static_wheel_error_m
 from wipcart.baselines.observer import SETTLING_FRACTION
+from wipcart.calibration import identify
 from wipcart.calibration.factory import controller
-from wipcart.core.files import json_default, write_text_atomic
+from wipcart.core.files import json_text, write_text_atomic
 from wipcart.core.quantities import robot_weight_n
 from wipcart.core.version import __version__
 from wipcart.evaluation.metrics import episode_metrics, match_bumps, steady_steps
-from wipcart.evaluation.rollout import Trace, rollout
+from wipcart.evaluation.rollout import Trace, episode_seed, rollout
 from wipcart.experiments import plots
 
 FIG7_FORCES_N = (5.0, 10.0, 15.0, 20.0)
-COMPARED = ("lqr", "lqr_dob", "lqr_dob_ff", "lqr_dob_ff_analytic", "lqr_dob_ff_exact")
+COMPARED = (
+    "lqr",
+    "lqr_dob",
+    "lqr_dob_ff",
+    "lqr_dob_ff_handforce",
+    "lqr_dob_ff_analytic",
+    "lqr_dob_ff_exact",
+    "lqr_dob_ff_2dof",
+)
 DETECTOR_EPISODES = 30
-BUMP_FREE_IDS = ("wipcart/RampTraverse-v0", "wipcart/PushCartRamp-v0", "wipcart/PullCart-v0")
+BUMP_FREE_IDS = ("wipcart/RampTraverse-v1", "wipcart/PushCartRamp-v1", "wipcart/PullCart-v1")
 PAPER = {
     "observer_settling_time_s": 4.0,
     "ramp_error_no_ff_m": 0.4,
@@ -50,31 +59,36 @@ def settling_time_s(t: np.ndarray, y: np.ndarray, target: float, start_s: float)
     return math.inf if last == len(t) - 1 else float(t[last + 1] - start_s)
 
 
-def _controller(name: str, env: Any) -> Any:
-    if name == "lqr_dob_ff_analytic":
-        return controller("lqr_dob_ff", env, disturbance_direction="analytic")
-    return controller(name, env)
-
-
 def _nominal(env_id: str) -> Any:
     return gym.make(env_id, randomize=False)
 
 
 def observer_experiment() -> dict[str, Any]:
-    """Fig. 5-7: a known force on the body; estimate, settling, offsets vs magnitude."""
-    env = _nominal("wipcart/ObserverTest-v0")
+    """Fig. 5-7: a known force on the body; estimate, settling, offsets vs magnitude.
+
+    The force acts at ``test_force_height_m`` (0.6 m), a height the identification of ``D``
+    did not use (0.4 and 0.8 m): a check that the fit holds between the heights it saw (the
+    cart experiments are the independent test of the compensation). Its estimate
+    should settle at the force's equivalent pitch torque ``u . d`` (the quantity Eq. 15
+    needs, :mod:`wipcart.baselines.identification`), computed from the true generalised
+    disturbance; the moment ``F h`` about the axle is reported beside it.
+    """
+    env = _nominal("wipcart/ObserverTest-v1")
     p = env.unwrapped.nominal_params
-    applied = p["test_force_n"] * p["test_force_height_m"]
-    trace = rollout(env, _controller("lqr_dob_ff", env), seed=0)
+    paper = controller("lqr_dob_ff", env)
+    trace = rollout(env, paper, seed=0)
+    n = steady_steps(trace.dt)
+    true_d = np.array([np.mean(trace["tau_d_psi_nm"][-n:]), np.mean(trace["tau_d_theta_nm"][-n:])])
+    target = float(equivalent_pitch_row(paper.model, paper.gains) @ true_d)
     t = trace["ctrl_time_s"]
     estimate = trace["ctrl_tau_d_hat_nm"]
-    settle = settling_time_s(t, estimate, applied, p["test_force_start_s"])
-    final = float(np.mean(estimate[-steady_steps(trace.dt) :]))
+    settle = settling_time_s(t, estimate, target, p["test_force_start_s"])
+    final = float(np.mean(estimate[-n:]))
     offsets = []
     offset_traces = []
     for force in FIG7_FORCES_N:
         tr = rollout(
-            env, _controller("lqr", env), seed=0, options={"params": {"test_force_n": force}}
+            env, controller("lqr", env), seed=0, options={"params": {"test_force_n": force}}
         )
         n = steady_steps(tr.dt)
         offsets.append(
@@ -87,11 +101,16 @@ def observer_experiment() -> dict[str, Any]:
         )
         offset_traces.append(tr)
     return {
-        "applied_torque_nm": applied,
+        "force_n": p["test_force_n"],
+        "height_m": p["test_force_height_m"],
+        "identification_heights_m": list(identify.HEIGHTS_M),
+        "applied_torque_nm": p["test_force_n"] * p["test_force_height_m"],
+        "true_d_nm": true_d.tolist(),
+        "equivalent_pitch_torque_nm": target,
         "estimate_final_nm": final,
         "observer_settling_time_s": settle,
-        "observer_steady_error_rel": abs(final - applied) / abs(applied),
-        "designed_settling_time_s": _controller("lqr_dob_ff", env).observer.settling_time_s,
+        "observer_steady_error_rel": abs(final - target) / abs(target),
+        "designed_settling_time_s": paper.observer.settling_time_s,
         "offsets": offsets,
         "_trace": trace,
         "_offset_traces": offset_traces,
@@ -104,7 +123,7 @@ def compare_experiment(env_id: str) -> dict[str, Any]:
     rows = {}
     traces = {}
     for name in COMPARED:
-        trace = rollout(env, _controller(name, env), seed=0)
+        trace = rollout(env, controller(name, env), seed=0)
         traces[name] = trace
         n = steady_steps(trace.dt)
         m = episode_metrics(trace)
@@ -156,19 +175,26 @@ def breakaway(trace: Trace) -> dict[str, float]:
 
 
 def detector_experiment(episodes: int = DETECTOR_EPISODES) -> dict[str, Any]:
-    """Bumps caught, latency and false alarms of the collision detector (train split).
+    """Bumps caught, latency and false alarms of the collision detector.
 
-    Bumps: PushCartBump under the paper's controller. False alarms: bump-free
-    episodes of RampTraverse, PushCartRamp and PullCart under the paper's and
-    the exact variant (the detector is the same in both).
+    Measured on the benchmark's test episodes (``episode_seed(0, env_id, i)``, test split),
+    not on the train-split seeds 0-29 its threshold was chosen on
+    (:data:`wipcart.baselines.detector.DEFAULT_THRESHOLD_NM`). Bumps: PushCartBump under
+    the paper's controller. False alarms: bump-free episodes of RampTraverse,
+    PushCartRamp and PullCart under the paper's controller and the exact variant.
     """
-    env = gym.make("wipcart/PushCartBump-v0")
-    controller = _controller("lqr_dob_ff", env)
-    threshold = controller.detector.threshold_nm
+
+    def episodes_of(env_id: str) -> list[int]:
+        return [episode_seed(0, env_id, i) for i in range(episodes)]
+
+    test = {"split": "test"}
+    env = gym.make("wipcart/PushCartBump-v1")
+    paper = controller("lqr_dob_ff", env)
+    threshold = paper.detector.threshold_nm
     bumps: list[dict[str, Any]] = []
     unmatched = 0
-    for seed in range(episodes):
-        records, false_alarms = match_bumps(rollout(env, controller, seed=seed))
+    for seed in episodes_of("wipcart/PushCartBump-v1"):
+        records, false_alarms = match_bumps(rollout(env, paper, seed=seed, options=test))
         bumps.extend(records)
         unmatched += false_alarms
     quiet: dict[str, dict[str, int]] = {}
@@ -178,10 +204,10 @@ def detector_experiment(episodes: int = DETECTOR_EPISODES) -> dict[str, Any]:
         peak[name] = 0.0
         for env_id in BUMP_FREE_IDS:
             e = gym.make(env_id)
-            c = _controller(name, e)
+            c = controller(name, e)
             alarms = 0
-            for seed in range(episodes):
-                tr = rollout(e, c, seed=seed)
+            for seed in episodes_of(env_id):
+                tr = rollout(e, c, seed=seed, options=test)
                 alarms += int(np.sum(tr["ctrl_detector_alarm"]))
                 peak[name] = max(peak[name], float(np.max(tr["ctrl_detector_statistic_nm"])))
             quiet[name][env_id] = alarms
@@ -209,28 +235,39 @@ def detector_experiment(episodes: int = DETECTOR_EPISODES) -> dict[str, Any]:
 
 
 def calibration() -> dict[str, Any]:
-    """The LQR weight rule, the gains and the identified vs analytic D."""
-    env = _nominal("wipcart/RampTraverse-v0")
+    """The LQR weight rule, the gains and the disturbance directions, with the shipped
+    identification experiments (``wipcart identify``)."""
+    env = _nominal("wipcart/RampTraverse-v1")
     p = env.unwrapped.nominal_params
-    c = _controller("lqr_dob_ff", env)
-    weight = robot_weight_n(p)
+    c = controller("lqr_dob_ff", env)
+    d_closed = compensating_direction(c.model, c.gains).ravel()
+    d_identified = c.disturbance_direction.ravel()
+    _, runs = identify.paper_direction(p)
     return {
         "gravity_torque_nm_per_rad": c.model.gravity_torque_nm_per_rad,
         "wheel_radius_m": p["wheel_radius_m"],
+        "cart_static_friction_n": p["cart_static_friction_n"],
+        "cart_kinetic_friction_n": p["cart_kinetic_friction_n"],
         "lqr_weights_q": calibrated_weights(c.model).tolist(),
         "lqr_gains_f": c.gains.tolist(),
         "predicted_uncompensated_ramp_error_m": static_wheel_error_m(
-            c.model, c.gains, 10.0, p["wheel_radius_m"], weight
+            c.model, c.gains, 10.0, p["wheel_radius_m"], robot_weight_n(p)
         ),
         "closed_loop_poles": [
             [z.real, z.imag]
             for z in np.linalg.eigvals(c.model.A + c.model.B @ c.gains.reshape(1, 4))
         ],
-        "D_identified": c.disturbance_direction.ravel().tolist(),
+        "equivalent_pitch_row_u": equivalent_pitch_row(c.model, c.gains).tolist(),
+        "D_identified": d_identified.tolist(),
+        "D_closed_form": d_closed.tolist(),
+        "D_identified_rel_error": float(
+            np.max(np.abs(d_identified[2:] - d_closed[2:]) / np.abs(d_closed[2:]))
+        ),
+        "D_handforce": controller("lqr_dob_ff_handforce", env)
+        .disturbance_direction.ravel()
+        .tolist(),
         "D_analytic": c.model.D_analytic.ravel().tolist(),
-        "D_force_model_G_h_rw_over_h": (
-            c.model.G @ np.array([1.0, p["wheel_radius_m"] / p["test_force_height_m"]])
-        ).tolist(),
+        "identification_experiments": runs,
     }
 
 
@@ -240,28 +277,30 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     obs = observer_experiment()
-    ramp = compare_experiment("wipcart/RampTraverse-v0")
-    cart = compare_experiment("wipcart/PushCartRamp-v0")
+    ramp = compare_experiment("wipcart/RampTraverse-v1")
+    cart = compare_experiment("wipcart/PushCartRamp-v1")
     cart_break = {
-        name: breakaway(cart["_traces"][name]) for name in ("lqr_dob_ff", "lqr_dob_ff_exact")
+        name: breakaway(cart["_traces"][name]) for name in ("lqr_dob_ff", "lqr_dob_ff_handforce")
     }
     det = detector_experiment()
     cal = calibration()
+    steady = {f"ramp_error_{k}_m": v["steady_error_m"] for k, v in ramp["rows"].items()}
+    steady |= {
+        f"cart_ramp_steady_error_{k}_m": v["steady_error_m"] for k, v in cart["rows"].items()
+    }
     summary = {
         "observer_settling_time_s": obs["observer_settling_time_s"],
         "observer_steady_error_rel": obs["observer_steady_error_rel"],
+        "D_identified_rel_error": cal["D_identified_rel_error"],
         "ramp_error_no_ff_m": ramp["rows"]["lqr"]["steady_error_m"],
         "ramp_error_ff_m": ramp["rows"]["lqr_dob_ff"]["steady_error_m"],
-        "ramp_error_ff_analytic_m": ramp["rows"]["lqr_dob_ff_analytic"]["steady_error_m"],
-        "ramp_error_ff_exact_m": ramp["rows"]["lqr_dob_ff_exact"]["steady_error_m"],
         "cart_ramp_steady_error_m": cart["rows"]["lqr_dob_ff"]["steady_error_m"],
-        "cart_ramp_steady_error_exact_m": cart["rows"]["lqr_dob_ff_exact"]["steady_error_m"],
-        "cart_ramp_steady_error_no_ff_m": cart["rows"]["lqr"]["steady_error_m"],
+        **steady,
         "offsets_grow_with_force": _monotonic(obs["offsets"]),
         "detector_detection_rate": det["detection_rate"],
         "detector_latency_median_s": det["latency_median_s"],
         "detector_false_alarms_bump_free": sum(
-            det["false_alarms_bump_free"]["lqr_dob_ff_exact"].values()
+            det["false_alarms_bump_free"]["lqr_dob_ff"].values()
         ),
     }
     figures = plots.reproduction_figures(out, obs, ramp, cart, cart_break)
@@ -278,7 +317,7 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         "wall_time_s": elapsed,
         "wipcart_version": __version__,
     }
-    write_text_atomic(out / "reproduction.json", json.dumps(result, indent=2, default=json_default))
+    write_text_atomic(out / "reproduction.json", json_text(result))
     write_text_atomic(out / "reproduction.md", render_markdown(result))
     return result
 

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import csv
 import io
-import zlib
 from pathlib import Path
 from typing import Any
 
@@ -22,12 +21,6 @@ from wipcart.evaluation.metrics import METRIC_COLUMNS, METRIC_TYPES
 ID_COLUMNS = ("controller", "env_id", "episode", "seed")
 TEXT_COLUMNS = frozenset({"controller", "env_id", "bump_schedule"})
 INT_COLUMNS = frozenset({"episode", "seed"} | {k for k, t in METRIC_TYPES.items() if t is int})
-
-
-def episode_seed(seed: int, env_id: str, episode: int) -> int:
-    """The seed of ``episode`` of ``env_id``, shared by every controller."""
-    state = np.random.SeedSequence([seed, zlib.crc32(env_id.encode()), episode]).generate_state(1)
-    return int(state[0])
 
 
 def _fmt(value: Any) -> str:

@@ -2,7 +2,7 @@
 policies they build.
 
 A spec is a string: a baseline name (:data:`wipcart.baselines.VARIANTS`), a
-pretrained name (``residual_pretrained``, ``pure_rl_pretrained``: the shipped
+pretrained name (:data:`wipcart.agents.policies.PRETRAINED`: the shipped
 policy of the env), or the path of a saved model (``model.zip`` or its run
 directory, see :mod:`wipcart.agents.policies`). From Python, a ``(name, factory)``
 pair also works, ``factory(env) -> policy`` with ``policy(obs) -> action`` (and
@@ -11,9 +11,11 @@ optionally ``reset()``); with ``workers > 1`` the factory must be picklable.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import os
-from collections.abc import Callable, Sequence
+import pickle
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -23,7 +25,6 @@ from wipcart.agents.policies import PRETRAINED, LearnedPolicy, PolicyLoadError, 
 from wipcart.baselines import VARIANTS
 from wipcart.calibration.factory import controller
 from wipcart.core.errors import UsageError
-from wipcart.core.version import __version__
 from wipcart.envs.params import check_split
 from wipcart.envs.scenarios import check_env_id
 
@@ -44,17 +45,73 @@ def controller_name(spec: ControllerSpec) -> str:
     return p.parent.name if p.name == "model.zip" else p.stem if p.suffix == ".zip" else p.name
 
 
-def fingerprint(spec: ControllerSpec, env_ids: Sequence[str]) -> str:
-    """What identifies a controller's behaviour: its model files' hash for a learned one."""
-    if isinstance(spec, tuple) or spec in VARIANTS:
-        return f"wipcart {__version__}"
-    if spec in PRETRAINED:
-        paths = [pretrained_path(env_id, spec) for env_id in env_ids]
-    else:
-        paths = [Path(spec) / "model.zip" if Path(spec).is_dir() else Path(spec)]
+# What decides an episode's result: the packages below the harness and the shipped data.
+EPISODE_PACKAGES = ("core", "envs", "baselines", "evaluation", "calibration", "agents")
+
+
+@functools.cache
+def source_digest() -> str:
+    """Hash of the source that decides an episode's result (:data:`EPISODE_PACKAGES`, the
+    shipped calibration data and configs; not the pretrained models, which learned specs hash
+    themselves, nor reports and plots): changed code never reuses results."""
+    root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
-    for path in paths:
-        digest.update(path.read_bytes())
+    for package in EPISODE_PACKAGES:
+        for path in sorted((root / package).rglob("*")):
+            parts = set(path.relative_to(root).parts)
+            if (
+                path.suffix in (".py", ".json", ".yaml")
+                and not {"__pycache__", "pretrained"} & parts
+            ):
+                digest.update(str(path.relative_to(root)).encode())
+                digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _callable_bytes(factory: Callable[[Any], Any]) -> bytes:
+    """What identifies a factory across processes: its pickle (a function by its module and
+    name, a partial with its arguments) and its code; never a memory address."""
+    parts = []
+    try:
+        parts.append(pickle.dumps(factory))
+    except (pickle.PicklingError, TypeError, AttributeError):
+        pass  # a lambda or closure: its module, name and code below identify it
+    inner = factory
+    while isinstance(inner, functools.partial):
+        inner = inner.func
+    code = getattr(inner, "__code__", None)
+    parts.append(
+        f"{getattr(inner, '__module__', '')}.{getattr(inner, '__qualname__', '')}".encode()
+    )
+    if code is not None:  # the same name with other code is another factory
+        parts += [code.co_code, repr(_constants(code)).encode()]
+    return b"\0".join(parts)
+
+
+def _constants(code: Any) -> tuple:
+    # Nested code objects print with their address: describe them by their own content.
+    return tuple(
+        (c.co_name, c.co_code, _constants(c)) if hasattr(c, "co_code") else c
+        for c in code.co_consts
+    )
+
+
+def fingerprint(spec: ControllerSpec, env_ids: Sequence[str]) -> str:
+    """What identifies a controller's behaviour: its whole spec (name; factory and arguments;
+    model, statistics and manifest files of a learned one) and wipcart's source."""
+    digest = hashlib.sha256(source_digest().encode())
+    digest.update(controller_name(spec).encode())
+    if isinstance(spec, tuple):
+        digest.update(_callable_bytes(spec[1]))
+    elif spec not in VARIANTS:
+        if spec in PRETRAINED:
+            models = [pretrained_path(env_id, spec) for env_id in env_ids]
+        else:
+            models = [Path(spec) / "model.zip" if Path(spec).is_dir() else Path(spec)]
+        for model in models:
+            for path in (model, model.parent / "vecnormalize.pkl", model.parent / "manifest.json"):
+                if path.exists():
+                    digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
 
 
@@ -87,7 +144,9 @@ def validate(
     episodes: int,
     workers: int,
     split: str,
+    env_kwargs: Mapping[str, Any] | None = None,
 ) -> None:
+    """Refuse bad benchmark input before any file is written (BenchmarkError)."""
     if episodes < 1:
         raise BenchmarkError(f"--episodes must be >= 1, got {episodes}")
     if workers < 1:
@@ -100,7 +159,10 @@ def validate(
         raise BenchmarkError(f"controller names must be unique, got {names}")
     for env_id in env_ids:
         check_env_id(env_id, BenchmarkError)
-        env = gym.make(env_id)
+        try:
+            env = gym.make(env_id, **(env_kwargs or {}))
+        except (TypeError, ValueError) as err:
+            raise BenchmarkError(f"--env-arg: {err}") from err
         for spec in controllers:
             build_policy(spec, env)  # fails here, before any file is written
         env.close()

@@ -6,6 +6,7 @@ from __future__ import annotations
 from typing import Any
 
 from wipcart.experiments import stats
+from wipcart.experiments.aggregate import cvar
 
 REFERENCE_CONTROLLER = "lqr_dob_ff"
 SUMMARY_METRICS = (
@@ -13,13 +14,15 @@ SUMMARY_METRICS = (
     "max_tracking_error_m",
     "final_tracking_error_m",
     "safety_events",
+    "failed",
     "fell",
     "energy_n2m2s",
 )
 
 
 def summarize(rows: list[dict[str, Any]], names: list[str], env_ids: list[str]) -> dict[str, Any]:
-    """Mean and IQM with 95 % bootstrap CIs per controller, and paired comparisons."""
+    """Mean and IQM with 95 % bootstrap CIs per controller, failure rate and CVaR 90 % of the
+    RMS error (the mean of the worst decile), and paired comparisons."""
     reference = REFERENCE_CONTROLLER if REFERENCE_CONTROLLER in names else names[0]
     result: dict[str, Any] = {"reference_controller": reference, "envs": {}}
     for env_id in env_ids:
@@ -36,6 +39,11 @@ def summarize(rows: list[dict[str, Any]], names: list[str], env_ids: list[str]) 
                 m: stats.summarize([float(r[m]) for r in rs]) for m in SUMMARY_METRICS
             }
             env_res["controllers"][n]["episodes"] = len(rs)
+            rms = [float(r["rms_tracking_error_m"]) for r in rs]
+            env_res["controllers"][n]["rms_cvar90_m"] = cvar(rms) if rs else float("nan")
+            env_res["controllers"][n]["failure_rate"] = (
+                sum(int(r["failed"]) for r in rs) / len(rs) if rs else float("nan")
+            )
         ref_rows = by_ctrl[reference]
         for n, rs in by_ctrl.items():
             if n == reference or len(rs) != len(ref_rows):
@@ -54,7 +62,9 @@ def summary_markdown(summary: dict[str, Any]) -> str:
     s = summary["settings"]
     lines = [
         f"Benchmark: {s['episodes']} paired episodes per controller, split `{s['split']}`, "
-        f"seed {s['seed']}. Mean [95 % bootstrap CI]; IQM = interquartile mean. "
+        f"seed {s['seed']}. Mean [95 % bootstrap CI]; IQM = interquartile mean; CVaR 90 % = "
+        "mean of the worst decile; failures = falls, lost carts and blow-ups, each scored over "
+        "the registered length; energy = mean of the integral of torque squared [N^2 m^2 s]. "
         f"Comparisons are paired against `{ref}` (lower is better).",
     ]
     for env_id, env_res in summary["envs"].items():
@@ -62,9 +72,9 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             "",
             f"### {env_id}",
             "",
-            "| controller | RMS error [m] | IQM RMS [m] | final error [m] | max error [m] "
-            "| falls | safety events / ep | Δ RMS vs ref [m] | P(better than ref) |",
-            "|---|---|---|---|---|---|---|---|---|",
+            "| controller | RMS error [m] | IQM RMS [m] | CVaR 90 % RMS [m] | final error [m] "
+            "| failures | safety events / ep | energy | Δ RMS vs ref [m] | P(better than ref) |",
+            "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for name, res in env_res["controllers"].items():
             rms = res["rms_tracking_error_m"]
@@ -79,10 +89,11 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             )
             poi = f"{cmp_['probability_of_improvement']:.2f}" if cmp_ else "-"
             lines.append(
-                f"| `{name}` | {_ci(rms)} | {rms['iqm']:.3f} | "
-                f"{_ci(res['final_tracking_error_m'])} | {_ci(res['max_tracking_error_m'])} | "
-                f"{round(res['fell']['mean'] * res['episodes'])}/{res['episodes']} | "
-                f"{res['safety_events']['mean']:.2f} | {delta} | {poi} |"
+                f"| `{name}` | {_ci(rms)} | {rms['iqm']:.3f} | {res['rms_cvar90_m']:.3f} | "
+                f"{_ci(res['final_tracking_error_m'])} | "
+                f"{round(res['failure_rate'] * res['episodes'])}/{res['episodes']} | "
+                f"{res['safety_events']['mean']:.2f} | {res['energy_n2m2s']['mean']:.0f} | "
+                f"{delta} | {poi} |"
             )
     return "\n".join(lines) + "\n"
 

@@ -1,0 +1,18 @@
+# The README's learned rows: ARS residuals on the paper's controller and on the tuned one,
+# 5 training seeds on each cart scenario, benchmarked on the test and ood splits beside the
+# classical rows (docs/sweeps.md). On the 2-core development machine:
+#   wipcart sweep sweeps/residuals.yaml --out docs/sweeps/residuals --num-cpus 2
+name: residuals
+envs: [wipcart/PushCartRamp-v1, wipcart/PullCart-v1, wipcart/PushCartBump-v1]
+seeds: [0, 1, 2, 3, 4]
+episodes: 100
+splits: [test, ood]
+benchmark_seed: 0
+classical: [lqr, lqr_dob_ff, lqr_dob_ff_2dof, lqr_dob_ff_tuned]
+methods:
+  - name: residual            # shipped as residual_pretrained
+    algo: ars
+    base: lqr_dob_ff
+  - name: residual_tuned      # shipped as residual_tuned_pretrained
+    algo: ars
+    base: lqr_dob_ff_tuned

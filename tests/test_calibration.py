@@ -1,0 +1,79 @@
+"""Identification of D by experiment, the factory for other robots, and the tuning search."""
+
+from __future__ import annotations
+
+import json
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from wipcart.baselines import calibrated, make
+from wipcart.baselines.identification import compensating_direction
+from wipcart.baselines.linear_model import LinearModel
+from wipcart.baselines.lqr import lqr_gains
+from wipcart.calibration import identify, tune
+from wipcart.calibration.factory import controller
+from wipcart.cli import main
+from wipcart.envs.params import nominal
+
+
+def test_identification_by_experiment_matches_the_closed_form_and_the_shipped_data():
+    params = nominal()
+    d, runs = identify.paper_direction(params)
+    model = LinearModel.from_params(params)
+    closed = compensating_direction(model, lqr_gains(model)).ravel()
+    np.testing.assert_allclose(d.ravel()[2:], closed[2:], rtol=0.02)
+    assert {r["height_m"] for r in runs if r["force_n"]} == set(identify.HEIGHTS_M)
+    assert any(r["slope_deg"] == params["ramp_slope_deg"] for r in runs)
+    # The slope experiment rests at the calibrated 0.40 m (the 16 s episode does not settle).
+    slope = next(r for r in runs if r["slope_deg"])
+    assert -slope["wheel_offset_rad"] * params["wheel_radius_m"] == pytest.approx(0.40, rel=0.01)
+    shipped = make("lqr_dob_ff", params=params, dt=0.01).disturbance_direction
+    np.testing.assert_allclose(shipped.ravel(), d.ravel(), rtol=1e-9)
+
+
+def test_identify_prints_the_shipped_entry(capsys):
+    assert main(["identify"]) == 0
+    entry = json.loads(capsys.readouterr().out)
+    shipped = calibrated.entries(calibrated.IDENTIFIED_FILE)[0]
+    assert entry["robot"] == shipped["robot"]
+    np.testing.assert_allclose(entry["D_identified"], shipped["D_identified"], rtol=1e-9)
+    np.testing.assert_allclose(entry["D_handforce"], shipped["D_handforce"], rtol=1e-9)
+
+
+def test_the_factory_identifies_d_for_a_robot_without_shipped_data():
+    env = gym.make("wipcart/RampTraverse-v1", params={"body_mass_kg": 36.0})
+    c = controller("lqr_dob_ff", env)
+    closed = compensating_direction(c.model, c.gains).ravel()
+    np.testing.assert_allclose(c.disturbance_direction.ravel()[2:], closed[2:], rtol=0.02)
+    with pytest.raises(calibrated.NotCalibrated, match="wipcart tune"):
+        controller("lqr_dob_ff_tuned", env)
+
+
+def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(tmp_path, monkeypatch):
+    pytest.importorskip("optuna")  # the tune extra; CI installs it
+    result = tune.search("wipcart/PullCart-v1", trials=3, episodes=2, workers=1)
+    entry = result["entry"]
+    search = entry["search"]
+    assert search["trials"] == 3 and search["feasible_trials"] >= 1
+    best = search["best"]
+    assert best["failures"] == 0 and best["saturation"] <= tune.MAX_SATURATION
+    assert best["safety_events"] <= search["reference_lqr_dob_ff"]["safety_events"]
+    assert best["rms_m"] <= search["reference_lqr_dob_ff"]["rms_m"] + 1e-12  # trial 0 = paper
+    assert len(result["trials_csv"].splitlines()) == 4
+    monkeypatch.setattr(calibrated, "TUNED_FILE", tmp_path / "tuned.json")
+    tune.write_entry(entry)
+    env = gym.make("wipcart/PullCart-v1")
+    c = make("lqr_dob_ff_tuned", env)
+    np.testing.assert_allclose(c.q_diag, entry["q_diag"])
+    assert c.reference_feedforward == entry["reference_feedforward"]
+    calibrated.entries.cache_clear()
+
+
+def test_the_command_line_defaults_are_the_searchs(capsys):
+    with pytest.raises(SystemExit):
+        main(["tune", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert f"Optuna trials (default: {tune.TRIALS})" in text
+    assert f"train episodes per trial (default: {tune.TUNING_EPISODES})" in text

@@ -1,0 +1,36 @@
+"""The README's links and images resolve to files git tracks, so a fresh clone shows them."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+LINK = re.compile(r"\]\(([^)\s#]+)(?:#[^)]*)?\)")
+
+
+def _tracked() -> set[str]:
+    try:
+        out = subprocess.run(
+            ["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True, timeout=30
+        ).stdout
+    except (OSError, subprocess.CalledProcessError):
+        pytest.skip("not a git checkout")
+    return set(out.splitlines())
+
+
+@pytest.mark.parametrize("doc", ["README.md", "docs/design.md", "examples/README.md"])
+def test_every_relative_link_and_image_is_tracked_by_git(doc):
+    tracked = _tracked()
+    links = [m for m in LINK.findall((ROOT / doc).read_text()) if "://" not in m]
+    assert links or doc != "README.md"
+    base = (ROOT / doc).parent
+    missing = []
+    for link in links:
+        target = (base / link).resolve().relative_to(ROOT).as_posix()
+        if target not in tracked and not any(t.startswith(target + "/") for t in tracked):
+            missing.append(link)
+    assert not missing, f"{doc} links to files git does not track: {missing}"

@@ -1,0 +1,129 @@
+"""Per-episode metrics on hand-made traces, and the scoring rule that makes falling never pay."""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import wipcart
+from wipcart.calibration.factory import controller
+from wipcart.envs.task import SAFETY_EVENTS
+from wipcart.evaluation.metrics import FAILURE_ERROR_M, completed_error, episode_metrics
+from wipcart.evaluation.rollout import Trace, rollout
+
+DT = 0.01
+
+
+def _trace(errors, registered=None, terminated=False, **columns):
+    n = len(errors)
+    cols = {
+        "time_s": DT * np.arange(1, n + 1),
+        "ctrl_time_s": DT * np.arange(n),
+        "tracking_error": np.asarray(errors, dtype=float),
+        "torque_nm": np.zeros(n),
+        "grip_force_n": np.zeros(n),
+        "tau_d_psi_nm": np.zeros(n),
+        "tau_d_theta_nm": np.zeros(n),
+        **{k: np.zeros(n, dtype=bool) for k in SAFETY_EVENTS},
+    }
+    cols.update({k: np.asarray(v) for k, v in columns.items()})
+    return Trace(
+        seed=0,
+        params={},
+        bump_schedule=[],
+        dt=DT,
+        registered_steps=n if registered is None else registered,
+        steps=n,
+        terminated=terminated,
+        truncated=not terminated,
+        columns=cols,
+    )
+
+
+def test_errors_of_a_complete_episode():
+    e = [0.0] * 200 + [0.3, -0.4] * 100  # the last 2 s alternate 0.3 / -0.4
+    m = episode_metrics(_trace(e))
+    assert m["rms_tracking_error_m"] == pytest.approx(math.sqrt((0.09 + 0.16) / 2 * 200 / 400))
+    assert m["max_tracking_error_m"] == pytest.approx(0.4)
+    assert m["final_tracking_error_m"] == pytest.approx(0.35)
+    assert m["failed"] == m["fell"] == m["safety_events"] == 0
+
+
+def test_a_failed_episode_is_scored_over_the_registered_length():
+    fall = np.zeros(100, dtype=bool)
+    fall[-1] = True
+    trace = _trace([0.1] * 100, registered=400, terminated=True, fall=fall, tilt_margin=fall)
+    e = completed_error(trace)
+    assert len(e) == 400 and np.all(e[100:] == FAILURE_ERROR_M)
+    m = episode_metrics(trace)
+    assert m["rms_tracking_error_m"] == pytest.approx(math.sqrt((100 * 0.01 + 300 * 25) / 400))
+    assert m["final_tracking_error_m"] == pytest.approx(FAILURE_ERROR_M)
+    assert m["max_tracking_error_m"] == FAILURE_ERROR_M
+    assert m["episode_steps"] == 100
+    # The fall is one safety event, not also a tilt-margin entry.
+    assert (m["failed"], m["fell"], m["tilt_margin_entries"], m["safety_events"]) == (1, 1, 0, 1)
+
+
+def test_a_larger_final_error_persists():
+    trace = _trace([-7.0] * 10, registered=20, terminated=True, cart_lost=[False] * 9 + [True])
+    assert np.all(completed_error(trace)[10:] == 7.0)
+    m = episode_metrics(trace)
+    assert (m["failed"], m["fell"], m["cart_lost"], m["safety_events"]) == (1, 0, 1, 1)
+
+
+def test_tilt_entries_saturation_energy_and_grip():
+    tilt = np.array([1, 1, 0, 0, 1, 0, 1, 1, 0, 0], dtype=bool)
+    sat = np.array([1, 0, 0, 0, 0, 0, 0, 0, 0, 1], dtype=bool)
+    torque = np.arange(10.0)
+    grip = np.array([0, -3, 2, 0, 0, 0, 0, 0, 0, 1.0])
+    m = episode_metrics(
+        _trace(
+            [0.0] * 10, tilt_margin=tilt, torque_saturation=sat, torque_nm=torque, grip_force_n=grip
+        )
+    )
+    assert m["tilt_margin_entries"] == 3 and m["safety_events"] == 3
+    assert m["torque_saturation_fraction"] == pytest.approx(0.2)
+    assert m["energy_n2m2s"] == pytest.approx(np.sum(torque**2) * DT)
+    assert m["peak_grip_force_n"] == 3.0
+
+
+def test_bumps_detected_missed_and_false_alarms():
+    n = 500
+    alarm = np.zeros(n, dtype=bool)
+    alarm[105] = True  # 50 ms after the first bump starts: detected
+    alarm[450] = True  # far from any bump: a false alarm
+    d = np.zeros(n)
+    d[99:110] = 30.0
+    trace = _trace([0.0] * n, ctrl_detector_alarm=alarm, tau_d_psi_nm=d)
+    trace.bump_schedule = [
+        {"start_s": 1.0, "duration_s": 0.1, "force_n": 100.0, "target": "robot"},
+        {"start_s": 3.0, "duration_s": 0.1, "force_n": -80.0, "target": "cart"},
+    ]
+    m = episode_metrics(trace)
+    assert (m["bumps"], m["collisions_detected"], m["collisions_missed"]) == (2, 1, 1)
+    assert m["false_alarms"] == 1 and m["safety_events"] == 2
+    assert m["detection_latency_mean_s"] == pytest.approx(0.05)
+
+
+def _constant(value):
+    return lambda obs: np.full(1, value, dtype=np.float32)
+
+
+@pytest.mark.parametrize("env_id", wipcart.ENV_IDS)
+def test_falling_scores_worse_than_lqr_on_every_scenario(env_id):
+    env = gym.make(env_id)
+    rms = {}
+    for name, policy in (
+        ("lqr", controller("lqr", env)),
+        ("zero_torque", _constant(0.0)),
+        ("full_forward", _constant(1.0)),  # falls on purpose, within a second
+    ):
+        m = episode_metrics(rollout(env, policy, seed=3, options={"split": "test"}))
+        rms[name] = m["rms_tracking_error_m"]
+        # Zero torque balances an unperturbed robot at its exact equilibrium (RampTraverse)
+        # until something pushes it; full torque always falls.
+        assert m["failed"] == (name == "full_forward") or name == "zero_torque", name
+    assert rms["zero_torque"] > rms["lqr"] and rms["full_forward"] > rms["lqr"], rms

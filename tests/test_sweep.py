@@ -1,0 +1,411 @@
+"""``wipcart sweep`` on Ray: a tiny grid end to end, kill and resume, failures, a cluster, and
+bad input refused before any job starts (docs/sweeps.md)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+ray = pytest.importorskip("ray")
+
+from wipcart.core.errors import UsageError  # noqa: E402
+from wipcart.experiments.results import read_csv  # noqa: E402
+from wipcart.experiments.sweep import run_sweep  # noqa: E402
+from wipcart.experiments.sweep_config import DONE, JOB_LOG, load_sweep, plan_jobs  # noqa: E402
+
+ENV = "wipcart/PullCart-v1"
+# 2 envs x 64 decisions per rollout; no learning-curve evaluation but the first and the last,
+# no checkpoint but the final one (a killed job then retrains from scratch, deterministically).
+TINY = [
+    "hyperparams.n_steps=64",
+    "hyperparams.batch_size=64",
+    "eval_episodes=1",
+    "eval_freq=100000",
+    "checkpoint_freq=100000",
+]
+BASE = {
+    "name": "tiny",
+    "envs": [ENV],
+    "seeds": [0, 1],
+    "episodes": 3,
+    "splits": ["test", "ood"],
+    "benchmark_seed": 0,
+    "classical": ["lqr_dob_ff"],
+    "methods": [
+        {
+            "name": "residual_ppo",
+            "algo": "ppo",
+            "base": "lqr_dob_ff",
+            "timesteps": 2048,
+            "n_envs": 2,
+            "set": TINY,
+        }
+    ],
+}
+SEED_JOBS = ["PullCart-v1__residual_ppo__seed0", "PullCart-v1__residual_ppo__seed1"]
+CLASSICAL_JOB = "PullCart-v1__lqr_dob_ff"
+
+
+def _config(path: Path, **changes) -> str:
+    cfg = copy.deepcopy(BASE)
+    cfg.update(changes)
+    cfg = {k: v for k, v in cfg.items() if v is not None}  # None drops a key
+    path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+    return str(path)
+
+
+def _events(out: Path, job_id: str, kind: str | None = None) -> list[dict]:
+    path = out / "jobs" / job_id / JOB_LOG
+    lines = path.read_text().splitlines() if path.exists() else []
+    return [e for e in map(json.loads, lines) if kind is None or e["event"] == kind]
+
+
+def _done(out: Path, job_id: str) -> dict | None:
+    path = out / "jobs" / job_id / DONE
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _board(out: Path) -> dict:
+    board = json.loads((out / "leaderboard" / "leaderboard.json").read_text())
+    board.pop("command")  # names the directory
+    return board
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _session_pids(sid: int) -> list[int]:
+    pids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[3]) == sid:  # field 6 of stat: the session id
+            pids.append(int(stat.parent.name))
+    return pids
+
+
+def _kill_session(proc: subprocess.Popen) -> None:
+    """SIGKILL every process of the session ``proc`` leads (started with start_new_session):
+    the driver and the Ray it started, by process id, nothing else on the machine."""
+    for _ in range(50):
+        pids = _session_pids(proc.pid)
+        if not pids:
+            break
+        for pid in pids:
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if proc.poll() is None:
+            proc.wait(timeout=10)
+        time.sleep(0.1)
+    proc.wait(timeout=10)
+
+
+def _start_driver(cfg: str, out: Path, log: Path) -> subprocess.Popen:
+    code = (
+        "from wipcart.experiments.sweep import run_sweep; "
+        f"run_sweep({cfg!r}, {str(out)!r}, num_cpus=1, progress=False)"
+    )
+    env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
+    return subprocess.Popen(
+        [sys.executable, "-c", code],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=log.open("w"),
+        start_new_session=True,
+    )
+
+
+def _kill_when(proc: subprocess.Popen, ready, log: Path, timeout_s: float = 150.0) -> None:
+    try:
+        deadline = time.monotonic() + timeout_s
+        while not ready():
+            assert proc.poll() is None, f"the sweep ended before the kill: {log.read_text()}"
+            assert time.monotonic() < deadline, "the sweep never reached the kill point"
+            time.sleep(0.05)
+    finally:
+        _kill_session(proc)
+
+
+@pytest.fixture(autouse=True)
+def _no_ray_address(monkeypatch):
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+
+
+@pytest.fixture(scope="module")
+def tiny_sweep(tmp_path_factory):
+    """The uninterrupted tiny sweep: 2 seeds x PPO + lqr_dob_ff on a local 2-CPU Ray."""
+    root = tmp_path_factory.mktemp("tiny")
+    cfg = _config(root / "tiny.yaml")
+    saved = os.environ.pop("RAY_ADDRESS", None)
+    try:
+        result = run_sweep(cfg, str(root / "out"), num_cpus=2, progress=False)
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        if saved is not None:
+            os.environ["RAY_ADDRESS"] = saved
+    return cfg, root / "out", result
+
+
+def test_tiny_sweep_writes_a_leaderboard_with_both_seeds(tiny_sweep):
+    cfg, out, result = tiny_sweep
+    assert (result["total"], result["ok"], result["failed"]) == (3, 3, [])
+    board = result["leaderboard"]
+    for split in ("test", "ood"):
+        table = board["splits"][split]["scenarios"][ENV]
+        ppo, ref = table["residual_ppo"], table["lqr_dob_ff"]
+        assert (ppo["seeds"], ppo["training_seeds"], ref["seeds"]) == (2, [0, 1], 1)
+        assert set(ppo["seed_mean_rms_m"]) == set(
+            ppo["vs_reference"]["relative_improvement_per_seed"]
+        )
+        assert set(ppo["seed_mean_rms_m"]) == {"0", "1"}
+        for seed, job in enumerate(SEED_JOBS):  # each seed's own mean is its job's episodes
+            rows = read_csv(out / "jobs" / job / "bench" / split / "episodes.csv")
+            assert [r["controller"] for r in rows] == ["residual_ppo"] * 3
+            mean = np.mean([r["rms_tracking_error_m"] for r in rows])
+            assert ppo["seed_mean_rms_m"][str(seed)] == pytest.approx(mean)
+        assert "residual_ppo" in board["splits"][split]["aggregate"]
+    for name in ("leaderboard.md", "intervals_test.png", "profiles_ood.png"):
+        assert (out / "leaderboard" / name).stat().st_size > 0
+    assert f"wipcart leaderboard {out}" in (out / "leaderboard" / "leaderboard.md").read_text()
+    for job in SEED_JOBS:
+        assert len(_events(out, job, "train")) == 1
+        run = out / "jobs" / job / "train" / "residual_ppo"
+        assert json.loads((run / "manifest.json").read_text())["timesteps"] == 2048
+        assert (run / "eval.csv").exists() and (run / "model.zip").exists()
+        assert (out / "jobs" / job / "bench" / "ood" / "summary.json").exists()
+    assert {_done(out, j)["attempts"] for j in [*SEED_JOBS, CLASSICAL_JOB]} == {1}
+    # The same command again finds everything finished: nothing runs, not even Ray.
+    again = run_sweep(cfg, str(out), num_cpus=2, progress=False)
+    assert (again["skipped"], again["ok"]) == (3, 3)
+    assert all(len(_events(out, j, "attempt")) == 1 for j in [*SEED_JOBS, CLASSICAL_JOB])
+
+
+def test_a_killed_sweep_finishes_on_rerun_without_training_a_job_twice(tiny_sweep, tmp_path):
+    cfg, reference_out, _ = tiny_sweep
+    out, log = tmp_path / "out", tmp_path / "driver.log"
+    proc = _start_driver(cfg, out, log)  # one CPU: the jobs run one after the other
+
+    def mid_run() -> bool:
+        done = [j for j in SEED_JOBS if (_done(out, j) or {}).get("status") == "ok"]
+        training = [
+            j for j in SEED_JOBS if _events(out, j, "train") and not _events(out, j, "trained")
+        ]
+        return bool(done and training)
+
+    _kill_when(proc, mid_run, log)
+    finished = [j for j in SEED_JOBS if _done(out, j)]
+    killed = [j for j in SEED_JOBS if j not in finished]
+    assert len(finished) == len(killed) == 1
+    assert not list((out / "jobs" / killed[0]).rglob("model_*_steps.zip"))  # no checkpoint yet
+    run_sweep(cfg, str(out), num_cpus=2, progress=False)
+    assert len(_events(out, finished[0], "train")) == 1  # not trained again
+    assert len(_events(out, finished[0], "attempt")) == 1
+    assert [e["from_step"] for e in _events(out, killed[0], "train")] == [0, 0]
+    for job in SEED_JOBS:
+        assert len(_events(out, job, "trained")) == 1  # one training session ran to its end
+    assert _done(out, CLASSICAL_JOB)["status"] == "ok"
+    assert _board(out) == _board(reference_out)
+
+
+def test_a_killed_worker_is_retried_and_resumes_from_its_last_checkpoint(tmp_path):
+    every = [*TINY[:-1], "checkpoint_freq=256"]
+    method = {**BASE["methods"][0], "set": every, "timesteps": 1024}
+    cfg = _config(
+        tmp_path / "ckpt.yaml", seeds=[0], classical=None, splits=["test"], episodes=2,
+        methods=[method],
+    )  # fmt: skip
+    out, job = tmp_path / "out", "PullCart-v1__residual_ppo__seed0"
+    ckpts = out / "jobs" / job / "train" / "residual_ppo" / "checkpoints"
+    seen = []
+
+    def kill_the_worker_after_a_checkpoint_came_home() -> None:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline:
+            steps = [int(p.name.split("_")[1]) for p in ckpts.glob("model_*_steps.zip")]
+            if steps:
+                seen.append(max(steps))
+                os.kill(_events(out, job, "attempt")[0]["pid"], signal.SIGKILL)
+                return
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_the_worker_after_a_checkpoint_came_home, daemon=True)
+    killer.start()
+    result = run_sweep(cfg, str(out), num_cpus=1, progress=False)
+    killer.join()
+    assert seen and 0 < seen[0] < 1024, "the worker was not killed mid-training"
+    assert result["ok"] == 1  # Ray ran the job again in a new worker
+    sessions = [e["from_step"] for e in _events(out, job, "train")]
+    assert len(sessions) == 2 and sessions[0] == 0 and seen[0] <= sessions[1] < 1024
+    manifest = json.loads((ckpts.parent / "manifest.json").read_text())
+    assert (manifest["resumed_from_step"], manifest["timesteps"]) == (sessions[1], 1024)
+    done = _done(out, job)
+    assert (done["attempts"], done["training"]["resumed_from_step"]) == (2, sessions[1])
+
+
+def test_a_job_that_raises_is_reported_and_the_others_finish(tmp_path):
+    broken = {**BASE["methods"][0], "name": "broken", "timesteps": 128}
+    broken["set"] = [*TINY, "hyperparams.not_a_hyperparameter=1"]  # only SB3 can tell
+    cfg = _config(
+        tmp_path / "broken.yaml", seeds=[0], splits=["test"], episodes=2, methods=[broken]
+    )
+    out = tmp_path / "out"
+    result = run_sweep(cfg, str(out), num_cpus=2, progress=False)
+    job = "PullCart-v1__broken__seed0"
+    assert [f["job_id"] for f in result["failed"]] == [job]
+    assert "not_a_hyperparameter" in result["failed"][0]["error"]
+    done = _done(out, job)
+    assert done["status"] == "failed" and "not_a_hyperparameter" in done["error"]
+    assert _done(out, CLASSICAL_JOB)["status"] == "ok"
+    assert result["leaderboard"]["jobs"]["failed"] == [job]
+    assert "lqr_dob_ff" in result["leaderboard"]["splits"]["test"]["scenarios"][ENV]
+    # A re-run retries the failed job only.
+    again = run_sweep(cfg, str(out), num_cpus=2, progress=False)
+    assert (again["skipped"], len(again["failed"])) == (1, 1)
+    assert (_done(out, job)["attempts"], _done(out, CLASSICAL_JOB)["attempts"]) == (2, 1)
+
+
+@pytest.fixture
+def ray_cluster():
+    """A one-node cluster from `ray start --head` in its own session, stopped by process id.
+
+    Not `ray stop --force`: that kills every Ray process on the machine, other users' too.
+    """
+    port = _free_port()
+    # Short: Ray's unix socket paths under the temp dir must stay below 108 characters.
+    temp = tempfile.mkdtemp(prefix="rc", dir="/tmp")
+    ray_cli = Path(sys.executable).with_name("ray")
+    ports = [f"--ray-client-server-port={_free_port()}"]
+    ports += [f"--dashboard-agent-listen-port={_free_port()}"]
+    cmd = [str(ray_cli), "start", "--head", f"--port={port}", "--num-cpus=2"]
+    cmd += ["--include-dashboard=false", f"--temp-dir={temp}", *ports, "--block"]
+    log = Path(temp) / "start.log"
+    proc = subprocess.Popen(
+        cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, start_new_session=True
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while True:
+            try:
+                socket.create_connection(("127.0.0.1", port), timeout=1).close()
+                break
+            except OSError:
+                assert proc.poll() is None, log.read_text()
+                assert time.monotonic() < deadline, log.read_text()
+                time.sleep(0.2)
+        yield f"127.0.0.1:{port}"
+    finally:
+        if ray.is_initialized():
+            ray.shutdown()
+        proc.send_signal(signal.SIGTERM)  # --block stops the node's processes on SIGTERM
+        try:
+            proc.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            pass
+        _kill_session(proc)
+        shutil.rmtree(temp, ignore_errors=True)
+
+
+def test_a_sweep_runs_on_a_cluster_given_its_address(ray_cluster, tmp_path):
+    method = {**BASE["methods"][0], "timesteps": 256}
+    cfg = _config(tmp_path / "c.yaml", seeds=[0], splits=["test"], episodes=2, methods=[method])
+    out = tmp_path / "out"
+    result = run_sweep(cfg, str(out), address=ray_cluster, progress=False)
+    assert (result["ok"], result["failed"]) == (2, [])
+    assert not ray.is_initialized()  # run_sweep disconnects; the cluster stays up
+    table = result["leaderboard"]["splits"]["test"]["scenarios"][ENV]
+    assert table["residual_ppo"]["training_seeds"] == [0]
+    assert (out / "jobs" / "PullCart-v1__residual_ppo__seed0" / "train" / "residual_ppo" /
+            "model.zip").exists()  # fmt: skip
+
+
+def test_the_example_config_is_valid():
+    cfg = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml")
+    assert [j["job_id"] for j in plan_jobs(cfg)] == [*SEED_JOBS, CLASSICAL_JOB]
+
+
+BAD = [
+    ({"envs": ["wipcart/NoSuchEnv-v1"]}, "unknown env id"),
+    ({"methods": [{**BASE["methods"][0], "algo": "dqn"}]}, "unknown algo of methods[0]"),
+    ({"methods": [{**BASE["methods"][0], "base": "pid"}]}, "unknown base of methods[0]"),
+    ({"classical": ["lqr", "mpc"]}, "unknown classical controller 'mpc'"),
+    ({"colour": "red"}, "unknown sweep config key 'colour'"),
+    ({"methods": [{**BASE["methods"][0], "lr": 1}]}, "unknown key of methods[0]"),
+    ({"seeds": []}, "`seeds` is empty"),
+    ({"seeds": [0, 1.5]}, "`seeds` takes whole numbers"),
+    ({"seeds": [0, 0]}, "seeds must be unique"),
+    ({"episodes": 0}, "`episodes` takes whole numbers >= 1"),
+    ({"splits": ["validation"]}, "unknown split"),
+    ({"methods": [BASE["methods"][0], BASE["methods"][0]]}, "method names must be unique"),
+    ({"methods": [{**BASE["methods"][0], "name": "lqr"}]}, "rename the method"),
+    ({"classical": [], "methods": []}, "is empty"),
+    ({"methods": [{**BASE["methods"][0], "set": ["n_stepz=3"]}]}, "unknown config key"),
+    ({"methods": [{**BASE["methods"][0], "timesteps": 64}]}, "less than one PPO rollout"),
+    ({"methods": [{**BASE["methods"][0], "config": "missing.yaml"}]}, "cannot read training"),
+]
+
+
+@pytest.mark.parametrize(("change", "message"), BAD, ids=[m for _, m in BAD])
+def test_a_bad_grid_is_refused_before_any_job_starts(tmp_path, change, message):
+    cfg = _config(tmp_path / "bad.yaml", **change)
+    with pytest.raises(UsageError, match=message.replace("[", r"\[").replace("]", r"\]")):
+        run_sweep(cfg, str(tmp_path / "out"), num_cpus=1, progress=False)
+    assert not (tmp_path / "out").exists()
+
+
+def test_bad_options_and_addresses_are_refused_before_any_job_starts(tmp_path, monkeypatch):
+    cfg, out = _config(tmp_path / "ok.yaml"), tmp_path / "out"
+    dead = f"127.0.0.1:{_free_port()}"  # nothing listens there
+    start = time.monotonic()
+    with pytest.raises(UsageError, match=f"no Ray cluster answers at {dead}.*ray start --head"):
+        run_sweep(cfg, str(out), address=dead)
+    assert time.monotonic() - start < 10
+    monkeypatch.setenv("RAY_ADDRESS", dead)  # the environment's address is checked as well
+    with pytest.raises(UsageError, match="no Ray cluster answers"):
+        run_sweep(cfg, str(out))
+    monkeypatch.delenv("RAY_ADDRESS")
+    with pytest.raises(UsageError, match="drop it with --address"):
+        run_sweep(cfg, str(out), address=dead, num_cpus=2)
+    with pytest.raises(UsageError, match="Ray Client is not supported"):
+        run_sweep(cfg, str(out), address="ray://127.0.0.1:10001")
+    with pytest.raises(UsageError, match="HOST:PORT"):
+        run_sweep(cfg, str(out), address="localhost")
+    with pytest.raises(UsageError, match="--num-cpus must be"):
+        run_sweep(cfg, str(out), num_cpus=0)
+    with pytest.raises(UsageError, match="cannot read sweep config"):
+        run_sweep(str(tmp_path / "nope.yaml"), str(out))
+    assert not out.exists()
+
+
+def test_a_directory_of_another_sweep_is_refused(tiny_sweep, tmp_path):
+    _, out, _ = tiny_sweep
+    before = sorted(p.name for p in (out / "jobs").iterdir())
+    other = _config(tmp_path / "other.yaml", episodes=4)
+    with pytest.raises(UsageError, match=r"episodes differ.*choose another --out"):
+        run_sweep(other, str(out), num_cpus=1, progress=False)
+    assert sorted(p.name for p in (out / "jobs").iterdir()) == before
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")
+    with pytest.raises(UsageError, match="holds no sweep"):
+        run_sweep(other, str(tmp_path / "busy"), num_cpus=1, progress=False)

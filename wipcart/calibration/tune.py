@@ -1,0 +1,265 @@
+"""``wipcart tune``: the paper's structure with its free parameters searched on the train split.
+
+``lqr_dob_ff_tuned`` is LQR + the identified-``D`` observer + Eq. 15, optionally
+with the two-degree-of-freedom reference feedforward. Its free parameters (the
+four LQR weights, the observer's 2 % settling time, the feedforward on/off) are
+chosen per scenario by Optuna's TPE sampler (seeded, one trial at a time, so a
+run repeats exactly), on :data:`TUNING_EPISODES` episodes of the **train**
+split drawn from seed :data:`TUNING_SEED` (the benchmark's test episodes come
+from seed 0 and are never seen):
+
+- objective: mean RMS tracking error (m) over the episodes, failures scored over
+  the registered length (:mod:`wipcart.evaluation.metrics`);
+- constraints: no failure, no more safety events than ``lqr_dob_ff`` on the same
+  episodes, torque saturation on at most 1 % of steps, and a sampled linear loop
+  that stays stable for gains scaled by 0.5-2 and for one extra period of delay
+  (:func:`wipcart.baselines.lqr.sampled_loop_margins`).
+
+For every candidate ``D`` is identified anew by the experiments of
+:mod:`~wipcart.calibration.identify`, as the paper's method prescribes for new
+gains. The first trials are the paper's own settings (with and without the
+feedforward) and a stiffer position loop (:data:`STIFF_Q`), so the search starts
+from them and can only improve on the paper's settings.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import csv
+import io
+import json
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from wipcart.baselines import calibrated, make
+from wipcart.baselines.controllers import OBSERVER_SETTLING_S
+from wipcart.baselines.linear_model import LinearModel
+from wipcart.baselines.lqr import calibrated_weights, lqr_gains, sampled_loop_margins
+from wipcart.calibration.identify import paper_direction
+from wipcart.core.errors import UsageError
+from wipcart.core.files import write_text_atomic
+from wipcart.envs.scenarios import check_env_id
+from wipcart.evaluation.metrics import episode_metrics
+from wipcart.evaluation.rollout import episode_seed, rollout
+
+TUNING_SEED = 1
+TUNING_EPISODES = 16
+TRIALS = 100
+MAX_SATURATION = 0.01
+SPACE = {  # log-uniform ranges of the LQR weights, 1/rad^2 and 1/(rad/s)^2 (R = 1)
+    "q_pitch": (1.0, 1e5),
+    "q_wheel": (0.1, 1e7),
+    "q_pitch_rate": (1e-3, 100.0),
+    "q_wheel_rate": (1e-2, 1e4),
+}
+SETTLING_RANGE_S = (0.2, 8.0)
+UNSTABLE_PENALTY_M = 100.0  # objective of a candidate whose sampled loop is not robust
+STIFF_Q = (100.0, 1000.0, 1.0, 10.0)  # a stiffer position loop, a second starting point
+
+_ENVS: dict[tuple, Any] = {}
+
+
+def _episode(task: tuple[str, dict[str, float], dict[str, Any], int]) -> dict[str, float]:
+    env_id, overrides, settings, seed = task
+    key = (env_id, tuple(sorted(overrides.items())))
+    if key not in _ENVS:
+        _ENVS[key] = gym.make(env_id, params=overrides)
+    env = _ENVS[key]
+    name = settings.pop("name", "lqr_dob_ff")
+    controller = make(name, env, **settings)
+    return episode_metrics(rollout(env, controller, seed=seed, options={"split": "train"}))
+
+
+def _totals(metrics: list[dict[str, float]]) -> dict[str, float]:
+    return {
+        "rms_m": float(np.mean([m["rms_tracking_error_m"] for m in metrics])),
+        "failures": int(sum(m["failed"] for m in metrics)),
+        "safety_events": int(sum(m["safety_events"] for m in metrics)),
+        "saturation": float(np.mean([m["torque_saturation_fraction"] for m in metrics])),
+    }
+
+
+def search(
+    env_id: str,
+    trials: int = TRIALS,
+    episodes: int = TUNING_EPISODES,
+    seed: int = 0,
+    workers: int = 2,
+    params: Mapping[str, float] | None = None,
+) -> dict[str, Any]:
+    """Run the search for ``env_id``; return the data entry and the trial log (see module doc).
+
+    ``params`` override the env's nominal parameters (``gym.make(env_id, params=...)``), for
+    another robot.
+    """
+    try:
+        import optuna
+    except ImportError as err:
+        raise UsageError("wipcart tune needs Optuna: pip install 'wipcart[tune]'") from err
+    check_env_id(env_id, UsageError)
+    if trials < 1 or episodes < 1 or workers < 1:
+        raise UsageError(
+            f"need trials, episodes and workers >= 1, got {trials}, {episodes}, {workers}"
+        )
+    overrides = dict(params or {})
+    try:
+        env = gym.make(env_id, params=overrides)
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    p, dt = dict(env.unwrapped.nominal_params), env.unwrapped.dt
+    env.close()
+    model = LinearModel.from_params(p)
+    seeds = [episode_seed(TUNING_SEED, env_id, i) for i in range(episodes)]
+    start = time.perf_counter()
+    pool = cf.ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+
+    def run(settings: dict[str, Any]) -> dict[str, float]:
+        tasks = [(env_id, overrides, dict(settings), s) for s in seeds]
+        results = list(pool.map(_episode, tasks)) if pool else [_episode(t) for t in tasks]
+        return _totals(results)
+
+    reference = run({"name": "lqr_dob_ff"})
+
+    def objective(trial: Any) -> float:
+        q = [trial.suggest_float(k, *rng, log=True) for k, rng in SPACE.items()]
+        settling = trial.suggest_float("observer_settling_s", *SETTLING_RANGE_S, log=True)
+        ff = trial.suggest_categorical("reference_feedforward", [False, True])
+        margins = sampled_loop_margins(model, lqr_gains(model, q), dt)
+        trial.set_user_attr("robust", margins["robust"])
+        if not margins["robust"]:  # never run: an unstable loop is not a candidate
+            _constrain(trial, [0.0, 0.0, 0.0, 1.0])
+            return UNSTABLE_PENALTY_M
+        d, _ = paper_direction(p, q)
+        settings = {
+            "name": "lqr_dob_ff_tuned",
+            "q_diag": q,
+            "observer_settling_s": settling,
+            "reference_feedforward": ff,
+            "disturbance_direction": d.ravel().tolist(),
+        }
+        totals = run(settings)
+        for key, value in totals.items():
+            trial.set_user_attr(key, value)
+        trial.set_user_attr("D_identified", d.ravel().tolist())
+        _constrain(
+            trial,
+            [
+                float(totals["failures"]),
+                float(totals["safety_events"] - reference["safety_events"]),
+                totals["saturation"] - MAX_SATURATION,
+                0.0,
+            ],
+        )
+        return totals["rms_m"]
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    sampler = optuna.samplers.TPESampler(seed=seed)
+    study = optuna.create_study(direction="minimize", sampler=sampler)
+    paper_q = calibrated_weights(model).tolist()
+    for q, ff in ((paper_q, False), (paper_q, True), (STIFF_Q, False), (STIFF_Q, True)):
+        study.enqueue_trial(
+            {
+                **dict(zip(SPACE, q, strict=True)),
+                "observer_settling_s": OBSERVER_SETTLING_S,
+                "reference_feedforward": ff,
+            }
+        )
+    try:
+        study.optimize(objective, n_trials=trials)
+    finally:
+        if pool:
+            pool.shutdown()
+    wall = time.perf_counter() - start
+    complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    done = [t for t in complete if t.user_attrs["robust"]]
+    feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
+    if not feasible:
+        raise UsageError(f"no feasible setting in {trials} trials for {env_id}; raise --trials")
+    best = min(feasible, key=lambda t: t.value)
+    unconstrained = min(done, key=lambda t: t.value)
+    entry = {
+        "robot": calibrated.robot_key(p),
+        "env_id": env_id,
+        "q_diag": [best.params[k] for k in SPACE],
+        "observer_settling_s": best.params["observer_settling_s"],
+        "reference_feedforward": best.params["reference_feedforward"],
+        "D_identified": best.user_attrs["D_identified"],
+        "search": {
+            "command": f"wipcart tune --env {env_id} --trials {trials} --episodes {episodes} "
+            f"--seed {seed}"
+            + "".join(f" --param {k}={v}" for k, v in sorted(overrides.items()))
+            + " --write",
+            "objective": "mean RMS tracking error [m], train split",
+            "constraints": "no failure; safety events <= lqr_dob_ff's; torque saturation <= "
+            "1 % of steps; stable for gains x0.5-2 and one period of delay",
+            "episodes": episodes,
+            "episode_seeds": f"episode_seed({TUNING_SEED}, env_id, i), i < {episodes}",
+            "trials": trials,
+            "feasible_trials": len(feasible),
+            "sampler": f"optuna {optuna.__version__} TPESampler(seed={seed})",
+            "wall_time_s": round(wall, 1),
+            "best_trial": best.number,
+            "best": _trial_summary(best),
+            "reference_lqr_dob_ff": reference,
+            "best_ignoring_constraints": _trial_summary(unconstrained),
+        },
+    }
+    return {"entry": entry, "trials_csv": _trials_csv(complete)}
+
+
+CONSTRAINTS = ("failures", "extra_safety_events", "saturation_over_1_percent", "not_robust")
+
+
+def _constrain(trial: Any, values: list[float]) -> None:
+    """Feasible when every value is <= 0 (Optuna's convention; TPE models them)."""
+    for key, value in zip(CONSTRAINTS, values, strict=True):
+        trial.set_constraint(key, value)
+    trial.set_user_attr("constraints", values)
+
+
+def _trial_summary(trial: Any) -> dict[str, Any]:
+    keys = ("rms_m", "failures", "safety_events", "saturation")
+    return {"trial": trial.number, **{k: trial.user_attrs.get(k) for k in keys}, **trial.params}
+
+
+def _trials_csv(trials: list[Any]) -> str:
+    columns = ["trial", *SPACE, "observer_settling_s", "reference_feedforward", "robust"]
+    columns += ["rms_m", "failures", "safety_events", "saturation", "feasible"]
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(columns)
+    for t in trials:
+        feasible = max(t.user_attrs["constraints"]) <= 0
+        attrs = {**t.params, **t.user_attrs, "trial": t.number, "feasible": int(feasible)}
+        w.writerow([attrs.get(c, "") for c in columns])
+    return buf.getvalue()
+
+
+def write_entry(entry: dict[str, Any]) -> None:
+    """Store ``entry`` in the shipped ``tuned.json``, replacing one for the same robot and env."""
+    path = calibrated.TUNED_FILE
+    data = json.loads(path.read_text()) if path.exists() else {"entries": []}
+    data["about"] = (
+        "lqr_dob_ff_tuned: LQR weights (R = 1), observer settling time (s), reference "
+        "feedforward and the D identified for those gains, per robot and env id; written by "
+        "`wipcart tune --write`, read by wipcart.baselines.calibrated."
+    )
+    same = (entry["robot"], entry["env_id"])
+    data["entries"] = [e for e in data["entries"] if (e["robot"], e["env_id"]) != same]
+    data["entries"] = sorted([*data["entries"], entry], key=lambda e: e["env_id"])
+    write_text_atomic(path, json.dumps(data, indent=2) + "\n")
+    calibrated.entries.cache_clear()
+
+
+def save(result: dict[str, Any], out_dir: Path) -> Path:
+    """The trial log ``trials_<Scenario>.csv`` in ``out_dir``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    name = result["entry"]["env_id"].split("/")[1]
+    path = out_dir / f"trials_{name}.csv"
+    write_text_atomic(path, result["trials_csv"])
+    return path

@@ -1,0 +1,324 @@
+"""``wipcart leaderboard DIR``: the statistics of a sweep's finished jobs (docs/sweeps.md).
+
+Per split, scenario and controller, from each finished job's ``episodes.csv``: the
+episode RMS tracking error as a matrix ``[training seed, episode]`` (one row for a classical
+controller; column ``j`` is the same episode for every seed and controller, the harness's
+pairing), summarised with :mod:`.aggregate`'s two-way bootstrap; the paired comparison with
+the reference controller (:data:`.summary.REFERENCE_CONTROLLER`) when the sweep has it; and
+the normalised score (RMS over the reference's RMS on the same episode), aggregated across
+scenarios with the stratified bootstrap. Every interval is a 95 % percentile interval of
+``N_RESAMPLES`` replicates drawn from ``default_rng(BOOTSTRAP_SEED)``: the same files give
+the same leaderboard.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from wipcart.core.errors import UsageError
+from wipcart.core.files import json_text, write_text_atomic
+from wipcart.experiments import aggregate as agg
+from wipcart.experiments.results import read_csv
+from wipcart.experiments.stats import bootstrap_ci, iqm, probability_of_improvement
+from wipcart.experiments.summary import REFERENCE_CONTROLLER
+from wipcart.experiments.sweep_config import plan_jobs, read_done
+
+N_RESAMPLES = 2000
+BOOTSTRAP_SEED = 0
+RMS, ENERGY = "rms_tracking_error_m", "energy_n2m2s"
+METRICS = (RMS, "failed", "safety_events", "collisions_missed", "false_alarms", ENERGY)
+
+
+def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
+    """Write ``DIR/leaderboard/{leaderboard.md, leaderboard.json, *.png}``; return the JSON.
+
+    Parameters
+    ----------
+    sweep_dir : str or Path
+        The ``--out`` of ``wipcart sweep``: ``sweep.json`` and ``jobs/<job_id>/``.
+
+    Returns
+    -------
+    dict
+        ``sweep``, ``command``, ``settings``, ``reference`` (None if not in the sweep),
+        ``jobs`` (``finished``, ``failed``, ``not_finished`` job ids), ``splits``
+        (split -> ``scenarios`` (env id -> controller -> statistics) and ``aggregate``
+        (controller -> normalised-score aggregates)) and ``figures`` (file names).
+
+    Raises
+    ------
+    UsageError
+        If ``sweep_dir`` holds no sweep or none of its jobs has finished.
+    """
+    from wipcart.experiments.leaderboard_plots import interval_figure, profile_figure
+
+    root = Path(sweep_dir)
+    cfg, jobs, groups = _collect(root)
+    ref = REFERENCE_CONTROLLER if REFERENCE_CONTROLLER in cfg["classical"] else None
+    order = [*cfg["classical"], *(m["name"] for m in cfg["methods"])]
+    board: dict[str, Any] = {
+        "sweep": cfg["name"],
+        "command": f"wipcart leaderboard {sweep_dir}",
+        "settings": {k: cfg[k] for k in ("envs", "seeds", "episodes", "splits", "benchmark_seed")},
+        "reference": ref,
+        "bootstrap": {"n_resamples": N_RESAMPLES, "confidence": 0.95, "seed": BOOTSTRAP_SEED},
+        "jobs": jobs,
+        "splits": {},
+    }
+    for split in cfg["splits"]:
+        scen = {}
+        for env_id in cfg["envs"]:
+            found = {c: groups[(split, env_id, c)] for c in order if (split, env_id, c) in groups}
+            if found:
+                scen[env_id] = {c: _stats(m, found.get(ref)) for c, m in found.items()}
+        aggregates = _aggregates(groups, split, ref)
+        aggregates = {c: aggregates[c] for c in order if c in aggregates}
+        board["splits"][split] = {"scenarios": scen, "aggregate": aggregates}
+    out = root / "leaderboard"
+    out.mkdir(exist_ok=True)
+    board["figures"] = []
+    for split, part in board["splits"].items():
+        board["figures"].append(interval_figure(out / f"intervals_{split}.png", split, part, ref))
+        if ref is not None and part["aggregate"]:
+            scores = _normalized(groups, split, ref)
+            board["figures"].append(profile_figure(out / f"profiles_{split}.png", split, scores))
+    write_text_atomic(out / "leaderboard.json", json_text(board))
+    write_text_atomic(out / "leaderboard.md", leaderboard_markdown(board))
+    return json.loads(json_text(board))  # as written: NaN and inf become None
+
+
+def _collect(root: Path) -> tuple[dict[str, Any], dict[str, list[str]], dict[tuple, dict]]:
+    """The sweep's config, its jobs by state, and (split, env, controller) -> matrices."""
+    settings = root / "sweep.json"
+    if not settings.exists():
+        raise UsageError(
+            f"{root} holds no sweep (no sweep.json); pass the --out directory of `wipcart sweep`"
+        )
+    cfg = json.loads(settings.read_text())["config"]
+    jobs: dict[str, list[str]] = {"finished": [], "failed": [], "not_finished": []}
+    rows: dict[tuple, list[tuple[int, list[dict[str, Any]]]]] = {}
+    for job in plan_jobs(cfg):
+        done = read_done(root, job["job_id"])
+        if done is None or done.get("status") != "ok":
+            jobs["not_finished" if done is None else "failed"].append(job["job_id"])
+            continue
+        jobs["finished"].append(job["job_id"])
+        for split, rel in done["episodes"].items():
+            found = [
+                r
+                for r in read_csv(root / "jobs" / job["job_id"] / rel)
+                if r["controller"] == job["controller"] and r["env_id"] == job["env_id"]
+            ]
+            key = (split, job["env_id"], job["controller"])
+            rows.setdefault(key, []).append((job["seed"], found))
+    if not jobs["finished"]:
+        raise UsageError(
+            f"no job of {root} has finished yet; run `wipcart sweep CONFIG --out {root}` first"
+        )
+    return cfg, jobs, {key: _matrices(key, runs, cfg["episodes"]) for key, runs in rows.items()}
+
+
+def _matrices(key: tuple, runs: list, episodes: int) -> dict[str, Any]:
+    """Metric -> matrix ``[seed, episode]`` of one (split, env, controller), seeds ascending."""
+    runs = sorted(runs, key=lambda r: -1 if r[0] is None else r[0])
+    by_seed = []
+    for seed, rows in runs:
+        ep = {int(r["episode"]): r for r in rows}
+        if sorted(ep) != list(range(episodes)):
+            raise UsageError(
+                f"{key}: training seed {seed} has episodes {sorted(ep)}, not 0..{episodes - 1}; "
+                "re-run `wipcart sweep` with the same config to finish them"
+            )
+        by_seed.append([ep[i] for i in range(episodes)])
+    out: dict[str, Any] = {
+        m: np.array([[float(r[m]) for r in eps] for eps in by_seed]) for m in METRICS
+    }
+    out["seeds"] = [seed for seed, _ in runs]
+    return out
+
+
+def _stats(m: dict[str, Any], ref: dict[str, Any] | None) -> dict[str, Any]:
+    """One controller on one scenario and split (module docstring)."""
+    boot = {"n_resamples": N_RESAMPLES, "seed": BOOTSTRAP_SEED}
+    s = agg.summarize_matrix(m[RMS], **boot)
+    labels = ["-" if seed is None else str(seed) for seed in m["seeds"]]
+    out: dict[str, Any] = {
+        "seeds": s["seeds"],
+        "training_seeds": [seed for seed in m["seeds"] if seed is not None],
+        "episodes": s["episodes"],
+        "mean_rms_m": s["mean"],
+        "mean_rms_ci_m": [s["mean_ci_low"], s["mean_ci_high"]],
+        "iqm_rms_m": s["iqm"],
+        "iqm_rms_ci_m": [s["iqm_ci_low"], s["iqm_ci_high"]],
+        "seed_mean_rms_m": dict(zip(labels, s["seed_means"], strict=True)),
+        "failure_rate": float(np.mean(m["failed"])),
+        "cvar90_rms_m": s["cvar90"],
+        "safety_events_per_episode": float(np.mean(m["safety_events"])),
+        "missed_bumps_per_episode": float(np.mean(m["collisions_missed"])),
+        "false_alarms_per_episode": float(np.mean(m["false_alarms"])),
+        "energy_n2m2s": float(np.mean(m[ENERGY])),
+    }
+    if ref is None or ref[RMS].shape[1] != m[RMS].shape[1]:
+        return out
+    norm = agg.normalized_scores(m[RMS], ref[RMS])
+    out["normalized_score_mean"] = float(np.mean(norm))
+    out["normalized_score_iqm"] = iqm(norm.ravel())
+    if m is ref:
+        return out
+    # The primary test: per training seed, 1 - its mean RMS / the reference's on the same
+    # episodes; the spread of that over seeds is what another seed would change.
+    gain = 1.0 - m[RMS].mean(axis=1) / ref[RMS].mean()
+    ref_energy = float(np.mean(ref[ENERGY]))
+    out["vs_reference"] = {
+        "relative_improvement": float(np.mean(gain)),
+        "relative_improvement_ci": list(bootstrap_ci(gain, np.mean, **boot)),
+        "relative_improvement_per_seed": dict(zip(labels, map(float, gain), strict=True)),
+        "energy_ratio": out["energy_n2m2s"] / ref_energy if ref_energy > 0 else None,
+        "p_better": probability_of_improvement(
+            m[RMS].ravel(), np.tile(ref[RMS][0], m[RMS].shape[0])
+        ),
+    }
+    return out
+
+
+def _normalized(groups: dict[tuple, dict], split: str, ref: str) -> dict[str, dict[str, Any]]:
+    """Controller -> env id -> normalised score matrix, on the scenarios with the reference."""
+    out: dict[str, dict[str, Any]] = {}
+    for (s, env_id, ctrl), m in groups.items():
+        r = groups.get((split, env_id, ref))
+        if s == split and r is not None and r[RMS].shape[1] == m[RMS].shape[1]:
+            out.setdefault(ctrl, {})[env_id] = agg.normalized_scores(m[RMS], r[RMS])
+    return out
+
+
+def _aggregates(groups: dict[tuple, dict], split: str, ref: str | None) -> dict[str, Any]:
+    if ref is None:
+        return {}
+    boot = {"n_resamples": N_RESAMPLES, "seed": BOOTSTRAP_SEED}
+    out = {}
+    for ctrl, scores in _normalized(groups, split, ref).items():
+        mats = list(scores.values())
+        out[ctrl] = {
+            "scenarios": list(scores),
+            "normalized_iqm": agg.aggregate_iqm(mats),
+            "normalized_iqm_ci": list(
+                agg.stratified_bootstrap_ci(scores, agg.aggregate_iqm, **boot)
+            ),
+            "normalized_mean": agg.aggregate_mean(mats),
+            "normalized_mean_ci": list(
+                agg.stratified_bootstrap_ci(scores, agg.aggregate_mean, **boot)
+            ),
+        }
+    return out
+
+
+def _f(value: float | None, digits: int = 3) -> str:
+    return "n/a" if value is None else f"{value:.{digits}f}"
+
+
+def _ci(point: float | None, ci: Sequence[float | None], digits: int = 3) -> str:
+    return f"{_f(point, digits)} [{_f(ci[0], digits)}, {_f(ci[1], digits)}]"
+
+
+def _pct(point: float | None, ci: Sequence[float | None] | None = None) -> str:
+    if point is None:
+        return "n/a"
+    text = f"{100 * point:+.1f} %"
+    return text if ci is None else f"{text} [{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
+
+
+def _ids(job_ids: list[str]) -> str:
+    return f" ({', '.join(job_ids)})" if job_ids else ""
+
+
+def leaderboard_markdown(board: dict[str, Any]) -> str:
+    """The leaderboard as markdown tables (rows by mean RMS, best first)."""
+    ref, st = board["reference"], board["settings"]
+    jobs = board["jobs"]
+    lines = [
+        f"# Leaderboard of sweep `{board['sweep']}`",
+        "",
+        f"Regenerate with `{board['command']}`.",
+        "",
+        f"Episode RMS tracking error in metres (a failure is scored over the whole episode, "
+        f"docs/design.md, Scoring) on {st['episodes']} paired episodes per split and scenario "
+        f"(benchmark seed {st['benchmark_seed']}); learned methods over training seeds "
+        f"{st['seeds']}. Intervals: 95 % percentile bootstrap, {N_RESAMPLES} resamples, two-way "
+        "over training seeds x episodes for a controller, over seeds for the relative "
+        "improvement, stratified by scenario for the aggregates.",
+        "",
+        f"Jobs: {len(jobs['finished'])} finished, {len(jobs['failed'])} failed"
+        f"{_ids(jobs['failed'])}, {len(jobs['not_finished'])} not finished"
+        f"{_ids(jobs['not_finished'])}.",
+    ]
+    for split, part in board["splits"].items():
+        lines += ["", f"## Split `{split}`"]
+        for env_id, ctrls in part["scenarios"].items():
+            ranked = sorted(ctrls.items(), key=lambda kv: kv[1]["mean_rms_m"])
+            lines += [
+                "",
+                f"### {env_id}",
+                "",
+                "| controller | seeds | mean RMS (m) [95 % CI] | IQM RMS (m) [95 % CI] | "
+                "per-seed mean (m) | failure rate | CVaR 90 % (m) | safety events / ep | "
+                "missed bumps / false alarms per ep | energy (N² m² s) |",
+                "|---|---|---|---|---|---|---|---|---|---|",
+            ]
+            for name, s in ranked:
+                seeds = ", ".join(f"{k}: {_f(v)}" for k, v in s["seed_mean_rms_m"].items())
+                lines.append(
+                    f"| {name} | {s['seeds']} | {_ci(s['mean_rms_m'], s['mean_rms_ci_m'])} | "
+                    f"{_ci(s['iqm_rms_m'], s['iqm_rms_ci_m'])} | {seeds} | "
+                    f"{_f(s['failure_rate'])} | {_f(s['cvar90_rms_m'])} | "
+                    f"{_f(s['safety_events_per_episode'], 2)} | "
+                    f"{_f(s['missed_bumps_per_episode'], 2)} / "
+                    f"{_f(s['false_alarms_per_episode'], 2)} | {_f(s['energy_n2m2s'], 1)} |"
+                )
+            vs = [(n, s) for n, s in ranked if "vs_reference" in s]
+            if vs:
+                lines += [
+                    "",
+                    f"Paired with `{ref}` on the same episodes: relative improvement "
+                    "1 - mean RMS / reference's per training seed, its mean over seeds "
+                    "[95 % CI over seeds]; energy ratio; P(better) over paired episodes; "
+                    "normalised score (RMS / reference's RMS, per episode).",
+                    "",
+                    "| controller | improvement [95 % CI] | per seed | energy ratio | "
+                    "P(better) | normalised mean / IQM |",
+                    "|---|---|---|---|---|---|",
+                ]
+                for name, s in vs:
+                    c = s["vs_reference"]
+                    per = ", ".join(
+                        f"{k}: {_pct(v)}" for k, v in c["relative_improvement_per_seed"].items()
+                    )
+                    gain = _pct(c["relative_improvement"], c["relative_improvement_ci"])
+                    lines.append(
+                        f"| {name} | {gain} | {per} | {_f(c['energy_ratio'], 2)} | "
+                        f"{_f(c['p_better'], 2)} | "
+                        f"{_f(s['normalized_score_mean'])} / {_f(s['normalized_score_iqm'])} |"
+                    )
+        if part["aggregate"]:
+            lines += [
+                "",
+                f"### Across scenarios: normalised score (RMS / `{ref}`'s RMS), lower is better",
+                "",
+                "| controller | scenarios | IQM [95 % CI] | mean [95 % CI] |",
+                "|---|---|---|---|",
+            ]
+            for name, a in sorted(
+                part["aggregate"].items(), key=lambda kv: kv[1]["normalized_iqm"]
+            ):
+                lines.append(
+                    f"| {name} | {len(a['scenarios'])} | "
+                    f"{_ci(a['normalized_iqm'], a['normalized_iqm_ci'])} | "
+                    f"{_ci(a['normalized_mean'], a['normalized_mean_ci'])} |"
+                )
+    lines += ["", "## Figures", ""]
+    lines += [f"![{name}]({name})" for name in board.get("figures", [])]
+    return "\n".join(lines) + "\n"

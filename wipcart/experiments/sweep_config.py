@@ -1,0 +1,398 @@
+"""A sweep's inputs and its directory (docs/sweeps.md): the YAML grid, its jobs, the Ray
+address, and the files of ``DIR`` with their one writer, :class:`JobStore`.
+
+Everything is checked on the driver before any job starts or any file is written: unknown
+keys, env ids, algorithms, baselines, empty or duplicated lists, non-integer counts, clashing
+method names, each method's training config (``load_config`` with its ``set`` overrides, and
+the PPO rollout budget), the address and ``DIR``. A training YAML named by ``config`` is read
+here and its text travels with the job, so workers need no shared filesystem. What only the
+SB3 constructor can judge (an unknown hyperparameter name) fails that job, seconds into it.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import re
+import shutil
+import socket
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from wipcart.agents.algorithms import ALGOS
+from wipcart.agents.config import load_config
+from wipcart.agents.policies import PRETRAINED
+from wipcart.baselines import VARIANTS
+from wipcart.core.checks import check_choice
+from wipcart.core.errors import UsageError
+from wipcart.core.files import json_text, write_atomic, write_text_atomic
+from wipcart.envs.params import check_split
+from wipcart.envs.scenarios import check_env_id
+
+TOP_KEYS = ("name", "envs", "seeds", "episodes", "splits", "benchmark_seed", "classical", "methods")
+METHOD_KEYS = ("name", "algo", "base", "timesteps", "n_envs", "config", "set")
+# A method's name labels its controller and names its training directory (the harness labels
+# a model by that directory): it has to be a plain file name.
+LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+DONE = "done.json"  # written last: a job is finished exactly when it exists
+JOB_LOG = "log.jsonl"  # one line per attempt, training session, split and end; never shipped
+# Checkpoint files (wipcart.agents.checkpoints): model, normalisation statistics, replay buffer.
+CHECKPOINT_FILE = re.compile(r"model_(?:vecnormalize_|replay_buffer_)?(\d+)_steps\.(?:zip|pkl)$")
+CHECKPOINT_MODEL = re.compile(r"model_(\d+)_steps\.zip$")
+CONNECT_TIMEOUT_S = 3.0
+
+
+class SweepError(UsageError):
+    """Bad sweep input (config, output directory, Ray address); raised before any job starts."""
+
+
+def load_sweep(path: str | Path) -> dict[str, Any]:
+    """Read and validate a sweep YAML; return its normalised form (stored as ``sweep.json``).
+
+    Parameters
+    ----------
+    path : str or Path
+        The sweep's YAML file (docs/sweeps.md, "The YAML grid").
+
+    Returns
+    -------
+    dict
+        Every key of :data:`TOP_KEYS` with defaults filled in; each method has every key of
+        :data:`METHOD_KEYS` plus ``config_text``, the text of its training YAML (or None).
+
+    Raises
+    ------
+    SweepError
+        If the file cannot be read or anything in it is invalid; the message names the fix.
+    """
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as err:
+        raise SweepError(f"cannot read sweep config {path}: {err}") from err
+    if not isinstance(data, dict):
+        raise SweepError(f"{path} must be a YAML mapping with keys {list(TOP_KEYS)}")
+    _known_keys(data, TOP_KEYS, "sweep config key")
+    name = _label(data.get("name"), "name")
+    envs = [check_env_id(e, SweepError) for e in _list(data, "envs", required=True)]
+    classical = [
+        check_choice(c, sorted(VARIANTS), "classical controller", SweepError)
+        for c in _list(data, "classical")
+    ]
+    methods = [_method(m, i, path.parent) for i, m in enumerate(_list(data, "methods"))]
+    if not classical and not methods:
+        raise SweepError("the sweep has nothing to run; list `classical` controllers or `methods`")
+    seeds = [_int(s, "seeds", minimum=0) for s in _list(data, "seeds", required=bool(methods))]
+    cfg = {
+        "name": name,
+        "envs": envs,
+        "seeds": seeds,
+        "episodes": _int(data.get("episodes"), "episodes", minimum=1),
+        "splits": [check_split(s, SweepError) for s in _list(data, "splits", ["test"])],
+        "benchmark_seed": _int(data.get("benchmark_seed", 0), "benchmark_seed", minimum=0),
+        "classical": classical,
+        "methods": methods,
+    }
+    for key in ("envs", "seeds", "splits", "classical"):
+        _unique(cfg[key], key)
+    labels = [m["name"] for m in methods]
+    _unique(labels, "method names")
+    clash = sorted(set(labels) & (set(VARIANTS) | set(PRETRAINED)))
+    if clash:
+        raise SweepError(
+            f"method name(s) {clash} are controller names of wipcart; rename the method(s), "
+            "e.g. residual_ppo, so the leaderboard can tell them apart"
+        )
+    for method in methods:
+        for env_id in envs:
+            _check_training(method, env_id)
+    return cfg
+
+
+def same_sweep(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
+    """The top-level keys on which two normalised configs differ (a moved but unchanged
+    training YAML does not count: its text does)."""
+
+    def strip(cfg: dict[str, Any]) -> dict[str, Any]:
+        out = copy.deepcopy(cfg)
+        for m in out.get("methods", []):
+            m.pop("config", None)
+        return out
+
+    a, b = strip(old), strip(new)
+    return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
+
+
+def env_tag(env_id: str) -> str:
+    """``wipcart/PullCart-v1`` -> ``PullCart-v1``: the env's part of a job id."""
+    return env_id.split("/", 1)[-1]
+
+
+def plan_jobs(cfg: dict[str, Any]) -> list[dict[str, Any]]:
+    """The sweep's jobs, training jobs first (the longest go first, shortening the sweep).
+
+    Returns
+    -------
+    list of dict
+        Each with ``job_id``, ``kind`` (``"train"`` or ``"classical"``), ``env_id``,
+        ``controller`` (its label in the leaderboard), ``seed`` (None for a classical
+        controller), ``episodes``, ``splits``, ``benchmark_seed`` and, for training,
+        ``method`` (the method's entry of the config).
+    """
+    common = {k: cfg[k] for k in ("episodes", "splits", "benchmark_seed")}
+    envs = cfg["envs"]
+    grid = [(e, m["name"], seed, m) for e in envs for m in cfg["methods"] for seed in cfg["seeds"]]
+    grid += [(e, name, None, None) for e in envs for name in cfg["classical"]]
+    jobs = []
+    for env_id, ctrl, seed, method in grid:
+        job_id = f"{env_tag(env_id)}__{ctrl}" + ("" if seed is None else f"__seed{seed}")
+        kind = "classical" if method is None else "train"
+        job = {"job_id": job_id, "kind": kind, "env_id": env_id, "controller": ctrl, "seed": seed}
+        jobs.append({**job, **common, **({} if method is None else {"method": method})})
+    return jobs
+
+
+def _known_keys(data: dict[str, Any], valid: tuple[str, ...], what: str) -> None:
+    for key in data:
+        check_choice(key, valid, what, SweepError, "; see docs/sweeps.md for the format")
+
+
+def _list(data: dict[str, Any], key: str, default: Any = None, required: bool = False) -> list:
+    if key not in data:
+        if required:
+            raise SweepError(f"the sweep config needs `{key}`, a non-empty list")
+        return list(default or [])
+    value = data[key]
+    if not isinstance(value, list):
+        raise SweepError(f"`{key}` must be a YAML list, e.g. {key}: [a, b], got {value!r}")
+    if not value:
+        raise SweepError(f"`{key}` is empty; list at least one entry or drop the key")
+    return value
+
+
+def _int(value: Any, key: str, minimum: int) -> int:
+    # bool is an int to Python, never to a user who wrote `seeds: [yes]`.
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise SweepError(f"`{key}` takes whole numbers >= {minimum}, got {value!r}")
+    return value
+
+
+def _label(value: Any, key: str) -> str:
+    if not isinstance(value, str) or not LABEL.match(value):
+        raise SweepError(
+            f"`{key}` must be a plain name of letters, digits, '_', '.' or '-', got {value!r}"
+        )
+    return value
+
+
+def _unique(values: list[Any], key: str) -> None:
+    dups = sorted({str(v) for v in values if values.count(v) > 1})
+    if dups:
+        raise SweepError(f"{key} must be unique, but {dups} appear more than once; drop repeats")
+
+
+def _method(entry: Any, index: int, root: Path) -> dict[str, Any]:
+    if not isinstance(entry, dict):
+        raise SweepError(f"methods[{index}] must be a mapping with keys {list(METHOD_KEYS)}")
+    _known_keys(entry, METHOD_KEYS, f"key of methods[{index}]")
+    for key in ("name", "algo", "base"):
+        if key not in entry:
+            raise SweepError(f"methods[{index}] needs `{key}` (see docs/sweeps.md)")
+    name = _label(entry["name"], f"methods[{index}].name")
+    where = f"methods[{index}] ({name})"
+    base = "none" if entry["base"] is None else entry["base"]
+    sets = entry.get("set") or []
+    if not isinstance(sets, list) or not all(isinstance(s, str) for s in sets):
+        raise SweepError(f'{where}: `set` is a list of "key=value" strings, got {sets!r}')
+    config, text = entry.get("config"), None
+    if config is not None:
+        # Relative to the sweep YAML, so a sweep folder can be moved with its configs.
+        file = Path(config) if Path(config).is_absolute() else root / config
+        try:
+            text = file.read_text()
+        except OSError as err:
+            raise SweepError(f"{where}: cannot read training config {file}: {err}") from err
+    return {
+        "name": name,
+        "algo": check_choice(entry["algo"], ALGOS, f"algo of {where}", SweepError),
+        "base": check_choice(base, ["none", *sorted(VARIANTS)], f"base of {where}", SweepError),
+        "timesteps": None
+        if entry.get("timesteps") is None
+        else _int(entry["timesteps"], f"{where}.timesteps", 1),
+        "n_envs": None
+        if entry.get("n_envs") is None
+        else _int(entry["n_envs"], f"{where}.n_envs", 1),
+        "config": None if config is None else str(config),
+        "config_text": text,
+        "set": list(sets),
+    }
+
+
+def _check_training(method: dict[str, Any], env_id: str) -> None:
+    """The training config a job will use, checked as ``train`` checks it before any model."""
+    from wipcart.agents.training import check_budget  # the very check train applies
+
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            path = None
+            if method["config_text"] is not None:  # the text the worker will get, not the file
+                path = Path(tmp) / "config.yaml"
+                path.write_text(method["config_text"])
+            cfg = load_config(method["algo"], env_id, path and str(path), method["set"])
+        if method["n_envs"] is not None:
+            cfg["n_envs"] = method["n_envs"]
+        if method["timesteps"] is not None:
+            cfg["n_timesteps"] = method["timesteps"]
+        check_budget(method["algo"], cfg)
+    except UsageError as err:
+        raise SweepError(f"method {method['name']} on {env_id}: {err}") from err
+
+
+def check_connection(address: str | None, num_cpus: int | None) -> str | None:
+    """The Ray address to join (None: start one in-process), checked with a TCP connection.
+
+    ``ray.init`` on a dead address can hang instead of failing, so a connection must open
+    within ``CONNECT_TIMEOUT_S``; ``address`` defaults to the ``RAY_ADDRESS`` variable.
+    """
+    address = address or os.environ.get("RAY_ADDRESS") or None
+    if num_cpus is not None and (isinstance(num_cpus, bool) or num_cpus < 1):
+        raise SweepError(f"--num-cpus must be a whole number >= 1, got {num_cpus!r}")
+    if address in (None, "local"):
+        return None
+    if num_cpus is not None:
+        raise SweepError(
+            "--num-cpus sizes the in-process Ray only; drop it with --address (a cluster's "
+            "CPUs are set by `ray start --num-cpus` on each node)"
+        )
+    if address.startswith("ray://"):
+        raise SweepError(
+            f"--address {address}: Ray Client is not supported (results are written by an actor "
+            "on the driver's node, which a client is not); run `wipcart sweep` on a node of the "
+            "cluster with --address HEAD:6379"
+        )
+    if address == "auto":
+        return address  # ray.init finds a cluster on this machine, or fails at once
+    host, sep, port = address.rpartition(":")
+    if not sep or not host or not port.isdigit():
+        raise SweepError(f"--address takes HOST:PORT, e.g. 10.0.0.5:6379, got {address!r}")
+    try:
+        socket.create_connection((host, int(port)), timeout=CONNECT_TIMEOUT_S).close()
+    except OSError as err:
+        raise SweepError(
+            f"no Ray cluster answers at {address} ({err}); start one there with "
+            f"`ray start --head --port {port}`, check host, port and firewall, or drop "
+            "--address (and unset RAY_ADDRESS) to run on this machine"
+        ) from err
+    return address
+
+
+def check_out_dir(out: Path, cfg: dict[str, Any]) -> None:
+    settings = out / "sweep.json"
+    if settings.exists():
+        try:
+            old = json.loads(settings.read_text())["config"]
+        except (ValueError, KeyError) as err:
+            raise SweepError(f"{settings} is unreadable ({err}); choose another --out") from err
+        diff = same_sweep(old, cfg)
+        if diff:
+            raise SweepError(
+                f"{out} holds sweep {old.get('name')!r} with other settings ({', '.join(diff)} "
+                "differ); choose another --out, or restore that config to resume it"
+            )
+    elif out.exists() and any(out.iterdir()):
+        raise SweepError(f"{out} is not empty and holds no sweep; choose a new or empty --out")
+
+
+def write_settings(out: Path, cfg: dict[str, Any], config_path: Path) -> None:
+    from wipcart.core.version import __version__
+
+    (out / "jobs").mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "sweep.yaml", config_path.read_text())  # the user's copy, to read
+    write_text_atomic(
+        out / "sweep.json", json_text({"config": cfg, "wipcart_version": __version__})
+    )
+
+
+def read_done(out: Path, job_id: str) -> dict[str, Any] | None:
+    path = out / "jobs" / job_id / DONE
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+class JobStore:
+    """The one writer of ``DIR/jobs/``: :mod:`.sweep` runs it as an actor on the driver's node."""
+
+    def __init__(self, out: str) -> None:
+        self.jobs = Path(out) / "jobs"
+        self.active: set[str] = set()
+
+    def begin(self, job_id: str, node: str, pid: int) -> dict[str, bytes]:
+        """Start an attempt (by worker ``pid`` on ``node``): drop ``done.json``, log the
+        attempt; return the job's files to resume from."""
+        folder = self.jobs / job_id
+        folder.mkdir(parents=True, exist_ok=True)
+        (folder / DONE).unlink(missing_ok=True)
+        self.active.add(job_id)
+        n = self._attempts(job_id) + 1
+        self.log(job_id, {"event": "attempt", "attempt": n, "node": node, "pid": pid})
+        return _pack(folder)
+
+    def put(self, job_id: str, files: list[tuple[str, bytes]]) -> None:
+        """Write files, in the order given (a checkpoint's model file comes last)."""
+        folder = (self.jobs / job_id).resolve()
+        for rel, data in files:
+            path = (folder / rel).resolve()
+            if not path.is_relative_to(folder):
+                raise ValueError(f"refusing to write {rel!r} outside {folder}")
+            path.parent.mkdir(parents=True, exist_ok=True)
+            _write_bytes(path, data)
+
+    def remove(self, job_id: str, rel: str) -> None:
+        """Delete a subfolder (a training run restarted from scratch)."""
+        shutil.rmtree(self.jobs / job_id / rel, ignore_errors=True)
+
+    def log(self, job_id: str, event: dict[str, Any]) -> None:
+        """Append one event to the job's ``log.jsonl``."""
+        line = json.dumps({"time": time.strftime("%Y-%m-%dT%H:%M:%S"), **event})
+        with open(self.jobs / job_id / JOB_LOG, "a") as fh:
+            fh.write(line + "\n")
+
+    def finish(self, job_id: str, record: dict[str, Any]) -> dict[str, Any]:
+        """Write ``done.json`` (last) with the number of attempts; return it."""
+        record = {**record, "attempts": self._attempts(job_id)}
+        self.log(job_id, {"event": "done", "status": record["status"]})
+        write_text_atomic(self.jobs / job_id / DONE, json_text(record))
+        self.active.discard(job_id)
+        return record
+
+    def running(self) -> int:
+        """Jobs between ``begin`` and ``finish``."""
+        return len(self.active)
+
+    def _attempts(self, job_id: str) -> int:
+        path = self.jobs / job_id / JOB_LOG
+        lines = path.read_text().splitlines() if path.exists() else []
+        return sum('"event": "attempt"' in line for line in lines)  # a torn last line too
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    write_atomic(path, lambda tmp: Path(tmp).write_bytes(data))
+
+
+def _pack(folder: Path) -> dict[str, bytes]:
+    """A job's files for its worker: all but the logs and checkpoints older than the newest."""
+    files = [p for p in folder.rglob("*") if p.is_file() and ".tmp" not in p.name]
+    steps = [int(m.group(1)) for p in files if (m := CHECKPOINT_MODEL.search(p.name))]
+    newest = max(steps, default=None)
+    out = {}
+    for p in files:
+        rel = p.relative_to(folder).as_posix()
+        m = CHECKPOINT_FILE.search(p.name)
+        if rel in (DONE, JOB_LOG) or (m and int(m.group(1)) != newest):
+            continue
+        out[rel] = p.read_bytes()
+    return out
