@@ -334,3 +334,131 @@ def test_interrupted_training_resumes_without_lost_or_repeated_steps(tmp_path, m
     assert steps == sorted(set(steps))  # nothing repeated, nothing from after the checkpoint
     for p in logs:  # the resumed session appended to the episode logs, it did not wipe them
         assert p.read_text().startswith(before[p.name])
+
+
+def _train(tmp_path, algo, *sets, timesteps="600", n_envs="1"):
+    out = tmp_path / algo
+    args = ["train", "--env", "wipcart/PullCart-v1", "--algo", algo, "--timesteps", timesteps]
+    args += ["--out", str(out), "--n-envs", n_envs, "--no-progress"]
+    for item in ("eval_freq=300", "eval_episodes=1", "checkpoint_freq=300", *sets):
+        args += ["--set", item]
+    assert main(args) == 0
+    return out
+
+
+def test_ars_starts_at_the_base_and_ships_its_best_policy(tmp_path):
+    out = _train(tmp_path, "ars", "keep_best=true", timesteps="2000")
+    manifest = json.loads((out / "manifest.json").read_text())
+    best = json.loads((out / "best" / "best.json").read_text())
+    assert manifest["selected"]["timesteps"] == best["timesteps"]
+    assert (out / "model.zip").read_bytes() == (out / "best" / "model.zip").read_bytes()
+    rows = (out / "eval.csv").read_text().splitlines()[1:]
+    assert best["rms_tracking_error_m"] == min(float(r.split(",")[2]) for r in rows)
+
+
+def test_zero_init_actor_makes_step_zero_the_base_controller(tmp_path):
+    from wipcart.agents.algorithms import algo_class
+    from wipcart.agents.config import load_config
+    from wipcart.agents.training import _new_model, _warm_start, make_training_env
+
+    cfg = load_config("ppo", "wipcart/PullCart-v1", None, ["n_envs=1", "zero_init_actor=true"])
+    venv = make_training_env("wipcart/PullCart-v1", "lqr_dob_ff", cfg, 0, None, False)
+    model = _new_model("ppo", algo_class("ppo"), venv, cfg, 0, None)
+    _warm_start(model, "ppo", cfg, fresh=True)
+    obs = venv.reset()
+    for _ in range(20):
+        action, _ = model.predict(obs, deterministic=True)
+        assert np.all(action == 0.0)  # the residual is zero: the env acts the baseline's
+        obs, *_ = venv.step(action)
+
+
+def test_critic_warmup_freezes_the_actor_and_then_lets_it_learn():
+    from wipcart.agents.algorithms import algo_class
+    from wipcart.agents.config import load_config
+    from wipcart.agents.training import _new_model, make_training_env
+    from wipcart.agents.warm_start import CriticWarmup, _actor_parameters
+
+    sets = ["n_envs=1", "hyperparams.n_steps=64", "hyperparams.batch_size=64"]
+    cfg = load_config("ppo", "wipcart/PullCart-v1", None, sets)
+    venv = make_training_env("wipcart/PullCart-v1", "lqr_dob_ff", cfg, 0, None, False)
+    model = _new_model("ppo", algo_class("ppo"), venv, cfg, 0, None)
+
+    def snapshot():
+        actor = [p.detach().clone() for p in _actor_parameters(model)]
+        critic = [p.detach().clone() for p in model.policy.value_net.parameters()]
+        return actor, critic
+
+    actor0, critic0 = snapshot()
+    model.learn(128, callback=CriticWarmup(192))  # two rollouts, both inside the warm-up
+    actor1, critic1 = snapshot()
+    assert all(np.array_equal(a, b) for a, b in zip(actor0, actor1, strict=True))
+    assert not all(np.array_equal(a, b) for a, b in zip(critic0, critic1, strict=True))
+    model.learn(128, callback=CriticWarmup(192), reset_num_timesteps=False)  # past it
+    actor2, _ = snapshot()
+    assert not all(np.array_equal(a, b) for a, b in zip(actor1, actor2, strict=True))
+
+
+def test_off_policy_warm_up_acts_with_a_small_residual_not_random_torque():
+    from wipcart.agents.algorithms import algo_class
+    from wipcart.agents.config import load_config
+    from wipcart.agents.training import _new_model, _warm_start, make_training_env
+
+    sets = ["warmup_noise_std=0.05", "hyperparams.learning_starts=200"]
+    cfg = load_config("sac", "wipcart/PullCart-v1", None, sets)
+    venv = make_training_env("wipcart/PullCart-v1", "lqr_dob_ff", cfg, 0, None, False)
+    model = _new_model("sac", algo_class("sac"), venv, cfg, 0, None)
+    _warm_start(model, "sac", cfg, fresh=True)
+    model.learn(150)  # all inside learning_starts
+    actions = model.replay_buffer.actions[: model.replay_buffer.pos].ravel()
+    assert len(actions) == 150
+    assert 0.03 < actions.std() < 0.07  # uniform random actions would have std 0.58
+
+
+def test_penalties_and_the_hold_shape_the_residual():
+    env = gym.make("wipcart/PushCartBump-v1")
+    plain = ResidualWrapper(env, "lqr_dob_ff", scale=0.5)
+    shaped = ResidualWrapper(
+        gym.make("wipcart/PushCartBump-v1"),
+        "lqr_dob_ff",
+        scale=0.5,
+        residual_penalty=2.0,
+        cost_penalty=3.0,
+        hold_zero=True,
+    )
+    plain.reset(seed=1)
+    shaped.reset(seed=1)
+    a = np.array([0.2], dtype=np.float32)
+    for _ in range(1500):
+        _, r0, *_ = plain.step(a)
+        _, r1, terminated, truncated, info = shaped.step(a)
+        assert info["residual_action"] == pytest.approx(0.1, abs=1e-6)
+        if shaped.composer.base.signals["safe_hold"]:
+            # A bump was detected: the residual stands back while the reference is held.
+            _, _, _, _, info = shaped.step(a)
+            assert info["residual_action"] == 0.0
+            break
+        # Identical so far, but for the penalties on the residual and on safety events.
+        assert r1 == pytest.approx(r0 - 2.0 * 0.1**2 * shaped.action_repeat, abs=1e-6)
+        assert not (terminated or truncated)
+    else:
+        raise AssertionError("no bump was detected in the episode")
+
+
+def test_a_recurrent_policy_carries_its_memory_through_the_episode(tmp_path):
+    out = _train(
+        tmp_path,
+        "recurrent_ppo",
+        "hyperparams.n_steps=64",
+        "hyperparams.batch_size=64",
+        "critic_warmup_steps=0",
+        timesteps="128",
+    )
+    env = gym.make("wipcart/PullCart-v1")
+    policy = LearnedPolicy.load(out / "model.zip", env)
+    obs, _ = env.reset(seed=0)
+    policy.reset()
+    for _ in range(12):
+        obs, *_ = env.step(policy(obs))
+    assert policy._lstm_state is not None
+    policy.reset()
+    assert policy._lstm_state is None

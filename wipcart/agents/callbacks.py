@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -16,6 +17,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from wipcart.agents.checkpoints import save_checkpoint
 from wipcart.agents.policies import LearnedPolicy
 from wipcart.agents.residual import make_composer
+from wipcart.core.files import write_atomic, write_text_atomic
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import rollout
 
@@ -122,4 +124,23 @@ class TrainingCallback(BaseCallback):
                 w.writeheader()
             w.writerow(row)
         self.logger.record("eval/rms_tracking_error_m", row["rms_tracking_error_m"])
+        if self.cfg.get("keep_best"):
+            self._keep_if_best(model, row)
         return row
+
+    def _keep_if_best(self, model: Any, row: dict[str, float]) -> None:
+        """Save ``model`` (and its statistics) as ``best/`` if its learning-curve RMS is the
+        lowest so far (a failure counts over the whole episode, so a falling policy is never
+        the best); ``best/best.json`` says when."""
+        best = self.out / "best"
+        path = best / "best.json"
+        if path.exists():
+            known = json.loads(path.read_text())
+            if known["rms_tracking_error_m"] <= row["rms_tracking_error_m"]:
+                return
+        best.mkdir(exist_ok=True)
+        env = model.get_env()
+        if isinstance(env, VecNormalize):
+            write_atomic(best / "vecnormalize.pkl", lambda p: env.save(str(p)))
+        write_atomic(best / "model.zip", model.save)
+        write_text_atomic(path, json.dumps(row))

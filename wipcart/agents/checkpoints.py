@@ -11,6 +11,7 @@ import csv
 import io
 import json
 import re
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -91,7 +92,11 @@ def check_same_run(out: Path, env_id: str, algo: str, base: str | None) -> None:
 
 
 def trim_eval_log(path: Path, steps: int) -> None:
-    """Drop learning-curve rows written after the checkpoint the run resumes from."""
+    """Drop learning-curve rows written after the checkpoint the run resumes from (and a
+    best model kept from after it: the resumed run will not have seen that future)."""
+    best = path.parent / "best" / "best.json"
+    if best.exists() and json.loads(best.read_text())["timesteps"] > steps:
+        shutil.rmtree(best.parent)
     if not path.exists():
         return
     with open(path, newline="") as fh:

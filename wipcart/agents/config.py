@@ -40,6 +40,7 @@ CONFIG_KEYS = frozenset(
         "zero_init_actor",
         "critic_warmup_steps",
         "warmup_noise_std",
+        "keep_best",
     }
 )
 

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import platform
+import shutil
 import subprocess
 import time
 from collections.abc import Callable, Sequence
@@ -203,8 +204,10 @@ def train(
     if cfg["normalize"]:
         write_atomic(out / "vecnormalize.pkl", lambda p: model.get_env().save(str(p)))
     final = callback.evaluate(model)
+    selected = _select_best(out, cfg, final)
     manifest.update(
         complete=True,
+        selected=selected,
         timesteps=int(model.num_timesteps),
         env_steps_approx=int(model.num_timesteps) * int(cfg.get("action_repeat", 1)),
         resumed_from_step=steps_done,
@@ -249,6 +252,22 @@ def _warm_start(model: Any, algo: str, cfg: dict[str, Any], fresh: bool) -> None
         zero_last_actor_layer(model)
     if algo in OFF_POLICY:
         model.warmup_noise_std = cfg.get("warmup_noise_std")
+
+
+def _select_best(out: Path, cfg: dict[str, Any], final: dict[str, float]) -> dict[str, Any]:
+    """With ``keep_best``, the run's model is the learning curve's best (``best/``), not the
+    last update's: an update can end on a worse policy (seen with ARS)."""
+    if not cfg.get("keep_best") or not (out / "best" / "best.json").exists():
+        return {"rule": "the last update", "timesteps": final["timesteps"]}
+    best = json.loads((out / "best" / "best.json").read_text())
+    for name in ("model.zip", "vecnormalize.pkl"):
+        if (out / "best" / name).exists():
+            write_atomic(out / name, lambda p, n=name: shutil.copyfile(out / "best" / n, p))
+    return {
+        "rule": "lowest learning-curve RMS (the fixed train-split episodes of eval.csv)",
+        "timesteps": best["timesteps"],
+        "rms_tracking_error_m": best["rms_tracking_error_m"],
+    }
 
 
 def check_budget(algo: str, cfg: dict[str, Any]) -> None:

@@ -14,6 +14,7 @@ default:
   normalize: true
   checkpoint_freq: 20000
   eval_freq: 20000
+  keep_best: true            # ship the learning curve's best policy, not the last update's
   eval_episodes: 4
   env_kwargs: {}
   policy: MlpLstmPolicy
