@@ -53,14 +53,20 @@ def test_the_factory_identifies_d_for_a_robot_without_shipped_data():
 
 def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(tmp_path, monkeypatch):
     pytest.importorskip("optuna")  # the tune extra; CI installs it
-    result = tune.search("wipcart/PullCart-v1", trials=3, episodes=2, workers=1)
+    result = tune.search(
+        "wipcart/PullCart-v1", trials=3, episodes=2, workers=1, validation_episodes=3
+    )
     entry = result["entry"]
     search = entry["search"]
     assert search["trials"] == 3 and search["feasible_trials"] >= 1
     best = search["best"]
-    assert best["failures"] == 0 and best["saturation"] <= tune.MAX_SATURATION
+    ref = search["reference_lqr_dob_ff"]
+    assert best["failures"] <= ref["failures"] and best["saturation"] <= tune.MAX_SATURATION
     assert best["safety_events"] <= search["reference_lqr_dob_ff"]["safety_events"]
     assert best["rms_m"] <= search["reference_lqr_dob_ff"]["rms_m"] + 1e-12  # trial 0 = paper
+    # The chosen setting also met the constraints on the validation episodes.
+    checked = {c["trial"]: c for c in search["validation"]["candidates"] if "trial" in c}
+    assert checked[search["best_trial"]]["feasible"] and 0 in checked
     assert len(result["trials_csv"].splitlines()) == 4
     monkeypatch.setattr(calibrated, "TUNED_FILE", tmp_path / "tuned.json")
     tune.write_entry(entry)

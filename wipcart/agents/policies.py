@@ -25,8 +25,10 @@ from wipcart.core.errors import UsageError
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
 # Controller names of the shipped policies and their directory in pretrained/<Scenario>/.
 PRETRAINED = {
-    "residual_handforce_pretrained": "residual_handforce",
-    "pure_rl_pretrained": "pure_rl",
+    "residual_pretrained": "residual",  # ARS residual on lqr_dob_ff (the paper)
+    "residual_tuned_pretrained": "residual_tuned",  # ARS residual on lqr_dob_ff_tuned
+    "pure_rl_pretrained": "pure_rl",  # PPO, no baseline
+    "residual_handforce_pretrained": "residual_handforce",  # v0's PPO residual
 }
 
 

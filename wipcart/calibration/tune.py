@@ -10,10 +10,13 @@ from seed 0 and are never seen):
 
 - objective: mean RMS tracking error (m) over the episodes, failures scored over
   the registered length (:mod:`wipcart.evaluation.metrics`);
-- constraints: no failure, no more safety events than ``lqr_dob_ff`` on the same
-  episodes, torque saturation on at most 1 % of steps, and a sampled linear loop
+- constraints: no more failures and no more safety events than ``lqr_dob_ff`` on the
+  same episodes, torque saturation on at most 1 % of steps, and a sampled linear loop
   that stays stable for gains scaled by 0.5-2 and for one extra period of delay
-  (:func:`wipcart.baselines.lqr.sampled_loop_margins`).
+  (:func:`wipcart.baselines.lqr.sampled_loop_margins`);
+- validation: the :data:`VALIDATED` best feasible settings are run again on
+  :data:`VALIDATION_EPISODES` other train episodes (seed set :data:`VALIDATION_SEED`),
+  and the best that meets the constraints there is chosen (:func:`_validate`).
 
 For every candidate ``D`` is identified anew by the experiments of
 :mod:`~wipcart.calibration.identify`, as the paper's method prescribes for new
@@ -49,6 +52,9 @@ from wipcart.evaluation.rollout import episode_seed, rollout
 
 TUNING_SEED = 1
 TUNING_EPISODES = 16
+VALIDATION_SEED = 2  # another disjoint set of train episodes, for the best candidates
+VALIDATION_EPISODES = 64
+VALIDATED = 10
 TRIALS = 100
 MAX_SATURATION = 0.01
 SPACE = {  # log-uniform ranges of the LQR weights, 1/rad^2 and 1/(rad/s)^2 (R = 1)
@@ -91,6 +97,7 @@ def search(
     seed: int = 0,
     workers: int = 2,
     params: Mapping[str, float] | None = None,
+    validation_episodes: int = VALIDATION_EPISODES,
 ) -> dict[str, Any]:
     """Run the search for ``env_id``; return the data entry and the trial log (see module doc).
 
@@ -115,11 +122,12 @@ def search(
     env.close()
     model = LinearModel.from_params(p)
     seeds = [episode_seed(TUNING_SEED, env_id, i) for i in range(episodes)]
+    check_seeds = [episode_seed(VALIDATION_SEED, env_id, i) for i in range(validation_episodes)]
     start = time.perf_counter()
     pool = cf.ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
 
-    def run(settings: dict[str, Any]) -> dict[str, float]:
-        tasks = [(env_id, overrides, dict(settings), s) for s in seeds]
+    def run(settings: dict[str, Any], on: list[int] = seeds) -> dict[str, float]:
+        tasks = [(env_id, overrides, dict(settings), s) for s in on]
         results = list(pool.map(_episode, tasks)) if pool else [_episode(t) for t in tasks]
         return _totals(results)
 
@@ -127,29 +135,22 @@ def search(
 
     def objective(trial: Any) -> float:
         q = [trial.suggest_float(k, *rng, log=True) for k, rng in SPACE.items()]
-        settling = trial.suggest_float("observer_settling_s", *SETTLING_RANGE_S, log=True)
-        ff = trial.suggest_categorical("reference_feedforward", [False, True])
+        trial.suggest_float("observer_settling_s", *SETTLING_RANGE_S, log=True)
+        trial.suggest_categorical("reference_feedforward", [False, True])
         margins = sampled_loop_margins(model, lqr_gains(model, q), dt)
         trial.set_user_attr("robust", margins["robust"])
         if not margins["robust"]:  # never run: an unstable loop is not a candidate
             _constrain(trial, [0.0, 0.0, 0.0, 1.0])
             return UNSTABLE_PENALTY_M
         d, _ = paper_direction(p, q)
-        settings = {
-            "name": "lqr_dob_ff_tuned",
-            "q_diag": q,
-            "observer_settling_s": settling,
-            "reference_feedforward": ff,
-            "disturbance_direction": d.ravel().tolist(),
-        }
-        totals = run(settings)
+        trial.set_user_attr("D_identified", d.ravel().tolist())
+        totals = run(_settings(trial))
         for key, value in totals.items():
             trial.set_user_attr(key, value)
-        trial.set_user_attr("D_identified", d.ravel().tolist())
         _constrain(
             trial,
             [
-                float(totals["failures"]),
+                float(totals["failures"] - reference["failures"]),
                 float(totals["safety_events"] - reference["safety_events"]),
                 totals["saturation"] - MAX_SATURATION,
                 0.0,
@@ -171,16 +172,16 @@ def search(
         )
     try:
         study.optimize(objective, n_trials=trials)
+        complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+        done = [t for t in complete if t.user_attrs["robust"]]
+        feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
+        if not feasible:
+            raise UsageError(f"no feasible setting in {trials} trials for {env_id}; raise --trials")
+        best, checked = _validate(feasible, run, check_seeds)
     finally:
         if pool:
             pool.shutdown()
     wall = time.perf_counter() - start
-    complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
-    done = [t for t in complete if t.user_attrs["robust"]]
-    feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
-    if not feasible:
-        raise UsageError(f"no feasible setting in {trials} trials for {env_id}; raise --trials")
-    best = min(feasible, key=lambda t: t.value)
     unconstrained = min(done, key=lambda t: t.value)
     entry = {
         "robot": calibrated.robot_key(p),
@@ -195,14 +196,21 @@ def search(
             + "".join(f" --param {k}={v}" for k, v in sorted(overrides.items()))
             + " --write",
             "objective": "mean RMS tracking error [m], train split",
-            "constraints": "no failure; safety events <= lqr_dob_ff's; torque saturation <= "
-            "1 % of steps; stable for gains x0.5-2 and one period of delay",
+            "constraints": "failures and safety events <= lqr_dob_ff's on the same episodes; "
+            "torque saturation <= 1 % of steps; stable for gains x0.5-2 and one period of "
+            "delay; the same (but stability) on the validation episodes",
             "episodes": episodes,
             "episode_seeds": f"episode_seed({TUNING_SEED}, env_id, i), i < {episodes}",
             "trials": trials,
             "feasible_trials": len(feasible),
             "sampler": f"optuna {optuna.__version__} TPESampler(seed={seed})",
             "wall_time_s": round(wall, 1),
+            "validation": {
+                "episodes": validation_episodes,
+                "episode_seeds": f"episode_seed({VALIDATION_SEED}, env_id, i), i < "
+                f"{validation_episodes}",
+                "candidates": checked,
+            },
             "best_trial": best.number,
             "best": _trial_summary(best),
             "reference_lqr_dob_ff": reference,
@@ -210,6 +218,40 @@ def search(
         },
     }
     return {"entry": entry, "trials_csv": _trials_csv(complete)}
+
+
+def _settings(trial: Any) -> dict[str, Any]:
+    return {
+        "name": "lqr_dob_ff_tuned",
+        "q_diag": [trial.params[k] for k in SPACE],
+        "observer_settling_s": trial.params["observer_settling_s"],
+        "reference_feedforward": trial.params["reference_feedforward"],
+        "disturbance_direction": trial.user_attrs["D_identified"],
+    }
+
+
+def _validate(feasible: list[Any], run: Any, seeds: list[int]) -> tuple[Any, list[dict]]:
+    """The best of the search's :data:`VALIDATED` best feasible trials that stays feasible on
+    :data:`VALIDATION_EPISODES` fresh train episodes (no more failures or safety events than
+    ``lqr_dob_ff`` on the same episodes, saturation on at most 1 % of steps): a setting that
+    fails only on episodes the search never saw is not chosen. Trial 0, the paper's own
+    settings, is always a candidate and always passes, so the paper's settings are the
+    fallback."""
+    reference = run({"name": "lqr_dob_ff"}, seeds)
+    candidates = sorted(feasible, key=lambda t: t.value)[:VALIDATED]
+    candidates += [t for t in feasible if t.number == 0 and t not in candidates]
+    checked = []
+    for trial in candidates:
+        totals = run(_settings(trial), seeds)
+        ok = (
+            totals["failures"] <= reference["failures"]
+            and totals["safety_events"] <= reference["safety_events"]
+            and totals["saturation"] <= MAX_SATURATION
+        )
+        checked.append({"trial": trial.number, "feasible": ok, **totals})
+    chosen = min((c for c in checked if c["feasible"]), key=lambda c: c["rms_m"])
+    checked.append({"reference_lqr_dob_ff": reference})
+    return next(t for t in candidates if t.number == chosen["trial"]), checked
 
 
 CONSTRAINTS = ("failures", "extra_safety_events", "saturation_over_1_percent", "not_robust")

@@ -5,7 +5,7 @@
 # never the torque. Timesteps count decisions (action_repeat env steps each).
 default:
   n_envs: 1
-  n_timesteps: 400000        # decisions = 2.0 M env steps, about 5 min on one core
+  n_timesteps: 200000        # decisions = 1.0 M env steps, about 4 min on one core
   residual_scale: 1.0
   include_signals: true
   action_repeat: 5
