@@ -118,6 +118,29 @@ def test_the_paired_comparison_with_the_reference_matches_the_hand_values(board)
     assert lqr["energy_ratio"] == pytest.approx(0.9)
 
 
+def test_a_learned_method_is_also_paired_with_its_own_base(tmp_path):
+    root = _write_sweep(tmp_path)
+    cfg = {**CFG, "methods": [{**CFG["methods"][0], "base": "lqr"}]}
+    (root / "sweep.json").write_text(json.dumps({"config": cfg}))
+    run = root / "jobs" / _job_id(A, "m", 0) / "train" / "m"
+    run.mkdir(parents=True)
+    (run / "eval.csv").write_text("timesteps,rms_tracking_error_m\n0,2.0\n100,1.0\n")
+    written = write_leaderboard(root)
+    assert "learning_curves.png" in written["figures"]  # from the one run with a curve
+    scen = written["splits"]["test"]["scenarios"]
+    vs = scen[A]["m"]["vs_base"]
+    # lqr scores 2 on every episode of A: 1 - 1.25 / 2 and 1 - 3.5 / 2 per seed.
+    assert vs["base"] == "lqr"
+    assert vs["relative_improvement_per_seed"] == pytest.approx({"0": 0.375, "1": -0.75})
+    assert vs["relative_improvement"] == pytest.approx(-0.1875)
+    assert vs["energy_ratio"] == pytest.approx(13 / 9)
+    assert vs["p_better"] == pytest.approx((3.5 + 1.5) / 8)  # seed 0: 3 wins, 1 tie
+    assert "vs_base" not in scen[B]["m"]  # lqr failed on B: nothing to pair with
+    assert scen[A]["m"]["vs_reference"]["relative_improvement"] == pytest.approx(0.05)
+    text = (root / "leaderboard" / "leaderboard.md").read_text()
+    assert "| m | `lqr` | -18.8 %" in text
+
+
 def test_normalised_scores_and_their_aggregate_match_the_hand_values(board):
     _, b = board
     a, bb = (b["splits"]["test"]["scenarios"][e]["m"] for e in (A, B))

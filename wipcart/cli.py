@@ -6,7 +6,8 @@ experiment), ``tune`` (the tuned classical row), ``benchmark`` (paired
 evaluation of controllers), ``evaluate`` (one controller, optional video),
 ``snapshot`` (a PNG of a scene), ``train`` (learned residual or pure RL
 policies), ``sweep`` (a grid of trainings and benchmarks on Ray), ``leaderboard``
-(its tables across seeds). Errors in the user's input exit with code 2 and
+(its tables across seeds), ``ship`` (a sweep's median seed as a shipped
+policy). Errors in the user's input exit with code 2 and
 a message that says how to fix it.
 """
 
@@ -171,6 +172,13 @@ def _cmd_leaderboard(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_ship(args: argparse.Namespace) -> int:
+    from wipcart.experiments import shipping
+
+    print(json_text(shipping.ship(args.dir, args.method, args.name)))
+    return 0
+
+
 def _cmd_identify(args: argparse.Namespace) -> int:
     from wipcart.calibration import identify
     from wipcart.envs import params
@@ -307,6 +315,14 @@ def build_parser() -> argparse.ArgumentParser:
     p = _command(sub, "leaderboard", "tables and figures of a sweep directory, across seeds")
     p.add_argument("dir", help="a directory written by `wipcart sweep`")
     p.set_defaults(func=_cmd_leaderboard)
+
+    p = _command(sub, "ship", "ship a sweep's median training seed per env as a pretrained policy")
+    p.add_argument("dir", help="a directory written by `wipcart sweep`")
+    p.add_argument("--method", required=True, help="a learned method of the sweep")
+    p.add_argument(
+        "--name", required=True, help="pretrained directory: residual, residual_tuned, pure_rl"
+    )
+    p.set_defaults(func=_cmd_ship)
 
     p = _command(
         sub, "identify", "identify the disturbance direction D by experiment (the paper's way)"

@@ -55,12 +55,17 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
     UsageError
         If ``sweep_dir`` holds no sweep or none of its jobs has finished.
     """
-    from wipcart.experiments.leaderboard_plots import interval_figure, profile_figure
+    from wipcart.experiments.leaderboard_plots import (
+        interval_figure,
+        learning_curve_figure,
+        profile_figure,
+    )
 
     root = Path(sweep_dir)
     cfg, jobs, groups = _collect(root)
     ref = REFERENCE_CONTROLLER if REFERENCE_CONTROLLER in cfg["classical"] else None
     order = [*cfg["classical"], *(m["name"] for m in cfg["methods"])]
+    bases = {m["name"]: m["base"] for m in cfg["methods"]}
     board: dict[str, Any] = {
         "sweep": cfg["name"],
         "command": f"wipcart leaderboard {sweep_dir}",
@@ -75,7 +80,10 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
         for env_id in cfg["envs"]:
             found = {c: groups[(split, env_id, c)] for c in order if (split, env_id, c) in groups}
             if found:
-                scen[env_id] = {c: _stats(m, found.get(ref)) for c, m in found.items()}
+                scen[env_id] = {
+                    c: _stats(m, found.get(ref), found.get(bases.get(c)), bases.get(c))
+                    for c, m in found.items()
+                }
         aggregates = _aggregates(groups, split, ref)
         aggregates = {c: aggregates[c] for c in order if c in aggregates}
         board["splits"][split] = {"scenarios": scen, "aggregate": aggregates}
@@ -87,6 +95,9 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
         if ref is not None and part["aggregate"]:
             scores = _normalized(groups, split, ref)
             board["figures"].append(profile_figure(out / f"profiles_{split}.png", split, scores))
+    curves = _curves(root, cfg, set(jobs["finished"]))
+    if curves:
+        board["figures"].append(learning_curve_figure(out / "learning_curves.png", curves))
     write_text_atomic(out / "leaderboard.json", json_text(board))
     write_text_atomic(out / "leaderboard.md", leaderboard_markdown(board))
     return json.loads(json_text(board))  # as written: NaN and inf become None
@@ -123,6 +134,18 @@ def _collect(root: Path) -> tuple[dict[str, Any], dict[str, list[str]], dict[tup
     return cfg, jobs, {key: _matrices(key, runs, cfg["episodes"]) for key, runs in rows.items()}
 
 
+def _curves(root: Path, cfg: dict[str, Any], finished: set[str]) -> dict[str, dict]:
+    """Env id -> method -> training seed -> (decisions, RMS) of the finished runs' eval.csv."""
+    out: dict[str, dict] = {}
+    for job in plan_jobs(cfg):
+        path = root / "jobs" / job["job_id"] / "train" / job["controller"] / "eval.csv"
+        if job["kind"] == "train" and job["job_id"] in finished and path.exists():
+            rows = read_csv(path)
+            curve = ([int(r["timesteps"]) for r in rows], [float(r[RMS]) for r in rows])
+            out.setdefault(job["env_id"], {}).setdefault(job["controller"], {})[job["seed"]] = curve
+    return out
+
+
 def _matrices(key: tuple, runs: list, episodes: int) -> dict[str, Any]:
     """Metric -> matrix ``[seed, episode]`` of one (split, env, controller), seeds ascending."""
     runs = sorted(runs, key=lambda r: -1 if r[0] is None else r[0])
@@ -142,8 +165,14 @@ def _matrices(key: tuple, runs: list, episodes: int) -> dict[str, Any]:
     return out
 
 
-def _stats(m: dict[str, Any], ref: dict[str, Any] | None) -> dict[str, Any]:
-    """One controller on one scenario and split (module docstring)."""
+def _stats(
+    m: dict[str, Any],
+    ref: dict[str, Any] | None,
+    base: dict[str, Any] | None = None,
+    base_name: str | None = None,
+) -> dict[str, Any]:
+    """One controller on one scenario and split (module docstring); ``base`` is a learned
+    method's own base controller when the sweep benchmarks it and it is not the reference."""
     boot = {"n_resamples": N_RESAMPLES, "seed": BOOTSTRAP_SEED}
     s = agg.summarize_matrix(m[RMS], **boot)
     labels = ["-" if seed is None else str(seed) for seed in m["seeds"]]
@@ -163,27 +192,35 @@ def _stats(m: dict[str, Any], ref: dict[str, Any] | None) -> dict[str, Any]:
         "false_alarms_per_episode": float(np.mean(m["false_alarms"])),
         "energy_n2m2s": float(np.mean(m[ENERGY])),
     }
+    if base is not None and base is not ref and base[RMS].shape[1] == m[RMS].shape[1]:
+        out["vs_base"] = {"base": base_name, **_versus(m, base, labels, boot)}
     if ref is None or ref[RMS].shape[1] != m[RMS].shape[1]:
         return out
     norm = agg.normalized_scores(m[RMS], ref[RMS])
     out["normalized_score_mean"] = float(np.mean(norm))
     out["normalized_score_iqm"] = iqm(norm.ravel())
-    if m is ref:
-        return out
-    # The primary test: per training seed, 1 - its mean RMS / the reference's on the same
+    if m is not ref:
+        out["vs_reference"] = _versus(m, ref, labels, boot)
+    return out
+
+
+def _versus(
+    m: dict[str, Any], other: dict[str, Any], labels: list[str], boot: dict[str, int]
+) -> dict[str, Any]:
+    """``m`` paired with a classical controller ``other`` on the same episodes."""
+    # The primary test: per training seed, 1 - its mean RMS / the other's on the same
     # episodes; the spread of that over seeds is what another seed would change.
-    gain = 1.0 - m[RMS].mean(axis=1) / ref[RMS].mean()
-    ref_energy = float(np.mean(ref[ENERGY]))
-    out["vs_reference"] = {
+    gain = 1.0 - m[RMS].mean(axis=1) / other[RMS].mean()
+    other_energy = float(np.mean(other[ENERGY]))
+    return {
         "relative_improvement": float(np.mean(gain)),
         "relative_improvement_ci": list(bootstrap_ci(gain, np.mean, **boot)),
         "relative_improvement_per_seed": dict(zip(labels, map(float, gain), strict=True)),
-        "energy_ratio": out["energy_n2m2s"] / ref_energy if ref_energy > 0 else None,
+        "energy_ratio": float(np.mean(m[ENERGY])) / other_energy if other_energy > 0 else None,
         "p_better": probability_of_improvement(
-            m[RMS].ravel(), np.tile(ref[RMS][0], m[RMS].shape[0])
+            m[RMS].ravel(), np.tile(other[RMS][0], m[RMS].shape[0])
         ),
     }
-    return out
 
 
 def _normalized(groups: dict[tuple, dict], split: str, ref: str) -> dict[str, dict[str, Any]]:
@@ -234,6 +271,29 @@ def _pct(point: float | None, ci: Sequence[float | None] | None = None) -> str:
 
 def _ids(job_ids: list[str]) -> str:
     return f" ({', '.join(job_ids)})" if job_ids else ""
+
+
+def _versus_base_lines(ranked: list[tuple[str, dict[str, Any]]]) -> list[str]:
+    rows = [(n, s) for n, s in ranked if "vs_base" in s]
+    if not rows:
+        return []
+    lines = [
+        "",
+        "Paired with each learned method's own base controller on the same episodes (the "
+        "same statistics as against the reference).",
+        "",
+        "| controller | base | improvement [95 % CI] | per seed | energy ratio | P(better) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, s in rows:
+        c = s["vs_base"]
+        per = ", ".join(f"{k}: {_pct(v)}" for k, v in c["relative_improvement_per_seed"].items())
+        gain = _pct(c["relative_improvement"], c["relative_improvement_ci"])
+        lines.append(
+            f"| {name} | `{c['base']}` | {gain} | {per} | {_f(c['energy_ratio'], 2)} | "
+            f"{_f(c['p_better'], 2)} |"
+        )
+    return lines
 
 
 def leaderboard_markdown(board: dict[str, Any]) -> str:
@@ -303,6 +363,7 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
                         f"{_f(c['p_better'], 2)} | "
                         f"{_f(s['normalized_score_mean'])} / {_f(s['normalized_score_iqm'])} |"
                     )
+            lines += _versus_base_lines(ranked)
         if part["aggregate"]:
             lines += [
                 "",

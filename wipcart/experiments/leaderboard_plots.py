@@ -95,3 +95,24 @@ def profile_figure(path: Path, split: str, scores: dict[str, dict[str, Any]]) ->
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     return _save(fig, path)
+
+
+def learning_curve_figure(path: Path, curves: dict[str, dict[str, dict[int, Any]]]) -> str:
+    """One panel per env: each learned method's learning curve (``eval.csv``: RMS on the
+    run's fixed train-split episodes against decisions), one line per training seed."""
+    envs = sorted(curves)
+    fig, axes = plt.subplots(1, len(envs), figsize=(4.2 * len(envs), 3.4), squeeze=False)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    for ax, env_id in zip(axes[0], envs, strict=True):
+        for k, (method, seeds) in enumerate(sorted(curves[env_id].items())):
+            for j, (seed, (steps, rms)) in enumerate(sorted(seeds.items())):
+                label = method if j == 0 else None
+                ax.plot(steps, rms, color=colors[k % len(colors)], alpha=0.7, lw=1, label=label)
+                ax.annotate(str(seed), (steps[-1], rms[-1]), fontsize=6, alpha=0.7)
+        ax.set_title(env_id.split("/")[-1], fontsize=9)
+        ax.set_xlabel("decisions")
+        ax.set_ylabel("learning-curve RMS [m]")
+        ax.set_yscale("log")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    return _save(fig, path)

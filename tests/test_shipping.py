@@ -1,0 +1,72 @@
+"""``wipcart ship``: the shipped policy is the median training seed by a train-split score."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from wipcart.cli import main
+from wipcart.core.errors import UsageError
+from wipcart.experiments import shipping
+
+A, B = "wipcart/PullCart-v1", "wipcart/PushCartRamp-v1"
+CFG = {
+    "name": "hand",
+    "envs": [A, B],
+    "seeds": [0, 1, 2, 3, 4],
+    "episodes": 4,
+    "splits": ["test"],
+    "benchmark_seed": 0,
+    "classical": ["lqr_dob_ff"],
+    "methods": [{"name": "res", "algo": "ars", "base": "lqr_dob_ff", "set": []}],
+}
+# Learning-curve scores of the kept policies (m) per env and seed; B's seed 4 failed.
+SCORES = {A: [0.30, 0.10, 0.50, 0.20, 0.40], B: [0.7, 0.7, 0.1, 0.9]}
+
+
+def _sweep(root: Path) -> Path:
+    root.mkdir()
+    (root / "sweep.json").write_text(json.dumps({"config": CFG}))
+    for env, scores in SCORES.items():
+        for seed in CFG["seeds"]:
+            job = root / "jobs" / f"{env.split('/')[1]}__res__seed{seed}"
+            run = job / "train" / "res"
+            run.mkdir(parents=True)
+            if seed >= len(scores):
+                (job / "done.json").write_text(json.dumps({"status": "failed"}))
+                continue
+            manifest = {
+                "selected": {"rms_tracking_error_m": scores[seed]},
+                "final_eval": {"rms_tracking_error_m": 9.0},  # the kept policy's score wins
+            }
+            (run / "manifest.json").write_text(json.dumps(manifest))
+            (run / "model.zip").write_bytes(f"model {env} {seed}".encode())
+            (job / "done.json").write_text(json.dumps({"status": "ok"}))
+    return root
+
+
+def test_the_median_seed_is_shipped_with_its_record(tmp_path):
+    root = _sweep(tmp_path / "sweep")
+    dest = tmp_path / "pretrained"
+    records = {r["env_id"]: r for r in shipping.ship(root, "res", "residual", dest=dest)}
+    # A: scores sorted 0.10 (1), 0.20 (3), 0.30 (0), 0.40 (4), 0.50 (2): the median is seed 0.
+    assert records[A]["seed"] == 0
+    # B: four finished seeds, 0.1 (2), 0.7 (0), 0.7 (1), 0.9 (3): the lower median, the tie
+    # broken by the smaller seed, is seed 0.
+    assert records[B]["seed"] == 0 and len(records[B]["seeds"]) == 4
+    model = dest / "PullCart" / "residual" / "model.zip"
+    assert model.read_bytes() == f"model {A} 0".encode()
+    shipped = json.loads((dest / "PushCartRamp" / "residual" / "shipped.json").read_text())
+    assert shipped["rule"] == shipping.RULE and shipped["seed"] == 0
+
+
+def test_bad_ship_requests_say_what_to_pass(tmp_path, capsys):
+    root = _sweep(tmp_path / "sweep")
+    with pytest.raises(UsageError, match="unknown method of this sweep 'nope'"):
+        shipping.ship(root, "nope", "residual", dest=tmp_path)
+    with pytest.raises(UsageError, match="unknown pretrained directory 'best'"):
+        shipping.ship(root, "res", "best", dest=tmp_path)
+    assert main(["ship", str(tmp_path), "--method", "res", "--name", "residual"]) == 2
+    assert "holds no sweep" in capsys.readouterr().err

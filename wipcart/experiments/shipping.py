@@ -1,0 +1,99 @@
+"""``wipcart ship``: choose the policy a sweep ships, by a rule fixed before the test split.
+
+The rule (README, "Learned controllers"): for each env of the sweep, rank the method's
+training seeds by the RMS error of the policy each run kept, measured on the run's own
+learning-curve episodes (fixed train-split seeds; ``manifest.json`` ``selected``), and ship
+the median seed (the lower median for an even count; ties broken by the seed). Test and
+ood results never enter the choice, so the shipped policy is a typical seed, not the best
+one on the benchmark.
+
+The model, its normalisation statistics, manifest and learning curve are copied into
+``wipcart/agents/pretrained/<Scenario>/<name>/`` with ``shipped.json``: the rule, the
+sweep, every seed's score and the one chosen.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+from typing import Any
+
+from wipcart.agents.policies import PRETRAINED, PRETRAINED_DIR
+from wipcart.core.checks import check_choice
+from wipcart.core.errors import UsageError
+from wipcart.core.files import json_text, write_text_atomic
+from wipcart.experiments.sweep_config import plan_jobs, read_done
+
+RULE = (
+    "median training seed by the kept policy's learning-curve RMS on the run's fixed "
+    "train-split episodes (lower median; ties by seed); test and ood never used"
+)
+SHIPPED_FILES = ("model.zip", "vecnormalize.pkl", "manifest.json", "eval.csv")
+
+
+def seed_scores(sweep_dir: str | Path, method: str) -> dict[str, list[dict[str, Any]]]:
+    """Per env id, the finished seeds of ``method``: ``seed``, ``score_m``, ``run`` (path)."""
+    root = Path(sweep_dir)
+    settings = root / "sweep.json"
+    if not settings.exists():
+        raise UsageError(
+            f"{root} holds no sweep (no sweep.json); pass the --out of `wipcart sweep`"
+        )
+    cfg = json.loads(settings.read_text())["config"]
+    check_choice(method, [m["name"] for m in cfg["methods"]], "method of this sweep", UsageError)
+    out: dict[str, list[dict[str, Any]]] = {}
+    for job in plan_jobs(cfg):
+        if job["controller"] != method:
+            continue
+        done = read_done(root, job["job_id"])
+        if done is None or done.get("status") != "ok":
+            continue
+        run = root / "jobs" / job["job_id"] / "train" / method
+        manifest = json.loads((run / "manifest.json").read_text())
+        kept = manifest.get("selected", {})
+        score = kept.get("rms_tracking_error_m", manifest["final_eval"]["rms_tracking_error_m"])
+        out.setdefault(job["env_id"], []).append(
+            {"seed": job["seed"], "score_m": float(score), "run": str(run)}
+        )
+    return out
+
+
+def median_seed(scores: list[dict[str, Any]]) -> dict[str, Any]:
+    """The entry of the (lower) median score; ties broken by the smaller seed."""
+    if not scores:
+        raise UsageError("no finished training seed to choose from")
+    ranked = sorted(scores, key=lambda s: (s["score_m"], s["seed"]))
+    return ranked[(len(ranked) - 1) // 2]
+
+
+def ship(sweep_dir: str | Path, method: str, name: str, dest: Path = PRETRAINED_DIR) -> list[dict]:
+    """Copy each env's median-seed run of ``method`` to ``dest/<Scenario>/<name>/``.
+
+    ``name`` is a directory of :data:`wipcart.agents.policies.PRETRAINED` (``residual``,
+    ``residual_tuned``, ``pure_rl``, ...). Returns one record per env (also ``shipped.json``).
+    """
+    check_choice(name, sorted(PRETRAINED.values()), "pretrained directory", UsageError)
+    records = []
+    for env_id, scores in sorted(seed_scores(sweep_dir, method).items()):
+        chosen = median_seed(scores)
+        scenario = env_id.split("/")[-1].rsplit("-v", 1)[0]
+        target = dest / scenario / name
+        target.mkdir(parents=True, exist_ok=True)
+        for file in SHIPPED_FILES:
+            source = Path(chosen["run"]) / file
+            if source.exists():
+                shutil.copyfile(source, target / file)
+        record = {
+            "env_id": env_id,
+            "rule": RULE,
+            "sweep": str(Path(sweep_dir)),
+            "method": method,
+            "seed": chosen["seed"],
+            "seeds": [{k: s[k] for k in ("seed", "score_m")} for s in scores],
+        }
+        write_text_atomic(target / "shipped.json", json_text(record))
+        records.append(record)
+    if not records:
+        raise UsageError(f"no finished job of {method} in {sweep_dir}")
+    return records
