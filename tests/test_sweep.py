@@ -345,6 +345,16 @@ def test_the_example_config_is_valid():
     assert [j["job_id"] for j in plan_jobs(cfg)] == [*SEED_JOBS, CLASSICAL_JOB]
 
 
+@pytest.mark.parametrize(
+    ("name", "trainings", "classical"), [("residuals", 30, 12), ("pure_rl", 9, 3)]
+)
+def test_the_shipped_configs_of_the_readme_rows_are_valid(name, trainings, classical):
+    cfg = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / f"{name}.yaml")
+    kinds = [j["kind"] for j in plan_jobs(cfg)]
+    assert (kinds.count("train"), kinds.count("classical")) == (trainings, classical)
+    assert cfg["seeds"] == list(range(len(cfg["seeds"]))) and cfg["episodes"] == 100
+
+
 BAD = [
     ({"envs": ["wipcart/NoSuchEnv-v1"]}, "unknown env id"),
     ({"methods": [{**BASE["methods"][0], "algo": "dqn"}]}, "unknown algo of methods[0]"),
