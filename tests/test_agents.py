@@ -462,3 +462,22 @@ def test_a_recurrent_policy_carries_its_memory_through_the_episode(tmp_path):
     assert policy._lstm_state is not None
     policy.reset()
     assert policy._lstm_state is None
+
+
+@pytest.mark.parametrize("scenario", ["PushCartRamp", "PullCart", "PushCartBump"])
+def test_the_sweeps_shipped_policies_are_the_median_seeds_on_their_bases(scenario):
+    import json
+
+    from wipcart.agents.policies import PRETRAINED, pretrained_path, read_manifest
+
+    env_id = f"wipcart/{scenario}-v1"
+    bases = {"residual": "lqr_dob_ff", "residual_tuned": "lqr_dob_ff_tuned", "pure_rl": "none"}
+    for name, base in bases.items():
+        path = pretrained_path(env_id, f"{name}_pretrained")
+        assert PRETRAINED[f"{name}_pretrained"] == name
+        _, manifest = read_manifest(path)
+        shipped = json.loads((path.parent / "shipped.json").read_text())
+        assert manifest["complete"] and manifest["env_id"] == env_id
+        assert manifest["base"] == base and manifest["seed"] == shipped["seed"]
+        ranked = sorted(shipped["seeds"], key=lambda s: (s["score_m"], s["seed"]))
+        assert ranked[(len(ranked) - 1) // 2]["seed"] == shipped["seed"]  # the median seed

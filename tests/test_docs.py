@@ -34,3 +34,11 @@ def test_every_relative_link_and_image_is_tracked_by_git(doc):
         if target not in tracked and not any(t.startswith(target + "/") for t in tracked):
             missing.append(link)
     assert not missing, f"{doc} links to files git does not track: {missing}"
+
+
+def test_ci_runs_the_readmes_install_and_test_commands():
+    block = (ROOT / "README.md").read_text().split("```bash\n", 1)[1].split("```", 1)[0]
+    install, test = (line.split("#")[0].strip() for line in block.splitlines()[:2])
+    ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
+    assert install.startswith("python -m pip install") and install in ci
+    assert test.startswith("python -m pytest") and test in ci
