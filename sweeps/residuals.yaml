@@ -1,7 +1,7 @@
 # The README's learned rows: ARS residuals on the paper's controller and on the tuned one,
 # 5 training seeds on each cart scenario, benchmarked on the test and ood splits beside the
 # classical rows (docs/sweeps.md). On the 2-core development machine:
-#   wipcart sweep sweeps/residuals.yaml --out docs/sweeps/residuals --num-cpus 2
+#   wipcart sweep sweeps/residuals.yaml --out runs/sweeps/residuals --num-cpus 2   (leaderboard copied to docs/sweeps/residuals)
 name: residuals
 envs: [wipcart/PushCartRamp-v1, wipcart/PullCart-v1, wipcart/PushCartBump-v1]
 seeds: [0, 1, 2, 3, 4]

@@ -68,6 +68,7 @@ def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(tmp_pat
     checked = {c["trial"]: c for c in search["validation"]["candidates"] if "trial" in c}
     assert checked[search["best_trial"]]["feasible"] and 0 in checked
     assert len(result["trials_csv"].splitlines()) == 4
+    assert "--validation-episodes 3" in search["command"]  # the command reproduces the entry
     monkeypatch.setattr(calibrated, "TUNED_FILE", tmp_path / "tuned.json")
     tune.write_entry(entry)
     env = gym.make("wipcart/PullCart-v1")
@@ -83,3 +84,9 @@ def test_the_command_line_defaults_are_the_searchs(capsys):
     text = " ".join(capsys.readouterr().out.split())
     assert f"Optuna trials (default: {tune.TRIALS})" in text
     assert f"train episodes per trial (default: {tune.TUNING_EPISODES})" in text
+    assert f"settings are checked (default: {tune.VALIDATION_EPISODES})" in text
+
+
+def test_an_empty_validation_set_is_refused(capsys):
+    assert main(["tune", "--env", "wipcart/PullCart-v1", "--validation-episodes", "0"]) == 2
+    assert "validation episodes >= 1" in capsys.readouterr().err

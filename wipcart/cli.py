@@ -140,6 +140,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         seed=args.seed,
         workers=args.workers,
         params=_parse_params(args.param),
+        validation_episodes=args.validation_episodes,
     )
     if args.write:
         tune.write_entry(result["entry"])
@@ -342,6 +343,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--episodes", type=int, default=16, help="train episodes per trial")
     p.add_argument("--seed", type=int, default=0, help="sampler seed")
     p.add_argument("--workers", type=int, default=2, help="processes running episodes")
+    p.add_argument(
+        "--validation-episodes",
+        type=int,
+        default=64,
+        help="other train episodes on which the 10 best settings are checked",
+    )
     p.add_argument("--out", default=None, help="directory for the trial log (CSV)")
     p.add_argument("--write", action="store_true", help="store the result in the shipped data")
     p.set_defaults(func=_cmd_tune)

@@ -109,9 +109,10 @@ def search(
     except ImportError as err:
         raise UsageError("wipcart tune needs Optuna: pip install 'wipcart[tune]'") from err
     check_env_id(env_id, UsageError)
-    if trials < 1 or episodes < 1 or workers < 1:
+    if min(trials, episodes, workers, validation_episodes) < 1:
         raise UsageError(
-            f"need trials, episodes and workers >= 1, got {trials}, {episodes}, {workers}"
+            "need trials, episodes, workers and validation episodes >= 1, got "
+            f"{trials}, {episodes}, {workers}, {validation_episodes}"
         )
     overrides = dict(params or {})
     try:
@@ -193,6 +194,11 @@ def search(
         "search": {
             "command": f"wipcart tune --env {env_id} --trials {trials} --episodes {episodes} "
             f"--seed {seed}"
+            + (
+                f" --validation-episodes {validation_episodes}"
+                if validation_episodes != VALIDATION_EPISODES
+                else ""
+            )
             + "".join(f" --param {k}={v}" for k, v in sorted(overrides.items()))
             + " --write",
             "objective": "mean RMS tracking error [m], train split",
