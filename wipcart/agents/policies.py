@@ -191,11 +191,15 @@ def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
     return model_path, manifest
 
 
+def scenario_dir(env_id: str, root: Path = PRETRAINED_DIR) -> Path:
+    """``root/<Scenario>``: where the policies shipped for ``env_id`` (any version) live."""
+    return root / env_id.split("/")[-1].rsplit("-v", 1)[0]
+
+
 def pretrained_path(env_id: str, name: str) -> Path:
     """The shipped policy ``name`` for ``env_id``'s scenario; PolicyLoadError if none is."""
     check_choice(name, sorted(PRETRAINED), "pretrained policy", PolicyLoadError)
-    scenario = env_id.split("/")[-1].rsplit("-v", 1)[0]
-    d = PRETRAINED_DIR / scenario / PRETRAINED[name]
+    d = scenario_dir(env_id) / PRETRAINED[name]
     if not (d / "model.zip").is_file():
         shipped = sorted(
             f"{p.parent.parent.name}/{p.parent.name}" for p in PRETRAINED_DIR.glob("*/*/model.zip")

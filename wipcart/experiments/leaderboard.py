@@ -103,14 +103,19 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
     return json.loads(json_text(board))  # as written: NaN and inf become None
 
 
-def _collect(root: Path) -> tuple[dict[str, Any], dict[str, list[str]], dict[tuple, dict]]:
-    """The sweep's config, its jobs by state, and (split, env, controller) -> matrices."""
+def read_settings(root: Path) -> dict[str, Any]:
+    """The validated config a sweep wrote into ``root``; UsageError if ``root`` holds none."""
     settings = root / "sweep.json"
     if not settings.exists():
         raise UsageError(
             f"{root} holds no sweep (no sweep.json); pass the --out directory of `wipcart sweep`"
         )
-    cfg = json.loads(settings.read_text())["config"]
+    return json.loads(settings.read_text())["config"]
+
+
+def _collect(root: Path) -> tuple[dict[str, Any], dict[str, list[str]], dict[tuple, dict]]:
+    """The sweep's config, its jobs by state, and (split, env, controller) -> matrices."""
+    cfg = read_settings(root)
     jobs: dict[str, list[str]] = {"finished": [], "failed": [], "not_finished": []}
     rows: dict[tuple, list[tuple[int, list[dict[str, Any]]]]] = {}
     for job in plan_jobs(cfg):

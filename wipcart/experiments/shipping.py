@@ -19,10 +19,11 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from wipcart.agents.policies import PRETRAINED, PRETRAINED_DIR
+from wipcart.agents.policies import PRETRAINED, PRETRAINED_DIR, scenario_dir
 from wipcart.core.checks import check_choice
 from wipcart.core.errors import UsageError
 from wipcart.core.files import json_text, write_text_atomic
+from wipcart.experiments.leaderboard import read_settings
 from wipcart.experiments.sweep_config import plan_jobs, read_done
 
 RULE = (
@@ -35,12 +36,7 @@ SHIPPED_FILES = ("model.zip", "vecnormalize.pkl", "manifest.json", "eval.csv")
 def seed_scores(sweep_dir: str | Path, method: str) -> dict[str, list[dict[str, Any]]]:
     """Per env id, the finished seeds of ``method``: ``seed``, ``score_m``, ``run`` (path)."""
     root = Path(sweep_dir)
-    settings = root / "sweep.json"
-    if not settings.exists():
-        raise UsageError(
-            f"{root} holds no sweep (no sweep.json); pass the --out of `wipcart sweep`"
-        )
-    cfg = json.loads(settings.read_text())["config"]
+    cfg = read_settings(root)
     check_choice(method, [m["name"] for m in cfg["methods"]], "method of this sweep", UsageError)
     out: dict[str, list[dict[str, Any]]] = {}
     for job in plan_jobs(cfg):
@@ -77,8 +73,7 @@ def ship(sweep_dir: str | Path, method: str, name: str, dest: Path = PRETRAINED_
     records = []
     for env_id, scores in sorted(seed_scores(sweep_dir, method).items()):
         chosen = median_seed(scores)
-        scenario = env_id.split("/")[-1].rsplit("-v", 1)[0]
-        target = dest / scenario / name
+        target = scenario_dir(env_id, dest) / name
         target.mkdir(parents=True, exist_ok=True)
         for file in SHIPPED_FILES:
             source = Path(chosen["run"]) / file
