@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import csv
+import io
 import json
 
 import gymnasium as gym
@@ -53,6 +55,9 @@ def test_the_factory_identifies_d_for_a_robot_without_shipped_data():
 
 def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(tmp_path, monkeypatch):
     pytest.importorskip("optuna")  # the tune extra; CI installs it
+    # One best trial is validated, plus every feasible starting setting (here all three
+    # trials are starting settings: the paper's with and without feedforward, STIFF_Q).
+    monkeypatch.setattr(tune, "VALIDATED", 1)
     result = tune.search(
         "wipcart/PullCart-v1", trials=3, episodes=2, workers=1, validation_episodes=3
     )
@@ -67,6 +72,8 @@ def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(tmp_pat
     # The chosen setting also met the constraints on the validation episodes.
     checked = {c["trial"]: c for c in search["validation"]["candidates"] if "trial" in c}
     assert checked[search["best_trial"]]["feasible"] and 0 in checked
+    rows = list(csv.DictReader(io.StringIO(result["trials_csv"])))
+    assert {int(r["trial"]) for r in rows if r["feasible"] == "1"} <= set(checked)
     assert len(result["trials_csv"].splitlines()) == 4
     assert "--validation-episodes 3" in search["command"]  # the command reproduces the entry
     monkeypatch.setattr(calibrated, "TUNED_FILE", tmp_path / "tuned.json")

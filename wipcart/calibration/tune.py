@@ -14,9 +14,10 @@ from seed 0 and are never seen):
   same episodes, torque saturation on at most 1 % of steps, and a sampled linear loop
   that stays stable for gains scaled by 0.5-2 and for one extra period of delay
   (:func:`wipcart.baselines.lqr.sampled_loop_margins`);
-- validation: the :data:`VALIDATED` best feasible settings are run again on
-  :data:`VALIDATION_EPISODES` other train episodes (seed set :data:`VALIDATION_SEED`),
-  and the best that meets the constraints there is chosen (:func:`_validate`).
+- validation: the :data:`VALIDATED` best feasible settings and the feasible starting
+  settings are run again on :data:`VALIDATION_EPISODES` other train episodes (seed set
+  :data:`VALIDATION_SEED`), and the best that meets the constraints there is chosen
+  (:func:`_validate`).
 
 For every candidate ``D`` is identified anew by the experiments of
 :mod:`~wipcart.calibration.identify`, as the paper's method prescribes for new
@@ -163,7 +164,8 @@ def search(
     sampler = optuna.samplers.TPESampler(seed=seed)
     study = optuna.create_study(direction="minimize", sampler=sampler)
     paper_q = calibrated_weights(model).tolist()
-    for q, ff in ((paper_q, False), (paper_q, True), (STIFF_Q, False), (STIFF_Q, True)):
+    starts = ((paper_q, False), (paper_q, True), (STIFF_Q, False), (STIFF_Q, True))
+    for q, ff in starts:
         study.enqueue_trial(
             {
                 **dict(zip(SPACE, q, strict=True)),
@@ -178,7 +180,7 @@ def search(
         feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
         if not feasible:
             raise UsageError(f"no feasible setting in {trials} trials for {env_id}; raise --trials")
-        best, checked = _validate(feasible, run, check_seeds)
+        best, checked = _validate(feasible, run, check_seeds, len(starts))
     finally:
         if pool:
             pool.shutdown()
@@ -236,16 +238,20 @@ def _settings(trial: Any) -> dict[str, Any]:
     }
 
 
-def _validate(feasible: list[Any], run: Any, seeds: list[int]) -> tuple[Any, list[dict]]:
-    """The best of the search's :data:`VALIDATED` best feasible trials that stays feasible on
+def _validate(
+    feasible: list[Any], run: Any, seeds: list[int], n_starts: int
+) -> tuple[Any, list[dict]]:
+    """The best of the search's :data:`VALIDATED` best feasible trials and its feasible
+    starting settings (the first ``n_starts`` trials) that stays feasible on
     :data:`VALIDATION_EPISODES` fresh train episodes (no more failures or safety events than
     ``lqr_dob_ff`` on the same episodes, saturation on at most 1 % of steps): a setting that
-    fails only on episodes the search never saw is not chosen. Trial 0, the paper's own
-    settings, is always a candidate and always passes, so the paper's settings are the
-    fallback."""
+    fails only on episodes the search never saw is not chosen. The starting settings are
+    validated whatever their rank, so the tuned row is never worse on the validation
+    episodes than the paper's gains with the feedforward (``lqr_dob_ff_2dof``) when that
+    setting passes. Trial 0, the paper's own settings, always passes: it is the fallback."""
     reference = run({"name": "lqr_dob_ff"}, seeds)
     candidates = sorted(feasible, key=lambda t: t.value)[:VALIDATED]
-    candidates += [t for t in feasible if t.number == 0 and t not in candidates]
+    candidates += [t for t in feasible if t.number < n_starts and t not in candidates]
     checked = []
     for trial in candidates:
         totals = run(_settings(trial), seeds)
