@@ -347,7 +347,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--validation-episodes",
         type=int,
         default=64,
-        help="other train episodes on which the 10 best settings are checked",
+        help="other train episodes on which the 10 best and the starting settings are checked",
     )
     p.add_argument("--out", default=None, help="directory for the trial log (CSV)")
     p.add_argument("--write", action="store_true", help="store the result in the shipped data")
