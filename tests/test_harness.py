@@ -130,6 +130,7 @@ def test_resume_refuses_a_directory_with_other_settings(bump_run, capsys):
         (["--controllers", "lqr,pid"], "unknown controller 'pid'"),
         (["--env", "wipcart/Flying-v1"], "unknown env id 'wipcart/Flying-v1'"),
         (["--episodes", "0"], "--episodes must be >= 1"),
+        (["--controllers", "lqr,lqr"], "controller names must be unique"),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
@@ -227,6 +228,21 @@ def test_python_api_accepts_a_custom_policy(tmp_path):
     res = summary["envs"]["wipcart/ObserverTest-v1"]["controllers"]
     assert res["do_nothing"]["fell"]["mean"] == 1.0
     assert res["lqr"]["fell"]["mean"] == 0.0
+
+
+def test_labels_name_the_same_controller_twice(tmp_path):
+    """LABEL=SPEC: two labels of one controller are two result rows with equal episodes."""
+    summary = harness.benchmark(
+        ["wipcart/ObserverTest-v1"],
+        ["first=lqr", "second=lqr"],
+        episodes=2,
+        out_dir=tmp_path,
+        workers=1,
+        progress=False,
+    )
+    res = summary["envs"]["wipcart/ObserverTest-v1"]["controllers"]
+    assert set(res) == {"first", "second"}
+    assert res["first"] == res["second"]
 
 
 def test_evaluate_writes_a_video(tmp_path):

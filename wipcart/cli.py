@@ -266,7 +266,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--controllers",
         default="lqr,lqr_dob_ff,lqr_dob_ff_exact",
         help="comma-separated: baseline names, shipped policies (*_pretrained), or paths to "
-        "model.zip files written by `wipcart train`",
+        "model.zip files written by `wipcart train`; LABEL=SPEC names one in the results "
+        "(e.g. seed0=runs/a/model.zip,seed1=runs/b/model.zip)",
     )
     p.add_argument("--episodes", type=int, default=100, help="paired episodes per env")
     p.add_argument("--split", default="test", choices=SPLIT_NAMES, help="randomisation split")

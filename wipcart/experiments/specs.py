@@ -35,10 +35,23 @@ class BenchmarkError(UsageError):
     """Bad benchmark input (unknown controller or env id, unreadable model, bad counts)."""
 
 
+def split_label(spec: str) -> tuple[str | None, str]:
+    """``"LABEL=PATH"`` -> ``(LABEL, PATH)``; any other spec -> ``(None, spec)``. The label
+    names a saved model in result files, e.g. one of several training seeds' ``model.zip``
+    (each is called after its run folder otherwise, and seeds' folders share a name)."""
+    label, sep, target = spec.partition("=")
+    if sep and label and target and not set(label) & {"/", os.sep}:
+        return label, target
+    return None, spec
+
+
 def controller_name(spec: ControllerSpec) -> str:
     """The label of a controller in result files."""
     if isinstance(spec, tuple):
         return spec[0]
+    label, spec = split_label(spec)
+    if label is not None:
+        return label
     if spec in VARIANTS or spec in PRETRAINED:
         return spec
     p = Path(spec)
@@ -103,7 +116,7 @@ def fingerprint(spec: ControllerSpec, env_ids: Sequence[str]) -> str:
     digest.update(controller_name(spec).encode())
     if isinstance(spec, tuple):
         digest.update(_callable_bytes(spec[1]))
-    elif spec not in VARIANTS:
+    elif (spec := split_label(spec)[1]) not in VARIANTS:
         if spec in PRETRAINED:
             models = [pretrained_path(env_id, spec) for env_id in env_ids]
         else:
@@ -119,6 +132,7 @@ def build_policy(spec: ControllerSpec, env: Any) -> Any:
     """A policy for ``env`` from a controller spec; BenchmarkError if it cannot be built."""
     if isinstance(spec, tuple):
         return spec[1](env)
+    spec = split_label(spec)[1]
     if spec in VARIANTS:
         return controller(spec, env)
     try:
