@@ -83,7 +83,15 @@ def test_result_files_and_columns(bump_run):
     res = summary["envs"]["wipcart/PushCartBump-v1"]
     assert set(res["controllers"]) == {"lqr", "lqr_dob_ff"}
     assert "lqr" in res["comparisons"]
-    assert "| `lqr_dob_ff` |" in (bump_run / "summary.md").read_text()
+    md = (bump_run / "summary.md").read_text()
+    assert "| `lqr_dob_ff` |" in md
+    # The bump counts behind the safety events: means of the episodes' counts, in brackets.
+    rows = [r for r in _rows(bump_run / "episodes.csv") if r["controller"] == "lqr_dob_ff"]
+    ctrl = res["controllers"]["lqr_dob_ff"]
+    for key in ("collisions_missed", "false_alarms"):
+        assert ctrl[key]["mean"] == pytest.approx(np.mean([float(r[key]) for r in rows]))
+    missed, alarms = ctrl["collisions_missed"]["mean"], ctrl["false_alarms"]["mean"]
+    assert f"{ctrl['safety_events']['mean']:.2f} ({missed:.2f}, {alarms:.2f})" in md
     assert (bump_run / "PushCartBump-v1_distributions.png").stat().st_size > 10_000
     assert (bump_run / "PushCartBump-v1_episode0.png").stat().st_size > 10_000
 

@@ -14,6 +14,8 @@ SUMMARY_METRICS = (
     "max_tracking_error_m",
     "final_tracking_error_m",
     "safety_events",
+    "collisions_missed",
+    "false_alarms",
     "failed",
     "fell",
     "energy_n2m2s",
@@ -64,7 +66,9 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         f"Benchmark: {s['episodes']} paired episodes per controller, split `{s['split']}`, "
         f"seed {s['seed']}. Mean [95 % bootstrap CI]; IQM = interquartile mean; CVaR 90 % = "
         "mean of the worst decile; failures = falls, lost carts and blow-ups, each scored over "
-        "the registered length; energy = mean of the integral of torque squared [N^2 m^2 s]. "
+        "the registered length; safety events = failures, tilt-margin entries, missed bumps and "
+        "false alarms (the last two in brackets); energy = mean of the integral of torque "
+        "squared [N^2 m^2 s]. "
         f"Comparisons are paired against `{ref}` (lower is better).",
     ]
     for env_id, env_res in summary["envs"].items():
@@ -73,7 +77,8 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             f"### {env_id}",
             "",
             "| controller | RMS error [m] | IQM RMS [m] | CVaR 90 % RMS [m] | final error [m] "
-            "| failures | safety events / ep | energy | Δ RMS vs ref [m] | P(better than ref) |",
+            "| failures | safety events / ep (missed bumps, false alarms) | energy "
+            "| Δ RMS vs ref [m] | P(better than ref) |",
             "|---|---|---|---|---|---|---|---|---|---|",
         ]
         for name, res in env_res["controllers"].items():
@@ -92,7 +97,8 @@ def summary_markdown(summary: dict[str, Any]) -> str:
                 f"| `{name}` | {_ci(rms)} | {rms['iqm']:.3f} | {res['rms_cvar90_m']:.3f} | "
                 f"{_ci(res['final_tracking_error_m'])} | "
                 f"{round(res['failure_rate'] * res['episodes'])}/{res['episodes']} | "
-                f"{res['safety_events']['mean']:.2f} | {res['energy_n2m2s']['mean']:.0f} | "
+                f"{res['safety_events']['mean']:.2f} ({res['collisions_missed']['mean']:.2f}, "
+                f"{res['false_alarms']['mean']:.2f}) | {res['energy_n2m2s']['mean']:.0f} | "
                 f"{delta} | {poi} |"
             )
     return "\n".join(lines) + "\n"
