@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import warnings
 
 import gymnasium as gym
@@ -16,7 +17,7 @@ from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.envs import params as P
 from wipcart.envs.env import WipCartEnv
 from wipcart.envs.scenarios import SCENARIOS
-from wipcart.envs.task import COST_EVENTS, SAFETY_EVENTS
+from wipcart.envs.task import COST_EVENTS, FAILURE_EVENTS, SAFETY_EVENTS, Task
 
 from .conftest import run_episode
 
@@ -219,3 +220,17 @@ def test_a_new_cart_needs_no_recompilation_and_gives_the_fresh_models_trajectory
     fresh_env = gym.make("wipcart/PushCartRamp-v1")
     fresh, _, _ = run_episode(fresh_env, make("lqr", fresh_env), seed=7, steps=300)
     assert np.array_equal(after, fresh)
+
+
+def test_the_events_flags_are_those_of_the_failure_and_cost_events():
+    """Task.events spells out which events end the episode and which cost (it runs every
+    step): for every combination of events, the flags are those the event lists define."""
+    task = Task(SCENARIOS["push_cart_bump"], fall_pitch_rad=0.7, tilt_margin_rad=0.35)
+    task._bump_onsets = {3}
+    for psi, action, clipped, k, cart_lost, physics_error in itertools.product(
+        (0.0, 0.5, -0.5, 0.8, -0.8), (0.3, 1.0, -1.0), (False, True), (2, 3), *[(False, True)] * 2
+    ):
+        events, failed, costly = task.events(psi, action, clipped, k, cart_lost, physics_error)
+        assert tuple(events) == SAFETY_EVENTS
+        assert failed is any(events[e] for e in FAILURE_EVENTS)
+        assert costly is any(events[e] for e in COST_EVENTS)

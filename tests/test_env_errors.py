@@ -3,10 +3,12 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
 from wipcart.envs import params as P
+from wipcart.envs.physics import BAD_STATE_WARNINGS
 
 
 @pytest.fixture
@@ -97,6 +99,12 @@ def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):
     assert info["physics_error"] and info["safety"]["physics_error"]
     assert np.isfinite(obs).all() and np.array_equal(obs, obs0)
     assert reward == pytest.approx(1.0 - 0.001 - 10.0, abs=1e-4)  # healthy - effort - penalty
+
+
+def test_the_blow_up_check_reads_the_warnings_of_a_bad_state_and_only_those():
+    first, last = BAD_STATE_WARNINGS
+    w = mujoco.mjtWarning
+    assert set(range(first, last + 1)) == {w.mjWARN_BADQPOS, w.mjWARN_BADQVEL, w.mjWARN_BADQACC}
 
 
 def test_validate_lists_units_for_each_error():

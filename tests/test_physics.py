@@ -106,6 +106,7 @@ def _push_cart(force_n: float, steps: int = 300) -> tuple[np.ndarray, np.ndarray
     physics = Physics(p, with_cart=True, with_ramp=False)
     physics.model.tendon_stiffness[0] = 0.0
     physics.model.tendon_damping[0] = 0.0
+    mujoco.mj_forward(physics.model, physics.data)  # a changed model: before the next step
     xs, vs = [], []
     for k in range(steps):
         physics.set_pulses(0.0, 0.0, force_n if k >= 50 else 0.0)
@@ -237,6 +238,7 @@ def _breakaway_time(control_period_s: float) -> float:
     p = P.nominal({"physics_timestep_s": 0.001, "control_period_s": control_period_s})
     physics = Physics(p, with_cart=True, with_ramp=False)
     physics.model.tendon_stiffness[0] = physics.model.tendon_damping[0] = 0.0
+    mujoco.mj_forward(physics.model, physics.data)  # a changed model: before the next step
     x0, t_prev, x_prev = physics.cart_x_m(), 0.0, 0.0
     while physics.time_s < 2.0:
         physics.set_pulses(0.0, 0.0, 1.2 * p["cart_static_friction_n"])

@@ -84,3 +84,30 @@ def test_every_episode_ends_or_is_refused_with_a_value_error(
             event("physics error" if info["physics_error"] else "ran to its end")
             return
     raise AssertionError("the episode ran past its registered length")
+
+
+sensor_values = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(-1e3, 1e3),
+    st.sampled_from([math.pi, -math.pi, 600.0, 1e300]),
+)
+
+
+@settings(max_examples=10 * EXAMPLES, deadline=None)
+@given(
+    state=st.tuples(*[sensor_values] * 4),
+    ref=st.tuples(*[sensor_values] * 3),
+    r_w=st.sampled_from([0.1, 0.037, 1.0]),
+)
+def test_observation_is_the_float32_values_clipped_to_the_space(state, ref, r_w):
+    """The bounds are checked in floats and clipped only when reached: the result is the
+    clip of every value in float32, bit for bit (NaN stays NaN)."""
+    env = gym.make("wipcart/PushCartRamp-v1").unwrapped
+    sensors, high = env.sensors, env.observation_space.high
+    psi, thw, dpsi, dthw = state
+    x, v, a = ref
+    values = (psi, thw, dpsi, dthw, x / r_w, v / r_w, a / r_w, x - r_w * thw, v - r_w * dthw)
+    with np.errstate(invalid="ignore", over="ignore"):  # inf - inf, beyond float32
+        obs = sensors.observe(None, state, ref, r_w, tuple(high.tolist()))
+        expected = np.clip(np.array(values, dtype=np.float32), -high, high)
+    assert obs.dtype == np.float32 and obs.tobytes() == expected.tobytes()

@@ -24,7 +24,7 @@ from wipcart.envs.geometry import check_scene
 from wipcart.envs.physics import Physics
 from wipcart.envs.rendering import SceneRenderer
 from wipcart.envs.sensors import ActionDelay, Sensors
-from wipcart.envs.task import COST_EVENTS, FAILURE_EVENTS, Reward, Task, no_events
+from wipcart.envs.task import Reward, Task, no_events
 
 _RESET_OPTIONS = ("params", "split")
 
@@ -242,7 +242,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self.action_space = spaces.action_space()
         high = spaces.observation_bounds(self.physics.model, self.nominal_params)
         self.observation_space = gym.spaces.Box(-high, high, dtype=np.float32)
-        self._bounds = (-high, high)
+        self._obs_high = tuple(high.tolist())
         self.metadata = {**self.metadata, "render_fps": round(1.0 / self.dt)}
         # The scenario's length in control periods; an episode that ends early is scored
         # over this many steps (wipcart.evaluation.metrics).
@@ -289,10 +289,10 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         mujoco.mj_forward(physics.model, physics.data)
         self.delay.reset()
         self._step_count = 0
-        self._readings = physics.readings()
-        info = self._info(self._readings, 0.0, False, 0.0)
+        self._readings = readings = physics.readings()
+        info, ref = self._info(readings, 0.0, False, 0.0)
         info.update(safety=no_events(), physics_error=False, reward_terms={})
-        self._last_obs = self.sensors.observe(rng, self._state, self._ref, self._r_w, self._bounds)
+        self._last_obs = self.sensors.observe(rng, readings[:4], ref, self._r_w, self._obs_high)
         info["params"] = dict(p)
         info["bump_schedule"] = [dataclasses.asdict(b) for b in self.task.bumps]
         return self._last_obs.copy(), info
@@ -300,59 +300,55 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         a = spaces.action_value(action)
         clipped = not (-1.0 <= a <= 1.0)
-        # The clipping flag travels with the action it belongs to.
-        a, clipped = self.delay.push(min(1.0, max(-1.0, a)), clipped)
+        if clipped:
+            a = 1.0 if a > 1.0 else -1.0
+        if self.delay.steps:
+            # The clipping flag travels with the action it belongs to.
+            a, clipped = self.delay.push(a, clipped)
         physics = self.physics
         k = self._step_count
         robot_f, robot_h, cart_f, bump_on = self.task.pulses(k)
         physics.set_pulses(robot_f, robot_h, cart_f)
-        physics.step(a * self._tau_max)
-        self._step_count += 1
+        torque = a * self._tau_max
+        physics.step(torque)
+        self._step_count = k + 1
         physics_error = not physics.is_finite()
         if physics_error:
             # MuJoCo reset the state to the rest pose: report the last finite state.
             readings = self._readings
         else:
             readings = self._readings = physics.readings()
-        info = self._info(readings, a * self._tau_max, bump_on, robot_f + cart_f)
-        psi = info["pitch_rad"]
+        info, ref = self._info(readings, torque, bump_on, robot_f + cart_f)
         if physics_error:
             obs = self._last_obs.copy()
             info["tau_d"] = np.array((math.nan, math.nan))
         else:
             obs = self._last_obs = self.sensors.observe(
-                self.np_random, self._state, self._ref, self._r_w, self._bounds
+                self.np_random, readings[:4], ref, self._r_w, self._obs_high
             )
-        events = self.task.events(psi, a, clipped, k, physics_error)
-        events["cart_lost"] = abs(info["grip_force_n"]) > self._grip_limit
+        psi = readings[0]
+        cart_lost = abs(readings[4]) > self._grip_limit
+        events, terminated, costly = self.task.events(psi, a, clipped, k, cart_lost, physics_error)
+        terms, reward = self.reward.terms(info["tracking_error"], a, psi, terminated)
         info["safety"] = events
         info["physics_error"] = physics_error
-        info["cost"] = float(any(events[e] for e in COST_EVENTS))
-        terminated = any(events[e] for e in FAILURE_EVENTS)
-        terms = info["reward_terms"] = self.reward.terms(info["tracking_error"], a, psi, terminated)
-        reward = (
-            terms["healthy"]
-            + terms["tracking"]
-            + terms["effort"]
-            + terms["tilt"]
-            + terms["failure"]
-        )
+        info["cost"] = 1.0 if costly else 0.0
+        info["reward_terms"] = terms
         # The scenario's length in time, whatever the control period; at the default 10 ms
         # this is the registered max_episode_steps.
-        truncated = not terminated and self._step_count >= self.episode_steps
+        truncated = not terminated and k + 1 >= self.episode_steps
         return obs, reward, terminated, truncated, info
 
     def _info(
         self, readings: tuple[float, ...], torque_nm: float, bump_on: bool, external_force_n: float
-    ) -> dict[str, Any]:
-        """Ground truth of this step from the physics' readings; tracking terms use the true
-        state, not the sensors. Also keeps the state and reference for the observation."""
-        psi, theta, dpsi, dtheta, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
+    ) -> tuple[dict[str, Any], tuple[float, float, float]]:
+        """Ground truth of this step from the physics' readings, and the reference at its
+        time; tracking terms use the true state, not the sensors."""
+        psi, theta, _, _, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
         t = self.physics.data.time
-        self._state = (psi, theta, dpsi, dtheta)
-        self._ref = ref = self.task.reference(t)
+        ref = self.task.reference(t)
         x = self._r_w * theta
-        return {
+        info = {
             "x": x,
             "x_ref": ref[0],
             "tracking_error": ref[0] - x,
@@ -368,6 +364,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             "external_force_n": external_force_n,
             "time_s": t,
         }
+        return info, ref
 
     def render(self) -> np.ndarray | None:
         """An RGB frame (H x W x 3, uint8) from the side camera that follows the robot."""

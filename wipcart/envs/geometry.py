@@ -80,7 +80,12 @@ class GroundProfile:
         k = bisect.bisect_right(self._starts, x) - 1
         best, slope = math.inf, 0.0
         for ax, az, ux, uz, length, angle in self._segments[max(0, k - 2) : k + 3]:
-            t = min(length, max(0.0, (x - ax) * ux + (z - az) * uz))
+            t = (x - ax) * ux + (z - az) * uz
+            # min(length, max(0.0, t)) without two calls: near a vertex this runs every step.
+            if not t > 0.0:
+                t = 0.0
+            elif not t < length:
+                t = length
             dx, dz = x - (ax + t * ux), z - (az + t * uz)
             dist = dx * dx + dz * dz
             if dist < best:

@@ -277,8 +277,13 @@ def cart_fields(params: Mapping[str, float]) -> dict[str, float]:
     return {k: float(f"{v:.9g}") for k, v in values.items()}
 
 
-def set_cart(model: mujoco.MjModel, params: Mapping[str, float]) -> None:
-    """Write the cart of ``params`` (:data:`CART_KEYS`) into a compiled model with a cart."""
+def set_cart(model: mujoco.MjModel, params: Mapping[str, float], data: mujoco.MjData) -> None:
+    """Write the cart of ``params`` (:data:`CART_KEYS`) into a compiled model with a cart.
+
+    ``data`` (of ``model``) is MuJoCo's workspace for the derived constants: its state is
+    overwritten, the constants do not depend on it, and reusing one spares the allocation
+    of a new one (most of a reset's cost).
+    """
     c = cart_fields(params)
     chassis = model.body("cart").id
     model.body_mass[chassis] = c["chassis_mass_kg"]
@@ -294,7 +299,7 @@ def set_cart(model: mujoco.MjModel, params: Mapping[str, float]) -> None:
     model.actuator_biasprm[act, 2] = c["drop_gain_nspm"]
     model.actuator_forcerange[act] = (-c["drop_force_n"], c["drop_force_n"])
     # Masses enter the constants MuJoCo derives at qpos0 (subtree masses, invweights).
-    mujoco.mj_setConst(model, mujoco.MjData(model))
+    mujoco.mj_setConst(model, data)
     # MuJoCo scales a constraint's softness by the inverse inertia it computes at qpos0
     # without contacts, where a cart wheel spins freely (4000 1/(kg m^2)). Rolling, the
     # wheel carries half the cart: with that inertia the wheels' frictionloss holds a
@@ -312,5 +317,5 @@ def build_model(
         scene_xml(reference, with_cart=with_cart, with_ramp=with_ramp)
     )
     if with_cart:
-        set_cart(model, params)
+        set_cart(model, params, mujoco.MjData(model))
     return model

@@ -23,6 +23,9 @@ from wipcart.core.quantities import robot_weight_n
 from wipcart.envs import model as scene
 from wipcart.envs.geometry import GroundProfile
 
+# The first and last of MuJoCo's warnings of a bad state: position, velocity, acceleration.
+BAD_STATE_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQACC))
+
 
 class Physics:
     """Model and data of one scene built from ``params`` (see :mod:`wipcart.envs.model`).
@@ -43,16 +46,17 @@ class Physics:
         self.model = scene.build_model(params, with_cart=with_cart, with_ramp=with_ramp)
         self.data = mujoco.MjData(self.model)
         m = self.model
-        self._qx = m.jnt_qposadr[m.joint("root_x").id]
-        self.pitch_qposadr = m.jnt_qposadr[m.joint("pitch").id]
-        self._qw = m.jnt_qposadr[m.joint("wheel").id]
-        self._vp = m.jnt_dofadr[m.joint("pitch").id]
-        self._vw = m.jnt_dofadr[m.joint("wheel").id]
+        # Python ints: a list indexed with them is the cheapest read of a state entry.
+        self._qx = int(m.jnt_qposadr[m.joint("root_x").id])
+        self.pitch_qposadr = int(m.jnt_qposadr[m.joint("pitch").id])
+        self._qw = int(m.jnt_qposadr[m.joint("wheel").id])
+        self._vp = int(m.jnt_dofadr[m.joint("pitch").id])
+        self._vw = int(m.jnt_dofadr[m.joint("wheel").id])
         self._robot_body = m.body("robot").id
         if with_cart:
             self._cart_body = m.body("cart").id
-            self._qcx = m.jnt_qposadr[m.joint("cart_x").id]
-            self._vcx = m.jnt_dofadr[m.joint("cart_x").id]
+            self._qcx = int(m.jnt_qposadr[m.joint("cart_x").id])
+            self._vcx = int(m.jnt_dofadr[m.joint("cart_x").id])
             self._hand = m.site(scene.HAND_NAME).id
             self._handle = m.site(scene.HANDLE_NAME).id
         self.torque_limit_nm = float(m.actuator_ctrlrange[0, 1])
@@ -65,14 +69,10 @@ class Physics:
         if with_cart:
             self._hand_xpos = d.site_xpos[self._hand]
             self._handle_xpos = d.site_xpos[self._handle]
-        self._warnings = [
-            d.warning[int(w)]
-            for w in (
-                mujoco.mjtWarning.mjWARN_BADQACC,
-                mujoco.mjtWarning.mjWARN_BADQVEL,
-                mujoco.mjtWarning.mjWARN_BADQPOS,
-            )
-        ]
+        # A view of the counters of a bad position, velocity and acceleration (adjacent in
+        # mjtWarning): one read per step tells a blow-up.
+        first, last = BAD_STATE_WARNINGS
+        self._bad_state_counts = d.warning.number[first : last + 1]
         self._set_params(params)
 
     def _compiled_params(self, params: Mapping[str, float]) -> dict[str, float]:
@@ -92,7 +92,7 @@ class Physics:
         if params["control_period_s"] != self.params["control_period_s"]:
             return False
         if self.with_cart and any(params[k] != self.params[k] for k in scene.CART_KEYS):
-            scene.set_cart(self.model, params)
+            scene.set_cart(self.model, params, self.data)
         mujoco.mj_resetData(self.model, self.data)
         self._set_params(params)
         return True
@@ -150,8 +150,7 @@ class Physics:
         MuJoCo then resets the state to the model's rest pose and counts a
         warning; the counters are what tells a blow-up from a valid state.
         """
-        w = self._warnings
-        return w[0].number + w[1].number + w[2].number == 0
+        return not any(self._bad_state_counts.tolist())
 
     def disturbance_nm(self) -> tuple[float, float]:
         """True generalised disturbance ``(d_psi, d_theta)`` (N m) on the rows of Eq. 3-4.
@@ -168,9 +167,9 @@ class Physics:
         """Everything a step reports, read in one pass: ``(psi, theta_w, psi_dot,
         theta_w_dot, grip force N, slope rad, d_psi N m, d_theta N m, cart x m, cart
         velocity m/s, axle x m)``."""
-        q, v = self._qpos, self._qvel
-        psi, dpsi = float(q[self.pitch_qposadr]), float(v[self._vp])
-        theta, dtheta = psi + float(q[self._qw]), dpsi + float(v[self._vw])
+        q, v = self._qpos.tolist(), self._qvel.tolist()
+        psi, dpsi = q[self.pitch_qposadr], v[self._vp]
+        theta, dtheta = psi + q[self._qw], dpsi + v[self._vw]
         ax, _, az = self._axle_xpos.tolist()
         r_w = self.wheel_radius_m
         alpha = self._ground.slope_at_contact(ax, az, r_w)
@@ -180,8 +179,8 @@ class Physics:
         d_psi = fx * height * math.cos(psi) if fx else 0.0
         grip = cart_x = cart_v = 0.0
         if self.with_cart:
-            grip = -self._grip_k * (float(self._ten_length[0]) - self._grip_l0)
-            grip -= self._grip_c * float(self._ten_velocity[0])
+            grip = -self._grip_k * (self._ten_length.item(0) - self._grip_l0)
+            grip -= self._grip_c * self._ten_velocity.item(0)
             hx, _, hz = self._hand_xpos.tolist()
             cx, _, cz = self._handle_xpos.tolist()
             dx, dz = cx - hx, cz - hz
@@ -190,7 +189,7 @@ class Physics:
             d_psi += (hz - az) * gx - (hx - ax) * gz
             fx += gx
             fz += gz
-            cart_x, cart_v = float(q[self._qcx]), float(v[self._vcx])
+            cart_x, cart_v = q[self._qcx], v[self._vcx]
         sa = math.sin(alpha)
         d_theta = r_w * (fx * math.cos(alpha) + fz * sa) - self._weight_n * r_w * sa
         return psi, theta, dpsi, dtheta, grip, alpha, d_psi, d_theta, cart_x, cart_v, ax
@@ -232,18 +231,18 @@ class Physics:
         return out
 
     def step(self, torque_nm: float) -> None:
-        """Hold ``torque_nm`` (clamped to the actuator's range) for one control period."""
-        self._ctrl[0] = torque_nm
-        mujoco.mj_step(self.model, self.data, self.n_substeps)
-        self.refresh()
+        """Hold ``torque_nm`` (clamped to the actuator's range) for one control period.
 
-    def refresh(self) -> None:
-        """Bring body, site and tendon positions (and the tendon's velocity) to the state
-        :meth:`robot_state` returns: after ``mj_step`` they still describe the state before
-        its last substep, and every reading (grip force, disturbance, slope) uses them."""
+        MuJoCo's step is split at the state it returns: ``mj_step1`` (the position and
+        velocity stages: body and site positions, the tendon's length and velocity,
+        contacts) ends this step, ``mj_step2`` (forces, acceleration, integration) starts
+        the next. The readings thus describe the returned state at no extra cost, and the
+        trajectory is the one of ``mj_step`` bit for bit. Whoever writes the state or the
+        model between steps calls ``mj_forward`` before the next one (as a reset does).
+        """
+        self._ctrl[0] = torque_nm
         m, d = self.model, self.data
-        mujoco.mj_kinematics(m, d)
-        if self.with_cart:
-            mujoco.mj_comPos(m, d)  # the tendon's Jacobian needs it
-            mujoco.mj_tendon(m, d)
-            mujoco.mj_fwdVelocity(m, d)
+        mujoco.mj_step2(m, d)
+        if self.n_substeps > 1:
+            mujoco.mj_step(m, d, self.n_substeps - 1)
+        mujoco.mj_step1(m, d)

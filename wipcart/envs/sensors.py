@@ -60,31 +60,52 @@ class Sensors:
         state: tuple[float, float, float, float],
         ref: tuple[float, float, float],
         wheel_radius_m: float,
-        bounds: tuple[np.ndarray, np.ndarray],
+        high: tuple[float, ...],
     ) -> np.ndarray:
         """The observation (float32, in :data:`~wipcart.core.observation.OBSERVATION_NAMES`
-        order) of the true ``state`` and the reference ``(x, v, a)`` (m, m/s, m/s^2)."""
-        psi, thw, dpsi, dthw = self.read(rng, state)
+        order) of the true ``state`` and the reference ``(x, v, a)`` (m, m/s, m/s^2),
+        clipped to ``[-high, high]`` (the space's float32 bounds, as Python floats)."""
+        psi, thw, dpsi, dthw = self.read(rng, state) if self.noisy else state
         x_ref, v_ref, a_ref = ref
         r_w = wheel_radius_m
-        obs = np.array(
-            (
-                psi,
-                thw,
-                dpsi,
-                dthw,
-                x_ref / r_w,
-                v_ref / r_w,
-                a_ref / r_w,
-                x_ref - r_w * thw,
-                v_ref - r_w * dthw,
-            ),
-            dtype=np.float32,
+        values = (
+            psi,
+            thw,
+            dpsi,
+            dthw,
+            x_ref / r_w,
+            v_ref / r_w,
+            a_ref / r_w,
+            x_ref - r_w * thw,
+            v_ref - r_w * dthw,
         )
-        # Only a state already past the fall limit or a blow-up can reach the bounds
-        # (two ufuncs cost half of one np.clip).
-        np.minimum(obs, bounds[1], out=obs)
-        return np.maximum(obs, bounds[0], out=obs)
+        obs = np.array(values, dtype=np.float32)
+        # Only a state already past the fall limit or a blow-up can reach the bounds: the
+        # check in floats is cheaper than clipping every step (a float inside a float32 bound
+        # stays inside when rounded to float32).
+        if not _inside(values, high):
+            bound = np.array(high, dtype=np.float32)
+            np.minimum(obs, bound, out=obs)
+            np.maximum(obs, -bound, out=obs)
+        return obs
+
+
+def _inside(values: tuple[float, ...], high: tuple[float, ...]) -> bool:
+    """Whether each of the nine values lies in ``[-high, high]`` (False for NaN); unrolled,
+    as it runs every step."""
+    v0, v1, v2, v3, v4, v5, v6, v7, v8 = values
+    h0, h1, h2, h3, h4, h5, h6, h7, h8 = high
+    return (
+        abs(v0) <= h0
+        and abs(v1) <= h1
+        and abs(v2) <= h2
+        and abs(v3) <= h3
+        and abs(v4) <= h4
+        and abs(v5) <= h5
+        and abs(v6) <= h6
+        and abs(v7) <= h7
+        and abs(v8) <= h8
+    )
 
 
 class ActionDelay:

@@ -8,6 +8,7 @@ this module knows what the robot is asked to do and how it is judged, and
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import math
 from collections.abc import Mapping
 
@@ -56,15 +57,24 @@ class Reward:
         if not math.isfinite(self.healthy_reward):
             raise ValueError(f"healthy_reward must be finite, got {self.healthy_reward!r}")
 
-    def terms(self, e_m: float, action: float, psi_rad: float, failed: bool) -> dict[str, float]:
-        """The reward's terms for tracking error ``e_m``, normalised ``action`` and pitch."""
-        return {
-            "healthy": self.healthy_reward,
-            "tracking": -self.tracking_weight * min(e_m * e_m, self.tracking_cap_m**2),
-            "effort": -self.effort_weight * action * action,
-            "tilt": -self.tilt_weight * psi_rad * psi_rad,
-            "failure": -self.fall_penalty if failed else 0.0,
+    def terms(
+        self, e_m: float, action: float, psi_rad: float, failed: bool
+    ) -> tuple[dict[str, float], float]:
+        """The reward's terms (:data:`REWARD_TERMS`) for tracking error ``e_m``, normalised
+        ``action`` and pitch, and the reward, their sum."""
+        healthy = self.healthy_reward
+        tracking = -self.tracking_weight * min(e_m * e_m, self.tracking_cap_m**2)
+        effort = -self.effort_weight * action * action
+        tilt = -self.tilt_weight * psi_rad * psi_rad
+        failure = -self.fall_penalty if failed else 0.0
+        terms = {
+            "healthy": healthy,
+            "tracking": tracking,
+            "effort": effort,
+            "tilt": tilt,
+            "failure": failure,
         }
+        return terms, healthy + tracking + effort + tilt + failure
 
 
 def _check_non_negative(name: str, value: float) -> None:
@@ -124,20 +134,30 @@ class Task:
         pulses = [*self.bumps, *(() if self.test_force is None else (self.test_force,))]
         spans = [(*q.steps(dt), q) for q in pulses]
         self._bump_onsets = {first for first, _, q in spans if q is not self.test_force}
-        table = []
-        for k in range(steps + 1):
-            robot_f = robot_h = cart_f = 0.0
-            bump_on = False
-            for first, end, q in spans:
-                if first <= k < end:
-                    if q.target == "robot":
-                        robot_f += q.force_n
-                        robot_h = q.height_m
-                    else:
-                        cart_f += q.force_n
-                    bump_on = bump_on or q is not self.test_force
-            table.append((robot_f, robot_h, cart_f, bump_on))
+        # Between two pulse edges the same pulses act: one entry per stretch of steps.
+        last = steps + 1
+        edges = {0, last} | {k for first, end, _ in spans for k in (first, end) if 0 <= k <= last}
+        table: list[tuple[float, float, float, bool]] = []
+        for k, next_edge in itertools.pairwise(sorted(edges)):
+            table += [self._acting(k, spans)] * (next_edge - k)
         self._per_step = table
+
+    def _acting(
+        self, k: int, spans: list[tuple[int, float, ForcePulse]]
+    ) -> tuple[float, float, float, bool]:
+        """``(robot force N, its height m, cart force N, a bump acts)`` of the pulses whose
+        span of steps ``[first, end)`` holds step ``k``."""
+        robot_f = robot_h = cart_f = 0.0
+        bump_on = False
+        for first, end, q in spans:
+            if first <= k < end:
+                if q.target == "robot":
+                    robot_f += q.force_n
+                    robot_h = q.height_m
+                else:
+                    cart_f += q.force_n
+                bump_on = bump_on or q is not self.test_force
+        return robot_f, robot_h, cart_f, bump_on
 
     def pulses(self, k: int) -> tuple[float, float, float, bool]:
         """``(robot force N, its height m, cart force N, a bump acts)`` on control step ``k``
@@ -145,14 +165,29 @@ class Task:
         return self._per_step[min(k, len(self._per_step) - 1)]
 
     def events(
-        self, psi_rad: float, action: float, clipped: bool, k: int, physics_error: bool
-    ) -> dict[str, bool]:
-        """The safety events of step ``k`` (``cart_lost`` is set by the env from the grip)."""
-        return {
-            "fall": abs(psi_rad) > self.fall_pitch_rad,
-            "tilt_margin": abs(psi_rad) > self.tilt_margin_rad,
-            "torque_saturation": clipped or abs(action) >= 1.0,
-            "cart_lost": False,
+        self,
+        psi_rad: float,
+        action: float,
+        clipped: bool,
+        k: int,
+        cart_lost: bool,
+        physics_error: bool,
+    ) -> tuple[dict[str, bool], bool, bool]:
+        """The safety events of step ``k`` (:data:`SAFETY_EVENTS`), whether one of them ends
+        the episode (:data:`FAILURE_EVENTS`) and whether one costs (:data:`COST_EVENTS`).
+
+        The two flags are spelt out rather than looked up by name: this runs every step.
+        """
+        tilted = abs(psi_rad) > self.tilt_margin_rad
+        fell = abs(psi_rad) > self.fall_pitch_rad
+        saturated = clipped or abs(action) >= 1.0
+        failed = fell or cart_lost or physics_error
+        events = {
+            "fall": fell,
+            "tilt_margin": tilted,
+            "torque_saturation": saturated,
+            "cart_lost": cart_lost,
             "bump_onset": k in self._bump_onsets,
             "physics_error": physics_error,
         }
+        return events, failed, failed or tilted or saturated

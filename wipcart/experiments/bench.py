@@ -3,9 +3,10 @@
 Both loops run the same state-feedback law, written in plain Python floats, so
 that the robot stays up and the episode is the scene the env is for; the bare
 loop reads the state straight from ``MjData`` and makes exactly the MuJoCo calls
-of an env step (``mj_step`` with the env's number of substeps, then the kinematics
-refresh that makes the readings consistent), so the ratio of the two rates is
-what the Python layer (action checks, forces, observation, reward, info) costs.
+of an env step (:meth:`wipcart.envs.physics.Physics.step`: ``mj_step2``, ``mj_step``
+with the remaining substeps, ``mj_step1`` for the returned state), so the ratio of the
+two rates is what the Python layer (action checks, forces, observation, reward, info)
+costs.
 """
 
 from __future__ import annotations
@@ -50,25 +51,29 @@ def env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, Any]:
 
 def bare_rate(env: Any, steps: int) -> float:
     """Loops per second of the MuJoCo calls of one env step on the env's current model:
-    ``mj_step(model, data, n_substeps)`` and the kinematics refresh after it."""
+    ``mj_step2``, ``mj_step`` with the other ``n_substeps - 1`` and ``mj_step1``."""
     physics = env.unwrapped.physics
     model, data, n = physics.model, physics.data, physics.n_substeps
-    refresh = physics.refresh
     f1, f2, f3, f4 = _feedback_gains(physics.params)
     tau_max = physics.torque_limit_nm
     mujoco.mj_resetData(model, data)
-    qp = model.joint("pitch").qposadr[0]
-    qw = model.joint("wheel").qposadr[0]
-    vp = model.joint("pitch").dofadr[0]
-    vw = model.joint("wheel").dofadr[0]
+    mujoco.mj_forward(model, data)  # mj_step2 starts from the stages mj_step1 computes
+    qp = int(model.joint("pitch").qposadr[0])
+    qw = int(model.joint("wheel").qposadr[0])
+    vp = int(model.joint("pitch").dofadr[0])
+    vw = int(model.joint("wheel").dofadr[0])
     qpos, qvel, ctrl = data.qpos, data.qvel, data.ctrl
     start = time.perf_counter()
     for _ in range(steps):
-        psi = qpos[qp]
-        dpsi = qvel[vp]
-        ctrl[0] = tau_max * (f1 * psi + f2 * (psi + qpos[qw]) + f3 * dpsi + f4 * (dpsi + qvel[vw]))
-        mujoco.mj_step(model, data, n)
-        refresh()
+        psi = qpos.item(qp)
+        dpsi = qvel.item(vp)
+        ctrl[0] = tau_max * (
+            f1 * psi + f2 * (psi + qpos.item(qw)) + f3 * dpsi + f4 * (dpsi + qvel.item(vw))
+        )
+        mujoco.mj_step2(model, data)
+        if n > 1:
+            mujoco.mj_step(model, data, n - 1)
+        mujoco.mj_step1(model, data)
     return steps / (time.perf_counter() - start)
 
 
