@@ -26,6 +26,10 @@ from wipcart.core.errors import UsageError
 from wipcart.core.version import __version__
 from wipcart.envs.scenarios import ENV_IDS
 
+# A familiar Gymnasium MuJoCo env, and the wipcart id whose rate is compared with it.
+REFERENCE_ID = "InvertedPendulum-v5"
+PAIRED_ID = "wipcart/PushCartRamp-v1"
+
 
 def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, float]:
     """A balancing LQR state feedback in normalised-action units (see :mod:`wipcart.baselines`)."""
@@ -101,7 +105,7 @@ def controller_cost(env_id: str, name: str, steps: int, seed: int = 0) -> dict[s
     }
 
 
-def reference_rate(steps: int, env_id: str = "InvertedPendulum-v5") -> float | None:
+def reference_rate(steps: int, env_id: str = REFERENCE_ID) -> float | None:
     """Steps per second of a familiar Gymnasium MuJoCo env with random actions (None if absent)."""
     try:
         env = gym.make(env_id)
@@ -123,13 +127,18 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
 
     Each id is measured ``repeats`` times, the env and the bare loop alternating,
     and the medians are reported: a shared VM's load drifts over seconds, and
-    alternating lets both loops see the same drift.
+    alternating lets both loops see the same drift. For the same reason the
+    reference env (:data:`REFERENCE_ID`) is measured in each repeat of
+    :data:`PAIRED_ID`, right after it, and their ratio is the median of the per-repeat
+    ratios (one measurement of the reference varied by 20 % between idle runs).
     """
     if steps < 100:
         raise UsageError(f"--steps must be >= 100 for a meaningful rate, got {steps}")
     if repeats < 1:
         raise UsageError(f"--repeats must be >= 1, got {repeats}")
     envs: dict[str, Any] = {}
+    reference_rates: list[float] = []
+    paired: list[float] = []
     for env_id in env_ids:
         env_rates, bare_rates, ratios = [], [], []
         for _ in range(repeats):
@@ -140,6 +149,11 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
             ratios.append(env_sps / bare)
             physics = env.unwrapped.physics
             env.close()
+            if env_id == PAIRED_ID:
+                reference = reference_rate(steps)
+                if reference is not None:
+                    reference_rates.append(reference)
+                    paired.append(env_sps / reference)
         envs[env_id] = {
             "env_steps_per_s": round(float(np.median(env_rates)), 1),
             "bare_mj_step_loops_per_s": round(float(np.median(bare_rates)), 1),
@@ -148,16 +162,34 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
             "substeps_per_env_step": physics.n_substeps,
             "physics_timestep_s": physics.model.opt.timestep,
         }
+    if PAIRED_ID not in env_ids:
+        reference_rates = [
+            r for r in (reference_rate(steps) for _ in range(repeats)) if r is not None
+        ]
     controllers = {
         name: controller_cost(env_id, name, steps)
         for env_id in ("wipcart/RampTraverse-v1",)
         for name in ("lqr_dob_ff", "lqr_dob_ff_exact")
     }
+    reference_report: dict[str, Any] = {
+        f"{REFERENCE_ID}_steps_per_s": (
+            round(float(np.median(reference_rates)), 1) if reference_rates else None
+        ),
+        f"{REFERENCE_ID}_range": (
+            [round(min(reference_rates), 1), round(max(reference_rates), 1)]
+            if reference_rates
+            else None
+        ),
+    }
+    if paired:
+        reference_report[f"{PAIRED_ID.split('/')[1]}_to_{REFERENCE_ID}"] = round(
+            float(np.median(paired)), 3
+        )
     report: dict[str, Any] = {
         "steps_per_measurement": steps,
         "envs": envs,
         "baseline_controllers_on_RampTraverse-v1": controllers,
-        "reference": {"InvertedPendulum-v5_steps_per_s": _round(reference_rate(steps))},
+        "reference": reference_report,
         "machine": {
             "python": platform.python_version(),
             "processor": platform.processor() or platform.machine(),
@@ -167,7 +199,3 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
         },
     }
     return report
-
-
-def _round(value: float | None) -> float | None:
-    return None if value is None else round(value, 1)

@@ -1,0 +1,54 @@
+"""``wipcart bench``: what it reports and the input it refuses (rates are measured, never
+asserted: speed is the benchmark command's job, not a test's)."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from wipcart.cli import main
+from wipcart.experiments import bench
+
+
+def test_report_pairs_each_rate_with_its_bare_loop_and_the_reference():
+    report = bench.run(steps=200, env_ids=(bench.PAIRED_ID,), repeats=1)
+    row = report["envs"][bench.PAIRED_ID]
+    # One repeat: the ratio is exactly the two rates' quotient (up to the rounding).
+    assert row["ratio_env_to_bare"] == pytest.approx(
+        row["env_steps_per_s"] / row["bare_mj_step_loops_per_s"], abs=2e-3
+    )
+    assert row["ratio_range"][0] == row["ratio_range"][1] == row["ratio_env_to_bare"]
+    assert row["substeps_per_env_step"] * row["physics_timestep_s"] == pytest.approx(0.01)
+    ref = report["reference"]
+    rate = ref[f"{bench.REFERENCE_ID}_steps_per_s"]
+    assert ref[f"{bench.REFERENCE_ID}_range"] == [rate, rate]
+    paired = ref[f"PushCartRamp-v1_to_{bench.REFERENCE_ID}"]
+    assert paired == pytest.approx(row["env_steps_per_s"] / rate, abs=2e-3)
+    cost = report["baseline_controllers_on_RampTraverse-v1"]["lqr_dob_ff"]
+    assert cost["controller_to_env_ratio"] == pytest.approx(
+        cost["controller_us_per_step"] / cost["env_us_per_step"], abs=2e-3
+    )
+
+
+def test_reference_is_measured_without_the_paired_env(monkeypatch):
+    calls = []
+    monkeypatch.setattr(bench, "reference_rate", lambda steps: calls.append(steps) or 1000.0)
+    report = bench.run(steps=100, env_ids=("wipcart/ObserverTest-v1",), repeats=2)
+    assert calls == [100, 100]
+    assert report["reference"] == {
+        f"{bench.REFERENCE_ID}_steps_per_s": 1000.0,
+        f"{bench.REFERENCE_ID}_range": [1000.0, 1000.0],
+    }
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [(["--steps", "50"], "--steps must be >= 100"), (["--repeats", "0"], "--repeats must be >= 1")],
+)
+def test_bad_input_exits_2(capsys, args, message):
+    assert main(["bench", *args]) == 2
+    captured = capsys.readouterr()
+    assert message in captured.err
+    with pytest.raises(json.JSONDecodeError):
+        json.loads(captured.out or "-")  # nothing measured, nothing printed
