@@ -45,12 +45,11 @@ class Sensors:
         bias on does not shift the episode's other random numbers)."""
         self.bias = self.bias_std * rng.standard_normal(N_STATE)
 
-    def read(
+    def _noisy(
         self, rng: np.random.Generator, state: tuple[float, float, float, float]
     ) -> tuple[float, float, float, float]:
-        """The sensors' readings of the true ``state``."""
-        if not self.noisy:
-            return state
+        """The noisy sensors' readings of the true ``state`` (only when :attr:`noisy`: the
+        draw would shift the episode's random numbers otherwise)."""
         n = (self.bias + self.noise_std * rng.standard_normal(N_STATE)).tolist()
         return state[0] + n[0], state[1] + n[1], state[2] + n[2], state[3] + n[3]
 
@@ -65,7 +64,7 @@ class Sensors:
         """The observation (float32, in :data:`~wipcart.core.observation.OBSERVATION_NAMES`
         order) of the true ``state`` and the reference ``(x, v, a)`` (m, m/s, m/s^2),
         clipped to ``[-high, high]`` (the space's float32 bounds, as Python floats)."""
-        psi, thw, dpsi, dthw = self.read(rng, state) if self.noisy else state
+        psi, thw, dpsi, dthw = self._noisy(rng, state) if self.noisy else state
         x_ref, v_ref, a_ref = ref
         r_w = wheel_radius_m
         values = (
@@ -122,8 +121,7 @@ class ActionDelay:
         self._queue = deque([(0.0, False)] * self.steps)
 
     def push(self, action: float, clipped: bool) -> tuple[float, bool]:
-        """Queue ``action`` (with its clipping flag); return the one that acts now."""
-        if not self.steps:
-            return action, clipped
+        """Queue ``action`` (with its clipping flag); return the one that acts now (with no
+        delay, ``action`` itself: the queue is empty)."""
         self._queue.append((action, clipped))
         return self._queue.popleft()
