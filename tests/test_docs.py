@@ -42,3 +42,11 @@ def test_ci_runs_the_readmes_install_and_test_commands():
     ci = [line.strip() for line in (ROOT / ".ci" / "run").read_text().splitlines()]
     assert install.startswith("python -m pip install") and install in ci
     assert test.startswith("python -m pytest") and test in ci
+
+
+def test_committed_leaderboards_regenerate_from_a_path_inside_the_clone():
+    boards = sorted(ROOT.glob("docs/sweeps/*/leaderboard.md"))
+    assert boards
+    for md in boards:
+        line = md.read_text().splitlines()[2]
+        assert re.fullmatch(r"Regenerate with `wipcart leaderboard runs/sweeps/\w+`\.", line), md

@@ -168,7 +168,7 @@ def tiny_sweep(tmp_path_factory):
     return cfg, root / "out", result
 
 
-def test_tiny_sweep_writes_a_leaderboard_with_both_seeds(tiny_sweep):
+def test_tiny_sweep_writes_a_leaderboard_with_both_seeds(tiny_sweep, monkeypatch):
     cfg, out, result = tiny_sweep
     assert (result["total"], result["ok"], result["failed"]) == (3, 3, [])
     board = result["leaderboard"]
@@ -197,8 +197,13 @@ def test_tiny_sweep_writes_a_leaderboard_with_both_seeds(tiny_sweep):
         assert (out / "jobs" / job / "bench" / "ood" / "summary.json").exists()
     assert {_done(out, j)["attempts"] for j in [*SEED_JOBS, CLASSICAL_JOB]} == {1}
     # The same command again finds everything finished: nothing runs, not even Ray.
-    again = run_sweep(cfg, str(out), num_cpus=2, progress=False)
+    # Given a relative --out, the leaderboard's regenerate line names it as typed.
+    monkeypatch.chdir(out.parent)
+    again = run_sweep(cfg, out.name, num_cpus=2, progress=False)
     assert (again["skipped"], again["ok"]) == (3, 3)
+    assert (
+        f"`wipcart leaderboard {out.name}`" in (out / "leaderboard" / "leaderboard.md").read_text()
+    )
     assert all(len(_events(out, j, "attempt")) == 1 for j in [*SEED_JOBS, CLASSICAL_JOB])
 
 
@@ -346,13 +351,37 @@ def test_the_example_config_is_valid():
 
 
 @pytest.mark.parametrize(
-    ("name", "trainings", "classical"), [("residuals", 30, 12), ("pure_rl", 9, 3)]
+    ("name", "trainings", "classical"),
+    [("residuals", 30, 12), ("pure_rl", 9, 3), ("pullcart_long", 5, 2), ("bump_hold", 5, 1)],
 )
 def test_the_shipped_configs_of_the_readme_rows_are_valid(name, trainings, classical):
     cfg = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / f"{name}.yaml")
     kinds = [j["kind"] for j in plan_jobs(cfg)]
     assert (kinds.count("train"), kinds.count("classical")) == (trainings, classical)
     assert cfg["seeds"] == list(range(len(cfg["seeds"]))) and cfg["episodes"] == 100
+
+
+def test_every_shipped_sweep_config_is_covered_and_names_its_own_command():
+    sweeps = Path(__file__).resolve().parents[1] / "sweeps"
+    for path in sweeps.glob("*.yaml"):
+        load_sweep(path)
+        assert f"wipcart sweep sweeps/{path.name} " in path.read_text(), path.name
+    tested = {"smoke", "residuals", "pure_rl", "pullcart_long", "bump_hold"}
+    assert {p.stem for p in sweeps.glob("*.yaml")} == tested, "add the new config to the test above"
+
+
+def test_the_hold_experiment_differs_from_the_shipped_residual_only_in_the_hold():
+    sweeps = Path(__file__).resolve().parents[1] / "sweeps"
+    shipped = next(
+        m for m in load_sweep(sweeps / "residuals.yaml")["methods"] if m["base"] == "lqr_dob_ff"
+    )
+    (hold,) = load_sweep(sweeps / "bump_hold.yaml")["methods"]
+    assert (hold["algo"], hold["base"], hold["timesteps"]) == (
+        shipped["algo"],
+        "lqr_dob_ff",
+        shipped["timesteps"],
+    )
+    assert hold["set"] == ["hold_zero=false"] and not shipped["set"]
 
 
 BAD = [

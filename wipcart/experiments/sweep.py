@@ -122,7 +122,8 @@ def run_sweep(
         "skipped": skipped,
         "failed": failed,
         "wall_time_s": round(time.perf_counter() - start, 1),
-        "leaderboard": write_leaderboard(out) if ok else None,
+        # As typed, so that its "Regenerate with" line reads as the user's own command.
+        "leaderboard": write_leaderboard(out_dir) if ok else None,
     }
 
 
