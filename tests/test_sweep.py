@@ -345,37 +345,42 @@ def test_a_sweep_runs_on_a_cluster_given_its_address(ray_cluster, tmp_path):
             "model.zip").exists()  # fmt: skip
 
 
+SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"
+# The configs behind the README's rows: (name, training jobs, classical jobs).
+README_CONFIGS = [
+    ("residuals", 30, 12),
+    ("pure_rl", 9, 3),
+    ("pullcart_long", 5, 2),
+    ("bump_hold", 5, 1),
+]
+
+
 def test_the_example_config_is_valid():
-    cfg = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / "smoke.yaml")
+    cfg = load_sweep(SWEEPS / "smoke.yaml")
     assert [j["job_id"] for j in plan_jobs(cfg)] == [*SEED_JOBS, CLASSICAL_JOB]
 
 
-@pytest.mark.parametrize(
-    ("name", "trainings", "classical"),
-    [("residuals", 30, 12), ("pure_rl", 9, 3), ("pullcart_long", 5, 2), ("bump_hold", 5, 1)],
-)
+@pytest.mark.parametrize(("name", "trainings", "classical"), README_CONFIGS)
 def test_the_shipped_configs_of_the_readme_rows_are_valid(name, trainings, classical):
-    cfg = load_sweep(Path(__file__).resolve().parents[1] / "sweeps" / f"{name}.yaml")
+    cfg = load_sweep(SWEEPS / f"{name}.yaml")
     kinds = [j["kind"] for j in plan_jobs(cfg)]
     assert (kinds.count("train"), kinds.count("classical")) == (trainings, classical)
     assert cfg["seeds"] == list(range(len(cfg["seeds"]))) and cfg["episodes"] == 100
 
 
-def test_every_shipped_sweep_config_is_covered_and_names_its_own_command():
-    sweeps = Path(__file__).resolve().parents[1] / "sweeps"
-    for path in sweeps.glob("*.yaml"):
-        load_sweep(path)
+def test_every_shipped_sweep_config_is_validated_above_and_names_its_own_command():
+    paths = sorted(SWEEPS.glob("*.yaml"))
+    tested = {"smoke"} | {name for name, _, _ in README_CONFIGS}
+    assert {p.stem for p in paths} == tested, "add the new config to README_CONFIGS"
+    for path in paths:
         assert f"wipcart sweep sweeps/{path.name} " in path.read_text(), path.name
-    tested = {"smoke", "residuals", "pure_rl", "pullcart_long", "bump_hold"}
-    assert {p.stem for p in sweeps.glob("*.yaml")} == tested, "add the new config to the test above"
 
 
 def test_the_hold_experiment_differs_from_the_shipped_residual_only_in_the_hold():
-    sweeps = Path(__file__).resolve().parents[1] / "sweeps"
     shipped = next(
-        m for m in load_sweep(sweeps / "residuals.yaml")["methods"] if m["base"] == "lqr_dob_ff"
+        m for m in load_sweep(SWEEPS / "residuals.yaml")["methods"] if m["base"] == "lqr_dob_ff"
     )
-    (hold,) = load_sweep(sweeps / "bump_hold.yaml")["methods"]
+    (hold,) = load_sweep(SWEEPS / "bump_hold.yaml")["methods"]
     assert (hold["algo"], hold["base"], hold["timesteps"]) == (
         shipped["algo"],
         "lqr_dob_ff",
