@@ -28,6 +28,23 @@ def run_episode(env, controller, seed: int, steps: int | None = None):
     return np.array(observations), infos, np.array(actions)
 
 
+def pytest_collection_modifyitems(config, items):
+    """Keep the tests that share a module-scoped fixture on one xdist worker (``--dist
+    loadgroup``, set in pyproject.toml), so that each such fixture (a tiny sweep, a
+    reproduction, trained agents) is built once per run, not once per worker."""
+    for item in items:
+        info = getattr(item, "_fixtureinfo", None)
+        if info is None:
+            continue
+        shared = sorted(
+            f"{item.module.__name__}::{name}"
+            for name, defs in info.name2fixturedefs.items()
+            if defs and defs[-1].scope == "module"
+        )
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(shared[0]))
+
+
 @pytest.fixture
 def lqr_env():
     """A RampTraverse env with nominal parameters and its plain LQR controller."""
