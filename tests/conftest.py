@@ -36,13 +36,16 @@ def pytest_collection_modifyitems(config, items):
         info = getattr(item, "_fixtureinfo", None)
         if info is None:
             continue
-        shared = sorted(
-            f"{item.module.__name__}::{name}"
-            for name, defs in info.name2fixturedefs.items()
-            if defs and defs[-1].scope == "module"
+        shared = min(
+            (
+                f"{item.module.__name__}::{name}"
+                for name, defs in info.name2fixturedefs.items()
+                if defs and defs[-1].scope == "module"
+            ),
+            default=None,
         )
         if shared:
-            item.add_marker(pytest.mark.xdist_group(shared[0]))
+            item.add_marker(pytest.mark.xdist_group(shared))
 
 
 @pytest.fixture
