@@ -13,6 +13,7 @@ from wipcart.experiments.stats import (
     compare,
     iqm,
     paired_bootstrap_ci,
+    paired_failures,
     probability_of_improvement,
     summarize,
 )
@@ -247,6 +248,42 @@ def test_compare_relative_change_nan_for_zero_baseline_mean():
 
 
 # --- errors ----------------------------------------------------------------------------------
+
+
+# --- paired_failures -------------------------------------------------------------------------
+
+
+def test_paired_failures_hand_value():
+    # 9 episodes failed only by the candidate, 4 only by the baseline, 2 by both, 85 by
+    # neither: p = 2 (C(13,0) + ... + C(13,4)) / 2^13 = 2 * 1093 / 8192.
+    candidate = [1] * 9 + [0] * 4 + [1] * 2 + [0] * 85
+    baseline = [0] * 9 + [1] * 4 + [1] * 2 + [0] * 85
+    result = paired_failures(candidate, baseline)
+    assert result == {
+        "only_candidate": 9,
+        "only_baseline": 4,
+        "both": 2,
+        "p_value": 2 * 1093 / 8192,
+    }
+
+
+@pytest.mark.parametrize(("b", "c"), [(1, 0), (5, 0), (3, 7), (12, 7), (20, 20)])
+def test_paired_failures_matches_scipy_binomtest_and_is_symmetric(b, c):
+    x = [1] * b + [0] * c + [0] * 10
+    y = [0] * b + [1] * c + [0] * 10
+    expected = scipy.stats.binomtest(b, b + c, 0.5).pvalue
+    assert paired_failures(x, y)["p_value"] == pytest.approx(expected, rel=1e-12)
+    assert paired_failures(y, x)["p_value"] == paired_failures(x, y)["p_value"]
+
+
+def test_paired_failures_without_discordant_pairs_is_one():
+    assert paired_failures([0, 1, 0], [0, 1, 0])["p_value"] == 1.0
+    assert paired_failures([False] * 4, [False] * 4)["p_value"] == 1.0
+
+
+def test_paired_failures_rejects_non_binary_values():
+    with pytest.raises(ValueError, match=r"baseline must hold 0 .* got 2.0 at index 1"):
+        paired_failures([0, 1], [0, 2])
 
 
 @pytest.mark.parametrize(

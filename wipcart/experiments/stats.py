@@ -357,3 +357,56 @@ def compare(
         "probability_of_improvement_ci_high": poi_high,
         "significant": bool(diff_low > 0.0 or diff_high < 0.0),
     }
+
+
+def paired_failures(candidate: ArrayLike, baseline: ArrayLike) -> dict[str, float]:
+    """Exact paired test of a rare binary outcome (a failed episode) on paired episodes.
+
+    Failures are too rare for a bootstrap of their mean (most resamples hold none, or the
+    same few), and an unpaired comparison of two counts ignores that both controllers faced
+    the same episodes. McNemar's exact test uses the discordant pairs only: under the null
+    hypothesis that neither controller fails more often, an episode failed by exactly one
+    of them is as likely to be failed by either, so the candidate's share of those
+    episodes is Binomial(n, 1/2).
+
+    Parameters
+    ----------
+    candidate, baseline : array_like
+        1-D samples of 0/1 (or bool) per episode, paired by index; 1 = failed.
+
+    Returns
+    -------
+    dict of str to float
+        ``only_candidate`` and ``only_baseline`` (episodes failed by one of the two),
+        ``both`` (failed by both), and ``p_value``: the exact two-sided McNemar p-value,
+        ``min(1, 2 P(X <= min(b, c)))`` for ``X ~ Binomial(b + c, 1/2)``; 1 without
+        discordant pairs.
+
+    Raises
+    ------
+    ValueError
+        As :func:`compare` for the shapes, or if a value is not 0 or 1.
+
+    Examples
+    --------
+    >>> paired_failures([1, 1, 0, 0], [0, 1, 0, 0])
+    {'only_candidate': 1, 'only_baseline': 0, 'both': 1, 'p_value': 1.0}
+    """
+    x, y = _as_pair(candidate, baseline, "candidate", "baseline")
+    for name, v in (("candidate", x), ("baseline", y)):
+        bad = np.flatnonzero((v != 0.0) & (v != 1.0))
+        if bad.size:
+            raise ValueError(
+                f"{name} must hold 0 (episode ran) or 1 (episode failed) per episode, "
+                f"got {float(v[bad[0]])!r} at index {int(bad[0])}"
+            )
+    b = int(np.sum((x == 1.0) & (y == 0.0)))
+    c = int(np.sum((x == 0.0) & (y == 1.0)))
+    n = b + c
+    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2.0**n
+    return {
+        "only_candidate": b,
+        "only_baseline": c,
+        "both": int(np.sum((x == 1.0) & (y == 1.0))),
+        "p_value": min(1.0, 2.0 * tail),
+    }

@@ -24,7 +24,8 @@ SUMMARY_METRICS = (
 
 def summarize(rows: list[dict[str, Any]], names: list[str], env_ids: list[str]) -> dict[str, Any]:
     """Mean and IQM with 95 % bootstrap CIs per controller, failure rate and CVaR 90 % of the
-    RMS error (the mean of the worst decile), and paired comparisons."""
+    RMS error (the mean of the worst decile), and paired comparisons: bootstrap for the
+    continuous metrics, McNemar's exact test for the failures."""
     reference = REFERENCE_CONTROLLER if REFERENCE_CONTROLLER in names else names[0]
     result: dict[str, Any] = {"reference_controller": reference, "envs": {}}
     for env_id in env_ids:
@@ -54,12 +55,16 @@ def summarize(rows: list[dict[str, Any]], names: list[str], env_ids: list[str]) 
                 m: stats.compare([float(r[m]) for r in rs], [float(r[m]) for r in ref_rows])
                 for m in ("rms_tracking_error_m", "final_tracking_error_m", "safety_events")
             }
+            env_res["comparisons"][n]["failed"] = stats.paired_failures(
+                [int(r["failed"]) for r in rs], [int(r["failed"]) for r in ref_rows]
+            )
         result["envs"][env_id] = env_res
     return result
 
 
 def summary_markdown(summary: dict[str, Any]) -> str:
-    """A table per env: mean [95 % CI] and IQM per controller, and the paired comparison."""
+    """A table per env: mean [95 % CI] and IQM per controller, and the paired comparison;
+    below it, the controllers whose failed episodes differ from the reference's."""
     ref = summary["reference_controller"]
     s = summary["settings"]
     lines = [
@@ -101,6 +106,17 @@ def summary_markdown(summary: dict[str, Any]) -> str:
                 f"{res['false_alarms']['mean']:.2f}) | {res['energy_n2m2s']['mean']:.0f} | "
                 f"{delta} | {poi} |"
             )
+        paired = [
+            f"`{name}` {f['only_candidate']} / {f['only_baseline']} (p = {f['p_value']:.2g})"
+            for name, cmp_ in env_res["comparisons"].items()
+            if (f := cmp_["failed"])["only_candidate"] + f["only_baseline"]
+        ]
+        if paired:
+            lines += [
+                "",
+                f"Failures paired against `{ref}` (episodes failed only by the controller / "
+                "only by the reference; exact two-sided McNemar p): " + "; ".join(paired) + ".",
+            ]
     return "\n".join(lines) + "\n"
 
 
