@@ -97,3 +97,20 @@ def test_the_command_line_defaults_are_the_searchs(capsys):
 def test_an_empty_validation_set_is_refused(capsys):
     assert main(["tune", "--env", "wipcart/PullCart-v1", "--validation-episodes", "0"]) == 2
     assert "validation episodes >= 1" in capsys.readouterr().err
+
+
+def test_store_replaces_the_entry_with_the_same_key_and_the_next_lookup_sees_it(tmp_path):
+    path = tmp_path / "data.json"
+    a = {"robot": {"m": 1.0}, "env_id": "b", "value": 1}
+    b = {"robot": {"m": 2.0}, "env_id": "a", "value": 2}
+    calibrated.store(path, a, "about v1", key=("robot",))
+    assert calibrated.entries(path) == (a,)
+    calibrated.store(path, b, "about v1", key=("robot",))
+    new_a = {**a, "value": 3}
+    calibrated.store(path, new_a, "about v2", key=("robot",))
+    assert calibrated.entries(path) == (b, new_a)  # replaced, appended last
+    assert json.loads(path.read_text())["about"] == "about v2"
+    other_env = {**new_a, "env_id": "c"}
+    calibrated.store(path, other_env, "about v2", key=("robot", "env_id"), sort_by="env_id")
+    assert [e["env_id"] for e in calibrated.entries(path)] == ["a", "b", "c"]
+    calibrated.entries.cache_clear()

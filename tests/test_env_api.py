@@ -17,7 +17,7 @@ from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.envs import params as P
 from wipcart.envs.env import WipCartEnv
 from wipcart.envs.scenarios import SCENARIOS
-from wipcart.envs.task import COST_EVENTS, FAILURE_EVENTS, SAFETY_EVENTS, Task
+from wipcart.envs.task import COST_EVENTS, FAILURE_EVENTS, REWARD_TERMS, SAFETY_EVENTS, Task
 
 from .conftest import run_episode
 
@@ -164,6 +164,7 @@ def test_reward_is_its_terms_and_staying_up_never_costs_more_than_it_earns():
     while True:
         obs, reward, terminated, truncated, info = env.step(controller(obs))
         assert reward == pytest.approx(sum(info["reward_terms"].values()))
+        assert tuple(info["reward_terms"]) == REWARD_TERMS  # the documented names, in order
         worst_error = max(worst_error, abs(info["tracking_error"]))
         if terminated or truncated:
             break

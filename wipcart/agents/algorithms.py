@@ -23,7 +23,6 @@ ALGOS: dict[str, tuple[str, str]] = {
 # Learn from a replay buffer after every step; checkpoint anywhere. The others update
 # between rollouts (ARS: between evaluations of its perturbations), checkpoint there.
 OFF_POLICY = frozenset({"sac", "td3"})
-RECURRENT = frozenset({"recurrent_ppo"})
 
 
 class TrainConfigError(UsageError):

@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from wipcart.core.files import write_text_atomic
+
 DATA_DIR = Path(__file__).parent / "data"
 IDENTIFIED_FILE = DATA_DIR / "identified.json"
 TUNED_FILE = DATA_DIR / "tuned.json"
@@ -58,6 +60,21 @@ def same_weights(a: Sequence[float] | None, b: Sequence[float] | None) -> bool:
     if a is None or b is None:
         return a is b
     return bool(np.allclose(a, b, rtol=1e-9, atol=0.0))
+
+
+def store(
+    path: Path, entry: dict[str, Any], about: str, key: Sequence[str], sort_by: str | None = None
+) -> None:
+    """Write ``entry`` into the data file ``path``, replacing the entry with the same values
+    of ``key``; ``about`` describes the file; ``sort_by`` orders the entries by that field
+    (else the new entry goes last). The next lookup reads the new file."""
+    data = json.loads(path.read_text()) if path.exists() else {"entries": []}
+    data["about"] = about
+    same = [entry[k] for k in key]
+    kept = [e for e in data["entries"] if [e[k] for k in key] != same] + [entry]
+    data["entries"] = sorted(kept, key=lambda e: e[sort_by]) if sort_by else kept
+    write_text_atomic(path, json.dumps(data, indent=2) + "\n")
+    entries.cache_clear()
 
 
 @functools.cache

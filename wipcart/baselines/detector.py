@@ -123,7 +123,9 @@ class SafeHold:
         Control period (s).
     """
 
-    def __init__(self, hold_s: float, resume_speed_mps: float, wheel_radius_m: float, dt: float):
+    def __init__(
+        self, hold_s: float, resume_speed_mps: float, wheel_radius_m: float, dt: float
+    ) -> None:
         if not (hold_s >= 0 and resume_speed_mps > 0):
             raise ValueError(
                 f"need hold_s >= 0 and resume_speed_mps > 0, got {hold_s!r}, {resume_speed_mps!r}"

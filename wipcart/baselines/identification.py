@@ -47,7 +47,8 @@ def fit_disturbance_direction(
 ) -> np.ndarray:
     """Least-squares ``D`` (4 x 1) from a record of states, applied torques and known ``tau_d``.
 
-    ``states`` has shape (N + 1, 4); ``torques_nm`` and ``disturbances_nm`` shape (N,).
+    ``states`` has shape (N + 1, 4), rows ``(psi, theta_w, psi_dot, theta_w_dot)`` in rad and
+    rad/s, one per control period ``dt`` (s); ``torques_nm`` and ``disturbances_nm`` shape (N,).
     """
     states = np.asarray(states, dtype=float)
     u = np.asarray(torques_nm, dtype=float).ravel()
@@ -71,7 +72,8 @@ def fit_pooled(
     records: list[tuple[np.ndarray, np.ndarray, np.ndarray]], model: LinearModel, dt: float
 ) -> np.ndarray:
     """:func:`fit_disturbance_direction` over several runs ``(states, torques, tau_d)``, weighted
-    by each run's disturbance energy, without letting a residual straddle two runs."""
+    by each run's disturbance energy, without letting a residual straddle two runs; ``dt`` is
+    the control period (s)."""
     ds = [fit_disturbance_direction(s, u, w, model, dt) * (w @ w) for s, u, w in records]
     return sum(ds) / sum(w @ w for _, _, w in records)
 

@@ -27,7 +27,6 @@ one-step prediction residual (:func:`~wipcart.baselines.identification.fit_poole
 from __future__ import annotations
 
 import functools
-import json
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -42,7 +41,6 @@ from wipcart.baselines.identification import (
 )
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import calibrated_weights, lqr_gains
-from wipcart.core.files import write_text_atomic
 from wipcart.envs.params import nominal
 from wipcart.envs.physics import Physics
 from wipcart.envs.scenarios import min_jerk
@@ -197,12 +195,10 @@ def identify(params: Mapping[str, float]) -> dict[str, Any]:
 
 def write_entry(entry: dict[str, Any]) -> None:
     """Store ``entry`` in the shipped data file, replacing one for the same robot."""
-    path = calibrated.IDENTIFIED_FILE
-    data = json.loads(path.read_text()) if path.exists() else {"entries": []}
-    data["about"] = (
+    calibrated.store(
+        calibrated.IDENTIFIED_FILE,
+        entry,
         "Disturbance directions D (4 x 1, 1/(kg m^2)) identified by experiment per robot; "
-        "written by `wipcart identify --write`, read by wipcart.baselines.calibrated."
+        "written by `wipcart identify --write`, read by wipcart.baselines.calibrated.",
+        key=("robot",),
     )
-    data["entries"] = [e for e in data["entries"] if e["robot"] != entry["robot"]] + [entry]
-    write_text_atomic(path, json.dumps(data, indent=2) + "\n")
-    calibrated.entries.cache_clear()

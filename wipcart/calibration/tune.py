@@ -31,7 +31,6 @@ from __future__ import annotations
 import concurrent.futures as cf
 import csv
 import io
-import json
 import time
 from collections.abc import Mapping
 from pathlib import Path
@@ -296,18 +295,15 @@ def _trials_csv(trials: list[Any]) -> str:
 
 def write_entry(entry: dict[str, Any]) -> None:
     """Store ``entry`` in the shipped ``tuned.json``, replacing one for the same robot and env."""
-    path = calibrated.TUNED_FILE
-    data = json.loads(path.read_text()) if path.exists() else {"entries": []}
-    data["about"] = (
+    calibrated.store(
+        calibrated.TUNED_FILE,
+        entry,
         "lqr_dob_ff_tuned: LQR weights (R = 1), observer settling time (s), reference "
         "feedforward and the D identified for those gains, per robot and env id; written by "
-        "`wipcart tune --write`, read by wipcart.baselines.calibrated."
+        "`wipcart tune --write`, read by wipcart.baselines.calibrated.",
+        key=("robot", "env_id"),
+        sort_by="env_id",
     )
-    same = (entry["robot"], entry["env_id"])
-    data["entries"] = [e for e in data["entries"] if (e["robot"], e["env_id"]) != same]
-    data["entries"] = sorted([*data["entries"], entry], key=lambda e: e["env_id"])
-    write_text_atomic(path, json.dumps(data, indent=2) + "\n")
-    calibrated.entries.cache_clear()
 
 
 def save(result: dict[str, Any], out_dir: Path) -> Path:

@@ -95,7 +95,8 @@ class GroundProfile:
 
     def slope_at_contact(self, x: float, z: float, radius: float = 0.5) -> float:
         """Slope (rad, uphill positive) where a wheel with its axle at ``(x, z)`` touches the
-        ground: the surface point nearest the axle; at a vertex, the normal through it.
+        ground (``x``, ``z`` in m): the surface point nearest the axle; at a vertex, the normal
+        through it.
         Farther than ``radius`` (m) from every vertex, that is the segment below the axle."""
         if not self._segments:
             return 0.0
@@ -106,7 +107,7 @@ class GroundProfile:
         return self._nearest(x, z)[1] if near else self._segments[i][5]
 
     def clearance(self, x: float, z: float, radius: float) -> float:
-        """Gap (m) between a wheel of ``radius`` with its axle at ``(x, z)`` and the ground;
+        """Gap (m) between a wheel of ``radius`` (m) with its axle at ``(x, z)`` (m) and the ground;
         negative when the ground cuts into the wheel (or its axle is below the ground)."""
         dist = self._nearest(x, z)[0]
         return -dist - radius if z < self.height(x) else dist - radius

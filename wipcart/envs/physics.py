@@ -47,7 +47,6 @@ class Physics:
         self.data = mujoco.MjData(self.model)
         m = self.model
         # Python ints: a list indexed with them is the cheapest read of a state entry.
-        self._qx = int(m.jnt_qposadr[m.joint("root_x").id])
         self.pitch_qposadr = int(m.jnt_qposadr[m.joint("pitch").id])
         self._qw = int(m.jnt_qposadr[m.joint("wheel").id])
         self._vp = int(m.jnt_dofadr[m.joint("pitch").id])
@@ -126,15 +125,6 @@ class Physics:
         psi = float(q[self.pitch_qposadr])
         dpsi = float(v[self._vp])
         return psi, psi + float(q[self._qw]), dpsi, dpsi + float(v[self._vw])
-
-    def axle_x_m(self) -> float:
-        """Horizontal world position of the axle (m); not ``r_w theta_w`` on a slope."""
-        return float(self._qpos[self._qx])
-
-    def grip_force_n(self) -> float:
-        """Force the arms transmit along hand -> handle (N): positive pushes, negative pulls;
-        the tendon's spring-damper force at the state :meth:`robot_state` returns."""
-        return self.readings()[4]
 
     def cart_x_m(self) -> float:
         """Horizontal world position of the cart's reference point (m); 0 without a cart."""

@@ -62,7 +62,8 @@ class Sensors:
         high: tuple[float, ...],
     ) -> np.ndarray:
         """The observation (float32, in :data:`~wipcart.core.observation.OBSERVATION_NAMES`
-        order) of the true ``state`` and the reference ``(x, v, a)`` (m, m/s, m/s^2),
+        order) of the true ``state`` ``(psi, theta_w, psi_dot, theta_w_dot)`` (rad, rad/s)
+        and the reference ``(x, v, a)`` (m, m/s, m/s^2),
         clipped to ``[-high, high]`` (the space's float32 bounds, as Python floats)."""
         psi, thw, dpsi, dthw = self._noisy(rng, state) if self.noisy else state
         x_ref, v_ref, a_ref = ref

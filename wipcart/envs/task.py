@@ -117,7 +117,8 @@ class Task:
     def new_episode(
         self, rng: np.random.Generator, params: Mapping[str, float], dt: float, steps: int
     ) -> None:
-        """Draw the bump schedule from ``rng``; tabulate every pulse on its control steps."""
+        """Draw the bump schedule from ``rng``; tabulate every pulse on its control steps of
+        ``dt`` (s), ``steps`` of them."""
         s = self.scenario
         self.bumps = s.bumps.sample(rng, s.episode_s) if s.bumps else ()
         self.test_force = (

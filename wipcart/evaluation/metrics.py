@@ -65,7 +65,7 @@ METRIC_COLUMNS: tuple[str, ...] = tuple(METRIC_TYPES)
 
 
 def steady_steps(dt: float) -> int:
-    """How many control periods the steady-state window (the last 2 s) spans."""
+    """How many control periods of ``dt`` (s) the steady-state window (the last 2 s) spans."""
     return round(STEADY_WINDOW_S / dt)
 
 

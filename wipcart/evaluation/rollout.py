@@ -28,7 +28,7 @@ class Trace:
     seed: int
     params: dict[str, float]
     bump_schedule: list[dict[str, Any]]
-    dt: float
+    dt: float  # control period (s)
     registered_steps: int  # the scenario's length; metrics score failures over it
     steps: int = 0
     terminated: bool = False

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -103,9 +104,10 @@ def pitch_estimate_figure(
     traces: dict[str, Trace],
     name: str,
     title: str,
-    marks: list[float] = (),
+    marks: Sequence[float] = (),
 ) -> str:
-    """Inclination and estimated disturbance per controller (Fig. 11, 14)."""
+    """Inclination and estimated disturbance per controller (Fig. 11, 14); vertical lines at
+    the times ``marks`` (s)."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 4.8), sharex=True)
     for key, tr in traces.items():
         color, label = _STYLE[key]

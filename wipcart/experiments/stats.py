@@ -360,14 +360,11 @@ def compare(
 
 
 def paired_failures(candidate: ArrayLike, baseline: ArrayLike) -> dict[str, float]:
-    """Exact paired test of a rare binary outcome (a failed episode) on paired episodes.
+    """Exact paired test of failures (0/1 per episode) on paired episodes.
 
-    Failures are too rare for a bootstrap of their mean (most resamples hold none, or the
-    same few), and an unpaired comparison of two counts ignores that both controllers faced
-    the same episodes. McNemar's exact test uses the discordant pairs only: under the null
-    hypothesis that neither controller fails more often, an episode failed by exactly one
-    of them is as likely to be failed by either, so the candidate's share of those
-    episodes is Binomial(n, 1/2).
+    Failures are too rare for a bootstrap of their mean. McNemar's exact test uses the
+    discordant pairs: if neither controller fails more often, an episode failed by just one
+    of them is as likely to be failed by either, so ``b ~ Binomial(b + c, 1/2)``.
 
     Parameters
     ----------
@@ -377,10 +374,8 @@ def paired_failures(candidate: ArrayLike, baseline: ArrayLike) -> dict[str, floa
     Returns
     -------
     dict of str to float
-        ``only_candidate`` and ``only_baseline`` (episodes failed by one of the two),
-        ``both`` (failed by both), and ``p_value``: the exact two-sided McNemar p-value,
-        ``min(1, 2 P(X <= min(b, c)))`` for ``X ~ Binomial(b + c, 1/2)``; 1 without
-        discordant pairs.
+        ``only_candidate`` b and ``only_baseline`` c (failed by one of the two), ``both``,
+        ``p_value``: exact two-sided McNemar, ``min(1, 2 P(X <= min(b, c)))``; 1 if b = c = 0.
 
     Raises
     ------
@@ -394,19 +389,12 @@ def paired_failures(candidate: ArrayLike, baseline: ArrayLike) -> dict[str, floa
     """
     x, y = _as_pair(candidate, baseline, "candidate", "baseline")
     for name, v in (("candidate", x), ("baseline", y)):
-        bad = np.flatnonzero((v != 0.0) & (v != 1.0))
-        if bad.size:
+        if (bad := np.flatnonzero((v != 0.0) & (v != 1.0))).size:
             raise ValueError(
                 f"{name} must hold 0 (episode ran) or 1 (episode failed) per episode, "
                 f"got {float(v[bad[0]])!r} at index {int(bad[0])}"
             )
-    b = int(np.sum((x == 1.0) & (y == 0.0)))
-    c = int(np.sum((x == 0.0) & (y == 1.0)))
-    n = b + c
-    tail = sum(math.comb(n, i) for i in range(min(b, c) + 1)) / 2.0**n
-    return {
-        "only_candidate": b,
-        "only_baseline": c,
-        "both": int(np.sum((x == 1.0) & (y == 1.0))),
-        "p_value": min(1.0, 2.0 * tail),
-    }
+    b, c = int(np.sum(x > y)), int(np.sum(x < y))
+    tail = sum(math.comb(b + c, i) for i in range(min(b, c) + 1)) / 2.0 ** (b + c)
+    both = int(np.sum(x * y))
+    return {"only_candidate": b, "only_baseline": c, "both": both, "p_value": min(1.0, 2 * tail)}
