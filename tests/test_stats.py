@@ -267,7 +267,7 @@ def test_paired_failures_hand_value():
     }
 
 
-@pytest.mark.parametrize(("b", "c"), [(1, 0), (5, 0), (3, 7), (12, 7), (20, 20)])
+@pytest.mark.parametrize(("b", "c"), [(1, 0), (5, 0), (3, 7), (12, 7), (20, 20), (600, 500)])
 def test_paired_failures_matches_scipy_binomtest_and_is_symmetric(b, c):
     x = [1] * b + [0] * c + [0] * 10
     y = [0] * b + [1] * c + [0] * 10

@@ -395,6 +395,6 @@ def paired_failures(candidate: ArrayLike, baseline: ArrayLike) -> dict[str, floa
                 f"got {float(v[bad[0]])!r} at index {int(bad[0])}"
             )
     b, c = int(np.sum(x > y)), int(np.sum(x < y))
-    tail = sum(math.comb(b + c, i) for i in range(min(b, c) + 1)) / 2.0 ** (b + c)
+    tail = sum(math.comb(b + c, i) for i in range(min(b, c) + 1)) / 2 ** (b + c)  # ints: exact
     both = int(np.sum(x * y))
     return {"only_candidate": b, "only_baseline": c, "both": both, "p_value": min(1.0, 2 * tail)}
