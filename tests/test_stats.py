@@ -247,9 +247,6 @@ def test_compare_relative_change_nan_for_zero_baseline_mean():
     assert math.isnan(c["relative_change"])
 
 
-# --- errors ----------------------------------------------------------------------------------
-
-
 # --- paired_failures -------------------------------------------------------------------------
 
 
@@ -284,6 +281,9 @@ def test_paired_failures_without_discordant_pairs_is_one():
 def test_paired_failures_rejects_non_binary_values():
     with pytest.raises(ValueError, match=r"baseline must hold 0 .* got 2.0 at index 1"):
         paired_failures([0, 1], [0, 2])
+
+
+# --- errors ----------------------------------------------------------------------------------
 
 
 @pytest.mark.parametrize(

@@ -96,8 +96,8 @@ class GroundProfile:
     def slope_at_contact(self, x: float, z: float, radius: float = 0.5) -> float:
         """Slope (rad, uphill positive) where a wheel with its axle at ``(x, z)`` touches the
         ground (``x``, ``z`` in m): the surface point nearest the axle; at a vertex, the normal
-        through it.
-        Farther than ``radius`` (m) from every vertex, that is the segment below the axle."""
+        through it. Farther than ``radius`` (m) from every vertex, that is the segment below
+        the axle."""
         if not self._segments:
             return 0.0
         i = bisect.bisect_right(self._corners, x)
