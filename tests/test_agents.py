@@ -17,6 +17,16 @@ from wipcart.core.observation import OBSERVATION_NAMES
 from .conftest import run_episode
 
 
+def _learning_curve_rms(env_id, policy):
+    """The RMS of ``policy`` on the first learning-curve episode (what eval.csv scores)."""
+    from wipcart.agents.callbacks import EVAL_SEED0
+    from wipcart.evaluation.metrics import episode_metrics
+    from wipcart.evaluation.rollout import rollout
+
+    env = gym.make(env_id, split="train")
+    return episode_metrics(rollout(env, policy, seed=EVAL_SEED0))["rms_tracking_error_m"]
+
+
 def _tiny_ppo(out, timesteps, eval_freq, checkpoint_freq, *extra):
     """A PPO run small enough for a test: 2 envs, rollouts of 2 x 64 decisions."""
     return [
@@ -130,12 +140,11 @@ def test_each_algo_trains_saves_and_reloads(trained, algo):
     assert manifest["timesteps"] >= 300
     assert manifest["versions"]["stable-baselines3"]
     assert (out / "vecnormalize.pkl").exists() and (out / "learning_curve.png").exists()
-    env = gym.make("wipcart/PushCartRamp-v1")
-    policy = LearnedPolicy.load(out / "model.zip", env)
-    obs, _ = env.reset(seed=0)
-    policy.reset()
-    action = policy(obs)
-    assert action.shape == (1,) and -1.0 <= action[0] <= 1.0
+    # The reloaded policy (model, VecNormalize statistics, residual settings) is the one
+    # the final evaluation scored, bit for bit (eval_episodes=1).
+    policy = LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PushCartRamp-v1"))
+    rms = _learning_curve_rms("wipcart/PushCartRamp-v1", policy)
+    assert rms == manifest["final_eval"]["rms_tracking_error_m"]
 
 
 def test_resume_continues_the_step_counter(trained, capsys):
@@ -205,6 +214,10 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "hyperparams=3"], "hyperparams must be a mapping"),
         (["--timesteps", "100"], "less than one PPO rollout"),
         (["--algo", "sac", "--timesteps", "50"], "ends within the warm-up"),
+        (["--set", "eval_freq=0"], "config eval_freq must be a whole number >= 1, got 0"),
+        (["--set", "env_kwargs.split=test"], "env_kwargs may not set 'split'"),
+        (["--set", "env_kwargs.fall_pitch_rad=0.01"], "bad env_kwargs"),
+        (["--resume"], "--resume: no checkpoint in"),
     ],
 )
 def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, message):
@@ -228,14 +241,23 @@ def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, messag
     assert not out.exists()  # no half-made output folder
 
 
-def test_resuming_a_finished_run_is_refused_and_changes_nothing(trained, capsys):
+@pytest.mark.parametrize(
+    ("algo", "message"),
+    [
+        ("sac", "is complete"),  # a finished run
+        ("td3", "holds a different run (saved, asked): {'algo': ('sac', 'td3')}"),
+    ],
+)
+def test_a_resume_that_cannot_continue_is_refused_and_changes_nothing(
+    trained, capsys, algo, message
+):
     out = trained["sac"]
-    before = (out / "eval.csv").read_text()
-    args = ["train", "--algo", "sac", "--timesteps", "300", "--out", str(out), "--resume"]
+    before = {name: (out / name).read_text() for name in ("eval.csv", "manifest.json")}
+    args = ["train", "--algo", algo, "--timesteps", "300", "--out", str(out), "--resume"]
     args += ["--set", "hyperparams.learning_starts=100"]
     assert main([*args, "--no-progress"]) == 2
-    assert "is complete" in capsys.readouterr().err
-    assert (out / "eval.csv").read_text() == before
+    assert message in capsys.readouterr().err
+    assert {name: (out / name).read_text() for name in before} == before
 
 
 def test_help_shows_the_defaults(capsys):
@@ -352,8 +374,15 @@ def test_ars_starts_at_the_base_and_ships_its_best_policy(tmp_path):
     best = json.loads((out / "best" / "best.json").read_text())
     assert manifest["selected"]["timesteps"] == best["timesteps"]
     assert (out / "model.zip").read_bytes() == (out / "best" / "model.zip").read_bytes()
-    rows = (out / "eval.csv").read_text().splitlines()[1:]
-    assert best["rms_tracking_error_m"] == min(float(r.split(",")[2]) for r in rows)
+    rows = [r.split(",") for r in (out / "eval.csv").read_text().splitlines()[1:]]
+    assert best["rms_tracking_error_m"] == min(float(r[2]) for r in rows)
+    # Step 0 is the base itself on the learning-curve episode (eval_episodes=1), and the
+    # shipped model, reloaded with its statistics, is the policy that scored best.
+    env = gym.make("wipcart/PullCart-v1")
+    assert rows[0][0] == "0"
+    assert float(rows[0][2]) == _learning_curve_rms("wipcart/PullCart-v1", make("lqr_dob_ff", env))
+    policy = LearnedPolicy.load(out / "model.zip", env)
+    assert _learning_curve_rms("wipcart/PullCart-v1", policy) == best["rms_tracking_error_m"]
 
 
 def test_zero_init_actor_makes_step_zero_the_base_controller(tmp_path):
@@ -415,33 +444,34 @@ def test_off_policy_warm_up_acts_with_a_small_residual_not_random_torque():
 
 
 def test_penalties_and_the_hold_shape_the_residual():
-    env = gym.make("wipcart/PushCartBump-v1")
-    plain = ResidualWrapper(env, "lqr_dob_ff", scale=0.5)
-    shaped = ResidualWrapper(
-        gym.make("wipcart/PushCartBump-v1"),
-        "lqr_dob_ff",
-        scale=0.5,
-        residual_penalty=2.0,
-        cost_penalty=3.0,
-        hold_zero=True,
-    )
-    plain.reset(seed=1)
-    shaped.reset(seed=1)
-    a = np.array([0.2], dtype=np.float32)
-    for _ in range(1500):
+    def wrapper(**shaping):
+        env = gym.make("wipcart/PushCartBump-v1")
+        wrapped = ResidualWrapper(env, "lqr_dob_ff", scale=1.0, **shaping)
+        wrapped.reset(seed=1)
+        return wrapped
+
+    plain = wrapper()
+    shaped = wrapper(residual_penalty=2.0, cost_penalty=3.0, hold_zero=True)
+    cost_steps = 0
+    for k in range(1500):
+        # Full-scale bang-bang first, so that the sum saturates (a safety event that costs),
+        # then a small steady residual until the detector fires.
+        a = np.array([(1.0 if (k // 3) % 2 else -1.0) if k < 30 else 0.1], dtype=np.float32)
         _, r0, *_ = plain.step(a)
         _, r1, terminated, truncated, info = shaped.step(a)
-        assert info["residual_action"] == pytest.approx(0.1, abs=1e-6)
         if shaped.composer.base.signals["safe_hold"]:
             # A bump was detected: the residual stands back while the reference is held.
             _, _, _, _, info = shaped.step(a)
             assert info["residual_action"] == 0.0
             break
         # Identical so far, but for the penalties on the residual and on safety events.
-        assert r1 == pytest.approx(r0 - 2.0 * 0.1**2 * shaped.action_repeat, abs=1e-6)
+        res, cost = info["residual_action"], info["cost"]
+        assert r1 == pytest.approx(r0 - 2.0 * res**2 - 3.0 * cost, abs=1e-6)
+        cost_steps += cost
         assert not (terminated or truncated)
     else:
         raise AssertionError("no bump was detected in the episode")
+    assert cost_steps > 0  # the cost penalty was exercised
 
 
 def test_a_recurrent_policy_carries_its_memory_through_the_episode(tmp_path):
@@ -451,17 +481,33 @@ def test_a_recurrent_policy_carries_its_memory_through_the_episode(tmp_path):
         "hyperparams.n_steps=64",
         "hyperparams.batch_size=64",
         "critic_warmup_steps=0",
+        "zero_init_actor=false",  # a zero last layer would hide the memory in the actions
         timesteps="128",
     )
     env = gym.make("wipcart/PullCart-v1")
     policy = LearnedPolicy.load(out / "model.zip", env)
+    predict, calls = policy.model.predict, []
+
+    def spy(view, state=None, episode_start=None, deterministic=False):
+        action, state = predict(view, state, episode_start, deterministic)
+        calls.append((view.copy(), action.copy()))
+        return action, state
+
+    policy.model.predict = spy
     obs, _ = env.reset(seed=0)
     policy.reset()
     for _ in range(12):
         obs, *_ = env.step(policy(obs))
-    assert policy._lstm_state is not None
     policy.reset()
     assert policy._lstm_state is None
+    # Replayed with the LSTM state passed on by hand, the same views give the same actions;
+    # with the state dropped before every call, they do not: the policy used its memory.
+    state, memoryless = None, []
+    for i, (view, action) in enumerate(calls):
+        replay, state = predict(view, state, np.array([i == 0]), True)
+        assert np.array_equal(replay, action)
+        memoryless.append(predict(view, None, np.array([True]), True)[0])
+    assert not all(np.array_equal(m, a) for m, (_, a) in zip(memoryless, calls, strict=True))
 
 
 @pytest.mark.parametrize("scenario", ["PushCartRamp", "PullCart", "PushCartBump"])

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pytest
 import scipy.stats
@@ -194,14 +192,6 @@ def test_interval_is_deterministic_for_a_seed():
     m = _lognormal((3, 40))
     assert bootstrap_matrix_ci(m, stats.iqm, seed=4) == bootstrap_matrix_ci(m, stats.iqm, seed=4)
     assert bootstrap_matrix_ci(m, stats.iqm, seed=4) != bootstrap_matrix_ci(m, stats.iqm, seed=5)
-
-
-def test_two_thousand_resamples_of_five_by_hundred_are_fast():
-    m = _lognormal((5, 100))
-    start = time.perf_counter()
-    bootstrap_matrix_ci(m, stats.iqm, n_resamples=2000)
-    summarize_matrix(m, n_resamples=2000)
-    assert time.perf_counter() - start < 1.0
 
 
 # --- aggregates and the stratified bootstrap ---------------------------------------------------

@@ -178,11 +178,12 @@ def test_the_papers_controller_leaves_no_steady_wheel_error(source, d):
     assert abs(uncompensated[-1, 1]) > 3.0
 
 
-def test_identified_d_matches_the_closed_form_within_2_percent():
+def test_identified_d_matches_the_closed_form_within_0_01_percent():
     shipped = make("lqr_dob_ff", params=PARAMS, dt=0.01).disturbance_direction.ravel()
     closed = compensating_direction(MODEL, lqr_gains(MODEL)).ravel()
     assert shipped[:2].tolist() == [0.0, 0.0]
-    np.testing.assert_allclose(shipped[2:], closed[2:], rtol=0.02)
+    # Measured 3e-5: the identification fits simulated rests, which settle to that.
+    np.testing.assert_allclose(shipped[2:], closed[2:], rtol=1e-4)
     # The closed form's defining properties: D = G v with u . v = 1 and k = (D^T D)^-1 D^T G = u.
     u = equivalent_pitch_row(MODEL, lqr_gains(MODEL))
     d = closed.reshape(4, 1)

@@ -25,7 +25,7 @@ def test_identification_by_experiment_matches_the_closed_form_and_the_shipped_da
     d, runs = identify.paper_direction(params)
     model = LinearModel.from_params(params)
     closed = compensating_direction(model, lqr_gains(model)).ravel()
-    np.testing.assert_allclose(d.ravel()[2:], closed[2:], rtol=0.02)
+    np.testing.assert_allclose(d.ravel()[2:], closed[2:], rtol=1e-4)  # measured 3e-5
     assert {r["height_m"] for r in runs if r["force_n"]} == set(identify.HEIGHTS_M)
     assert any(r["slope_deg"] == params["ramp_slope_deg"] for r in runs)
     # The slope experiment rests at the calibrated 0.40 m (the 16 s episode does not settle).
@@ -48,7 +48,8 @@ def test_the_factory_identifies_d_for_a_robot_without_shipped_data():
     env = gym.make("wipcart/RampTraverse-v1", params={"body_mass_kg": 36.0})
     c = controller("lqr_dob_ff", env)
     closed = compensating_direction(c.model, c.gains).ravel()
-    np.testing.assert_allclose(c.disturbance_direction.ravel()[2:], closed[2:], rtol=0.02)
+    # Measured 1.0e-3 for this heavier robot (3e-5 for the nominal one).
+    np.testing.assert_allclose(c.disturbance_direction.ravel()[2:], closed[2:], rtol=3e-3)
     with pytest.raises(calibrated.NotCalibrated, match="wipcart tune"):
         controller("lqr_dob_ff_tuned", env)
 

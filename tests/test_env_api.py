@@ -63,6 +63,11 @@ def test_info_contract():
         assert key in info
     assert "params" not in info and "bump_schedule" not in info
     assert info["tau_d"].shape == (2,)
+    # x is the rolled distance r_w (psi + phi) of MuJoCo's joints, not a copy of the readings.
+    physics = env.unwrapped.physics
+    model, qpos = physics.model, physics.data.qpos
+    pitch, wheel = (qpos[model.joint(n).qposadr[0]] for n in ("pitch", "wheel"))
+    assert info["x"] == pytest.approx(physics.wheel_radius_m * (pitch + wheel), rel=1e-12)
     assert info["tracking_error"] == pytest.approx(info["x_ref"] - info["x"], abs=1e-6)
     assert tuple(info["safety"]) == SAFETY_EVENTS
     manual = WipCartEnv.__doc__
@@ -163,8 +168,16 @@ def test_reward_is_its_terms_and_staying_up_never_costs_more_than_it_earns():
     worst_error = 0.0
     while True:
         obs, reward, terminated, truncated, info = env.step(controller(obs))
-        assert reward == pytest.approx(sum(info["reward_terms"].values()))
-        assert tuple(info["reward_terms"]) == REWARD_TERMS  # the documented names, in order
+        terms = info["reward_terms"]
+        assert tuple(terms) == REWARD_TERMS  # the documented names, in order
+        # Each term is the manual's formula of the step's ground truth, at the default weights.
+        e, a = info["tracking_error"], info["torque_nm"] / 30.0
+        assert terms["healthy"] == 1.0
+        assert terms["tracking"] == pytest.approx(-0.1 * min(e * e, 3.0**2), rel=1e-12)
+        assert terms["effort"] == pytest.approx(-0.001 * a * a, rel=1e-12, abs=1e-15)
+        assert terms["tilt"] == pytest.approx(-0.01 * info["pitch_rad"] ** 2, rel=1e-12)
+        assert terms["failure"] == (-10.0 if terminated else 0.0)
+        assert reward == pytest.approx(sum(terms.values()))
         worst_error = max(worst_error, abs(info["tracking_error"]))
         if terminated or truncated:
             break

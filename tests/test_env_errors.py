@@ -82,6 +82,12 @@ def test_unknown_split_option_and_scenario():
 def test_bad_options_of_the_constructor():
     with pytest.raises(ValueError, match="unknown sensor"):
         gym.make("wipcart/ObserverTest-v1", sensor_noise_std={"cart_x": 0.1})
+    with pytest.raises(ValueError, match=r"sensor_noise_std\['pitch_rad'\] must be a finite std"):
+        gym.make("wipcart/ObserverTest-v1", sensor_noise_std={"pitch_rad": -0.1})
+    with pytest.raises(ValueError, match="tracking_weight must be a finite number >= 0"):
+        gym.make("wipcart/ObserverTest-v1", tracking_weight=-1.0)
+    with pytest.raises(ValueError, match="healthy_reward must be finite"):
+        gym.make("wipcart/ObserverTest-v1", healthy_reward=float("nan"))
     with pytest.raises(ValueError, match="action_delay_steps"):
         gym.make("wipcart/ObserverTest-v1", action_delay_steps=-1)
     with pytest.raises(ValueError, match="tilt_margin_rad <= fall_pitch_rad"):

@@ -270,6 +270,14 @@ def test_evaluate_writes_a_video(tmp_path):
     assert video.stat().st_size > 20_000
 
 
+def test_evaluate_refuses_a_video_format_it_cannot_write(tmp_path, capsys):
+    video = tmp_path / "episode.avi"
+    args = ["evaluate", "--env", "wipcart/ObserverTest-v1", "--controller", "lqr"]
+    assert main([*args, "--video", str(video)]) == 2
+    assert "--video must end in .mp4 or .gif, got" in capsys.readouterr().err
+    assert not video.exists()
+
+
 def _still(env):
     return lambda obs: np.zeros(1, dtype=np.float32)
 

@@ -83,7 +83,8 @@ def test_standing_on_a_slope_leans_as_statics_predict(slope_deg):
     x0 = np.array(physics.robot_state())
     for _ in range(1000):
         x = np.array(physics.robot_state()) - np.array([0, x0[1], 0, 0])
-        physics.step(float(gains @ x))
+        torque_nm = float(gains @ x)
+        physics.step(torque_nm)
     psi, _, dpsi, dthw = physics.robot_state()
     assert abs(dpsi) < 1e-4 and abs(dthw) < 1e-3  # at rest
     predicted = math.asin(
@@ -98,6 +99,9 @@ def test_standing_on_a_slope_leans_as_statics_predict(slope_deg):
     weight = (p["body_mass_kg"] + p["wheel_mass_kg"]) * GRAVITY_MPS2
     assert d_psi == 0.0
     assert d_theta == pytest.approx(-weight * p["wheel_radius_m"] * math.sin(alpha))
+    # At rest the motor holds exactly that disturbance (the wheel row's statics in MuJoCo;
+    # measured 9e-6 off, what the holder has not settled yet).
+    assert torque_nm == pytest.approx(-d_theta, rel=1e-4)
 
 
 def _push_cart(force_n: float, steps: int = 300) -> tuple[np.ndarray, np.ndarray, dict]:

@@ -8,6 +8,7 @@ import math
 import pytest
 
 from wipcart.cli import main
+from wipcart.envs.params import nominal
 
 REQUIRED = (
     "observer_settling_time_s",
@@ -60,15 +61,23 @@ def test_ramp_errors(report):
     # The ablations: a D that is not the equivalent pitch torque's over-compensates a slope.
     assert s["ramp_error_lqr_dob_ff_handforce_m"] > s["ramp_error_no_ff_m"]
     assert s["ramp_error_lqr_dob_ff_analytic_m"] > s["ramp_error_no_ff_m"]
-    assert s["D_identified_rel_error"] < 0.02
+    assert s["D_identified_rel_error"] < 1e-4  # measured 3e-5: the rests are simulated
 
 
 def test_cart_ramp_breakaway_and_overshoot(report):
     r = report[1]
     brk = r["cart_ramp"]["breakaway"]["lqr_dob_ff"]
     assert 1.0 < brk["time_s"] < 6.0
-    assert brk["grip_peak_n"] - brk["grip_dip_after_n"] >= 0.5  # static friction gives way
-    assert brk["max_overshoot_after_m"] > 0.0
+    # The paper's Fig. 13-14: the grip force peaks at breakaway, then drops by about the
+    # nominal cart's static-to-kinetic gap (12 to 7 N) as the cart starts to slide ...
+    cart = nominal()
+    static, kinetic = cart["cart_static_friction_n"], cart["cart_kinetic_friction_n"]
+    assert brk["grip_peak_n"] >= static  # it had to overcome static friction
+    assert brk["grip_peak_n"] - brk["grip_dip_after_n"] >= 0.5 * (static - kinetic)
+    # ... and the wheel overshoots its reference after it, by centimetres: the hand-force D
+    # over-compensates the slope by metres.
+    assert 0.0 < brk["max_overshoot_after_m"] < 0.1
+    assert r["cart_ramp"]["breakaway"]["lqr_dob_ff_handforce"]["max_overshoot_after_m"] > 1.0
 
 
 def test_detector_catches_bumps_and_stays_quiet_without_them(report):

@@ -182,8 +182,9 @@ class ResidualWrapper(gym.Wrapper):
     reward, ``a_res`` the normalised torque the residual really added (a penalty on the
     residual's size, Johannink et al. 2019); ``cost_penalty`` ``c`` subtracts ``c`` on every
     env step with a safety event (``info["cost"]``: tilt margin, saturation, failure), a
-    fixed-multiplier stand-in for a constrained learner; ``hold_zero`` as in
-    :class:`ResidualComposer`.
+    fixed-multiplier stand-in for a constrained learner; at ``c >= healthy_reward`` a costly
+    step earns less than nothing, so ending the episode early can pay (README, "Learned
+    controllers"); ``hold_zero`` as in :class:`ResidualComposer`.
     """
 
     def __init__(
