@@ -120,6 +120,16 @@ def _push_cart(force_n: float, steps: int = 300) -> tuple[np.ndarray, np.ndarray
     return np.array(xs), np.array(vs), p
 
 
+@pytest.mark.parametrize("wheel_inertia", [0.02, 0.032061583077629, 1e-5 / 3])
+def test_the_wheel_is_a_thin_disc_of_exactly_its_axial_inertia(wheel_inertia):
+    # 0.032061583077629 kg m^2 broke MuJoCo's triangle inequality when written to 9 digits.
+    physics = Physics(
+        P.nominal({"wheel_inertia_kgm2": wheel_inertia}), with_cart=False, with_ramp=False
+    )
+    inertia = physics.model.body("wheel").inertia.tolist()
+    assert inertia == [wheel_inertia / 2, wheel_inertia, wheel_inertia / 2]
+
+
 def test_cart_sticks_below_static_friction():
     p = P.nominal()
     xs, _, _ = _push_cart(0.95 * p["cart_static_friction_n"])

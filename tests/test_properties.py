@@ -73,10 +73,10 @@ def free_sets(draw, max_size: int = 3) -> dict[str, float]:
 
 
 actions = st.lists(
-    st.one_of(st.floats(-1.5, 1.5), st.sampled_from([math.nan, -1.0, 1.0, 0.0])),
-    min_size=1,
-    max_size=30,
+    st.one_of(st.floats(-1.5, 1.5), st.sampled_from([-1.0, 1.0, 0.0])), min_size=1, max_size=30
 )
+# The step on which a NaN action comes, if any (some beyond the episode's end).
+nan_steps = st.one_of(st.none(), st.integers(0, 2000))
 
 
 @SLOW
@@ -87,8 +87,9 @@ actions = st.lists(
     split=st.sampled_from(SPLIT_NAMES),
     seed=st.integers(0, 2**31 - 1),
     sequence=actions,
+    nan_step=nan_steps,
 )
-def test_documented_input_runs_to_its_end(env_id, params, pinned, split, seed, sequence):
+def test_documented_input_runs_to_its_end(env_id, params, pinned, split, seed, sequence, nan_step):
     # Never refused: a ValueError here fails the test.
     env = gym.make(env_id, params=params)
     obs, info = env.reset(seed=seed, options={"split": split, "params": pinned})
@@ -96,7 +97,8 @@ def test_documented_input_runs_to_its_end(env_id, params, pinned, split, seed, s
     assert np.all(np.isfinite(obs)) and space.contains(obs)
     for k in range(env.unwrapped.episode_steps + 1):
         action = np.array([sequence[k % len(sequence)]], dtype=np.float32)
-        if not np.isfinite(action).all():
+        if k == nan_step:
+            action[0] = math.nan
             with pytest.raises(ValueError, match="not finite"):
                 env.step(action)
             event("NaN action refused")

@@ -170,7 +170,10 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
       2 ms physics step (was 1 ms); ``tau_d``, the grip force and the slope
       describe the returned state (the slope at the wheel's contact); ``params``
       and ``bump_schedule`` at reset only; ``cost``; scenes whose wheels would
-      start inside the ramp are refused.
+      start inside the ramp are refused. Later fix, same id: a ``wheel_inertia_kgm2``
+      whose halves MuJoCo read back 9-digit-rounded (e.g. 0.0320615831) broke its
+      triangle inequality and failed at ``make``; it now compiles (default scenes
+      unchanged, byte for byte).
     - v0: initial release.
     """
 

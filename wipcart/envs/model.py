@@ -108,6 +108,10 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
     l_g = p["com_height_m"]
     i_yy = p["body_inertia_kgm2"]
     i_wa = p["wheel_inertia_kgm2"]
+    # A thin disc's transverse inertias are half its axial one, which sits exactly on
+    # MuJoCo's triangle inequality (A + B >= C); 9 rounded digits could break it, so these
+    # are written in full (the same text for the default 0.02 kg m^2).
+    wheel_diag = f"{i_wa / 2!r} {i_wa!r} {i_wa / 2!r}"
     armature = reflected_rotor_inertia_kgm2(p)
     tau_max = p["torque_limit_nm"]
     mu = p["wheel_ground_friction"]
@@ -230,7 +234,7 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
       <body name="wheel" pos="0 0 0">
         <joint name="wheel" type="hinge" axis="0 1 0" armature="{armature:.9g}"
                damping="{p["wheel_damping_nms"]:.9g}"/>
-        <inertial pos="0 0 0" mass="{p["wheel_mass_kg"]:.9g}" diaginertia="{_f(i_wa / 2, i_wa, i_wa / 2)}"/>
+        <inertial pos="0 0 0" mass="{p["wheel_mass_kg"]:.9g}" diaginertia="{wheel_diag}"/>
         <geom name="wheel" type="sphere" size="{r_w:.9g}" friction="{mu} 0.005 0.0001"
               contype="1" conaffinity="0" rgba="0 0 0 0"/>
         <geom name="tyre" type="cylinder" size="{_f(r_w, 0.03)}" quat="0.7071068 0.7071068 0 0" material="tyre"/>
