@@ -215,6 +215,9 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--timesteps", "100"], "less than one PPO rollout"),
         (["--algo", "sac", "--timesteps", "50"], "ends within the warm-up"),
         (["--set", "eval_freq=0"], "config eval_freq must be a whole number >= 1, got 0"),
+        (["--set", "residual_scale=abc"], "config residual_scale must be a number > 0.0"),
+        (["--set", "hold_zero=3"], "config hold_zero must be true or false, got 3"),
+        (["--set", "hyperparams.learning_rate=-1"], "hyperparams.learning_rate must be a number"),
         (["--set", "env_kwargs.split=test"], "env_kwargs may not set 'split'"),
         (["--set", "env_kwargs.fall_pitch_rad=0.01"], "bad env_kwargs"),
         (["--resume"], "--resume: no checkpoint in"),
@@ -368,11 +371,12 @@ def _train(tmp_path, algo, *sets, timesteps="600", n_envs="1"):
     return out
 
 
-def test_ars_starts_at_the_base_and_ships_its_best_policy(tmp_path):
+def test_ars_starts_at_the_base_and_ships_its_best_policy(tmp_path, capsys):
     out = _train(tmp_path, "ars", "keep_best=true", timesteps="2000")
     manifest = json.loads((out / "manifest.json").read_text())
     best = json.loads((out / "best" / "best.json").read_text())
     assert manifest["selected"]["timesteps"] == best["timesteps"]
+    assert json.loads(capsys.readouterr().out)["selected"] == manifest["selected"]  # printed
     assert (out / "model.zip").read_bytes() == (out / "best" / "model.zip").read_bytes()
     rows = [r.split(",") for r in (out / "eval.csv").read_text().splitlines()[1:]]
     assert best["rms_tracking_error_m"] == min(float(r[2]) for r in rows)

@@ -275,7 +275,7 @@ def test_factory_names_and_errors():
     with pytest.raises(ValueError, match="tuned per scenario"):
         make("lqr_dob_ff_tuned", params=PARAMS, dt=0.01)
     heavier = {**PARAMS, "body_mass_kg": 40.0}
-    with pytest.raises(NotCalibrated, match="wipcart identify"):
+    with pytest.raises(NotCalibrated, match=r"body_mass_kg=40\.0 \(shipped: 30\.0\)\);"):
         make("lqr_dob_ff", params=heavier, dt=0.01)
     with pytest.raises(NotCalibrated, match="wipcart tune"):
         make("lqr_dob_ff_tuned", params=heavier, dt=0.01, env_id="wipcart/PullCart-v1")

@@ -79,6 +79,19 @@ def test_unknown_split_option_and_scenario():
         gym.make("wipcart/PushCartRamp-v1", scenario="fly")
 
 
+def test_an_override_the_split_would_draw_over_is_refused_not_lost():
+    with pytest.raises(ValueError, match=r"params sets \['cart_mass_kg'\], which split 'train'"):
+        gym.make("wipcart/PushCartRamp-v1", params={"cart_mass_kg": 14.0})
+    env = gym.make("wipcart/PushCartRamp-v1", params={"ramp_slope_deg": 8.0})
+    assert env.reset(seed=1)[1]["params"]["ramp_slope_deg"] == 8.0  # train keeps the slope
+    with pytest.raises(ValueError, match="which split 'ood' draws anew at every reset"):
+        env.reset(seed=1, options={"split": "ood"})  # ood draws it
+    pinned = {"split": "ood", "params": {"ramp_slope_deg": 8.0}}
+    assert env.reset(seed=1, options=pinned)[1]["params"]["ramp_slope_deg"] == 8.0
+    nominal = gym.make("wipcart/PushCartRamp-v1", params={"cart_mass_kg": 14.0}, randomize=False)
+    assert nominal.reset(seed=1)[1]["params"]["cart_mass_kg"] == 14.0
+
+
 def test_bad_options_of_the_constructor():
     with pytest.raises(ValueError, match="unknown sensor"):
         gym.make("wipcart/ObserverTest-v1", sensor_noise_std={"cart_x": 0.1})

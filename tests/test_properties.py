@@ -17,7 +17,7 @@ from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
 
 import wipcart
-from wipcart.envs.params import PARAM_SPECS, SPLIT_NAMES, TIMING_KEYS
+from wipcart.envs.params import PARAM_SPECS, SPLIT_NAMES, TIMING_KEYS, drawn_keys
 
 EXAMPLES = int(os.environ.get("WIPCART_HYPOTHESIS_EXAMPLES", "20"))
 KEYS = sorted(set(PARAM_SPECS) - set(TIMING_KEYS))
@@ -33,6 +33,8 @@ COUPLED = {
     "cart_kinetic_friction_n",
 }
 FREE = sorted(set(KEYS) - COUPLED)
+# What some split draws anew at every reset: pinned per episode, never a constructor override.
+DRAWN = set().union(*(drawn_keys(split, PARAM_SPECS) for split in SPLIT_NAMES))
 SLOW = settings(
     max_examples=EXAMPLES,
     deadline=None,
@@ -67,8 +69,9 @@ def outside(key: str) -> list[float]:
 
 
 @st.composite
-def free_sets(draw, max_size: int = 3) -> dict[str, float]:
-    keys = draw(st.lists(st.sampled_from(FREE), max_size=max_size, unique=True))
+def free_sets(draw, max_size: int = 3, pinned: bool = False) -> dict[str, float]:
+    free = FREE if pinned else sorted(set(FREE) - DRAWN)
+    keys = draw(st.lists(st.sampled_from(free), max_size=max_size, unique=True))
     return {k: draw(inside(k)) for k in keys}
 
 
@@ -83,7 +86,7 @@ nan_steps = st.one_of(st.none(), st.integers(0, 2000))
 @given(
     env_id=st.sampled_from(wipcart.ENV_IDS),
     params=free_sets(),
-    pinned=free_sets(max_size=2),
+    pinned=free_sets(max_size=2, pinned=True),
     split=st.sampled_from(SPLIT_NAMES),
     seed=st.integers(0, 2**31 - 1),
     sequence=actions,
@@ -119,7 +122,7 @@ def test_documented_input_runs_to_its_end(env_id, params, pinned, split, seed, s
 @st.composite
 def one_bad_input(draw) -> tuple[dict, dict, str, str]:
     """Documented input with exactly one thing wrong, and the name the refusal must give."""
-    params, pinned = draw(free_sets()), draw(free_sets(max_size=2))
+    params, pinned = draw(free_sets()), draw(free_sets(max_size=2, pinned=True))
     where = draw(st.sampled_from(["params", "pinned", "split"]))
     if where == "split":
         return params, pinned, draw(st.sampled_from(["validation", "Test", ""])), "split"

@@ -88,7 +88,42 @@ def load_config(
     for key in ("hyperparams", "policy_kwargs", "env_kwargs"):
         if cfg.get(key) is not None and not isinstance(cfg[key], dict):
             raise TrainConfigError(f"config {key} must be a mapping, got {cfg[key]!r}")
+    _check_values(cfg)
     return cfg
+
+
+# Config values with a type and a lower bound: (kind, least value, whether it is allowed).
+_BOUNDS = {
+    "residual_scale": (float, 0.0, False),
+    "residual_penalty": (float, 0.0, True),
+    "cost_penalty": (float, 0.0, True),
+    "action_noise_std": (float, 0.0, True),
+    "warmup_noise_std": (float, 0.0, True),
+    "critic_warmup_steps": (int, 0, True),
+    "action_repeat": (int, 1, True),
+}
+_FLAGS = ("include_signals", "normalize", "hold_zero", "zero_init_actor", "keep_best")
+
+
+def _check_values(cfg: dict[str, Any]) -> None:
+    """Refuse values of the wrong type or out of range before any env is built."""
+    for key in _FLAGS:
+        if key in cfg and not isinstance(cfg[key], bool):
+            raise TrainConfigError(f"config {key} must be true or false, got {cfg[key]!r}")
+    bounds = {**_BOUNDS, "learning_rate": (float, 0.0, False)}
+    values = {**cfg, **{k: v for k, v in (cfg.get("hyperparams") or {}).items() if k in bounds}}
+    for key, (kind, least, inclusive) in bounds.items():
+        value = values.get(key)
+        if value is None or (key == "learning_rate" and not isinstance(value, (int, float))):
+            continue  # absent, or a schedule SB3 checks itself
+        number = isinstance(value, int if kind is int else (int, float)) and not isinstance(
+            value, bool
+        )
+        if not number or not (value >= least if inclusive else value > least):
+            what = "a whole number" if kind is int else "a number"
+            bound = f">= {least}" if inclusive else f"> {least}"
+            name = f"hyperparams.{key}" if key == "learning_rate" else key
+            raise TrainConfigError(f"config {name} must be {what} {bound}, got {value!r}")
 
 
 def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:

@@ -220,7 +220,8 @@ def train(
         "out": str(out),
         "timesteps": int(model.num_timesteps),
         "wall_time_s": round(wall, 1),
-        "final_eval": final,
+        "final_eval": final,  # the last update's policy
+        "selected": selected,  # the one in model.zip
     }
 
 

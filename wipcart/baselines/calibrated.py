@@ -87,15 +87,26 @@ def entries(path: Path) -> tuple[dict[str, Any], ...]:
 
 def _find(path: Path, params: Mapping[str, float], what: str, fix: str, **match: Any) -> dict:
     key = robot_key(params)
+    nearest: list[str] | None = None
     for entry in entries(path):
-        if entry["robot"] != key:
-            continue
-        if all(
-            same_weights(entry.get(k), v) if k == "q_diag" else entry.get(k) == v
+        # What keeps this entry from matching: named in the error if it is the closest.
+        off = [
+            f"{k}={v!r} (shipped: {entry.get(k)!r})"
             for k, v in match.items()
-        ):
+            if not (same_weights(entry.get(k), v) if k == "q_diag" else entry.get(k) == v)
+        ]
+        off += [
+            f"{k}={key[k]!r} (shipped: {entry['robot'].get(k)!r})"
+            for k in ROBOT_KEYS
+            if entry["robot"].get(k) != key[k]
+        ]
+        if not off:
             return entry
-    raise NotCalibrated(f"{path.name} ships no {what} for this robot and these settings; {fix}")
+        nearest = off if nearest is None or len(off) < len(nearest) else nearest
+    differ = f" (the closest shipped entry differs in {', '.join(nearest)})" if nearest else ""
+    raise NotCalibrated(
+        f"{path.name} ships no {what} for this robot and these settings{differ}; {fix}"
+    )
 
 
 def identified_direction(params: Mapping[str, float], q_diag: Sequence[float]) -> np.ndarray:
@@ -104,9 +115,9 @@ def identified_direction(params: Mapping[str, float], q_diag: Sequence[float]) -
         IDENTIFIED_FILE,
         params,
         "identified D",
-        "identify it with `wipcart identify --param KEY=VALUE` or let "
-        "wipcart.calibration.factory.controller do it, and pass disturbance_direction=...",
-        q_diag=list(q_diag),
+        "wipcart.calibration.factory.controller(name, env) identifies it on the spot, or "
+        "run `wipcart identify --param KEY=VALUE` and pass disturbance_direction=...",
+        q_diag=[float(q) for q in q_diag],
     )
     return np.asarray(entry["D_identified"], dtype=float).reshape(4, 1)
 

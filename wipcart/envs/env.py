@@ -149,7 +149,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     ``gym.make(id, **kwargs)`` with:
 
     - ``params`` (dict): nominal parameter overrides, e.g. ``{"ramp_slope_deg": 5.0}``;
-      the only way to change ``control_period_s`` / ``physics_timestep_s``.
+      the only way to change ``control_period_s`` / ``physics_timestep_s``. One that the
+      split draws at every reset (the cart's, ``test_force_n``; the slope on ``ood``) is
+      refused unless ``randomize=False`` or pinned at reset.
     - ``split`` (``"train"``): default randomisation split; ``randomize`` (True):
       False keeps the nominal parameters every episode.
     - ``sensor_noise_std`` / ``sensor_bias_std`` (dict sensor name -> std, in
@@ -173,7 +175,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
       start inside the ramp are refused. Later fix, same id: a ``wheel_inertia_kgm2``
       whose halves MuJoCo read back 9-digit-rounded (e.g. 0.0320615831) broke its
       triangle inequality and failed at ``make``; it now compiles (default scenes
-      unchanged, byte for byte).
+      unchanged, byte for byte); a ``params`` override that the split draws anew at
+      every reset, silently lost before, is refused.
     - v0: initial release.
     """
 
@@ -237,6 +240,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self.nominal_params = params_mod.nominal({**self.scenario.param_defaults, **(params or {})})
         self._check_scene(self.nominal_params)
         self.randomize = randomize
+        self._overrides = frozenset(params or ())
+        params_mod.check_overrides(self._overrides, self.split, self._drawable(), None)
         self.reset_noise_scale = float(reset_noise_scale)
         self.render_mode = render_mode
         self._renderer = SceneRenderer(render_width, render_height)
@@ -260,6 +265,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     def _build_physics(self, p: Mapping[str, float]) -> Physics:
         return Physics(p, with_cart=self.scenario.with_cart, with_ramp=self.scenario.with_ramp)
 
+    def _drawable(self) -> frozenset[str]:
+        return self.scenario.randomized_keys() if self.randomize else frozenset()
+
     def _check_scene(self, p: Mapping[str, float]) -> None:
         s = self.scenario
         check_scene(p, with_cart=s.with_cart, with_ramp=s.with_ramp)
@@ -274,7 +282,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         split = options.get("split", self.split)
         pinned = options.get("params")
         rng = self.np_random
-        keys = self.scenario.randomized_keys() if self.randomize else ()
+        keys = self._drawable()
+        params_mod.check_overrides(self._overrides, split, keys, pinned)
         p = params_mod.sample(rng, self.nominal_params, split, keys, pinned)
         self._check_scene(p)
         if not self.physics.reset(p):

@@ -147,6 +147,31 @@ def split_ranges(split: str) -> dict[str, tuple[float, float]]:
     return ranges
 
 
+def drawn_keys(split: str, keys: Collection[str]) -> frozenset[str]:
+    """The parameters among ``keys`` that ``split`` draws anew at every reset."""
+    ranges = set(SPLITS[check_split(split)])
+    if KINETIC_FRACTION_KEY in ranges:
+        ranges.add("cart_kinetic_friction_n")
+    return frozenset(ranges & set(keys))
+
+
+def check_overrides(
+    overrides: Collection[str],
+    split: str,
+    keys: Collection[str],
+    pinned: Mapping[str, float] | None,
+) -> None:
+    """Refuse constructor ``overrides`` that ``split`` would silently draw over at every
+    reset (``keys``: what the scenario randomises), unless the episode ``pinned`` them."""
+    lost = sorted((drawn_keys(split, keys) & set(overrides)) - set(pinned or ()))
+    if lost:
+        raise ValueError(
+            f"params sets {lost}, which split {split!r} draws anew at every reset; pin them "
+            "per episode with reset(options={'params': {...}}), or pass randomize=False to "
+            "keep the nominal values"
+        )
+
+
 def check_keys(keys: Any, what: str) -> None:
     """Raise ``ValueError`` naming the valid keys if any of ``keys`` is not a parameter."""
     for key in sorted(set(keys) - set(PARAM_SPECS)):

@@ -37,7 +37,8 @@ def evaluate(
     if video is not None and Path(video).suffix.lower() not in (".mp4", ".gif"):
         raise BenchmarkError(f"--video must end in .mp4 or .gif, got {video!r}")
     env = (
-        gym.make(env_id, render_mode="rgb_array", render_width=480, render_height=270)
+        # 272, not 270: video codecs want heights divisible by 16 (no resize, no warning).
+        gym.make(env_id, render_mode="rgb_array", render_width=480, render_height=272)
         if video
         else gym.make(env_id)
     )

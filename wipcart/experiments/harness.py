@@ -120,7 +120,8 @@ def benchmark(
         if changed:
             raise BenchmarkError(
                 f"{out} holds results of another version of {changed} (its spec, model files "
-                "or wipcart's source changed since); choose another --out or rename the controller"
+                "or wipcart's source changed since); choose another --out, delete it to "
+                "recompute, or rename the controller"
             )
         settings["fingerprints"] = {**old.get("fingerprints", {}), **fps}
     out.mkdir(parents=True, exist_ok=True)
