@@ -355,8 +355,11 @@ def test_interrupted_training_resumes_without_lost_or_repeated_steps(tmp_path, m
     assert main([*args, "--resume"]) == 0
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["resumed_from_step"] == saved and manifest["timesteps"] >= 640
-    steps = [int(line.split(",")[0]) for line in (out / "eval.csv").read_text().splitlines()[1:]]
+    rows = [line.split(",") for line in (out / "eval.csv").read_text().splitlines()[1:]]
+    steps = [int(r[0]) for r in rows]
     assert steps == sorted(set(steps))  # nothing repeated, nothing from after the checkpoint
+    walls = [float(r[1]) for r in rows]
+    assert walls == sorted(walls)  # the wall clock goes on across the resume
     for p in logs:  # the resumed session appended to the episode logs, it did not wipe them
         assert p.read_text().startswith(before[p.name])
 

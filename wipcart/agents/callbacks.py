@@ -62,7 +62,13 @@ class TrainingCallback(BaseCallback):
 
     def _on_training_start(self) -> None:
         n = self.model.num_timesteps
-        self.start = time.perf_counter()
+        # A resumed session's clock goes on from the last learning-curve row it kept.
+        path, last = self.out / "eval.csv", 0.0
+        if path.exists():
+            with open(path, newline="") as fh:
+                rows = list(csv.DictReader(fh))
+            last = float(rows[-1]["wall_time_s"]) if rows else 0.0
+        self.start = time.perf_counter() - last
         self.next_ckpt = n + self.cfg["checkpoint_freq"]
         self.next_eval = n if n == 0 else n + self.cfg["eval_freq"]
 

@@ -2,7 +2,8 @@
 
 A run directory holds, when training ends: ``model.zip``, ``vecnormalize.pkl``
 (if normalised), ``manifest.json``, ``eval.csv`` (RMS tracking error of
-deterministic evaluation episodes against steps), ``monitor/`` (episode
+deterministic evaluation episodes against steps and against wall time since the run
+began, summed over resumed sessions), ``monitor/`` (episode
 returns), ``tb/`` (TensorBoard) and ``checkpoints/``; the command line adds
 ``learning_curve.png``. Timesteps count agent decisions (``action_repeat`` env
 steps each); PPO rounds the total up to whole rollouts.
