@@ -230,6 +230,8 @@ def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, messag
             "train",
             "--env",
             "wipcart/PushCartRamp-v1",
+            "--algo",
+            "ppo",  # the messages below name it; a later --algo wins
             "--timesteps",
             "4096",
             "--out",
@@ -267,7 +269,7 @@ def test_help_shows_the_defaults(capsys):
     with pytest.raises(SystemExit):
         main(["train", "--help"])
     text = capsys.readouterr().out
-    assert "(default: ppo)" in text and "(default: wipcart/PushCartRamp-v1)" in text
+    assert "(default: ars)" in text and "(default: wipcart/PushCartRamp-v1)" in text
 
 
 def test_the_shipped_residual_loads_and_acts(tmp_path):

@@ -356,7 +356,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _command(sub, "train", "train an SB3 policy (residual on a baseline, or pure RL)")
     p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
-    p.add_argument("--algo", default="ppo", choices=sorted(ALGOS), help="learning algorithm")
+    p.add_argument(
+        "--algo", default="ars", choices=sorted(ALGOS), help="learning algorithm (ars: shipped)"
+    )
     p.add_argument("--base", default="lqr_dob_ff", help="baseline under the residual, or 'none'")
     p.add_argument("--timesteps", type=int, default=None, help="default: the config's")
     p.add_argument("--seed", type=int, default=0, help="training seed")

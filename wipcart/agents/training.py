@@ -6,7 +6,8 @@ deterministic evaluation episodes against steps and against wall time since the 
 began, summed over resumed sessions), ``monitor/`` (episode
 returns), ``tb/`` (TensorBoard) and ``checkpoints/``; the command line adds
 ``learning_curve.png``. Timesteps count agent decisions (``action_repeat`` env
-steps each); PPO rounds the total up to whole rollouts.
+steps each); PPO rounds the total up to whole rollouts and ARS to whole updates
+(``n_delta`` x 2 x ``n_eval_episodes`` episodes: about 9000 decisions on PullCart).
 
 ``--resume`` loads the newest checkpoint (model, normalisation statistics and,
 for SAC/TD3, the replay buffer), drops learning-curve rows written after it,
