@@ -208,7 +208,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "learning_rat=1"], "unknown config key(s) ['learning_rat']"),
         (["--set", "hyperparams.learning_rat=1"], "bad hyperparameter for ppo"),
         (["--config", "/no/such.yaml"], "cannot read config"),
-        (["--set", "hyperparams.learning_rate=abc"], "bad hyperparameter for ppo"),
+        (["--set", "hyperparams.learning_rate=abc"], "hyperparams.learning_rate must be a number"),
         (["--set", "hyperparams.batch_size=-1"], "bad hyperparameter for ppo"),
         (["--set", "hyperparams=[1"], "not a YAML value"),
         (["--set", "hyperparams=3"], "hyperparams must be a mapping"),

@@ -79,17 +79,34 @@ def test_unknown_split_option_and_scenario():
         gym.make("wipcart/PushCartRamp-v1", scenario="fly")
 
 
-def test_an_override_the_split_would_draw_over_is_refused_not_lost():
-    with pytest.raises(ValueError, match=r"params sets \['cart_mass_kg'\], which split 'train'"):
-        gym.make("wipcart/PushCartRamp-v1", params={"cart_mass_kg": 14.0})
+@pytest.mark.parametrize(
+    ("env_id", "override"),
+    [
+        ("wipcart/PushCartRamp-v1", {"cart_mass_kg": 14.0}),
+        ("wipcart/PullCart-v1", {"cart_kinetic_friction_n": 5.0}),  # drawn as a fraction
+        ("wipcart/ObserverTest-v1", {"test_force_n": 30.0}),
+    ],
+)
+def test_an_override_the_split_draws_over_is_refused_not_lost(env_id, override):
+    (key,) = override
+    with pytest.raises(ValueError, match=rf"params sets \['{key}'\], which split 'train'"):
+        gym.make(env_id, params=override)
+    nominal = gym.make(env_id, params=override, randomize=False)
+    assert nominal.reset(seed=1)[1]["params"][key] == override[key]
+    pinned = gym.make(env_id).reset(seed=1, options={"params": override})[1]["params"]
+    assert pinned[key] == override[key]
+
+
+def test_an_override_only_ood_draws_is_refused_on_ood_unless_pinned():
     env = gym.make("wipcart/PushCartRamp-v1", params={"ramp_slope_deg": 8.0})
     assert env.reset(seed=1)[1]["params"]["ramp_slope_deg"] == 8.0  # train keeps the slope
     with pytest.raises(ValueError, match="which split 'ood' draws anew at every reset"):
-        env.reset(seed=1, options={"split": "ood"})  # ood draws it
+        env.reset(seed=1, options={"split": "ood"})
     pinned = {"split": "ood", "params": {"ramp_slope_deg": 8.0}}
     assert env.reset(seed=1, options=pinned)[1]["params"]["ramp_slope_deg"] == 8.0
-    nominal = gym.make("wipcart/PushCartRamp-v1", params={"cart_mass_kg": 14.0}, randomize=False)
-    assert nominal.reset(seed=1)[1]["params"]["cart_mass_kg"] == 14.0
+    # Parameters no split draws are free overrides.
+    free = gym.make("wipcart/PullCart-v1", params={"cart_stribeck_velocity_mps": 0.1})
+    assert free.reset(seed=1)[1]["params"]["cart_stribeck_velocity_mps"] == 0.1
 
 
 def test_bad_options_of_the_constructor():

@@ -139,6 +139,8 @@ def test_resume_refuses_a_directory_with_other_settings(bump_run, capsys):
         (["--env", "wipcart/Flying-v1"], "unknown env id 'wipcart/Flying-v1'"),
         (["--episodes", "0"], "--episodes must be >= 1"),
         (["--controllers", "lqr,lqr"], "controller names must be unique"),
+        # Refused at reset only, on the split the benchmark runs.
+        (["--split", "ood", "--env-arg", "params={ramp_slope_deg: 5}"], "split 'ood' draws"),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
@@ -157,7 +159,10 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
     ]
     merged = base.copy()
     for flag, value in zip(args[::2], args[1::2], strict=True):
-        merged[merged.index(flag) + 1] = value
+        if flag in merged:
+            merged[merged.index(flag) + 1] = value
+        else:
+            merged += [flag, value]
     assert main(merged) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()

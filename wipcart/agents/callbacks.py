@@ -64,7 +64,7 @@ class TrainingCallback(BaseCallback):
         n = self.model.num_timesteps
         # A resumed session's clock goes on from the last learning-curve row it kept.
         path, last = self.out / "eval.csv", 0.0
-        if path.exists():
+        if n > 0 and path.exists():  # resumed (a fresh run starts its clock at 0)
             with open(path, newline="") as fh:
                 rows = list(csv.DictReader(fh))
             last = float(rows[-1]["wall_time_s"]) if rows else 0.0

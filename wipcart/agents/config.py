@@ -8,6 +8,7 @@ entry. Unknown keys and impossible values are refused before any training step.
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
@@ -110,16 +111,26 @@ def _check_values(cfg: dict[str, Any]) -> None:
     for key in _FLAGS:
         if key in cfg and not isinstance(cfg[key], bool):
             raise TrainConfigError(f"config {key} must be true or false, got {cfg[key]!r}")
+    hp = cfg.get("hyperparams") or {}
+    for node, key in ((hp, "learning_rate"), *((cfg, k) for k in _BOUNDS)):
+        # YAML 1.1 reads 1e-4 (no dot) as a string; it means the number.
+        if isinstance(node.get(key), str):
+            try:
+                node[key] = float(node[key])
+            except ValueError:
+                pass
     bounds = {**_BOUNDS, "learning_rate": (float, 0.0, False)}
-    values = {**cfg, **{k: v for k, v in (cfg.get("hyperparams") or {}).items() if k in bounds}}
+    values = {**cfg, "learning_rate": hp.get("learning_rate")}
     for key, (kind, least, inclusive) in bounds.items():
         value = values.get(key)
-        if value is None or (key == "learning_rate" and not isinstance(value, (int, float))):
-            continue  # absent, or a schedule SB3 checks itself
+        if value is None:
+            continue
         number = isinstance(value, int if kind is int else (int, float)) and not isinstance(
             value, bool
         )
-        if not number or not (value >= least if inclusive else value > least):
+        if not (number and math.isfinite(value)) or not (
+            value >= least if inclusive else value > least
+        ):
             what = "a whole number" if kind is int else "a number"
             bound = f">= {least}" if inclusive else f"> {least}"
             name = f"hyperparams.{key}" if key == "learning_rate" else key

@@ -18,7 +18,7 @@ and the wheel offset ``dtheta_j`` that Eq. 15 must cancel, i.e. the estimate
 ``tau*_j = dtheta_j M_g g l_g f2 / f1`` it needs. :func:`fit_compensating_direction`
 solves ``w . r_j = tau*_j`` by least squares and returns ``D = w / (w . w)``.
 In closed form (:func:`compensating_direction`), ``D = G v`` with
-``v = W^-1 u / (u^T W^-1 u)``, ``W = G^T G``; the two must agree (tested, 2 %).
+``v = W^-1 u / (u^T W^-1 u)``, ``W = G^T G``; the two must agree (tested, 0.01 %).
 
 Hand-force fit (``lqr_dob_ff_handforce``, an ablation): a horizontal force ``F`` steps on at
 height ``h`` on the body axis; the applied disturbance torque is its moment about

@@ -17,7 +17,7 @@ the last 2 s:
 Each gives a rest state and its wheel offset; the least-squares fit of
 :func:`wipcart.baselines.identification.fit_compensating_direction` is the ``D``
 whose Eq. 15 leaves no steady wheel error in them. The entry also carries the
-closed form, which the fit must match (tests: within 2 %).
+closed form, which the fit must match (tests: within 0.01 %).
 
 The ablation's ``D`` (``D_handforce``): the robot stands under LQR while forces
 of :data:`HANDFORCE_FORCES_N` step on at ``test_force_height_m``; the fit of the

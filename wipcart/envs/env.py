@@ -151,7 +151,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     - ``params`` (dict): nominal parameter overrides, e.g. ``{"ramp_slope_deg": 5.0}``;
       the only way to change ``control_period_s`` / ``physics_timestep_s``. One that the
       split draws at every reset (the cart's, ``test_force_n``; the slope on ``ood``) is
-      refused unless ``randomize=False`` or pinned at reset.
+      refused: pin it per episode instead, or pass ``randomize=False``.
     - ``split`` (``"train"``): default randomisation split; ``randomize`` (True):
       False keeps the nominal parameters every episode.
     - ``sensor_noise_std`` / ``sensor_bias_std`` (dict sensor name -> std, in
@@ -174,8 +174,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
       and ``bump_schedule`` at reset only; ``cost``; scenes whose wheels would
       start inside the ramp are refused. Later fix, same id: a ``wheel_inertia_kgm2``
       whose halves MuJoCo read back 9-digit-rounded (e.g. 0.0320615831) broke its
-      triangle inequality and failed at ``make``; it now compiles (default scenes
-      unchanged, byte for byte); a ``params`` override that the split draws anew at
+      triangle inequality and failed at ``make``; it now compiles, and any wheel inertia
+      is written in full rather than to 9 digits (default scenes unchanged, byte for
+      byte); a ``params`` override that the split draws anew at
       every reset, silently lost before, is refused.
     - v0: initial release.
     """

@@ -166,9 +166,9 @@ def check_overrides(
     lost = sorted((drawn_keys(split, keys) & set(overrides)) - set(pinned or ()))
     if lost:
         raise ValueError(
-            f"params sets {lost}, which split {split!r} draws anew at every reset; pin them "
-            "per episode with reset(options={'params': {...}}), or pass randomize=False to "
-            "keep the nominal values"
+            f"params sets {lost}, which split {split!r} draws anew at every reset; leave them "
+            "out of params and pin them per episode with reset(options={'params': {...}}), "
+            "or pass randomize=False to keep the nominal values"
         )
 
 

@@ -175,6 +175,7 @@ def validate(
         check_env_id(env_id, BenchmarkError)
         try:
             env = gym.make(env_id, **(env_kwargs or {}))
+            env.reset(seed=0, options={"split": split})  # what only a reset checks
         except (TypeError, ValueError) as err:
             raise BenchmarkError(f"--env-arg: {err}") from err
         for spec in controllers:
