@@ -112,17 +112,15 @@ def _check_values(cfg: dict[str, Any]) -> None:
         if key in cfg and not isinstance(cfg[key], bool):
             raise TrainConfigError(f"config {key} must be true or false, got {cfg[key]!r}")
     hp = cfg.get("hyperparams") or {}
-    for node, key in ((hp, "learning_rate"), *((cfg, k) for k in _BOUNDS)):
-        # YAML 1.1 reads 1e-4 (no dot) as a string; it means the number.
-        if isinstance(node.get(key), str):
+    checks = [(cfg, key, key, bound) for key, bound in _BOUNDS.items()]
+    checks.append((hp, "learning_rate", "hyperparams.learning_rate", (float, 0.0, False)))
+    for node, key, name, (kind, least, inclusive) in checks:
+        value = node.get(key)
+        if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
             try:
-                node[key] = float(node[key])
+                value = node[key] = float(value)
             except ValueError:
                 pass
-    bounds = {**_BOUNDS, "learning_rate": (float, 0.0, False)}
-    values = {**cfg, "learning_rate": hp.get("learning_rate")}
-    for key, (kind, least, inclusive) in bounds.items():
-        value = values.get(key)
         if value is None:
             continue
         number = isinstance(value, int if kind is int else (int, float)) and not isinstance(
@@ -133,7 +131,6 @@ def _check_values(cfg: dict[str, Any]) -> None:
         ):
             what = "a whole number" if kind is int else "a number"
             bound = f">= {least}" if inclusive else f"> {least}"
-            name = f"hyperparams.{key}" if key == "learning_rate" else key
             raise TrainConfigError(f"config {name} must be {what} {bound}, got {value!r}")
 
 

@@ -149,10 +149,7 @@ def split_ranges(split: str) -> dict[str, tuple[float, float]]:
 
 def drawn_keys(split: str, keys: Collection[str]) -> frozenset[str]:
     """The parameters among ``keys`` that ``split`` draws anew at every reset."""
-    ranges = set(SPLITS[check_split(split)])
-    if KINETIC_FRACTION_KEY in ranges:
-        ranges.add("cart_kinetic_friction_n")
-    return frozenset(ranges & set(keys))
+    return frozenset(split_ranges(split)) & frozenset(keys)
 
 
 def check_overrides(
