@@ -523,10 +523,16 @@ def test_a_recurrent_policy_carries_its_memory_through_the_episode(tmp_path):
 def test_the_sweeps_shipped_policies_are_the_median_seeds_on_their_bases(scenario):
     import json
 
-    from wipcart.agents.policies import PRETRAINED, pretrained_path, read_manifest
+    from wipcart.agents.policies import PRETRAINED, PolicyLoadError, pretrained_path, read_manifest
 
     env_id = f"wipcart/{scenario}-v1"
     bases = {"residual": "lqr_dob_ff", "residual_tuned": "lqr_dob_ff_tuned", "pure_rl": "none"}
+    if scenario == "PushCartBump":
+        # Its tuned base was re-chosen after the residuals were trained (README, "Safety
+        # events and effort are completed too"): none is shipped on it until retrained.
+        del bases["residual_tuned"]
+        with pytest.raises(PolicyLoadError, match="no residual_tuned_pretrained policy"):
+            pretrained_path(env_id, "residual_tuned_pretrained")
     for name, base in bases.items():
         path = pretrained_path(env_id, f"{name}_pretrained")
         assert PRETRAINED[f"{name}_pretrained"] == name

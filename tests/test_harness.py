@@ -300,7 +300,12 @@ def test_another_factory_under_the_same_name_never_reuses_results(tmp_path):
     energy = [
         s["envs"][env[0]]["controllers"]["mine"]["energy_n2m2s"]["mean"] for s in (first, second)
     ]
-    assert energy[0] == 0.0 < energy[1]
+    # Zero torque spends nothing while it lives; both fall, and every lost step counts
+    # full torque (30 N m), so _still's energy is exactly that of its lost steps.
+    with open(tmp_path / "a" / "episodes.csv") as fh:
+        lived = int(next(csv.DictReader(fh))["episode_steps"])
+    assert energy[0] == pytest.approx((1200 - lived) * 0.01 * 30.0**2)
+    assert energy[1] != energy[0]
     with pytest.raises(BenchmarkError, match="another version of \\['mine'\\]"):
         harness.benchmark(env, [("mine", _lean)], out_dir=tmp_path / "a", **kwargs)
 

@@ -32,7 +32,7 @@ def _trace(errors, registered=None, terminated=False, **columns):
     cols.update({k: np.asarray(v) for k, v in columns.items()})
     return Trace(
         seed=0,
-        params={},
+        params={"torque_limit_nm": 30.0},
         bump_schedule=[],
         dt=DT,
         registered_steps=n if registered is None else registered,
@@ -65,6 +65,36 @@ def test_a_failed_episode_is_scored_over_the_registered_length():
     assert m["episode_steps"] == 100
     # The fall is one safety event, not also a tilt-margin entry.
     assert (m["failed"], m["fell"], m["tilt_margin_entries"], m["safety_events"]) == (1, 1, 0, 1)
+
+
+def test_a_failure_completes_the_bumps_the_energy_and_the_saturation():
+    n, registered = 100, 400
+    fall = np.zeros(n, dtype=bool)
+    fall[-1] = True
+    sat = np.zeros(n, dtype=bool)
+    sat[:4] = True
+    trace = _trace(
+        [0.0] * n,
+        registered=registered,
+        terminated=True,
+        fall=fall,
+        torque_saturation=sat,
+        torque_nm=np.full(n, 3.0),
+    )
+    trace.bump_schedule = [
+        {"start_s": t, "duration_s": 0.1, "force_n": 100.0, "target": "robot"}
+        for t in (0.5, 2.0, 3.5, 4.5)  # met; after the fall (two); after the registered 4 s
+    ]
+    m = episode_metrics(trace)
+    assert (m["bumps"], m["collisions_detected"], m["collisions_missed"]) == (3, 0, 3)
+    assert m["safety_events"] == 1 + 3
+    # The 300 lost steps count as full torque (30 N m) and saturated.
+    assert m["energy_n2m2s"] == pytest.approx((n * 3.0**2 + 300 * 30.0**2) * DT)
+    assert m["torque_saturation_fraction"] == pytest.approx((4 + 300) / registered)
+    # An episode that ran to its end keeps its lived counts.
+    whole = episode_metrics(_trace([0.0] * n, torque_saturation=sat, torque_nm=np.full(n, 3.0)))
+    assert whole["energy_n2m2s"] == pytest.approx(n * 9.0 * DT)
+    assert whole["torque_saturation_fraction"] == pytest.approx(0.04)
 
 
 def test_a_larger_final_error_persists():
@@ -115,15 +145,24 @@ def _constant(value):
 @pytest.mark.parametrize("env_id", wipcart.ENV_IDS)
 def test_falling_scores_worse_than_lqr_on_every_scenario(env_id):
     env = gym.make(env_id)
-    rms = {}
+    scores = {}
     for name, policy in (
         ("lqr", controller("lqr", env)),
         ("zero_torque", _constant(0.0)),
         ("full_forward", _constant(1.0)),  # falls on purpose, within a second
     ):
         m = episode_metrics(rollout(env, policy, seed=3, options={"split": "test"}))
-        rms[name] = m["rms_tracking_error_m"]
+        scores[name] = m
         # Zero torque balances an unperturbed robot at its exact equilibrium (RampTraverse)
         # until something pushes it; full torque always falls.
         assert m["failed"] == (name == "full_forward") or name == "zero_torque", name
-    assert rms["zero_torque"] > rms["lqr"] and rms["full_forward"] > rms["lqr"], rms
+    lqr, fell = scores["lqr"], scores["full_forward"]
+    assert scores["zero_torque"]["rms_tracking_error_m"] > lqr["rms_tracking_error_m"]
+    assert fell["rms_tracking_error_m"] > lqr["rms_tracking_error_m"]
+    # Falling lowers no other score either: every bump it skips is missed, every lost
+    # step full torque.
+    assert fell["safety_events"] > lqr["safety_events"], (fell, lqr)
+    assert fell["collisions_missed"] >= lqr["collisions_missed"]
+    assert fell["bumps"] == lqr["bumps"]
+    assert fell["energy_n2m2s"] > lqr["energy_n2m2s"]
+    assert fell["torque_saturation_fraction"] > lqr["torque_saturation_fraction"]

@@ -17,7 +17,11 @@ built on them (IQM, probability of improvement, CVaR), use the completed error.
 
 Safety events count, per episode: a failure (once), each entry into the tilt
 margin (the one that ends in a fall is the fall), each missed bump and each
-false alarm of the collision detector.
+false alarm of the collision detector. The rest of the scores are completed like
+the error, so that falling cannot lower them either: every bump scheduled after a
+failure counts as met and missed, and every step not lived as spent at full
+torque (``torque_limit_nm``) and saturated, in the energy and the saturated share.
+The peak grip force is the lived steps' (a lost cart, its failure, is counted).
 """
 
 from __future__ import annotations
@@ -118,9 +122,28 @@ def completed_error(trace: Trace) -> np.ndarray:
     return np.concatenate([e, np.full(missing, max(float(e[-1]), FAILURE_ERROR_M))])
 
 
+def lost_steps(trace: Trace) -> int:
+    """How many control periods of the registered length a failed episode did not live
+    (0 for an episode that ran to its end)."""
+    return max(0, trace.registered_steps - trace.steps) if trace.terminated else 0
+
+
+def skipped_bumps(trace: Trace) -> int:
+    """How many scheduled bumps a failed episode never met: those starting after its
+    last step and before the registered length ends. Each counts as missed."""
+    if not lost_steps(trace):
+        return 0
+    end_s, length_s = trace["time_s"][-1], trace.registered_steps * trace.dt
+    return sum(1 for b in trace.bump_schedule if end_s <= b["start_s"] < length_s)
+
+
 def episode_metrics(trace: Trace) -> dict[str, float]:
     """The :data:`METRIC_COLUMNS` of one episode."""
     e = completed_error(trace)
+    lost = lost_steps(trace)
+    skipped = skipped_bumps(trace)
+    # Only a failed episode needs the torque limit (its lost steps spend it).
+    lost_energy = lost * trace.params["torque_limit_nm"] ** 2 if lost else 0.0
     n = steady_steps(trace.dt)
     tilt = np.asarray(trace["tilt_margin"], dtype=bool)
     fell = bool(trace["fall"].any())
@@ -131,7 +154,7 @@ def episode_metrics(trace: Trace) -> dict[str, float]:
     cart_lost = bool(trace["cart_lost"].any())
     physics_error = bool(trace["physics_error"].any())
     failed = any(bool(trace[event].any()) for event in FAILURE_EVENTS)
-    missed = len(bumps) - len(detected)
+    missed = len(bumps) - len(detected) + skipped
     return {
         "rms_tracking_error_m": float(np.sqrt(np.mean(e**2))),
         "max_tracking_error_m": float(np.max(e)),
@@ -142,8 +165,10 @@ def episode_metrics(trace: Trace) -> dict[str, float]:
         "tilt_margin_entries": tilt_entries,
         "cart_lost": int(cart_lost),
         "physics_error": int(physics_error),
-        "torque_saturation_fraction": float(np.mean(trace["torque_saturation"])),
-        "bumps": len(bumps),
+        "torque_saturation_fraction": float(
+            (np.sum(trace["torque_saturation"]) + lost) / (trace.steps + lost)
+        ),
+        "bumps": len(bumps) + skipped,
         "collisions_detected": len(detected),
         "collisions_missed": missed,
         "false_alarms": false_alarms,
@@ -151,6 +176,6 @@ def episode_metrics(trace: Trace) -> dict[str, float]:
             float(np.mean([b["latency_s"] for b in detected])) if detected else math.nan
         ),
         "peak_grip_force_n": float(np.max(np.abs(trace["grip_force_n"]))),
-        "energy_n2m2s": float(np.sum(trace["torque_nm"] ** 2) * trace.dt),
+        "energy_n2m2s": float((np.sum(trace["torque_nm"] ** 2) + lost_energy) * trace.dt),
         "episode_steps": trace.steps,
     }

@@ -374,16 +374,24 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
                 "",
                 f"### Across scenarios: normalised score (RMS / `{ref}`'s RMS), lower is better",
                 "",
-                "| controller | scenarios | IQM [95 % CI] | mean [95 % CI] |",
-                "|---|---|---|---|",
+                "The IQM leaves out each scenario's best and worst quarter of episodes, so up "
+                "to a quarter of failures leave it unchanged: read it beside the failure rate "
+                "and the safety events (means over the scenarios' episodes).",
+                "",
+                "| controller | scenarios | IQM [95 % CI] | mean [95 % CI] | failure rate | "
+                "safety events / ep |",
+                "|---|---|---|---|---|---|",
             ]
             for name, a in sorted(
                 part["aggregate"].items(), key=lambda kv: kv[1]["normalized_iqm"]
             ):
+                rows = [part["scenarios"][env_id][name] for env_id in a["scenarios"]]
                 lines.append(
                     f"| {name} | {len(a['scenarios'])} | "
                     f"{_ci(a['normalized_iqm'], a['normalized_iqm_ci'])} | "
-                    f"{_ci(a['normalized_mean'], a['normalized_mean_ci'])} |"
+                    f"{_ci(a['normalized_mean'], a['normalized_mean_ci'])} | "
+                    f"{_f(float(np.mean([r['failure_rate'] for r in rows])))} | "
+                    f"{_f(float(np.mean([r['safety_events_per_episode'] for r in rows])), 2)} |"
                 )
     lines += ["", "## Figures", ""]
     lines += [f"![{name}]({name})" for name in board.get("figures", [])]

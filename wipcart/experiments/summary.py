@@ -71,7 +71,9 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         f"Benchmark: {s['episodes']} paired episodes per controller, split `{s['split']}`, "
         f"seed {s['seed']}. Mean [95 % bootstrap CI]; IQM = interquartile mean; CVaR 90 % = "
         "mean of the worst decile; failures = falls, lost carts and blow-ups, each scored over "
-        "the registered length; safety events = failures, tilt-margin entries, missed bumps and "
+        "the registered length (the steps it lost count an error of at least 5 m, full torque "
+        "and every bump they held as missed); safety events = failures, tilt-margin entries, "
+        "missed bumps and "
         "false alarms (the last two in brackets); energy = mean of the integral of torque "
         "squared [N^2 m^2 s]. "
         f"Comparisons are paired against `{ref}` (lower is better).",
