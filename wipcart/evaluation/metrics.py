@@ -112,20 +112,20 @@ def match_bumps(trace: Trace) -> tuple[list[dict[str, Any]], int]:
     return records, int((~used).sum())
 
 
-def completed_error(trace: Trace) -> np.ndarray:
-    """The tracking error magnitude (m) over the registered length: a failed episode's
-    missing steps count ``max(|e_end|, FAILURE_ERROR_M)`` (module docstring)."""
-    e = np.abs(np.asarray(trace["tracking_error"], dtype=float))
-    missing = trace.registered_steps - len(e)
-    if not trace.terminated or missing <= 0:
-        return e
-    return np.concatenate([e, np.full(missing, max(float(e[-1]), FAILURE_ERROR_M))])
-
-
 def lost_steps(trace: Trace) -> int:
     """How many control periods of the registered length a failed episode did not live
     (0 for an episode that ran to its end)."""
     return max(0, trace.registered_steps - trace.steps) if trace.terminated else 0
+
+
+def completed_error(trace: Trace) -> np.ndarray:
+    """The tracking error magnitude (m) over the registered length: a failed episode's
+    missing steps count ``max(|e_end|, FAILURE_ERROR_M)`` (module docstring)."""
+    e = np.abs(np.asarray(trace["tracking_error"], dtype=float))
+    missing = lost_steps(trace)
+    if not missing:
+        return e
+    return np.concatenate([e, np.full(missing, max(float(e[-1]), FAILURE_ERROR_M))])
 
 
 def skipped_bumps(trace: Trace) -> int:

@@ -73,9 +73,8 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         "mean of the worst decile; failures = falls, lost carts and blow-ups, each scored over "
         "the registered length (the steps it lost count an error of at least 5 m, full torque "
         "and every bump they held as missed); safety events = failures, tilt-margin entries, "
-        "missed bumps and "
-        "false alarms (the last two in brackets); energy = mean of the integral of torque "
-        "squared [N^2 m^2 s]. "
+        "missed bumps and false alarms (the last two in brackets); energy = mean of the "
+        "integral of torque squared [N^2 m^2 s]. "
         f"Comparisons are paired against `{ref}` (lower is better).",
     ]
     for env_id, env_res in summary["envs"].items():
