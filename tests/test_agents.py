@@ -523,16 +523,10 @@ def test_a_recurrent_policy_carries_its_memory_through_the_episode(tmp_path):
 def test_the_sweeps_shipped_policies_are_the_median_seeds_on_their_bases(scenario):
     import json
 
-    from wipcart.agents.policies import PRETRAINED, PolicyLoadError, pretrained_path, read_manifest
+    from wipcart.agents.policies import PRETRAINED, pretrained_path, read_manifest
 
     env_id = f"wipcart/{scenario}-v1"
     bases = {"residual": "lqr_dob_ff", "residual_tuned": "lqr_dob_ff_tuned", "pure_rl": "none"}
-    if scenario == "PushCartBump":
-        # Its tuned base was re-chosen after the residuals were trained (README, "Safety
-        # events and effort are completed too"): none is shipped on it until retrained.
-        del bases["residual_tuned"]
-        with pytest.raises(PolicyLoadError, match="no residual_tuned_pretrained policy"):
-            pretrained_path(env_id, "residual_tuned_pretrained")
     for name, base in bases.items():
         path = pretrained_path(env_id, f"{name}_pretrained")
         assert PRETRAINED[f"{name}_pretrained"] == name
@@ -542,3 +536,11 @@ def test_the_sweeps_shipped_policies_are_the_median_seeds_on_their_bases(scenari
         assert manifest["base"] == base and manifest["seed"] == shipped["seed"]
         ranked = sorted(shipped["seeds"], key=lambda s: (s["score_m"], s["seed"]))
         assert ranked[(len(ranked) - 1) // 2]["seed"] == shipped["seed"]  # the median seed
+
+
+def test_a_scenario_without_a_shipped_policy_says_which_are_shipped():
+    from wipcart.agents.policies import PolicyLoadError, pretrained_path
+
+    shipped = r"shipped: \[.*'PushCartBump/residual_tuned'"
+    with pytest.raises(PolicyLoadError, match=rf"shipped for wipcart/RampTraverse-v1; {shipped}"):
+        pretrained_path("wipcart/RampTraverse-v1", "residual_pretrained")
