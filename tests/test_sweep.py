@@ -234,6 +234,23 @@ def test_a_killed_sweep_finishes_on_rerun_without_training_a_job_twice(tiny_swee
     assert _board(out) == _board(reference_out)
 
 
+def test_a_finished_sweep_is_rescored_on_its_models_without_training(tiny_sweep, tmp_path):
+    # docs/sweeps.md, "Re-scoring a finished sweep": without done.json and bench/, the same
+    # command re-runs only the benchmarks, on the models already trained.
+    cfg, reference_out, _ = tiny_sweep
+    out = tmp_path / "out"
+    shutil.copytree(reference_out, out)
+    for job in (out / "jobs").iterdir():
+        (job / DONE).unlink()
+        shutil.rmtree(job / "bench")
+    result = run_sweep(cfg, str(out), num_cpus=2, progress=False)
+    assert (result["skipped"], result["ok"], result["failed"]) == (0, 3, [])
+    for job in SEED_JOBS:
+        assert len(_events(out, job, "train")) == 1  # the first run's, copied: none since
+        assert len(_events(out, job, "benchmarked")) == 4  # test and ood, twice
+    assert _board(out) == _board(reference_out)
+
+
 def test_a_killed_worker_is_retried_and_resumes_from_its_last_checkpoint(tmp_path):
     every = [*TINY[:-1], "checkpoint_freq=256"]
     method = {**BASE["methods"][0], "set": every, "timesteps": 1024}
