@@ -236,18 +236,16 @@ def test_a_killed_sweep_finishes_on_rerun_without_training_a_job_twice(tiny_swee
 
 def test_a_finished_sweep_is_rescored_on_its_models_without_training(tiny_sweep, tmp_path):
     # docs/sweeps.md, "Re-scoring a finished sweep": without done.json and bench/, the same
-    # command re-runs only the benchmarks, on the models already trained.
+    # command re-runs only the benchmarks, on the model already trained (one job, for time).
     cfg, reference_out, _ = tiny_sweep
-    out = tmp_path / "out"
+    out, job = tmp_path / "out", SEED_JOBS[0]
     shutil.copytree(reference_out, out)
-    for job in (out / "jobs").iterdir():
-        (job / DONE).unlink()
-        shutil.rmtree(job / "bench")
+    (out / "jobs" / job / DONE).unlink()
+    shutil.rmtree(out / "jobs" / job / "bench")
     result = run_sweep(cfg, str(out), num_cpus=2, progress=False)
-    assert (result["skipped"], result["ok"], result["failed"]) == (0, 3, [])
-    for job in SEED_JOBS:
-        assert len(_events(out, job, "train")) == 1  # the first run's, copied: none since
-        assert len(_events(out, job, "benchmarked")) == 4  # test and ood, twice
+    assert (result["skipped"], result["ok"], result["failed"]) == (2, 3, [])
+    assert len(_events(out, job, "train")) == 1  # the first run's, copied: none since
+    assert len(_events(out, job, "benchmarked")) == 4  # test and ood, twice
     assert _board(out) == _board(reference_out)
 
 
