@@ -158,12 +158,9 @@ def test_normalised_scores_and_their_aggregate_match_the_hand_values(board):
     assert b["splits"]["test"]["aggregate"]["lqr"]["scenarios"] == [A]  # failed on B
     # Beside the IQM, which a quarter of failures would not move: m's failure rate (1 in
     # 8 episodes on A, none on B) and safety events (3 in 8 on A), means over scenarios.
-    row = next(line for line in _markdown(board).splitlines() if line.startswith("| m | 2 | 0.750"))
+    text = (board[0] / "leaderboard" / "leaderboard.md").read_text()
+    row = next(line for line in text.splitlines() if line.startswith("| m | 2 | 0.750"))
     assert row.endswith("| 0.062 | 0.19 |"), row
-
-
-def _markdown(board) -> str:
-    return (board[0] / "leaderboard" / "leaderboard.md").read_text()
 
 
 def test_the_leaderboard_reports_jobs_writes_its_files_and_is_reproducible(board):
