@@ -366,6 +366,27 @@ def test_interrupted_training_resumes_without_lost_or_repeated_steps(tmp_path, m
         assert p.read_text().startswith(before[p.name])
 
 
+def test_a_seed_trains_the_same_policy_twice(tmp_path):
+    # The sweeps' seeds mean something only if a seed fixes the run: two runs of one seed
+    # on one machine give the same weights and the same learning curve, bit for bit.
+    import torch
+    from stable_baselines3 import PPO
+
+    runs = [tmp_path / name for name in ("first", "second")]
+    for out in runs:
+        assert main(_tiny_ppo(out, 256, 128, 256, "--seed", "3")) == 0
+    weights = [PPO.load(out / "model.zip", device="cpu").policy.state_dict() for out in runs]
+    assert weights[0].keys() == weights[1].keys()
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+    curves = [(out / "eval.csv").read_text().splitlines() for out in runs]
+    assert len(curves[0]) == 4  # header, steps 0, 128 and 256
+    assert [r.split(",")[2] for r in curves[0]] == [r.split(",")[2] for r in curves[1]]
+    other = tmp_path / "other"
+    assert main(_tiny_ppo(other, 256, 128, 256, "--seed", "4")) == 0
+    moved = PPO.load(other / "model.zip", device="cpu").policy.state_dict()
+    assert not all(torch.equal(weights[0][k], moved[k]) for k in moved)
+
+
 def _train(tmp_path, algo, *sets, timesteps="600", n_envs="1"):
     out = tmp_path / algo
     args = ["train", "--env", "wipcart/PullCart-v1", "--algo", algo, "--timesteps", timesteps]
