@@ -366,25 +366,36 @@ def test_interrupted_training_resumes_without_lost_or_repeated_steps(tmp_path, m
         assert p.read_text().startswith(before[p.name])
 
 
-def test_a_seed_trains_the_same_policy_twice(tmp_path):
+@pytest.mark.parametrize("algo", ["ppo", "ars"])
+def test_a_seed_trains_the_same_policy_twice(tmp_path, algo):
     # The sweeps' seeds mean something only if a seed fixes the run: two runs of one seed
     # on one machine give the same weights and the same learning curve, bit for bit.
     import torch
+    from sb3_contrib import ARS
     from stable_baselines3 import PPO
 
-    runs = [tmp_path / name for name in ("first", "second")]
-    for out in runs:
-        assert main(_tiny_ppo(out, 256, 128, 256, "--seed", "3")) == 0
-    weights = [PPO.load(out / "model.zip", device="cpu").policy.state_dict() for out in runs]
-    assert weights[0].keys() == weights[1].keys()
-    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
-    curves = [(out / "eval.csv").read_text().splitlines() for out in runs]
-    assert len(curves[0]) == 4  # header, steps 0, 128 and 256
-    assert [r.split(",")[2] for r in curves[0]] == [r.split(",")[2] for r in curves[1]]
-    other = tmp_path / "other"
-    assert main(_tiny_ppo(other, 256, 128, 256, "--seed", "4")) == 0
-    moved = PPO.load(other / "model.zip", device="cpu").policy.state_dict()
-    assert not all(torch.equal(weights[0][k], moved[k]) for k in moved)
+    def run(name, seed):
+        out = tmp_path / name
+        if algo == "ppo":
+            args = _tiny_ppo(out, 256, 128, 256, "--seed", str(seed))
+        else:  # one ARS update of a single direction: two PullCart episodes
+            args = ["train", "--env", "wipcart/PullCart-v1", "--algo", "ars", "--seed", str(seed)]
+            args += ["--timesteps", "600", "--out", str(out), "--no-progress"]
+            sets = ["eval_freq=300", "eval_episodes=1", "keep_best=false"]
+            sets += [f"hyperparams.{k}=1" for k in ("n_delta", "n_top", "n_eval_episodes")]
+            for item in sets:
+                args += ["--set", item]
+        assert main(args) == 0
+        model = (PPO if algo == "ppo" else ARS).load(out / "model.zip", device="cpu")
+        curve = [r.split(",")[2] for r in (out / "eval.csv").read_text().splitlines()[1:]]
+        return model.policy.state_dict(), curve
+
+    (first, curve), (second, again) = run("first", 3), run("second", 3)
+    assert first.keys() == second.keys()
+    assert all(torch.equal(first[k], second[k]) for k in first)
+    assert len(curve) >= 2 and curve == again
+    other, _ = run("other", 4)
+    assert not all(torch.equal(first[k], other[k]) for k in other)
 
 
 def _train(tmp_path, algo, *sets, timesteps="600", n_envs="1"):
