@@ -378,7 +378,7 @@ def test_a_seed_trains_the_same_policy_twice(tmp_path, algo):
         out = tmp_path / name
         if algo == "ppo":
             args = _tiny_ppo(out, 256, 128, 256, "--seed", str(seed))
-        else:  # one ARS update of a single direction: two PullCart episodes
+        else:  # two ARS updates of a single direction: four PullCart episodes
             args = ["train", "--env", "wipcart/PullCart-v1", "--algo", "ars", "--seed", str(seed)]
             args += ["--timesteps", "600", "--out", str(out), "--no-progress"]
             sets = ["eval_freq=300", "eval_episodes=1", "keep_best=false"]
