@@ -375,17 +375,12 @@ def test_a_seed_trains_the_same_policy_twice(tmp_path, algo):
     from stable_baselines3 import PPO
 
     def run(name, seed):
-        out = tmp_path / name
         if algo == "ppo":
-            args = _tiny_ppo(out, 256, 128, 256, "--seed", str(seed))
+            out = tmp_path / name
+            assert main(_tiny_ppo(out, 256, 128, 256, "--seed", str(seed))) == 0
         else:  # two ARS updates of a single direction: four PullCart episodes
-            args = ["train", "--env", "wipcart/PullCart-v1", "--algo", "ars", "--seed", str(seed)]
-            args += ["--timesteps", "600", "--out", str(out), "--no-progress"]
-            sets = ["eval_freq=300", "eval_episodes=1", "keep_best=false"]
-            sets += [f"hyperparams.{k}=1" for k in ("n_delta", "n_top", "n_eval_episodes")]
-            for item in sets:
-                args += ["--set", item]
-        assert main(args) == 0
+            sets = [f"hyperparams.{k}=1" for k in ("n_delta", "n_top", "n_eval_episodes")]
+            out = _train(tmp_path / name, "ars", "keep_best=false", *sets, seed=seed)
         model = (PPO if algo == "ppo" else ARS).load(out / "model.zip", device="cpu")
         curve = [r.split(",")[2] for r in (out / "eval.csv").read_text().splitlines()[1:]]
         return model.policy.state_dict(), curve
@@ -398,10 +393,10 @@ def test_a_seed_trains_the_same_policy_twice(tmp_path, algo):
     assert not all(torch.equal(first[k], other[k]) for k in other)
 
 
-def _train(tmp_path, algo, *sets, timesteps="600", n_envs="1"):
+def _train(tmp_path, algo, *sets, timesteps="600", n_envs="1", seed=0):
     out = tmp_path / algo
     args = ["train", "--env", "wipcart/PullCart-v1", "--algo", algo, "--timesteps", timesteps]
-    args += ["--out", str(out), "--n-envs", n_envs, "--no-progress"]
+    args += ["--out", str(out), "--n-envs", n_envs, "--seed", str(seed), "--no-progress"]
     for item in ("eval_freq=300", "eval_episodes=1", "checkpoint_freq=300", *sets):
         args += ["--set", item]
     assert main(args) == 0
