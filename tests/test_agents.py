@@ -510,6 +510,37 @@ def test_penalties_and_the_hold_shape_the_residual():
     assert cost_steps > 0  # the cost penalty was exercised
 
 
+def test_the_cost_penalty_charges_a_termination_for_the_steps_it_skips():
+    c = 1.0
+    plain = ResidualWrapper(gym.make("wipcart/PushCartRamp-v1"), "lqr_dob_ff", scale=1.0)
+    shaped = ResidualWrapper(
+        gym.make("wipcart/PushCartRamp-v1"), "lqr_dob_ff", scale=1.0, cost_penalty=c
+    )
+    limit = shaped.max_episode_steps
+    plain.reset(seed=3)
+    shaped.reset(seed=3)
+    push = np.ones(1, dtype=np.float32)  # full forward torque on top of the base: it falls
+    for t in range(1, limit + 1):  # noqa: B007 (t is the failure's step, read after the loop)
+        _, r0, *_ = plain.step(push)
+        _, r1, terminated, truncated, info = shaped.step(push)
+        if terminated:
+            break
+        assert r1 == pytest.approx(r0 - c * info["cost"], abs=1e-9)
+        assert not truncated
+    else:
+        raise AssertionError("a full-scale push did not end the episode")
+    assert abs(info["pitch_rad"]) > 0.7  # a fall
+    assert r1 == pytest.approx(r0 - c * info["cost"] - c * (limit - t), abs=1e-9)
+    # Staying up earns more than -c on each of the limit - t + 1 steps left from this
+    # decision (every upright step's reward is positive), so the fall never pays.
+    assert r1 < -c * (limit - t + 1)
+
+
+def test_a_cost_penalty_without_a_time_limit_is_refused():
+    with pytest.raises(ValueError, match="time limit"):
+        ResidualWrapper(gym.make("wipcart/PushCartRamp-v1").unwrapped, "lqr_dob_ff", cost_penalty=1)
+
+
 def test_a_recurrent_policy_carries_its_memory_through_the_episode(tmp_path):
     out = _train(
         tmp_path,

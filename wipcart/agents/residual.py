@@ -182,9 +182,11 @@ class ResidualWrapper(gym.Wrapper):
     reward, ``a_res`` the normalised torque the residual really added (a penalty on the
     residual's size, Johannink et al. 2019); ``cost_penalty`` ``c`` subtracts ``c`` on every
     env step with a safety event (``info["cost"]``: tilt margin, saturation, failure), a
-    fixed-multiplier stand-in for a constrained learner; at ``c >= healthy_reward`` a costly
-    step earns less than nothing, so ending the episode early can pay (README, "Learned
-    controllers"); ``hold_zero`` as in :class:`ResidualComposer`.
+    fixed-multiplier stand-in for a constrained learner, and charges a termination ``c``
+    for each step it skips up to the time limit: a costly upright step earns more than
+    ``-c`` (the env keeps every upright step's reward positive), so ending the episode
+    early never pays even when staying up would cost on every step; ``hold_zero`` as in
+    :class:`ResidualComposer`.
     """
 
     def __init__(
@@ -205,6 +207,13 @@ class ResidualWrapper(gym.Wrapper):
             if not (math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} must be a number >= 0, got {value!r}")
         self.cost_penalty = float(cost_penalty)
+        self.max_episode_steps = env.spec.max_episode_steps if env.spec is not None else None
+        if self.cost_penalty > 0 and self.max_episode_steps is None:
+            raise ValueError(
+                "cost_penalty > 0 charges a termination for the steps it skips, which needs the"
+                " episode's time limit: make the env with gym.make (or max_episode_steps=...)"
+            )
+        self._elapsed_steps = 0
         self.composer = make_composer(env, base, scale, include_signals, hold_zero)
         self.action_repeat = int(action_repeat)
         self.residual_penalty = float(residual_penalty)
@@ -213,6 +222,7 @@ class ResidualWrapper(gym.Wrapper):
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
+        self._elapsed_steps = 0
         self.composer.reset()
         return self.composer.observe(obs), info
 
@@ -222,10 +232,13 @@ class ResidualWrapper(gym.Wrapper):
             env_action = self.composer.compose(action)
             base_action = self.composer.base_action
             obs, reward, terminated, truncated, info = self.env.step(env_action)
+            self._elapsed_steps += 1
             residual = float(env_action[0]) - base_action
             total += float(reward) - self.residual_penalty * residual * residual
             total -= self.cost_penalty * info["cost"]
             view = self.composer.observe(obs)
+            if terminated and self.cost_penalty:
+                total -= self.cost_penalty * max(self.max_episode_steps - self._elapsed_steps, 0)
             if terminated or truncated:
                 break
         info["base_action"] = base_action
