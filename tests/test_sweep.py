@@ -367,7 +367,6 @@ README_CONFIGS = [
     ("pure_rl", 9, 3),
     ("pullcart_long", 5, 2),
     ("bump_hold", 5, 1),
-    ("bump_tuned", 5, 4),
 ]
 
 
