@@ -55,13 +55,16 @@ def test_spaces_and_names_derive_from_the_model():
 
 def test_info_contract():
     env = gym.make("wipcart/PushCartBump-v1")
-    _, info = env.reset(seed=3)
-    assert info["bump_schedule"], "PushCartBump must schedule bumps"
-    assert set(info["params"]) == set(P.PARAM_SPECS)  # at reset only: steps stay lean
+    _, reset_info = env.reset(seed=3)
+    assert reset_info["bump_schedule"], "PushCartBump must schedule bumps"
+    assert set(reset_info["params"]) == set(P.PARAM_SPECS)  # at reset only: steps stay lean
     _, _, _, _, info = env.step(np.zeros(1, dtype=np.float32))
     for key in ("x", "x_ref", "tracking_error", "tau_d", "safety", "grip_force_n", "cost"):
         assert key in info
     assert "params" not in info and "bump_schedule" not in info
+    # The reset info has every key a step's has, each as on a step without any event.
+    assert set(info) <= set(reset_info)
+    assert reset_info["cost"] == 0.0 and not any(reset_info["safety"].values())
     assert info["tau_d"].shape == (2,)
     # x is the rolled distance r_w (psi + phi) of MuJoCo's joints, not a copy of the readings.
     physics = env.unwrapped.physics

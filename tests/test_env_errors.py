@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from wipcart.envs import params as P
-from wipcart.envs.physics import BAD_STATE_WARNINGS
+from wipcart.envs.physics import BAD_STEP_WARNINGS
 
 
 @pytest.fixture
@@ -137,10 +137,36 @@ def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):
     assert reward == pytest.approx(1.0 - 0.001 - 10.0, abs=1e-4)  # healthy - effort - penalty
 
 
-def test_the_blow_up_check_reads_the_warnings_of_a_bad_state_and_only_those():
-    first, last = BAD_STATE_WARNINGS
+@pytest.mark.parametrize(
+    "force_n",
+    [1e9, 1e13],  # the state blows up; a control MuJoCo refuses (beyond 1e10) and zeroes
+    ids=["bad-state", "bad-control"],
+)
+def test_a_blow_up_reports_the_last_good_state_at_its_time(tmp_path, monkeypatch, force_n):
+    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log to the working directory
+    env = gym.make("wipcart/ObserverTest-v1", params={"test_force_n": force_n}, randomize=False)
+    env.reset(seed=0)
+    action = np.zeros(1, dtype=np.float32)
+    terminated, previous = False, None
+    while not terminated:  # the force steps on at 2 s
+        info = previous
+        _, _, terminated, truncated, previous = env.step(action)
+        assert not truncated
+    assert previous["physics_error"] and info is not None and not info["physics_error"]
+    assert previous["time_s"] == info["time_s"] == pytest.approx(2.0)
+    for key in ("x", "x_ref", "tracking_error", "pitch_rad", "grip_force_n", "slope_rad"):
+        assert previous[key] == info[key], key
+
+
+def test_the_blow_up_check_reads_the_warnings_of_a_bad_step_and_only_those():
+    first, last = BAD_STEP_WARNINGS
     w = mujoco.mjtWarning
-    assert set(range(first, last + 1)) == {w.mjWARN_BADQPOS, w.mjWARN_BADQVEL, w.mjWARN_BADQACC}
+    assert set(range(first, last + 1)) == {
+        w.mjWARN_BADQPOS,
+        w.mjWARN_BADQVEL,
+        w.mjWARN_BADQACC,
+        w.mjWARN_BADCTRL,
+    }
 
 
 def test_validate_lists_units_for_each_error():

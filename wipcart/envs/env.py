@@ -8,6 +8,7 @@ perturbs what the policy sees, :mod:`~wipcart.envs.rendering` draws frames.
 from __future__ import annotations
 
 import dataclasses
+import inspect
 import math
 from collections.abc import Mapping
 from typing import Any, ClassVar
@@ -33,12 +34,11 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     r"""Wheeled inverted pendulum (I-PENTAR class) tracking a wheel trajectory; cart and ramp.
 
     ## Description
-    A planar two-wheeled inverted pendulum robot balances while its wheel
-    displacement tracks a smooth reference, alone or gripping a cart that it
-    pushes (up a ramp) or pulls, under randomised cart mass and friction and,
-    in one scenario, random bumps. It reproduces the setting of "Control of
-    Pushing and Pulling Motion of a Wheeled Inverted Pendulum Based on a
-    Reduced Order Observer" (I-PENTAR). The physics is MuJoCo
+    A planar two-wheeled inverted pendulum robot balances while its wheel displacement
+    tracks a smooth reference, alone or gripping a cart that it pushes (up a ramp) or pulls,
+    under randomised cart mass and friction and, in one scenario, random bumps. It
+    reproduces the setting of "Control of Pushing and Pulling Motion of a Wheeled Inverted
+    Pendulum Based on a Reduced Order Observer" (I-PENTAR). The physics is MuJoCo
     (:mod:`wipcart.envs.model`); the wheel rolls by contact.
 
     | id | scene |
@@ -50,20 +50,18 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     | ``wipcart/PushCartBump-v1`` | push a randomised cart 2.5 m on flat ground; random bumps |
 
     ## Action Space
-    ``Box(-1, 1, (1,), float32)``: the wheel torque as a fraction of the torque
-    limit (``torque_limit_nm``, the actuator's ``ctrlrange`` in the model),
-    held for one control period (``dt`` = ``control_period_s``, 10 ms; MuJoCo
-    integrates it in steps of ``physics_timestep_s``, 2 ms). Values
-    outside [-1, 1] are clipped (and counted as torque saturation); NaN or inf
-    raises ``ValueError`` so that a broken policy never reaches the physics; a
-    wrong shape raises ``ValueError``.
+    ``Box(-1, 1, (1,), float32)``: the wheel torque as a fraction of the torque limit
+    (``torque_limit_nm``, the actuator's ``ctrlrange`` in the model), held for one control
+    period (``dt`` = ``control_period_s``, 10 ms; MuJoCo integrates it in steps of
+    ``physics_timestep_s``, 2 ms). Values outside [-1, 1] are clipped; |a| >= 1 counts as
+    torque saturation; NaN, inf or a wrong shape raise ``ValueError``.
 
     ## Observation Space
-    ``Box(-high, high, (9,), float32)``; ``env.unwrapped.observation_names``
-    gives the names in order. The bounds are finite: pi for the pitch, the
-    ground plane's half-length (60 m) for displacements, 20 m/s and 100 m/s^2
-    for speeds and accelerations (far beyond the motor's reach); values are
-    clipped to them.
+    ``Box(-high, high, (9,), float32)``; ``env.unwrapped.observation_names`` gives the names
+    in order. The bounds are finite, far beyond the motor's reach, and values are clipped to
+    them: pi and 100 rad/s for the pitch and its rate; 60 m (the ground's half-length),
+    20 m/s and 100 m/s^2 for the wheel and its reference (over r_w, in rad); 120 m and 40 m/s
+    for the tracking error and its rate.
 
     | index | name | unit | meaning |
     |---|---|---|---|
@@ -77,8 +75,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     | 7 | ``tracking_error_m`` | m | e = x_ref - x |
     | 8 | ``tracking_error_rate_mps`` | m/s | e_dot |
 
-    Indices 0-3 are the sensors; ``sensor_noise_std`` and ``sensor_bias_std``
-    perturb them (and hence 7-8) before the policy sees them.
+    Indices 0-3 are the sensors; ``sensor_noise_std`` and ``sensor_bias_std`` perturb them
+    (and hence 7-8) before the policy sees them.
 
     ## Rewards
     Per step::
@@ -86,98 +84,101 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         r = healthy_reward - tracking_weight min(e^2, tracking_cap_m^2)
             - effort_weight a^2 - tilt_weight psi^2
 
-    (e in m, a the normalised action, psi in rad), minus ``fall_penalty`` on the
-    step that ends the episode by a failure. The quadratic tracking term makes
-    the return a (capped) sum of squared errors, the quantity the RMS metric
-    measures; the effort and tilt terms are small regularisers (at 0.1 m of
-    error the tracking term already outweighs them), so that a learner is
-    paid for tracking, not for leaning or pushing less. With the defaults the
-    costs of a step never exceed ``healthy_reward`` (0.1 x 3^2 + 0.001 + 0.01 x
-    0.7^2 = 0.906 < 1), so every step upright earns > 0 and falling can never
-    pay; keep that true when changing the weights. The terms are in
-    ``info["reward_terms"]``.
+    (e in m, a the normalised action, psi in rad), minus ``fall_penalty`` on the step that
+    ends the episode by a failure. The quadratic tracking term makes the return a (capped)
+    sum of squared errors, the quantity the RMS metric measures; the effort and tilt terms
+    are small regularisers (at 0.1 m of error the tracking term already outweighs them), so
+    that a learner is paid for tracking, not for leaning or pushing less. With the defaults
+    the costs of a step never exceed ``healthy_reward`` (0.1 x 3^2 + 0.001 + 0.01 x 0.7^2 =
+    0.906 < 1), so every step upright earns > 0 and falling can never pay; keep that true
+    when changing the weights. The terms are in ``info["reward_terms"]``.
 
     ## Starting State
-    At rest, upright, at wheel displacement 0; the cart (if any) rests in front
-    of the robot with the grip spring at its rest length.
-    ``reset_noise_scale`` adds uniform noise (rad) to the initial pitch. A scene
-    whose wheels would start inside the ramp (``ramp_start_m`` too small for the
-    robot and the cart, ``grip_reach_m`` too short) raises ``ValueError`` at
-    ``make`` or ``reset``, naming the fix.
+    At rest, upright, at wheel displacement 0; the cart (if any) rests in front of the robot
+    with the grip spring at its rest length. ``reset_noise_scale`` adds uniform noise (rad)
+    to the initial pitch psi_0 (the wheel's absolute angle, and ``x / r_w``, start at psi_0).
+    A scene whose wheels would start inside the ramp (``ramp_start_m`` too small for the
+    robot and the cart, ``grip_reach_m`` too short) raises ``ValueError`` at ``make`` or
+    ``reset``, naming the fix.
 
     ## Episode End
     Terminated on a failure: a fall (``|psi| > fall_pitch_rad``), a lost cart
-    (``|grip force| > grip_force_limit_n``), or a physics blow-up (non-finite
-    state or MuJoCo's bad-acceleration warning; ``info["physics_error"]`` is
-    True and the observation is the last finite one). Truncated by the
-    registration's ``max_episode_steps`` (scenario length / 10 ms) and, for any
-    control period, by the env itself when the scenario's length is reached
-    (with a period under 10 ms also pass ``max_episode_steps`` to ``gym.make``,
-    or the registered limit cuts the episode short).
+    (``|grip force| > grip_force_limit_n``), or a physics blow-up (MuJoCo's warning of a bad
+    position, velocity, acceleration or control, e.g. a pulse over 1e10 N;
+    ``info["physics_error"]`` is True, observation and info describe the last good state
+    and its time, ``info["tau_d"]`` is NaN). Truncated by the registration's ``max_episode_steps``
+    (scenario length / 10 ms) and, for any control period, by the env itself when the
+    scenario's length is reached (with a period under 10 ms also pass ``max_episode_steps``
+    to ``gym.make``, or the registered limit cuts the episode short).
 
     ## Randomisation
     ``reset(seed=...)`` draws the episode's parameters from the split's ranges
-    (:mod:`wipcart.envs.params`; cart mass and friction, the ramp slope in
-    ``ood``, the test force in ObserverTest) and, in PushCartBump, the bump
-    schedule. ``options={"split": "train" | "test" | "ood"}`` picks the ranges,
-    ``options={"params": {...}}`` pins any parameter. All draws come from
-    ``self.np_random``: the same seed gives the same trajectory bit for bit.
+    (:mod:`wipcart.envs.params`; cart mass and friction, the ramp slope in ``ood``, the test
+    force in ObserverTest) and, in PushCartBump, the bump schedule.
+    ``options={"split": "train" | "test" | "ood"}`` picks the ranges (``train`` and ``test``
+    share theirs: test episodes differ by their seeds), ``options={"params": {...}}``
+    pins any parameter. All draws come from ``self.np_random``: the same seed gives the
+    same trajectory bit for bit.
 
     ## Info
-    Every step: ``x`` and ``x_ref`` (m), ``tracking_error`` (m), ``pitch_rad`` (the
-    true pitch, free of sensor noise), ``tau_d``, ``safety`` (events of this step:
-    ``fall``, ``tilt_margin``, ``torque_saturation``, ``cart_lost``, ``bump_onset``,
+    Every step: ``x`` and ``x_ref`` (m), ``tracking_error`` (m), ``pitch_rad`` (the true
+    pitch, free of sensor noise), ``tau_d``, ``safety`` (events of this step: ``fall``,
+    ``tilt_margin``, ``torque_saturation``, ``cart_lost``, ``bump_onset``,
     ``physics_error``), ``cost`` (1.0 on a step with a safety event other than
-    ``bump_onset``, else 0.0, for constrained RL as in safety-gymnasium),
-    ``torque_nm`` (applied), ``grip_force_n`` (+ push, - pull), ``cart_x_m``,
-    ``cart_velocity_mps``, ``axle_x_m``, ``slope_rad`` (at the wheel's contact),
-    ``bump_active``, ``external_force_n`` (pulse force on robot + cart now),
-    ``time_s``, ``physics_error``, ``reward_terms``. At reset only (they do not
-    change within an episode, and copying them every step cost more than the rest
-    of the info): ``params`` (every parameter of the episode, units in the keys)
-    and ``bump_schedule`` (list of dicts). Every value describes the state the step
-    returns.
+    ``bump_onset``, else 0.0, for constrained RL as in safety-gymnasium), ``torque_nm``
+    (applied), ``grip_force_n`` (+ push, - pull), ``cart_x_m`` (the cart's displacement from
+    its start), ``cart_velocity_mps``, ``axle_x_m`` (horizontal; ``x`` is the distance
+    rolled along the ground, longer on the ramp), ``slope_rad`` (at the wheel's contact),
+    ``bump_active``, ``external_force_n`` (pulse force on robot + cart), ``time_s``,
+    ``physics_error``, ``reward_terms``. At reset only (constant within an episode; copying
+    them every step cost more than the rest of the info): ``params`` (every parameter of the
+    episode, units in the keys) and ``bump_schedule`` (list of dicts), beside every key of a
+    step's (as on a step without events). Values describe the state the step returns, but
+    ``torque_nm``, ``bump_active``, ``external_force_n`` and the pulses in ``tau_d`` what
+    acted during the step (a force from 2 s on shows at 2.01 s). Pulses act on whole control
+    periods, from the first at or after their start to the first at or after their end
+    (within a period of ``duration_s``). With ``action_delay_steps``, ``torque_nm``,
+    saturation, ``cost`` and the effort term follow the applied action, not the one passed.
 
-    ``tau_d = [d_psi, d_theta]`` (N m) is the true external disturbance on the two
-    rows of the paper's Eq. 3-4: the grip force at the hand, the pulses on the body
-    and the slope's gravity (``-(M_g + m_w) g r_w sin alpha`` on the wheel row, with
-    the slope at the wheel's contact), mapped through the rolling kinematics along
-    the ground. It is not everything a disturbance observer sees: the model
-    mismatch (the nonlinear terms, the tyre's compliance) adds to its estimate.
+    ``tau_d = [d_psi, d_theta]`` (N m) is the true external disturbance on the two rows of
+    the paper's Eq. 3-4: the grip force at the hand, the pulses on the body and the slope's
+    gravity (``-(M_g + m_w) g r_w sin alpha`` on the wheel row, with the slope at the
+    wheel's contact), mapped through the rolling kinematics along the ground. It is not
+    everything a disturbance observer sees: the model mismatch (the nonlinear terms, the
+    tyre's compliance) adds to its estimate.
 
     ## Arguments
     ``gym.make(id, **kwargs)`` with:
 
-    - ``params`` (dict): nominal parameter overrides, e.g. ``{"ramp_slope_deg": 5.0}``;
-      the only way to change ``control_period_s`` / ``physics_timestep_s``. One that the
-      split draws at every reset (the cart's, ``test_force_n``; the slope on ``ood``) is
-      refused: pin it per episode instead, or pass ``randomize=False``.
-    - ``split`` (``"train"``): default randomisation split; ``randomize`` (True):
-      False keeps the nominal parameters every episode.
-    - ``sensor_noise_std`` / ``sensor_bias_std`` (dict sensor name -> std, in
-      the sensor's unit): white noise per step / a bias drawn per episode.
+    - ``params`` (dict): nominal parameter overrides, e.g. ``{"ramp_slope_deg": 5.0}``; the
+      only way to change ``control_period_s`` / ``physics_timestep_s``. One that the split
+      draws at every reset (the cart's, ``test_force_n``; the slope on ``ood``) is refused:
+      pin it per episode instead, or pass ``randomize=False``.
+    - ``split`` (``"train"``): default randomisation split; ``randomize`` (True): False
+      keeps the nominal parameters every episode.
+    - ``sensor_noise_std`` / ``sensor_bias_std`` (dict sensor name -> std, in the sensor's
+      unit): white noise per step / a bias drawn per episode.
     - ``action_delay_steps`` (0): the action takes effect this many steps later.
-    - ``healthy_reward`` (1.0), ``tracking_weight`` (0.1 /m^2), ``tracking_cap_m``
-      (3.0 m), ``effort_weight`` (0.001), ``tilt_weight`` (0.01 /rad^2),
-      ``fall_penalty`` (10.0).
-    - ``fall_pitch_rad`` (0.7), ``tilt_margin_rad`` (0.35): failure and safety
-      thresholds; ``reset_noise_scale`` (0.0 rad).
-    - ``render_mode`` (None or ``"rgb_array"``), ``render_width`` / ``render_height``
-      (640 x 360).
+    - ``healthy_reward`` (1.0), ``tracking_weight`` (0.1 /m^2), ``tracking_cap_m`` (3.0 m),
+      ``effort_weight`` (0.001), ``tilt_weight`` (0.01 /rad^2), ``fall_penalty`` (10.0).
+    - ``fall_pitch_rad`` (0.7), ``tilt_margin_rad`` (0.35): failure and safety thresholds;
+      ``reset_noise_scale`` (0.0 rad).
+    - ``render_mode`` (None or ``"rgb_array"``), ``render_width`` / ``render_height`` (640 x
+      360).
 
     ## Version History
     - v1: the cart's static-to-kinetic friction drop acts at every physics step (a
-      piecewise-linear Stribeck curve), so the cart's motion no longer depends on
-      the control period; pulses on the robot turn with the body within a step;
-      2 ms physics step (was 1 ms); ``tau_d``, the grip force and the slope
-      describe the returned state (the slope at the wheel's contact); ``params``
-      and ``bump_schedule`` at reset only; ``cost``; scenes whose wheels would
-      start inside the ramp are refused. Later fix, same id: a ``wheel_inertia_kgm2``
-      whose halves MuJoCo read back 9-digit-rounded (e.g. 0.0320615831) broke its
-      triangle inequality and failed at ``make``; it now compiles, and any wheel inertia
-      is written in full rather than to 9 digits (default scenes unchanged, byte for
-      byte); a ``params`` override that the split draws anew at
-      every reset, silently lost before, is refused.
+      piecewise-linear Stribeck curve), so the cart's motion no longer depends on the
+      control period; pulses on the robot turn with the body within a step; 2 ms physics
+      step (was 1 ms); ``tau_d``, the grip force and the slope describe the returned state
+      (the slope at the wheel's contact); ``params`` and ``bump_schedule`` at reset only;
+      ``cost``; scenes whose wheels would start inside the ramp are refused. Fixes under the
+      same id, default scenes and finite episodes unchanged: a ``wheel_inertia_kgm2`` such
+      as 0.0320615831 compiles (9-digit rounding broke its triangle inequality); a
+      ``params`` override that the split draws anew at every reset is refused (it was
+      lost); a blow-up's step reports the last good state's time, reference and tracking
+      error (not MuJoCo's reset clock), a pulse over 1e10 N is a physics error (MuJoCo had
+      zeroed every control and the episode ran on), and the reset info has ``cost``.
     - v0: initial release.
     """
 
@@ -303,8 +304,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self.delay.reset()
         self._step_count = 0
         self._readings = readings = physics.readings()
-        info, ref = self._info(readings, 0.0, False, 0.0)
-        info.update(safety=no_events(), physics_error=False, reward_terms={})
+        self._time_s = physics.data.time
+        info, ref = self._info(readings, self._time_s, 0.0, False, 0.0)
+        info.update(safety=no_events(), physics_error=False, cost=0.0, reward_terms={})
         self._last_obs = self.sensors.observe(rng, readings[:4], ref, self._r_w, self._obs_high)
         info["params"] = dict(p)
         info["bump_schedule"] = [dataclasses.asdict(b) for b in self.task.bumps]
@@ -327,11 +329,13 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._step_count = k + 1
         physics_error = not physics.is_finite()
         if physics_error:
-            # MuJoCo reset the state to the rest pose: report the last finite state.
-            readings = self._readings
+            # MuJoCo reset the state and its clock to the rest pose (or zeroed a refused
+            # control): report the last good state, at its time.
+            readings, t = self._readings, self._time_s
         else:
             readings = self._readings = physics.readings()
-        info, ref = self._info(readings, torque, bump_on, robot_f + cart_f)
+            t = self._time_s = physics.data.time
+        info, ref = self._info(readings, t, torque, bump_on, robot_f + cart_f)
         if physics_error:
             obs = self._last_obs.copy()
             info["tau_d"] = np.array((math.nan, math.nan))
@@ -353,12 +357,16 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs, reward, terminated, truncated, info
 
     def _info(
-        self, readings: tuple[float, ...], torque_nm: float, bump_on: bool, external_force_n: float
+        self,
+        readings: tuple[float, ...],
+        t: float,
+        torque_nm: float,
+        bump_on: bool,
+        external_force_n: float,
     ) -> tuple[dict[str, Any], tuple[float, float, float]]:
-        """Ground truth of this step from the physics' readings, and the reference at its
-        time; tracking terms use the true state, not the sensors."""
+        """Ground truth of this step from the physics' readings at time ``t`` (s), and the
+        reference then; tracking terms use the true state, not the sensors."""
         psi, theta, _, _, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
-        t = self.physics.data.time
         ref = self.task.reference(t)
         x = self._r_w * theta
         info = {
@@ -389,9 +397,4 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._renderer.close()
 
 
-_CONSTRUCTOR_KWARGS = frozenset(
-    WipCartEnv.__init__.__code__.co_varnames[
-        1 : WipCartEnv.__init__.__code__.co_argcount
-        + WipCartEnv.__init__.__code__.co_kwonlyargcount
-    ]
-)
+_CONSTRUCTOR_KWARGS = frozenset(inspect.signature(WipCartEnv).parameters) - {"unknown"}

@@ -23,8 +23,10 @@ from wipcart.core.quantities import robot_weight_n
 from wipcart.envs import model as scene
 from wipcart.envs.geometry import GroundProfile
 
-# The first and last of MuJoCo's warnings of a bad state: position, velocity, acceleration.
-BAD_STATE_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADQACC))
+# The first and last of MuJoCo's warnings of a bad step: a bad position, velocity or
+# acceleration (MuJoCo resets the state), and a bad control (beyond 1e10, e.g. a pulse of
+# an absurd force: MuJoCo zeroes every control, the motor's too, and steps on).
+BAD_STEP_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADCTRL))
 
 
 class Physics:
@@ -68,10 +70,10 @@ class Physics:
         if with_cart:
             self._hand_xpos = d.site_xpos[self._hand]
             self._handle_xpos = d.site_xpos[self._handle]
-        # A view of the counters of a bad position, velocity and acceleration (adjacent in
-        # mjtWarning): one read per step tells a blow-up.
-        first, last = BAD_STATE_WARNINGS
-        self._bad_state_counts = d.warning.number[first : last + 1]
+        # A view of the counters of a bad position, velocity, acceleration and control
+        # (adjacent in mjtWarning): one read per step tells a blow-up.
+        first, last = BAD_STEP_WARNINGS
+        self._bad_step_counts = d.warning.number[first : last + 1]
         self._set_params(params)
 
     def _compiled_params(self, params: Mapping[str, float]) -> dict[str, float]:
@@ -127,7 +129,7 @@ class Physics:
         return psi, psi + float(q[self._qw]), dpsi, dpsi + float(v[self._vw])
 
     def cart_x_m(self) -> float:
-        """Horizontal world position of the cart's reference point (m); 0 without a cart."""
+        """Horizontal displacement of the cart from where it started (m); 0 without a cart."""
         return float(self._qpos[self._qcx]) if self.with_cart else 0.0
 
     def cart_velocity_mps(self) -> float:
@@ -135,12 +137,13 @@ class Physics:
         return float(self._qvel[self._vcx]) if self.with_cart else 0.0
 
     def is_finite(self) -> bool:
-        """False once MuJoCo met a NaN/inf or huge position, velocity or acceleration.
+        """False once MuJoCo met a NaN/inf or huge position, velocity, acceleration or control.
 
-        MuJoCo then resets the state to the model's rest pose and counts a
-        warning; the counters are what tells a blow-up from a valid state.
+        MuJoCo then resets the state to the model's rest pose (or, for a control,
+        zeroes every control and steps on) and counts a warning; the counters are
+        what tells a blow-up from a valid step.
         """
-        return not any(self._bad_state_counts.tolist())
+        return not any(self._bad_step_counts.tolist())
 
     def disturbance_nm(self) -> tuple[float, float]:
         """True generalised disturbance ``(d_psi, d_theta)`` (N m) on the rows of Eq. 3-4.
