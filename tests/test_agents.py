@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -209,7 +210,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "hyperparams.learning_rat=1"], "bad hyperparameter for ppo"),
         (["--config", "/no/such.yaml"], "cannot read config"),
         (["--set", "hyperparams.learning_rate=abc"], "hyperparams.learning_rate must be a number"),
-        (["--set", "hyperparams.batch_size=-1"], "bad hyperparameter for ppo"),
+        (["--set", "hyperparams.batch_size=-1"], "batch_size must be a whole number >= 1, got -1"),
         (["--set", "hyperparams=[1"], "not a YAML value"),
         (["--set", "hyperparams=3"], "hyperparams must be a mapping"),
         (["--timesteps", "100"], "less than one PPO rollout"),
@@ -221,6 +222,14 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "env_kwargs.split=test"], "env_kwargs may not set 'split'"),
         (["--set", "env_kwargs.fall_pitch_rad=0.01"], "bad env_kwargs"),
         (["--resume"], "--resume: no checkpoint in"),
+        # SB3 and sb3-contrib take these unchecked: a traceback, or ARS never ends (n_delta 0).
+        (["--algo", "ars", "--set", "hyperparams.n_delta=0"], "n_delta must be a whole number"),
+        (["--algo", "ars", "--set", "hyperparams.n_delta=1.5"], "n_delta must be a whole number"),
+        (["--algo", "ars", "--set", "hyperparams.n_top=9"], "n_top (9) must be <="),
+        (["--algo", "ars", "--set", "hyperparams.delta_std=abc"], "delta_std must be a number"),
+        (["--algo", "ars", "--set", "policy_kwargs.with_bias=abc"], "with_bias must be true or"),
+        (["--set", "hyperparams.n_steps=abc"], "n_steps must be a whole number >= 1"),
+        (["--set", "policy_kwargs.log_std_init=abc"], "log_std_init must be a number"),
     ],
 )
 def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, message):
@@ -270,6 +279,37 @@ def test_help_shows_the_defaults(capsys):
         main(["train", "--help"])
     text = capsys.readouterr().out
     assert "(default: ars)" in text and "(default: wipcart/PushCartRamp-v1)" in text
+    # An option without a default says what its absence means, once.
+    assert "(default: None)" not in text and "(default: False)" not in text
+
+
+@pytest.mark.parametrize("command", ["train", "evaluate", "benchmark", "tune"])
+def test_a_negative_seed_is_a_usage_error(capsys, command):
+    with pytest.raises(SystemExit) as exit_info:
+        main([command, "--seed", "-1"])
+    assert exit_info.value.code == 2
+    assert "argument --seed: must be >= 0, got -1" in capsys.readouterr().err
+
+
+def test_a_missing_extra_names_its_install_command(tmp_path, capsys, monkeypatch):
+    import builtins
+
+    import wipcart.agents
+
+    real_import = builtins.__import__
+
+    def without_torch(name, *args, **kwargs):
+        if name.split(".")[0] == "torch":
+            raise ModuleNotFoundError("No module named 'torch'", name="torch")
+        return real_import(name, *args, **kwargs)
+
+    monkeypatch.setattr(builtins, "__import__", without_torch)
+    monkeypatch.delitem(sys.modules, "wipcart.agents.training", raising=False)
+    monkeypatch.delattr(wipcart.agents, "training", raising=False)
+    assert main(["train", "--timesteps", "500", "--out", str(tmp_path / "never")]) == 2
+    err = capsys.readouterr().err
+    assert 'needs torch: pip install -c constraints.txt -e ".[train]"' in err
+    assert "Traceback" not in err
 
 
 def test_the_shipped_residual_loads_and_acts(tmp_path):

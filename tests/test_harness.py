@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 import json
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -141,6 +142,9 @@ def test_resume_refuses_a_directory_with_other_settings(bump_run, capsys):
         (["--controllers", "lqr,lqr"], "controller names must be unique"),
         # Refused at reset only, on the split the benchmark runs.
         (["--split", "ood", "--env-arg", "params={ramp_slope_deg: 5}"], "split 'ood' draws"),
+        (["--split", "test", "--env-arg", "params={cart_mass_kg: 5}"], "split 'test' draws"),
+        (["--env-arg", "split=ood"], "--env-arg may not set 'split': use --split"),
+        (["--env-arg", "render_mode=human"], "--env-arg may not set 'render_mode'"),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
@@ -336,3 +340,15 @@ def test_snapshot_outside_the_episode_is_refused(tmp_path, capsys):
     assert "--time must lie within the episode, 0 to 14 s" in capsys.readouterr().err
     assert main([*args, "--time", "-1"]) == 2
     assert not (tmp_path / "a.png").exists()
+    text = tmp_path / "a.txt"
+    assert main([*args[:-1], str(text)]) == 2  # refused before it renders
+    assert "--out must end in .png, .jpg or .jpeg" in capsys.readouterr().err
+    assert not text.exists()
+
+
+def test_a_frame_larger_than_the_models_offscreen_buffer_renders(tmp_path):
+    env = gym.make("wipcart/PullCart-v1", render_mode="rgb_array", render_width=1600)
+    env.reset(seed=0)
+    assert env.render().shape == (360, 1600, 3)  # the model's buffer is 1280 x 720
+    with pytest.raises(ValueError, match="render_height must be a whole number of pixels"):
+        gym.make("wipcart/PullCart-v1", render_mode="rgb_array", render_height=0)

@@ -20,8 +20,8 @@ from pathlib import Path
 from typing import Any
 
 from wipcart.agents.algorithms import ALGOS
-from wipcart.core.checks import parse_assignments
-from wipcart.core.errors import UsageError
+from wipcart.core.checks import parse_float_values, parse_yaml_values, positive_number, seed_number
+from wipcart.core.errors import EXTRA_OF_MODULE, UsageError, install_hint
 from wipcart.core.files import json_text
 from wipcart.core.version import __version__
 from wipcart.envs.params import SPLIT_NAMES
@@ -39,7 +39,7 @@ def _cmd_model(args: argparse.Namespace) -> int:
 
     scenario = scenarios.by_env_id(args.env, UsageError)
     try:
-        p = params.nominal({**scenario.param_defaults, **_parse_params(args.param)})
+        p = params.nominal({**scenario.param_defaults, **parse_float_values(args.param, "--param")})
     except ValueError as err:
         raise UsageError(str(err)) from err
     print(model.scene_xml(p, with_cart=scenario.with_cart, with_ramp=scenario.with_ramp))
@@ -75,7 +75,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         workers=args.workers,
         seed=args.seed,
         progress=not args.no_progress,
-        env_kwargs=_parse_yaml_values(args.env_arg, "--env-arg"),
+        env_kwargs=parse_yaml_values(args.env_arg, "--env-arg"),
     )
     print(summary["markdown"])
     return 0
@@ -139,7 +139,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         seed=args.seed,
         workers=args.workers,
-        params=_parse_params(args.param),
+        params=parse_float_values(args.param, "--param"),
         validation_episodes=args.validation_episodes,
     )
     if args.write:
@@ -185,10 +185,10 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from wipcart.envs import params
 
     try:
-        p = params.nominal(_parse_params(args.param))
+        p = params.nominal(parse_float_values(args.param, "--param"))
     except ValueError as err:
         raise UsageError(str(err)) from err
-    entry = identify.identify(p)
+    entry = {**identify.identify(p), "command": " ".join(["wipcart", *args.argv])}
     if args.write:
         identify.write_entry(entry)
     print(json_text(entry))
@@ -202,35 +202,17 @@ def _split_list(text: str) -> list[str]:
     return items
 
 
-def _parse_yaml_values(pairs: Sequence[str] | None, option: str) -> dict[str, Any]:
-    import yaml
+class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Defaults in ``--help``, but not None, a flag's False nor a required option's."""
 
-    out: dict[str, Any] = {}
-    for key, value in parse_assignments(pairs, option).items():
-        try:
-            out[key] = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise UsageError(f"{option} {key}: {value!r} is not a YAML value") from None
-    return out
-
-
-def _parse_params(pairs: Sequence[str] | None) -> dict[str, float]:
-    out: dict[str, float] = {}
-    for key, value in parse_assignments(pairs, "--param").items():
-        try:
-            out[key] = float(value)
-        except ValueError:
-            raise UsageError(f"--param {key} needs a number, got {value!r}") from None
-    return out
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default in (None, False) or action.required:
+            return action.help
+        return super()._get_help_string(action)
 
 
 def _command(sub: Any, name: str, summary: str) -> argparse.ArgumentParser:
-    return sub.add_parser(
-        name,
-        help=summary,
-        description=summary,
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
+    return sub.add_parser(name, help=summary, description=summary, formatter_class=_HelpFormatter)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -273,7 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--split", default="test", choices=SPLIT_NAMES, help="randomisation split")
     p.add_argument("--out", default="benchmark", help="output directory (resumable)")
     p.add_argument("--workers", type=int, default=2, help="worker processes")
-    p.add_argument("--seed", type=int, default=0, help="seed of the episode set")
+    p.add_argument("--seed", type=seed_number, default=0, help="seed of the episode set")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.add_argument(
         "--env-arg",
@@ -289,17 +271,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--controller", default="lqr_dob_ff", help="controller spec (see benchmark)")
     p.add_argument("--episodes", type=int, default=1, help="episodes of the benchmark's set")
     p.add_argument("--split", default="test", choices=SPLIT_NAMES, help="randomisation split")
-    p.add_argument("--seed", type=int, default=0, help="seed of the episode set")
+    p.add_argument("--seed", type=seed_number, default=0, help="seed of the episode set")
     p.add_argument("--video", default=None, help="write the first episode as .mp4 or .gif")
     p.set_defaults(func=_cmd_evaluate)
 
-    p = _command(sub, "snapshot", "render a PNG of the nominal episode (seed 0) at a time")
+    p = _command(sub, "snapshot", "render a PNG (or JPEG) of the nominal episode at a time")
     p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
-    p.add_argument("--out", required=True, help="PNG file to write")
+    p.add_argument("--out", required=True, help="image file to write: .png, .jpg or .jpeg")
     p.add_argument("--controller", default="lqr_dob_ff", help="controller spec (see benchmark)")
     p.add_argument("--time", type=float, default=0.0, help="seconds into the episode")
-    p.add_argument("--width", type=int, default=640, help="pixels")
-    p.add_argument("--height", type=int, default=360, help="pixels")
+    p.add_argument("--width", type=positive_number, default=640, help="pixels")
+    p.add_argument("--height", type=positive_number, default=360, help="pixels")
     p.set_defaults(func=_cmd_snapshot)
 
     p = _command(
@@ -342,7 +324,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="nominal parameter")
     p.add_argument("--trials", type=int, default=100, help="Optuna trials")
     p.add_argument("--episodes", type=int, default=16, help="train episodes per trial")
-    p.add_argument("--seed", type=int, default=0, help="sampler seed")
+    p.add_argument("--seed", type=seed_number, default=0, help="sampler seed")
     p.add_argument("--workers", type=int, default=2, help="processes running episodes")
     p.add_argument(
         "--validation-episodes",
@@ -361,7 +343,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--base", default="lqr_dob_ff", help="baseline under the residual, or 'none'")
     p.add_argument("--timesteps", type=int, default=None, help="default: the config's")
-    p.add_argument("--seed", type=int, default=0, help="training seed")
+    p.add_argument("--seed", type=seed_number, default=0, help="training seed")
     p.add_argument("--out", default="runs/train", help="output directory")
     p.add_argument("--config", default=None, help="YAML config (default: the shipped one)")
     p.add_argument(
@@ -385,6 +367,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args))
     except UsageError as err:
         print(f"wipcart {args.command}: error: {err}", file=sys.stderr)
+        return 2
+    except ModuleNotFoundError as err:
+        extra = EXTRA_OF_MODULE.get((err.name or "").split(".")[0])
+        if extra is None:
+            raise
+        print(
+            f"wipcart {args.command}: error: needs {err.name}: {install_hint(extra)}",
+            file=sys.stderr,
+        )
         return 2
     except KeyboardInterrupt:
         print(

@@ -10,7 +10,7 @@ import importlib
 from typing import Any
 
 from wipcart.core.checks import check_choice
-from wipcart.core.errors import UsageError
+from wipcart.core.errors import UsageError, install_hint
 
 # name -> (module, class)
 ALGOS: dict[str, tuple[str, str]] = {
@@ -36,9 +36,7 @@ def algo_class(algo: str) -> Any:
     try:
         cls = getattr(importlib.import_module(module), name)
     except ImportError as err:
-        raise TrainConfigError(
-            f"{algo} needs {module}: pip install -c constraints.txt 'wipcart[train]' ({err})"
-        ) from err
+        raise TrainConfigError(f"{algo} needs {module}: {install_hint('train')} ({err})") from err
     if algo in OFF_POLICY:
         from wipcart.agents.warm_start import with_zero_warmup
 

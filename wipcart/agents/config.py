@@ -104,6 +104,22 @@ _BOUNDS = {
     "action_repeat": (int, 1, True),
 }
 _FLAGS = ("include_signals", "normalize", "hold_zero", "zero_init_actor", "keep_best")
+# Hyperparameters that SB3 and sb3-contrib take unchecked (a bad one fails deep inside
+# with a traceback, or, as ARS with n_delta 0, never ends), with the bounds above.
+_HYPER_BOUNDS = {
+    "learning_rate": (float, 0.0, False),
+    "delta_std": (float, 0.0, False),
+    "gamma": (float, 0.0, False),
+    "n_delta": (int, 1, True),
+    "n_top": (int, 1, True),
+    "n_eval_episodes": (int, 1, True),
+    "n_steps": (int, 1, True),
+    "batch_size": (int, 1, True),
+    "n_epochs": (int, 1, True),
+    "learning_starts": (int, 0, True),
+    "buffer_size": (int, 1, True),
+}
+_POLICY_BOUNDS = {"log_std_init": (float, -math.inf, False)}
 
 
 def _check_values(cfg: dict[str, Any]) -> None:
@@ -112,8 +128,14 @@ def _check_values(cfg: dict[str, Any]) -> None:
         if key in cfg and not isinstance(cfg[key], bool):
             raise TrainConfigError(f"config {key} must be true or false, got {cfg[key]!r}")
     hp = cfg.get("hyperparams") or {}
+    pk = cfg.get("policy_kwargs") or {}
+    if "with_bias" in pk and not isinstance(pk["with_bias"], bool):
+        raise TrainConfigError(
+            f"config policy_kwargs.with_bias must be true or false, got {pk['with_bias']!r}"
+        )
     checks = [(cfg, key, key, bound) for key, bound in _BOUNDS.items()]
-    checks.append((hp, "learning_rate", "hyperparams.learning_rate", (float, 0.0, False)))
+    checks += [(hp, key, f"hyperparams.{key}", bound) for key, bound in _HYPER_BOUNDS.items()]
+    checks += [(pk, key, f"policy_kwargs.{key}", bound) for key, bound in _POLICY_BOUNDS.items()]
     for node, key, name, (kind, least, inclusive) in checks:
         value = node.get(key)
         if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
@@ -132,6 +154,11 @@ def _check_values(cfg: dict[str, Any]) -> None:
             what = "a whole number" if kind is int else "a number"
             bound = f">= {least}" if inclusive else f"> {least}"
             raise TrainConfigError(f"config {name} must be {what} {bound}, got {value!r}")
+    if hp.get("n_top", 0) > hp.get("n_delta", math.inf):
+        raise TrainConfigError(
+            f"config hyperparams.n_top ({hp['n_top']}) must be <= hyperparams.n_delta"
+            f" ({hp['n_delta']}): ARS keeps the best n_top of its n_delta directions"
+        )
 
 
 def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:

@@ -44,7 +44,7 @@ from wipcart.baselines.controllers import OBSERVER_SETTLING_S
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import calibrated_weights, lqr_gains, sampled_loop_margins
 from wipcart.calibration.identify import paper_direction
-from wipcart.core.errors import UsageError
+from wipcart.core.errors import UsageError, install_hint
 from wipcart.core.files import write_text_atomic
 from wipcart.envs.scenarios import check_env_id
 from wipcart.evaluation.metrics import episode_metrics
@@ -107,7 +107,7 @@ def search(
     try:
         import optuna
     except ImportError as err:
-        raise UsageError("wipcart tune needs Optuna: pip install 'wipcart[tune]'") from err
+        raise UsageError(f"wipcart tune needs Optuna: {install_hint('tune')}") from err
     check_env_id(env_id, UsageError)
     if min(trials, episodes, workers, validation_episodes) < 1:
         raise UsageError(

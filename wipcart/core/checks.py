@@ -1,7 +1,8 @@
-"""The checks every layer shares: a name among valid ones, and ``KEY=VALUE`` pairs."""
+"""The checks every layer shares: a name among valid ones, counts, and ``KEY=VALUE`` pairs."""
 
 from __future__ import annotations
 
+import argparse
 from collections.abc import Iterable, Sequence
 from typing import Any, TypeVar
 
@@ -34,3 +35,47 @@ def parse_assignments(pairs: Sequence[str] | None, option: str) -> dict[str, str
             raise UsageError(f"{option} takes KEY=VALUE, got {pair!r}")
         out[key] = value
     return out
+
+
+def parse_yaml_values(pairs: Sequence[str] | None, option: str) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs with YAML values; :class:`UsageError` naming ``option`` for bad YAML."""
+    import yaml
+
+    out: dict[str, Any] = {}
+    for key, value in parse_assignments(pairs, option).items():
+        try:
+            out[key] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise UsageError(f"{option} {key}: {value!r} is not a YAML value") from None
+    return out
+
+
+def parse_float_values(pairs: Sequence[str] | None, option: str) -> dict[str, float]:
+    """``KEY=VALUE`` pairs with numbers; :class:`UsageError` naming ``option`` for a non-number."""
+    out: dict[str, float] = {}
+    for key, value in parse_assignments(pairs, option).items():
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise UsageError(f"{option} {key} needs a number, got {value!r}") from None
+    return out
+
+
+def _whole_number(text: str, least: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < least:
+        raise argparse.ArgumentTypeError(f"must be >= {least}, got {value}")
+    return value
+
+
+def seed_number(text: str) -> int:
+    """An argparse type: a seed, a whole number >= 0 (NumPy's ``SeedSequence`` takes no other)."""
+    return _whole_number(text, 0)
+
+
+def positive_number(text: str) -> int:
+    """An argparse type: a whole number >= 1 (a count or a size in pixels)."""
+    return _whole_number(text, 1)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import numbers
+
 import mujoco
 import numpy as np
 
@@ -18,6 +20,9 @@ class SceneRenderer:
     """
 
     def __init__(self, width: int, height: int) -> None:
+        for name, value in (("render_width", width), ("render_height", height)):
+            if isinstance(value, bool) or not isinstance(value, numbers.Integral) or value < 1:
+                raise ValueError(f"{name} must be a whole number of pixels >= 1, got {value!r}")
         self.width, self.height = int(width), int(height)
         self._renderer: mujoco.Renderer | None = None
         self._model: mujoco.MjModel | None = None
@@ -27,6 +32,10 @@ class SceneRenderer:
         model = physics.model
         if self._renderer is None or self._model is not model:
             self.close()
+            # The offscreen buffer is a visual option (no physics): grow it to the frame.
+            frame = model.vis.global_
+            frame.offwidth = max(frame.offwidth, self.width)
+            frame.offheight = max(frame.offheight, self.height)
             self._renderer = mujoco.Renderer(model, self.height, self.width)
             self._model = model
         self._renderer.update_scene(physics.data, camera="side")

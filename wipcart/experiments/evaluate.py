@@ -82,6 +82,8 @@ def snapshot(
     import imageio.v2 as imageio
 
     validate([env_id], [controller], 1, 1, "test")
+    if Path(out).suffix.lower() not in (".png", ".jpg", ".jpeg"):
+        raise BenchmarkError(f"--out must end in .png, .jpg or .jpeg, got {out!r}")
     length_s = by_env_id(env_id).episode_s
     if not 0.0 <= time_s <= length_s:
         raise BenchmarkError(

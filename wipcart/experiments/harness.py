@@ -49,7 +49,7 @@ def _run_task(task: tuple) -> dict[str, Any]:
     spec, fp, env_id, env_kwargs, episode, seed, split, keep_trace = task
     key = (fp, env_id, json.dumps(env_kwargs, sort_keys=True))
     if key not in _CACHE:
-        env = gym.make(env_id, **env_kwargs)
+        env = gym.make(env_id, split=split, **env_kwargs)
         _CACHE[key] = (env, build_policy(spec, env))
     env, policy = _CACHE[key]
     trace = rollout(env, policy, seed=seed, options={"split": split})

@@ -24,7 +24,7 @@ import gymnasium as gym
 from wipcart.agents.policies import PRETRAINED, LearnedPolicy, PolicyLoadError, pretrained_path
 from wipcart.baselines import VARIANTS
 from wipcart.calibration.factory import controller
-from wipcart.core.errors import UsageError
+from wipcart.core.errors import UsageError, install_hint
 from wipcart.envs.params import check_split
 from wipcart.envs.scenarios import check_env_id
 
@@ -144,7 +144,7 @@ def build_policy(spec: ControllerSpec, env: Any) -> Any:
         raise BenchmarkError(str(err)) from err
     except ImportError as err:
         raise BenchmarkError(
-            f"loading {spec} needs the training extra: pip install 'wipcart[train]' ({err})"
+            f"loading {spec} needs the training extra: {install_hint('train')} ({err})"
         ) from err
     raise BenchmarkError(
         f"unknown controller {spec!r}; use one of {sorted(VARIANTS)}, one of "
@@ -166,6 +166,12 @@ def validate(
     if workers < 1:
         raise BenchmarkError(f"--workers must be >= 1, got {workers}")
     check_split(split, BenchmarkError)
+    for key, fix in (
+        ("split", "use --split"),
+        ("render_mode", "`wipcart evaluate --video` renders"),
+    ):
+        if key in (env_kwargs or {}):
+            raise BenchmarkError(f"--env-arg may not set {key!r}: {fix}")
     if not controllers:
         raise BenchmarkError("no controllers given; pass --controllers a,b,...")
     names = [controller_name(c) for c in controllers]
@@ -174,7 +180,7 @@ def validate(
     for env_id in env_ids:
         check_env_id(env_id, BenchmarkError)
         try:
-            env = gym.make(env_id, **(env_kwargs or {}))
+            env = gym.make(env_id, split=split, **(env_kwargs or {}))
             env.reset(seed=0, options={"split": split})  # what only a reset checks
         except (TypeError, ValueError) as err:
             raise BenchmarkError(f"--env-arg: {err}") from err

@@ -30,6 +30,7 @@ import traceback
 from pathlib import Path
 from typing import Any
 
+from wipcart.core.errors import install_hint
 from wipcart.experiments.leaderboard import write_leaderboard
 from wipcart.experiments.sweep_config import (
     CHECKPOINT_MODEL,
@@ -90,7 +91,7 @@ def run_sweep(
     try:
         import ray
     except ImportError as err:
-        raise SweepError(f"wipcart sweep needs Ray: pip install 'wipcart[sweep]' ({err})") from err
+        raise SweepError(f"wipcart sweep needs Ray: {install_hint('sweep')} ({err})") from err
     address = check_connection(address, num_cpus)
     out = Path(out_dir).resolve()  # the store actor writes here from its own process
     check_out_dir(out, cfg)
