@@ -12,7 +12,7 @@ import wipcart
 from wipcart.calibration.factory import controller
 from wipcart.envs.task import SAFETY_EVENTS
 from wipcart.evaluation.metrics import FAILURE_ERROR_M, completed_error, episode_metrics
-from wipcart.evaluation.rollout import Trace, rollout
+from wipcart.evaluation.rollout import Trace, episode_seed, rollout
 
 DT = 0.01
 
@@ -166,3 +166,29 @@ def test_falling_scores_worse_than_lqr_on_every_scenario(env_id):
     assert fell["bumps"] == lqr["bumps"]
     assert fell["energy_n2m2s"] > lqr["energy_n2m2s"]
     assert fell["torque_saturation_fraction"] > lqr["torque_saturation_fraction"]
+
+
+def test_a_failure_can_replace_several_tilt_entries_in_the_safety_event_total():
+    """The limit docs/design.md states: tilt entries cut off by a failure are not charged,
+    so the total can fall while the failure column and every completed score rise."""
+    env = gym.make("wipcart/PullCart-v1")
+    lqr = controller("lqr", env)
+
+    def kicked(hold: bool):
+        steps = [0]
+
+        def policy(obs):
+            steps[0] += 1
+            phase = steps[0] - 200  # full torque for 0.1 s every 2 s from 2 s on
+            kick = phase >= 0 and (hold or phase % 200 < 10)
+            return np.ones(1, dtype=np.float32) if kick else lqr(obs)
+
+        lqr.reset()
+        seed = episode_seed(0, env.spec.id, 0)
+        return episode_metrics(rollout(env, policy, seed=seed, options={"split": "test"}))
+
+    up, fell = kicked(hold=False), kicked(hold=True)
+    assert (up["failed"], up["tilt_margin_entries"], up["safety_events"]) == (0, 2, 2)
+    assert (fell["failed"], fell["safety_events"]) == (1, 1)
+    assert fell["rms_tracking_error_m"] > 10 * up["rms_tracking_error_m"]
+    assert fell["energy_n2m2s"] > up["energy_n2m2s"]

@@ -45,3 +45,13 @@ def test_no_failure_line_when_every_controller_fails_on_the_same_episodes():
     _, md = _markdown(rows, ["lqr_dob_ff", "other"])
     assert "| `other` |" in md
     assert "Failures paired" not in md
+
+
+def test_comparisons_pair_the_same_episodes_and_skip_a_controller_without_rows():
+    ref = _rows("lqr_dob_ff", [0, 0, 0, 0])
+    shifted = _rows("shifted", [0, 0, 0, 0, 0])
+    del shifted[3]  # episodes 0, 1, 2, 4: as many as the reference's, not the same ones
+    summary, md = _markdown(ref + shifted, ["lqr_dob_ff", "shifted", "absent"])
+    env = summary["envs"][ENV]
+    assert "shifted" not in env["comparisons"]  # positions 0-3 would pair episode 4 with 3
+    assert "absent" not in env["controllers"] and "| `shifted` |" in md

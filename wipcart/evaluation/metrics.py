@@ -17,10 +17,12 @@ built on them (IQM, probability of improvement, CVaR), use the completed error.
 
 Safety events count, per episode: a failure (once), each entry into the tilt
 margin (the one that ends in a fall is the fall), each missed bump and each
-false alarm of the collision detector. The rest of the scores are completed like
-the error, so that falling cannot lower them either: every bump scheduled after a
-failure counts as met and missed, and every step not lived as spent at full
-torque (``torque_limit_nm``) and saturated, in the energy and the saturated share.
+false alarm of the collision detector. The missed bumps, the energy and the saturated
+share are completed like the error, so that falling cannot lower them either: every bump
+scheduled after a failure counts as met and missed, and every step not lived as spent at
+full torque (``torque_limit_nm``) and saturated. Tilt entries and false alarms are not
+(a robot could enter the margin every other step): the total can fall with a failure,
+which is why failures are compared on their own (docs/design.md, Scoring).
 The peak grip force is the lived steps' (a lost cart, its failure, is counted).
 """
 

@@ -36,6 +36,8 @@ def summarize(rows: list[dict[str, Any]], names: list[str], env_ids: list[str]) 
             )
             for n in names
         }
+        # A controller without rows here (a partial table) has nothing to summarise.
+        by_ctrl = {n: rs for n, rs in by_ctrl.items() if rs}
         env_res: dict[str, Any] = {"controllers": {}, "comparisons": {}}
         for n, rs in by_ctrl.items():
             env_res["controllers"][n] = {
@@ -43,13 +45,13 @@ def summarize(rows: list[dict[str, Any]], names: list[str], env_ids: list[str]) 
             }
             env_res["controllers"][n]["episodes"] = len(rs)
             rms = [float(r["rms_tracking_error_m"]) for r in rs]
-            env_res["controllers"][n]["rms_cvar90_m"] = cvar(rms) if rs else float("nan")
-            env_res["controllers"][n]["failure_rate"] = (
-                sum(int(r["failed"]) for r in rs) / len(rs) if rs else float("nan")
-            )
-        ref_rows = by_ctrl[reference]
+            env_res["controllers"][n]["rms_cvar90_m"] = cvar(rms)
+            env_res["controllers"][n]["failure_rate"] = sum(int(r["failed"]) for r in rs) / len(rs)
+        ref_rows = by_ctrl.get(reference, [])
+        ref_episodes = [int(r["episode"]) for r in ref_rows]
         for n, rs in by_ctrl.items():
-            if n == reference or len(rs) != len(ref_rows):
+            # Paired on the same episodes only (both lists are sorted by episode).
+            if n == reference or [int(r["episode"]) for r in rs] != ref_episodes:
                 continue
             env_res["comparisons"][n] = {
                 m: stats.compare([float(r[m]) for r in rs], [float(r[m]) for r in ref_rows])
