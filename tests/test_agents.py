@@ -230,6 +230,9 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--algo", "ars", "--set", "policy_kwargs.with_bias=abc"], "with_bias must be true or"),
         (["--set", "hyperparams.n_steps=abc"], "n_steps must be a whole number >= 1"),
         (["--set", "policy_kwargs.log_std_init=abc"], "log_std_init must be a number"),
+        (["--set", "hyperparams.gae_lambda=2"], "gae_lambda must be <= 1, got 2"),
+        (["--set", "hyperparams.clip_range=-1"], "clip_range must be a number > 0"),
+        (["--algo", "sac", "--set", "hyperparams.train_freq=0"], "train_freq must be a whole"),
     ],
 )
 def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, message):
@@ -268,10 +271,39 @@ def test_a_resume_that_cannot_continue_is_refused_and_changes_nothing(
     out = trained["sac"]
     before = {name: (out / name).read_text() for name in ("eval.csv", "manifest.json")}
     args = ["train", "--algo", algo, "--timesteps", "300", "--out", str(out), "--resume"]
-    args += ["--set", "hyperparams.learning_starts=100"]
+    args += ["--set", "hyperparams.learning_starts=100", "--set", "eval_freq=200"]
+    args += ["--set", "eval_episodes=1", "--set", "checkpoint_freq=150"]
     assert main([*args, "--no-progress"]) == 2
     assert message in capsys.readouterr().err
     assert {name: (out / name).read_text() for name in before} == before
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        (["--seed", "7"], "{'seed': (0, 7)}"),
+        (["--set", "residual_scale=0.1"], "{'config residual_scale': (1.0, 0.1)}"),
+    ],
+)
+def test_a_resume_with_another_seed_or_config_is_refused(trained, capsys, change, message):
+    out = trained["ppo"]
+    before = (out / "manifest.json").read_text()
+    assert main([*_tiny_ppo(out, 900, 200, 150, "--resume"), *change]) == 2
+    assert message in capsys.readouterr().err  # the manifest would describe another run
+    assert (out / "manifest.json").read_text() == before
+
+
+def test_a_run_stopped_before_its_first_checkpoint_is_not_mixed_with_a_new_one(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "manifest.json").write_text('{"complete": false}')
+    (out / "eval.csv").write_text("timesteps,wall_time_s,rms_tracking_error_m\n0,0.1,0.3\n")
+    assert main(_tiny_ppo(out, 300, 200, 150)) == 2
+    assert "stopped before its first checkpoint" in capsys.readouterr().err
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    assert main(_tiny_ppo(afile, 300, 200, 150)) == 2
+    assert "is a file; choose a directory" in capsys.readouterr().err
 
 
 def test_help_shows_the_defaults(capsys):

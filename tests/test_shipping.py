@@ -70,3 +70,32 @@ def test_bad_ship_requests_say_what_to_pass(tmp_path, capsys):
         shipping.ship(root, "res", "best", dest=tmp_path)
     assert main(["ship", str(tmp_path), "--method", "res", "--name", "residual"]) == 2
     assert "holds no sweep" in capsys.readouterr().err
+
+
+def test_ship_refuses_an_unfinished_sweep_too_few_seeds_and_a_run_without_its_model(tmp_path):
+    root = _sweep(tmp_path / "sweep")
+    dest = tmp_path / "pretrained"
+    shipped = dest / "PullCart" / "residual"
+    shipped.mkdir(parents=True)
+    (shipped / "vecnormalize.pkl").write_bytes(b"an older policy's statistics")
+    job = root / "jobs" / "PullCart-v1__res__seed0"
+    (job / "train" / "res" / "model.zip").unlink()  # seed 0 is A's median
+    with pytest.raises(UsageError, match=r"lacks \['model.zip'\]; re-run the sweep"):
+        shipping.ship(root, "res", "residual", dest=dest)
+    assert not (shipped / "model.zip").exists()  # nothing shipped from a refused sweep
+    (job / "train" / "res" / "model.zip").write_bytes(f"model {A} 0".encode())
+    shipping.ship(root, "res", "residual", dest=dest)
+    assert sorted(p.name for p in shipped.iterdir()) == [
+        "manifest.json",
+        "model.zip",
+        "shipped.json",
+    ]
+    for seed in (1, 2):  # B keeps seeds 0 and 3: the lower median of two is the best
+        (root / "jobs" / f"PushCartRamp-v1__res__seed{seed}" / "done.json").write_text(
+            json.dumps({"status": "failed"})
+        )
+    with pytest.raises(UsageError, match=r"2 finished seed.* at least 3"):
+        shipping.ship(root, "res", "residual", dest=dest)
+    (job / "done.json").unlink()  # a job not finished yet
+    with pytest.raises(UsageError, match=r"1 job.* have not finished .*PullCart-v1__res__seed0"):
+        shipping.ship(root, "res", "residual", dest=dest)

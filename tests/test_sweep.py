@@ -249,6 +249,22 @@ def test_a_finished_sweep_is_rescored_on_its_models_without_training(tiny_sweep,
     assert _board(out) == _board(reference_out)
 
 
+def test_a_lost_model_is_retrained_and_a_torn_done_json_rerun(tiny_sweep, tmp_path):
+    cfg, reference_out, _ = tiny_sweep
+    out = tmp_path / "out"
+    shutil.copytree(reference_out, out)
+    lost, torn = (out / "jobs" / job for job in SEED_JOBS)
+    (lost / DONE).unlink()
+    shutil.rmtree(lost / "bench")
+    (lost / "train" / "residual_ppo" / "model.zip").unlink()  # complete, but its model gone
+    (torn / DONE).write_text('{"status": "ok", "trunc')  # a crash mid-write
+    result = run_sweep(cfg, str(out), num_cpus=2, progress=False)
+    assert (result["ok"], result["failed"]) == (3, [])
+    assert len(_events(out, SEED_JOBS[0], "train")) == 2  # trained afresh
+    assert len(_events(out, SEED_JOBS[1], "train")) == 1  # its model was there
+    assert _board(out) == _board(reference_out)  # the same seeds train the same models
+
+
 def test_a_killed_worker_is_retried_and_resumes_from_its_last_checkpoint(tmp_path):
     every = [*TINY[:-1], "checkpoint_freq=256"]
     method = {**BASE["methods"][0], "set": every, "timesteps": 1024}
@@ -422,6 +438,8 @@ BAD = [
     ({"methods": [{**BASE["methods"][0], "set": ["n_stepz=3"]}]}, "unknown config key"),
     ({"methods": [{**BASE["methods"][0], "timesteps": 64}]}, "less than one PPO rollout"),
     ({"methods": [{**BASE["methods"][0], "config": "missing.yaml"}]}, "cannot read training"),
+    ({"methods": [{**BASE["methods"][0], "set": ["env_kwargs.split=test"]}]}, "may not set"),
+    ({"methods": [{**BASE["methods"][0], "set": ["env_kwargs.foo=1"]}]}, "bad env_kwargs"),
 ]
 
 
@@ -455,6 +473,9 @@ def test_bad_options_and_addresses_are_refused_before_any_job_starts(tmp_path, m
     with pytest.raises(UsageError, match="cannot read sweep config"):
         run_sweep(str(tmp_path / "nope.yaml"), str(out))
     assert not out.exists()
+    out.write_text("")
+    with pytest.raises(UsageError, match="is a file; choose a directory"):
+        run_sweep(cfg, str(out), num_cpus=1)
 
 
 def test_a_directory_of_another_sweep_is_refused(tiny_sweep, tmp_path):

@@ -378,10 +378,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 2
     except KeyboardInterrupt:
-        print(
-            f"wipcart {args.command}: interrupted; re-run the same command to resume",
-            file=sys.stderr,
-        )
+        again = "with --resume" if args.command == "train" else "the same command"
+        print(f"wipcart {args.command}: interrupted; re-run it {again} to resume", file=sys.stderr)
         return 130
 
 

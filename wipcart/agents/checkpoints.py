@@ -76,18 +76,27 @@ def load_checkpoint(
     return model
 
 
-def check_same_run(out: Path, env_id: str, algo: str, base: str | None) -> None:
-    """Refuse to resume ``out`` with another env, algo or base than the run it holds."""
+def check_same_run(
+    out: Path, env_id: str, algo: str, base: str | None, seed: int, cfg: dict[str, Any]
+) -> None:
+    """Refuse to resume ``out`` with another env, algo, base, seed or config (but the budget,
+    ``n_timesteps``) than the run it holds: its manifest would describe another run."""
     path = out / "manifest.json"
     if not path.exists():
         raise TrainConfigError(f"--resume: {path} is missing; cannot tell what run this is")
     old = json.loads(path.read_text())
-    new = {"env_id": env_id, "algo": algo, "base": base or "none"}
+    new = {"env_id": env_id, "algo": algo, "base": base or "none", "seed": seed}
     diff = {k: (old.get(k), v) for k, v in new.items() if old.get(k) != v}
+    saved = old.get("config", {})
+    asked = json.loads(json.dumps(cfg))  # as the manifest stores it
+    for key in sorted((set(saved) | set(asked)) - {"n_timesteps"} if not diff else ()):
+        if saved.get(key) != asked.get(key):
+            diff[f"config {key}"] = (saved.get(key), asked.get(key))
     if diff:
         raise TrainConfigError(
             f"--resume: {out} holds a different run (saved, asked): {diff}; "
-            "resume with the same --env, --algo and --base, or choose another --out"
+            "resume with the same --env, --algo, --base, --seed and config (only --timesteps "
+            "may grow), or choose another --out"
         )
 
 

@@ -118,7 +118,12 @@ _HYPER_BOUNDS = {
     "n_epochs": (int, 1, True),
     "learning_starts": (int, 0, True),
     "buffer_size": (int, 1, True),
+    "train_freq": (int, 1, True),  # or [n, "step" | "episode"], which SB3 checks itself
+    "gae_lambda": (float, 0.0, True),
+    "clip_range": (float, 0.0, False),
+    "target_kl": (float, 0.0, False),
 }
+_AT_MOST_ONE = ("gamma", "gae_lambda")  # discount and GAE factors
 _POLICY_BOUNDS = {"log_std_init": (float, -math.inf, False)}
 
 
@@ -143,7 +148,7 @@ def _check_values(cfg: dict[str, Any]) -> None:
                 value = node[key] = float(value)
             except ValueError:
                 pass
-        if value is None:
+        if value is None or (key == "train_freq" and isinstance(value, list)):
             continue
         number = isinstance(value, int if kind is int else (int, float)) and not isinstance(
             value, bool
@@ -154,6 +159,9 @@ def _check_values(cfg: dict[str, Any]) -> None:
             what = "a whole number" if kind is int else "a number"
             bound = f">= {least}" if inclusive else f"> {least}"
             raise TrainConfigError(f"config {name} must be {what} {bound}, got {value!r}")
+    for key in _AT_MOST_ONE:
+        if hp.get(key, 0) > 1:
+            raise TrainConfigError(f"config hyperparams.{key} must be <= 1, got {hp[key]!r}")
     if hp.get("n_top", 0) > hp.get("n_delta", math.inf):
         raise TrainConfigError(
             f"config hyperparams.n_top ({hp['n_top']}) must be <= hyperparams.n_delta"

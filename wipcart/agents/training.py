@@ -17,6 +17,7 @@ appends to the episode logs and trains the remaining steps
 
 from __future__ import annotations
 
+import copy
 import json
 import platform
 import shutil
@@ -124,9 +125,11 @@ def train(
         cfg["n_timesteps"] = timesteps
     if cfg["n_timesteps"] < 1 or cfg["n_envs"] < 1:
         raise TrainConfigError("timesteps and n_envs must be >= 1")
-    _check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
+    check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
     check_budget(algo, cfg)
     out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise TrainConfigError(f"--out {out} is a file; choose a directory")
     ckpt_dir = out / "checkpoints"
     latest = latest_checkpoint(ckpt_dir)
     if resume:
@@ -134,7 +137,7 @@ def train(
             raise TrainConfigError(
                 f"--resume: no checkpoint in {ckpt_dir}; drop --resume to start a new run"
             )
-        check_same_run(out, env_id, algo, base)
+        check_same_run(out, env_id, algo, base, seed, cfg)
         done = json.loads((out / "manifest.json").read_text())
         if done.get("complete") and done.get("timesteps", 0) >= cfg["n_timesteps"]:
             raise TrainConfigError(
@@ -144,6 +147,11 @@ def train(
     elif latest is not None or (out / "model.zip").exists():
         raise TrainConfigError(
             f"{out} already holds a run; pass --resume to continue it or choose another --out"
+        )
+    elif (out / "manifest.json").exists():
+        raise TrainConfigError(
+            f"{out} holds a run stopped before its first checkpoint, which cannot resume; "
+            "delete it or choose another --out"
         )
     steps_done = checkpoint_steps(latest) if resume else 0
     algo_cls = algo_class(algo)
@@ -241,7 +249,7 @@ def _new_model(
             verbose=0,
             device="cpu",
             tensorboard_log=tb,
-            policy_kwargs=cfg.get("policy_kwargs"),
+            policy_kwargs=copy.deepcopy(cfg.get("policy_kwargs")),  # SB3 adds keys in place
             **kwargs,
         )
     except (TypeError, ValueError, AssertionError) as err:
@@ -294,7 +302,8 @@ def check_budget(algo: str, cfg: dict[str, Any]) -> None:
             )
 
 
-def _check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
+def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
+    """Refuse env kwargs that training overrides (``split``) or that ``gym.make`` refuses."""
     if "split" in env_kwargs:
         raise TrainConfigError("env_kwargs may not set 'split': training always uses 'train'")
     try:
@@ -307,7 +316,15 @@ def _manifest(
     env_id: str, algo: str, base: str | None, cfg: dict[str, Any], seed: int, command: str | None
 ) -> dict:
     versions = {}
-    for pkg in ("wipcart", "stable-baselines3", "torch", "gymnasium", "mujoco", "numpy"):
+    for pkg in (
+        "wipcart",
+        "stable-baselines3",
+        "sb3-contrib",
+        "torch",
+        "gymnasium",
+        "mujoco",
+        "numpy",
+    ):
         try:
             versions[pkg] = version(pkg)
         except Exception:

@@ -5,7 +5,8 @@ training seeds by the RMS error of the policy each run kept, measured on the run
 learning-curve episodes (fixed train-split seeds; ``manifest.json`` ``selected``), and ship
 the median seed (the lower median for an even count; ties broken by the seed). Test and
 ood results never enter the choice, so the shipped policy is a typical seed, not the best
-one on the benchmark.
+one on the benchmark. It needs every seed's job finished (a failed one is left out) and at
+least :data:`MIN_SEEDS` that succeeded: of fewer, the lower median is the best.
 
 The model, its normalisation statistics, manifest and learning curve are copied into
 ``wipcart/agents/pretrained/<Scenario>/<name>/`` with ``shipped.json``: the rule, the
@@ -31,6 +32,8 @@ RULE = (
     "train-split episodes (lower median; ties by seed); test and ood never used"
 )
 SHIPPED_FILES = ("model.zip", "vecnormalize.pkl", "manifest.json", "eval.csv")
+REQUIRED_FILES = ("model.zip", "manifest.json")
+MIN_SEEDS = 3
 
 
 def seed_scores(sweep_dir: str | Path, method: str) -> dict[str, list[dict[str, Any]]]:
@@ -39,10 +42,13 @@ def seed_scores(sweep_dir: str | Path, method: str) -> dict[str, list[dict[str, 
     cfg = read_settings(root)
     check_choice(method, [m["name"] for m in cfg["methods"]], "method of this sweep", UsageError)
     out: dict[str, list[dict[str, Any]]] = {}
+    pending = []
     for job in plan_jobs(cfg):
         if job["controller"] != method:
             continue
         done = read_done(root, job["job_id"])
+        if done is None:
+            pending.append(job["job_id"])
         if done is None or done.get("status") != "ok":
             continue
         run = root / "jobs" / job["job_id"] / "train" / method
@@ -51,6 +57,11 @@ def seed_scores(sweep_dir: str | Path, method: str) -> dict[str, list[dict[str, 
         score = kept.get("rms_tracking_error_m", manifest["final_eval"]["rms_tracking_error_m"])
         out.setdefault(job["env_id"], []).append(
             {"seed": job["seed"], "score_m": float(score), "run": str(run)}
+        )
+    if pending:
+        raise UsageError(
+            f"{len(pending)} job(s) of {method} have not finished ({', '.join(pending)}); "
+            f"re-run the sweep to finish them first: the median of some seeds is another seed"
         )
     return out
 
@@ -70,15 +81,34 @@ def ship(sweep_dir: str | Path, method: str, name: str, dest: Path = PRETRAINED_
     ``residual_tuned``, ``pure_rl``, ...). Returns one record per env (also ``shipped.json``).
     """
     check_choice(name, sorted(PRETRAINED.values()), "pretrained directory", UsageError)
+    # Every env is checked before any is shipped: a refusal leaves the shipped set as it was.
+    per_env = sorted(seed_scores(sweep_dir, method).items())
+    chosen_runs = {}
+    for env_id, scores in per_env:
+        if len(scores) < MIN_SEEDS:
+            raise UsageError(
+                f"{env_id}: {len(scores)} finished seed(s) of {method}; shipping takes the "
+                f"median of at least {MIN_SEEDS} (of fewer it is the best): add seeds"
+            )
+        chosen = chosen_runs[env_id] = median_seed(scores)
+        run = Path(chosen["run"])
+        manifest = json.loads((run / "manifest.json").read_text())
+        needed = [*REQUIRED_FILES, *(["vecnormalize.pkl"] if manifest.get("normalize") else [])]
+        missing = [f for f in needed if not (run / f).exists()]
+        if missing:
+            raise UsageError(f"{run} lacks {missing}; re-run the sweep to retrain that job")
     records = []
-    for env_id, scores in sorted(seed_scores(sweep_dir, method).items()):
-        chosen = median_seed(scores)
+    for env_id, scores in per_env:
+        chosen = chosen_runs[env_id]
         target = scenario_dir(env_id, dest) / name
-        target.mkdir(parents=True, exist_ok=True)
+        # Built beside the target and swapped in: no file of the policy shipped before stays.
+        staging = target.with_name(f".{name}.shipping")
+        shutil.rmtree(staging, ignore_errors=True)
+        staging.mkdir(parents=True)
         for file in SHIPPED_FILES:
             source = Path(chosen["run"]) / file
             if source.exists():
-                shutil.copyfile(source, target / file)
+                shutil.copyfile(source, staging / file)
         record = {
             "env_id": env_id,
             "rule": RULE,
@@ -87,7 +117,9 @@ def ship(sweep_dir: str | Path, method: str, name: str, dest: Path = PRETRAINED_
             "seed": chosen["seed"],
             "seeds": [{k: s[k] for k in ("seed", "score_m")} for s in scores],
         }
-        write_text_atomic(target / "shipped.json", json_text(record))
+        write_text_atomic(staging / "shipped.json", json_text(record))
+        shutil.rmtree(target, ignore_errors=True)
+        staging.rename(target)
         records.append(record)
     if not records:
         raise UsageError(f"no finished job of {method} in {sweep_dir}")

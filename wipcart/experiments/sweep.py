@@ -283,9 +283,11 @@ def _train(
     complete = manifest.exists() and json.loads(manifest.read_text()).get("complete", False)
     if not (complete and (run / "model.zip").exists()):  # else an earlier attempt trained it
         latest = latest_checkpoint(run / "checkpoints")
-        if latest is None and run.exists():
-            # Started, never checkpointed: train would append to its learning curve; restart.
+        if run.exists() and (latest is None or complete):
+            # Never checkpointed (train would append to its learning curve), or complete but
+            # its model is gone (a complete run does not resume): train afresh.
             syncer.remove(run.relative_to(work).as_posix())
+            latest, complete = None, False
         steps = 0 if latest is None else checkpoint_steps(latest)
         syncer.log({"event": "train", "from_step": steps})
         config = None

@@ -1,12 +1,12 @@
 """A sweep's inputs and its directory (docs/sweeps.md): the YAML grid, its jobs, the Ray
 address, and the files of ``DIR`` with their one writer, :class:`JobStore`.
 
-Everything is checked on the driver before any job starts or any file is written: unknown
-keys, env ids, algorithms, baselines, empty or duplicated lists, non-integer counts, clashing
-method names, each method's training config (``load_config`` with its ``set`` overrides, and
-the PPO rollout budget), the address and ``DIR``. A training YAML named by ``config`` is read
-here and its text travels with the job, so workers need no shared filesystem. What only the
-SB3 constructor can judge (an unknown hyperparameter name) fails that job, seconds into it.
+Everything is checked on the driver before any job starts or any file is written: unknown keys,
+env ids, algorithms, baselines, empty or duplicated lists, non-integer counts, clashing method
+names, each method's training config (``load_config`` with its ``set`` overrides, and the PPO
+rollout budget), the address and ``DIR``. A training YAML named by ``config`` is read here and
+its text travels with the job, so workers need no shared filesystem. What only the SB3
+constructor can judge (an unknown hyperparameter name) fails its job at once.
 """
 
 from __future__ import annotations
@@ -184,9 +184,7 @@ def _int(value: Any, key: str, minimum: int) -> int:
 
 def _label(value: Any, key: str) -> str:
     if not isinstance(value, str) or not LABEL.match(value):
-        raise SweepError(
-            f"`{key}` must be a plain name of letters, digits, '_', '.' or '-', got {value!r}"
-        )
+        raise SweepError(f"`{key}` must be a plain name (letters, digits, _ . -), got {value!r}")
     return value
 
 
@@ -235,7 +233,7 @@ def _method(entry: Any, index: int, root: Path) -> dict[str, Any]:
 
 def _check_training(method: dict[str, Any], env_id: str) -> None:
     """The training config a job will use, checked as ``train`` checks it before any model."""
-    from wipcart.agents.training import check_budget  # the very check train applies
+    from wipcart.agents.training import check_budget, check_env_kwargs  # train's own checks
 
     try:
         with tempfile.TemporaryDirectory() as tmp:
@@ -249,6 +247,7 @@ def _check_training(method: dict[str, Any], env_id: str) -> None:
         if method["timesteps"] is not None:
             cfg["n_timesteps"] = method["timesteps"]
         check_budget(method["algo"], cfg)
+        check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
     except UsageError as err:
         raise SweepError(f"method {method['name']} on {env_id}: {err}") from err
 
@@ -292,6 +291,8 @@ def check_connection(address: str | None, num_cpus: int | None) -> str | None:
 
 
 def check_out_dir(out: Path, cfg: dict[str, Any]) -> None:
+    if out.exists() and not out.is_dir():
+        raise SweepError(f"--out {out} is a file; choose a directory")
     settings = out / "sweep.json"
     if settings.exists():
         try:
@@ -319,8 +320,12 @@ def write_settings(out: Path, cfg: dict[str, Any], config_path: Path) -> None:
 
 
 def read_done(out: Path, job_id: str) -> dict[str, Any] | None:
-    path = out / "jobs" / job_id / DONE
-    return json.loads(path.read_text()) if path.exists() else None
+    """The job's ``done.json``; None if it is missing or unreadable (the job runs again)."""
+    try:
+        record = json.loads((out / "jobs" / job_id / DONE).read_text())
+    except (OSError, ValueError):
+        return None
+    return record if isinstance(record, dict) and "status" in record else None
 
 
 class JobStore:
@@ -349,7 +354,7 @@ class JobStore:
             if not path.is_relative_to(folder):
                 raise ValueError(f"refusing to write {rel!r} outside {folder}")
             path.parent.mkdir(parents=True, exist_ok=True)
-            _write_bytes(path, data)
+            write_atomic(path, lambda tmp, data=data: Path(tmp).write_bytes(data))
 
     def remove(self, job_id: str, rel: str) -> None:
         """Delete a subfolder (a training run restarted from scratch)."""
@@ -377,10 +382,6 @@ class JobStore:
         path = self.jobs / job_id / JOB_LOG
         lines = path.read_text().splitlines() if path.exists() else []
         return sum('"event": "attempt"' in line for line in lines)  # a torn last line too
-
-
-def _write_bytes(path: Path, data: bytes) -> None:
-    write_atomic(path, lambda tmp: Path(tmp).write_bytes(data))
 
 
 def _pack(folder: Path) -> dict[str, bytes]:
