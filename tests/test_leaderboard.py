@@ -185,3 +185,13 @@ def test_a_directory_without_a_finished_sweep_is_refused(tmp_path):
     (tmp_path / "sweep.json").write_text(json.dumps({"config": CFG}))
     with pytest.raises(UsageError, match=r"no job of .* has finished yet"):
         write_leaderboard(tmp_path)
+
+
+def test_a_rebuild_leaves_no_figure_it_did_not_draw(tmp_path):
+    root = _write_sweep(tmp_path)
+    stale = root / "leaderboard" / "learning_curves.png"
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"a figure of an earlier build")  # no run of this sweep has a curve
+    written = write_leaderboard(root)
+    assert not stale.exists()
+    assert sorted(p.name for p in stale.parent.glob("*.png")) == sorted(written["figures"])

@@ -89,6 +89,8 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
         board["splits"][split] = {"scenarios": scen, "aggregate": aggregates}
     out = root / "leaderboard"
     out.mkdir(exist_ok=True)
+    for stale in out.glob("*.png"):  # a figure this build does not draw must not linger
+        stale.unlink()
     board["figures"] = []
     for split, part in board["splits"].items():
         board["figures"].append(interval_figure(out / f"intervals_{split}.png", split, part, ref))
