@@ -141,6 +141,8 @@ def test_each_algo_trains_saves_and_reloads(trained, algo):
     assert manifest["timesteps"] >= 300
     assert manifest["versions"]["stable-baselines3"]
     assert (out / "vecnormalize.pkl").exists() and (out / "learning_curve.png").exists()
+    # Every learning curve starts at step 0, the base (off-policy learners too).
+    assert (out / "eval.csv").read_text().splitlines()[1].startswith("0,")
     # The reloaded policy (model, VecNormalize statistics, residual settings) is the one
     # the final evaluation scored, bit for bit (eval_episodes=1).
     policy = LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PushCartRamp-v1"))

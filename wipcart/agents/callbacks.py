@@ -71,6 +71,8 @@ class TrainingCallback(BaseCallback):
         self.start = time.perf_counter() - last
         self.next_ckpt = n + self.cfg["checkpoint_freq"]
         self.next_eval = n if n == 0 else n + self.cfg["eval_freq"]
+        if n == 0 and self.off_policy:
+            self._due(0)  # off-policy learners call back only after a step: step 0 is here
 
     def _on_rollout_start(self) -> None:
         # Between rollouts the policy is the one being learned (during ARS's rollouts it
