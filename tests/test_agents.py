@@ -295,6 +295,21 @@ def test_a_resume_with_another_seed_or_config_is_refused(trained, capsys, change
     assert (out / "manifest.json").read_text() == before
 
 
+def test_a_run_recorded_with_sb3s_injected_use_sde_still_resumes(trained, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "sac"
+    shutil.copytree(trained["sac"], out)
+    manifest = json.loads((out / "manifest.json").read_text())
+    manifest["config"]["policy_kwargs"]["use_sde"] = False  # as runs before the copy recorded
+    (out / "manifest.json").write_text(json.dumps(manifest))
+    args = ["train", "--algo", "sac", "--timesteps", "300", "--out", str(out), "--resume"]
+    args += ["--set", "hyperparams.learning_starts=100", "--set", "eval_freq=200"]
+    args += ["--set", "eval_episodes=1", "--set", "checkpoint_freq=150", "--no-progress"]
+    assert main(args) == 2
+    assert "is complete" in capsys.readouterr().err  # the same run: only its budget is spent
+
+
 def test_a_run_stopped_before_its_first_checkpoint_is_not_mixed_with_a_new_one(tmp_path, capsys):
     out = tmp_path / "run"
     out.mkdir()
@@ -313,8 +328,18 @@ def test_help_shows_the_defaults(capsys):
         main(["train", "--help"])
     text = capsys.readouterr().out
     assert "(default: ars)" in text and "(default: wipcart/PushCartRamp-v1)" in text
-    # An option without a default says what its absence means, once.
+    # An option without a default says what its absence means, once; a 0 is a default.
     assert "(default: None)" not in text and "(default: False)" not in text
+    assert "training seed (default: 0)" in text
+
+
+def test_ars_defaults_and_whole_number_floats_pass_the_checks():
+    from wipcart.agents.config import load_config
+
+    sets = ["hyperparams.n_top=null", "hyperparams.n_delta=8.0", "hyperparams.gamma=null"]
+    cfg = load_config("ars", "wipcart/PullCart-v1", overrides=sets)
+    assert cfg["hyperparams"]["n_top"] is None and cfg["hyperparams"]["n_delta"] == 8
+    assert isinstance(cfg["hyperparams"]["n_delta"], int)
 
 
 @pytest.mark.parametrize("command", ["train", "evaluate", "benchmark", "tune"])

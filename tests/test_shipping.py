@@ -96,6 +96,12 @@ def test_ship_refuses_an_unfinished_sweep_too_few_seeds_and_a_run_without_its_mo
         )
     with pytest.raises(UsageError, match=r"2 finished seed.* at least 3"):
         shipping.ship(root, "res", "residual", dest=dest)
+    for seed in (0, 3):  # none of B's seeds succeeded: B is not left out silently
+        (root / "jobs" / f"PushCartRamp-v1__res__seed{seed}" / "done.json").write_text(
+            json.dumps({"status": "failed"})
+        )
+    with pytest.raises(UsageError, match=f"{B}: 0 finished seed"):
+        shipping.ship(root, "res", "residual", dest=dest)
     (job / "done.json").unlink()  # a job not finished yet
     with pytest.raises(UsageError, match=r"1 job.* have not finished .*PullCart-v1__res__seed0"):
         shipping.ship(root, "res", "residual", dest=dest)

@@ -206,7 +206,7 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
     """Defaults in ``--help``, but not None, a flag's False nor a required option's."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
-        if action.default in (None, False) or action.required:
+        if action.default is None or action.default is False or action.required:
             return action.help
         return super()._get_help_string(action)
 
@@ -378,8 +378,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         )
         return 2
     except KeyboardInterrupt:
-        again = "with --resume" if args.command == "train" else "the same command"
-        print(f"wipcart {args.command}: interrupted; re-run it {again} to resume", file=sys.stderr)
+        again = "it with --resume" if args.command == "train" else "the same command"
+        print(f"wipcart {args.command}: interrupted; re-run {again} to resume", file=sys.stderr)
         return 130
 
 

@@ -89,6 +89,9 @@ def check_same_run(
     diff = {k: (old.get(k), v) for k, v in new.items() if old.get(k) != v}
     saved = old.get("config", {})
     asked = json.loads(json.dumps(cfg))  # as the manifest stores it
+    if "use_sde" not in (asked.get("policy_kwargs") or {}):
+        # Runs recorded before training passed SB3 a copy: SAC/TD3 wrote use_sde into it.
+        (saved.get("policy_kwargs") or {}).pop("use_sde", None)
     for key in sorted((set(saved) | set(asked)) - {"n_timesteps"} if not diff else ()):
         if saved.get(key) != asked.get(key):
             diff[f"config {key}"] = (saved.get(key), asked.get(key))

@@ -150,6 +150,8 @@ def _check_values(cfg: dict[str, Any]) -> None:
                 pass
         if value is None or (key == "train_freq" and isinstance(value, list)):
             continue
+        if kind is int and isinstance(value, float) and value.is_integer():
+            value = node[key] = int(value)  # 1e3 or 1000.0 for a count: SB3 takes it
         number = isinstance(value, int if kind is int else (int, float)) and not isinstance(
             value, bool
         )
@@ -160,9 +162,9 @@ def _check_values(cfg: dict[str, Any]) -> None:
             bound = f">= {least}" if inclusive else f"> {least}"
             raise TrainConfigError(f"config {name} must be {what} {bound}, got {value!r}")
     for key in _AT_MOST_ONE:
-        if hp.get(key, 0) > 1:
+        if hp.get(key) is not None and hp[key] > 1:
             raise TrainConfigError(f"config hyperparams.{key} must be <= 1, got {hp[key]!r}")
-    if hp.get("n_top", 0) > hp.get("n_delta", math.inf):
+    if (hp.get("n_top") or 0) > (hp.get("n_delta") or math.inf):  # None: ARS's default
         raise TrainConfigError(
             f"config hyperparams.n_top ({hp['n_top']}) must be <= hyperparams.n_delta"
             f" ({hp['n_delta']}): ARS keeps the best n_top of its n_delta directions"

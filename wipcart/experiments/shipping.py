@@ -82,7 +82,9 @@ def ship(sweep_dir: str | Path, method: str, name: str, dest: Path = PRETRAINED_
     """
     check_choice(name, sorted(PRETRAINED.values()), "pretrained directory", UsageError)
     # Every env is checked before any is shipped: a refusal leaves the shipped set as it was.
-    per_env = sorted(seed_scores(sweep_dir, method).items())
+    found = seed_scores(sweep_dir, method)
+    envs = sorted(read_settings(Path(sweep_dir))["envs"])
+    per_env = [(env_id, found.get(env_id, [])) for env_id in envs]
     chosen_runs = {}
     for env_id, scores in per_env:
         if len(scores) < MIN_SEEDS:
