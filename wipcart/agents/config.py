@@ -12,7 +12,7 @@ import math
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import yaml
 
@@ -93,55 +93,60 @@ def load_config(
     return cfg
 
 
-# Config values with a type and a lower bound: (kind, least value, whether it is allowed).
+class _Bound(NamedTuple):
+    """A config value's type and range: above ``least`` (or at it, if ``inclusive``), and at
+    most ``most``."""
+
+    kind: type
+    least: float
+    inclusive: bool
+    most: float = math.inf
+
+
 _BOUNDS = {
-    "residual_scale": (float, 0.0, False),
-    "residual_penalty": (float, 0.0, True),
-    "cost_penalty": (float, 0.0, True),
-    "action_noise_std": (float, 0.0, True),
-    "warmup_noise_std": (float, 0.0, True),
-    "critic_warmup_steps": (int, 0, True),
-    "action_repeat": (int, 1, True),
+    "residual_scale": _Bound(float, 0.0, False),
+    "residual_penalty": _Bound(float, 0.0, True),
+    "cost_penalty": _Bound(float, 0.0, True),
+    "action_noise_std": _Bound(float, 0.0, True),
+    "warmup_noise_std": _Bound(float, 0.0, True),
+    "critic_warmup_steps": _Bound(int, 0, True),
+    "action_repeat": _Bound(int, 1, True),
 }
-_FLAGS = ("include_signals", "normalize", "hold_zero", "zero_init_actor", "keep_best")
 # Hyperparameters that SB3 and sb3-contrib take unchecked (a bad one fails deep inside
-# with a traceback, or, as ARS with n_delta 0, never ends), with the bounds above.
+# with a traceback, or, as ARS with n_delta 0, never ends).
 _HYPER_BOUNDS = {
-    "learning_rate": (float, 0.0, False),
-    "delta_std": (float, 0.0, False),
-    "gamma": (float, 0.0, False),
-    "n_delta": (int, 1, True),
-    "n_top": (int, 1, True),
-    "n_eval_episodes": (int, 1, True),
-    "n_steps": (int, 1, True),
-    "batch_size": (int, 1, True),
-    "n_epochs": (int, 1, True),
-    "learning_starts": (int, 0, True),
-    "buffer_size": (int, 1, True),
-    "train_freq": (int, 1, True),  # or [n, "step" | "episode"], which SB3 checks itself
-    "gae_lambda": (float, 0.0, True),
-    "clip_range": (float, 0.0, False),
-    "target_kl": (float, 0.0, False),
+    "learning_rate": _Bound(float, 0.0, False),
+    "delta_std": _Bound(float, 0.0, False),
+    "gamma": _Bound(float, 0.0, False, 1.0),
+    "n_delta": _Bound(int, 1, True),
+    "n_top": _Bound(int, 1, True),
+    "n_eval_episodes": _Bound(int, 1, True),
+    "n_steps": _Bound(int, 1, True),
+    "batch_size": _Bound(int, 1, True),
+    "n_epochs": _Bound(int, 1, True),
+    "learning_starts": _Bound(int, 0, True),
+    "buffer_size": _Bound(int, 1, True),
+    "train_freq": _Bound(int, 1, True),  # or [n, "step" | "episode"], which SB3 checks itself
+    "gae_lambda": _Bound(float, 0.0, True, 1.0),
+    "clip_range": _Bound(float, 0.0, False),
+    "target_kl": _Bound(float, 0.0, False),
 }
-_AT_MOST_ONE = ("gamma", "gae_lambda")  # discount and GAE factors
-_POLICY_BOUNDS = {"log_std_init": (float, -math.inf, False)}
+_POLICY_BOUNDS = {"log_std_init": _Bound(float, -math.inf, False)}
+_FLAGS = ("include_signals", "normalize", "hold_zero", "zero_init_actor", "keep_best")
 
 
 def _check_values(cfg: dict[str, Any]) -> None:
     """Refuse values of the wrong type or out of range before any env is built."""
-    for key in _FLAGS:
-        if key in cfg and not isinstance(cfg[key], bool):
-            raise TrainConfigError(f"config {key} must be true or false, got {cfg[key]!r}")
     hp = cfg.get("hyperparams") or {}
     pk = cfg.get("policy_kwargs") or {}
-    if "with_bias" in pk and not isinstance(pk["with_bias"], bool):
-        raise TrainConfigError(
-            f"config policy_kwargs.with_bias must be true or false, got {pk['with_bias']!r}"
-        )
+    flags = [(cfg, key, key) for key in _FLAGS] + [(pk, "with_bias", "policy_kwargs.with_bias")]
+    for node, key, name in flags:
+        if key in node and not isinstance(node[key], bool):
+            raise TrainConfigError(f"config {name} must be true or false, got {node[key]!r}")
     checks = [(cfg, key, key, bound) for key, bound in _BOUNDS.items()]
     checks += [(hp, key, f"hyperparams.{key}", bound) for key, bound in _HYPER_BOUNDS.items()]
     checks += [(pk, key, f"policy_kwargs.{key}", bound) for key, bound in _POLICY_BOUNDS.items()]
-    for node, key, name, (kind, least, inclusive) in checks:
+    for node, key, name, (kind, least, inclusive, most) in checks:
         value = node.get(key)
         if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
             try:
@@ -161,9 +166,8 @@ def _check_values(cfg: dict[str, Any]) -> None:
             what = "a whole number" if kind is int else "a number"
             bound = f">= {least}" if inclusive else f"> {least}"
             raise TrainConfigError(f"config {name} must be {what} {bound}, got {value!r}")
-    for key in _AT_MOST_ONE:
-        if hp.get(key) is not None and hp[key] > 1:
-            raise TrainConfigError(f"config hyperparams.{key} must be <= 1, got {hp[key]!r}")
+        if value > most:
+            raise TrainConfigError(f"config {name} must be <= {most:g}, got {value!r}")
     if (hp.get("n_top") or 0) > (hp.get("n_delta") or math.inf):  # None: ARS's default
         raise TrainConfigError(
             f"config hyperparams.n_top ({hp['n_top']}) must be <= hyperparams.n_delta"
