@@ -11,7 +11,12 @@ import pytest
 import wipcart
 from wipcart.calibration.factory import controller
 from wipcart.envs.task import SAFETY_EVENTS
-from wipcart.evaluation.metrics import FAILURE_ERROR_M, completed_error, episode_metrics
+from wipcart.evaluation.metrics import (
+    FAILURE_ERROR_M,
+    completed_error,
+    episode_metrics,
+    match_bumps,
+)
 from wipcart.evaluation.rollout import Trace, episode_seed, rollout
 
 DT = 0.01
@@ -44,11 +49,14 @@ def _trace(errors, registered=None, terminated=False, **columns):
 
 
 def test_errors_of_a_complete_episode():
-    e = [0.0] * 200 + [0.3, -0.4] * 100  # the last 2 s alternate 0.3 / -0.4
+    # The last 2 s: 1 s of 0.2, then 1 s alternating 0.3 / -0.4 (a 1 s window would read 0.35).
+    e = [0.0] * 200 + [0.2] * 100 + [0.3, -0.4] * 50
     m = episode_metrics(_trace(e))
-    assert m["rms_tracking_error_m"] == pytest.approx(math.sqrt((0.09 + 0.16) / 2 * 200 / 400))
+    assert m["rms_tracking_error_m"] == pytest.approx(
+        math.sqrt((100 * 0.04 + 50 * (0.09 + 0.16)) / 400)
+    )
     assert m["max_tracking_error_m"] == pytest.approx(0.4)
-    assert m["final_tracking_error_m"] == pytest.approx(0.35)
+    assert m["final_tracking_error_m"] == pytest.approx((0.2 + 0.35) / 2)
     assert m["failed"] == m["fell"] == m["safety_events"] == 0
 
 
@@ -136,6 +144,23 @@ def test_bumps_detected_missed_and_false_alarms():
     assert (m["bumps"], m["collisions_detected"], m["collisions_missed"]) == (2, 1, 1)
     assert m["false_alarms"] == 1 and m["safety_events"] == 2
     assert m["detection_latency_mean_s"] == pytest.approx(0.05)
+    records, _ = match_bumps(trace)
+    assert [r["size_nm"] for r in records] == [30.0, 0.0]  # the change of d during each
+
+
+def test_the_detection_and_aftermath_windows_include_their_last_period():
+    # 5.1 + 0.3 rounds below 5.4 in floats: an alarm at 5.40 s still detects the bump,
+    # one at 5.41 s is late; one at 6.10 s is the bump's aftermath, one at 6.11 s false.
+    n = 700
+    for late_s, detected, false_alarms in ((5.40, 1, 0), (5.41, 0, 0), (6.10, 0, 0), (6.11, 0, 1)):
+        alarm = np.zeros(n, dtype=bool)
+        alarm[round(late_s / DT)] = True
+        trace = _trace([0.0] * n, ctrl_detector_alarm=alarm)
+        trace.bump_schedule = [
+            {"start_s": 5.0, "duration_s": 0.1, "force_n": 100.0, "target": "robot"}
+        ]
+        m = episode_metrics(trace)
+        assert (m["collisions_detected"], m["false_alarms"]) == (detected, false_alarms), late_s
 
 
 def _constant(value):

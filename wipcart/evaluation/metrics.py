@@ -45,6 +45,9 @@ FAILURE_ERROR_M = 2.0 * max(abs(s.goal_m) for s in SCENARIOS.values())
 # alarms up to AFTERMATH_WINDOW_S belong to the bump and are not counted as false.
 DETECT_WINDOW_S = 0.3
 AFTERMATH_WINDOW_S = 1.0
+# Both windows are closed: an alarm on their last control period counts, though the sum of
+# a bump's end and the window can round below it (5.1 + 0.3 < 5.4 in floats).
+_WINDOW_TOLERANCE_S = 1e-9
 
 # Every per-episode metric and its type, in the order of episodes.csv's columns.
 METRIC_TYPES: dict[str, type] = {
@@ -99,8 +102,9 @@ def match_bumps(trace: Trace) -> tuple[list[dict[str, Any]], int]:
         before = d[max(0, int(t0 / trace.dt) - 1)]
         during = (t >= t0) & (t < t1 + 0.1)
         size = float(np.max(np.linalg.norm(d[during] - before, axis=1))) if during.any() else 0.0
-        hits = np.nonzero((alarm_times >= t0) & (alarm_times <= t1 + DETECT_WINDOW_S))[0]
-        used[(alarm_times >= t0) & (alarm_times <= t1 + AFTERMATH_WINDOW_S)] = True
+        after = alarm_times - t1
+        hits = np.nonzero((alarm_times >= t0) & (after <= DETECT_WINDOW_S + _WINDOW_TOLERANCE_S))[0]
+        used[(alarm_times >= t0) & (after <= AFTERMATH_WINDOW_S + _WINDOW_TOLERANCE_S)] = True
         records.append(
             {
                 "target": bump["target"],
