@@ -141,15 +141,40 @@ def test_sensor_noise_bias_and_action_delay():
         sensor_noise_std={"pitch_rad": 0.01},
         sensor_bias_std={"wheel_angle_rad": 0.1},
     )
-    o_clean, _ = clean.reset(seed=0)
-    o_noisy, _ = noisy.reset(seed=0)
-    assert o_noisy[0] != o_clean[0] and o_noisy[1] != o_clean[1]
-    assert o_noisy[2] == o_clean[2]  # rates unperturbed
+    # The same actions on the same episode: the physics is the same, so the difference of
+    # the observations is the sensors' alone.
+    diffs = {}
+    for seed in (0, 1):
+        rows = [np.subtract(noisy.reset(seed=seed)[0], clean.reset(seed=seed)[0])]
+        for _ in range(150):
+            a = np.array([0.02], dtype=np.float32)
+            rows.append(np.subtract(noisy.step(a)[0], clean.step(a)[0]))
+        diffs[seed] = np.array(rows, dtype=float)
+    for d in diffs.values():
+        assert np.std(d[:, 0]) == pytest.approx(0.01, rel=0.2)  # white noise on the pitch
+        assert np.ptp(d[:, 1]) < 1e-5 and abs(d[0, 1]) > 1e-3  # one bias per episode
+        assert not d[:, 2:4].any()  # rates unperturbed
+    assert abs(diffs[0][0, 1] - diffs[1][0, 1]) > 1e-3  # drawn anew for each episode
 
     delayed = gym.make("wipcart/ObserverTest-v1", randomize=False, action_delay_steps=3)
     delayed.reset(seed=0)
     torques = [delayed.step(np.array([0.5], dtype=np.float32))[4]["torque_nm"] for _ in range(4)]
     assert torques == [0.0, 0.0, 0.0, pytest.approx(15.0)]
+
+
+def test_reset_noise_tilts_the_start_within_its_scale():
+    env = gym.make("wipcart/ObserverTest-v1", randomize=False, reset_noise_scale=0.05)
+    starts = []
+    for seed in range(20):
+        obs, info = env.reset(seed=seed)
+        psi0 = float(obs[0])
+        # The wheel's absolute angle starts at psi_0 (the wheel joint at rest), x at r_w psi_0.
+        assert obs[1] == obs[0] and obs[2] == obs[3] == 0.0
+        assert info["x"] == pytest.approx(info["params"]["wheel_radius_m"] * psi0)
+        starts.append(psi0)
+    assert max(np.abs(starts)) <= 0.05 and np.ptp(starts) > 0.05  # uniform in [-0.05, 0.05]
+    still = gym.make("wipcart/ObserverTest-v1", randomize=False)
+    assert not still.reset(seed=0)[0][:4].any() and not still.reset(seed=1)[0][:4].any()
 
 
 def test_render_shows_the_scene():
@@ -249,5 +274,13 @@ def test_the_events_flags_are_those_of_the_failure_and_cost_events():
     ):
         events, failed, costly = task.events(psi, action, clipped, k, cart_lost, physics_error)
         assert tuple(events) == SAFETY_EVENTS
+        assert events == {  # each event by its documented definition
+            "fall": abs(psi) > 0.7,
+            "tilt_margin": abs(psi) > 0.35,
+            "torque_saturation": clipped or abs(action) >= 1.0,  # |a| = 1 saturates too
+            "cart_lost": cart_lost,
+            "bump_onset": k == 3,
+            "physics_error": physics_error,
+        }
         assert failed is any(events[e] for e in FAILURE_EVENTS)
         assert costly is any(events[e] for e in COST_EVENTS)

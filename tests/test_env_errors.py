@@ -24,6 +24,22 @@ def test_wrong_action_shape(env, action):
         env.unwrapped.step(action)
 
 
+@pytest.mark.parametrize("action", ["0.5", np.array(["0.5"]), True, np.array([True]), None])
+def test_an_action_that_is_not_a_number_is_refused(env, action):
+    with pytest.raises(ValueError, match="must be a number array"):
+        env.unwrapped.step(action)
+
+
+@pytest.mark.parametrize("action", [[0.5], 0.5, np.float64(0.5), np.array([1], dtype=np.int64)])
+def test_numeric_actions_of_any_container_are_the_same_torque(action):
+    torques = []
+    for a in (np.array([float(np.ravel(action)[0])], dtype=np.float32), action):
+        e = gym.make("wipcart/PushCartRamp-v1")
+        e.reset(seed=0)
+        torques.append(e.unwrapped.step(a)[4]["torque_nm"])
+    assert torques[0] == torques[1] != 0.0
+
+
 @pytest.mark.parametrize("bad", [np.nan, np.inf, -np.inf])
 def test_non_finite_action_is_rejected_before_the_physics(env, bad):
     before = env.unwrapped.physics.data.time
@@ -120,6 +136,8 @@ def test_bad_options_of_the_constructor():
         gym.make("wipcart/ObserverTest-v1", healthy_reward=float("nan"))
     with pytest.raises(ValueError, match="action_delay_steps"):
         gym.make("wipcart/ObserverTest-v1", action_delay_steps=-1)
+    with pytest.raises(ValueError, match="reset_noise_scale must be a finite number >= 0"):
+        gym.make("wipcart/ObserverTest-v1", reset_noise_scale=-0.01)
     with pytest.raises(ValueError, match="tilt_margin_rad <= fall_pitch_rad"):
         gym.make("wipcart/ObserverTest-v1", fall_pitch_rad=0.2)
     with pytest.raises(ValueError, match="render_mode"), pytest.warns(UserWarning):

@@ -54,7 +54,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     (``torque_limit_nm``, the actuator's ``ctrlrange`` in the model), held for one control
     period (``dt`` = ``control_period_s``, 10 ms; MuJoCo integrates it in steps of
     ``physics_timestep_s``, 2 ms). Values outside [-1, 1] are clipped; |a| >= 1 counts as
-    torque saturation; NaN, inf or a wrong shape raise ``ValueError``.
+    torque saturation; NaN, inf, a non-number or a wrong shape raise ``ValueError``.
 
     ## Observation Space
     ``Box(-high, high, (9,), float32)``; ``env.unwrapped.observation_names`` gives the names

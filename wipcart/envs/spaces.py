@@ -41,11 +41,18 @@ def observation_bounds(model: mujoco.MjModel, params: Mapping[str, float]) -> np
 
 
 def action_value(action: Any) -> float:
-    """The scalar of a (1,)-shaped (or scalar) action; ValueError otherwise or if not finite."""
-    if type(action) is np.ndarray and action.shape == (1,):
+    """The scalar of a (1,)-shaped (or scalar) numeric action; ValueError otherwise or if not
+    finite."""
+    if type(action) is np.ndarray and action.shape == (1,) and action.dtype.kind in "fiu":
         a = float(action[0])
     else:
-        arr = np.asarray(action, dtype=np.float64)
+        arr = np.asarray(action)
+        if arr.dtype.kind not in "fiu":
+            # np.asarray(..., float) would read "0.5" or True as a torque.
+            raise ValueError(
+                f"action must be a number array (normalised wheel torque), got {action!r} of "
+                f"dtype {arr.dtype}"
+            )
         if arr.shape not in ((1,), ()):
             raise ValueError(
                 f"action must have shape (1,) (normalised wheel torque), got shape {arr.shape}"
