@@ -18,6 +18,8 @@ from wipcart.calibration import identify, tune
 from wipcart.calibration.factory import controller
 from wipcart.cli import main
 from wipcart.envs.params import nominal
+from wipcart.evaluation.metrics import episode_metrics
+from wipcart.evaluation.rollout import episode_seed, rollout
 
 
 def test_identification_by_experiment_matches_the_closed_form_and_the_shipped_data():
@@ -93,6 +95,23 @@ def test_the_command_line_defaults_are_the_searchs(capsys):
     assert f"Optuna trials (default: {tune.TRIALS})" in text
     assert f"train episodes per trial (default: {tune.TUNING_EPISODES})" in text
     assert f"settings are checked (default: {tune.VALIDATION_EPISODES})" in text
+
+
+def test_a_search_for_a_robot_without_shipped_data_identifies_its_reference(capsys):
+    pytest.importorskip("optuna")
+    # lqr_dob_ff has no shipped D for a heavier body: the reference row is run with the D
+    # identified for that robot, as the factory does everywhere (it used to crash here).
+    argv = ["tune", "--env", "wipcart/RampTraverse-v1", "--param", "body_mass_kg=31"]
+    argv += ["--trials", "1", "--episodes", "1", "--validation-episodes", "1", "--workers", "1"]
+    assert main(argv) == 0
+    entry = json.loads(capsys.readouterr().out)
+    env = gym.make("wipcart/RampTraverse-v1", params={"body_mass_kg": 31.0})
+    d, _ = identify.paper_direction(env.unwrapped.nominal_params, None)
+    np.testing.assert_allclose(entry["D_identified"], np.ravel(d))
+    ref = controller("lqr_dob_ff", env)
+    seed = episode_seed(tune.TUNING_SEED, "wipcart/RampTraverse-v1", 0)
+    rms = episode_metrics(rollout(env, ref, seed=seed, options={"split": "train"}))
+    assert entry["search"]["reference_lqr_dob_ff"]["rms_m"] == rms["rms_tracking_error_m"]
 
 
 def test_an_empty_validation_set_is_refused(capsys):

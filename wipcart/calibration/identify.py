@@ -8,11 +8,11 @@ The paper's ``D`` (``D_identified``): three experiments under the plain LQR of
 the controller's gains, each held until the robot rests, then averaged over
 the last 2 s:
 
-1. and 2. a known horizontal force of :data:`FORCE_N` at the hands, at each of
+1. and 2. a known horizontal force of :data:`FORCE_N` on the body axis, at each of
    :data:`HEIGHTS_M` above the axle (the observer test of Fig. 6 uses another
    height, 0.6 m, so that it checks the fit rather than repeats it);
-3. standing still on the robot's ramp (``ramp_slope_deg``), after driving up to
-   :data:`SLOPE_GOAL_M`.
+3. standing still on the robot's ramp (``ramp_slope_deg``), after RampTraverse's drive
+   up it (:data:`SLOPE_SCENE`).
 
 Each gives a rest state and its wheel offset; the least-squares fit of
 :func:`wipcart.baselines.identification.fit_compensating_direction` is the ``D``
@@ -43,13 +43,11 @@ from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import calibrated_weights, lqr_gains
 from wipcart.envs.params import nominal
 from wipcart.envs.physics import Physics
-from wipcart.envs.scenarios import min_jerk
+from wipcart.envs.scenarios import SCENARIOS, min_jerk
 
 FORCE_N = 20.0
 HEIGHTS_M: tuple[float, float] = (0.4, 0.8)
-SLOPE_RAMP_START_M = 0.5
-SLOPE_GOAL_M = 2.5
-MOVE_S = (1.0, 5.0)  # start and duration of the drive up the ramp
+SLOPE_SCENE = SCENARIOS["ramp_traverse"]  # where the ramp starts, the move up it
 REST_S = 40.0  # long enough for the slowest closed-loop mode (0.28 1/s) to settle
 AVERAGE_S = 2.0
 HANDFORCE_FORCES_N: tuple[float, ...] = (-30.0, -15.0, 15.0, 30.0)
@@ -70,17 +68,22 @@ def rest_experiment(
     the wheel offset ``theta_w - theta_ref`` (rad) and the true generalised
     disturbance ``[d_psi, d_theta]`` (N m) at rest, for the record.
     """
-    p = {**params, "ramp_start_m": SLOPE_RAMP_START_M}
+    p = {**params, **SLOPE_SCENE.param_defaults}
     physics = Physics(p, with_cart=False, with_ramp=on_slope)
     dt, r_w = physics.control_period_s, p["wheel_radius_m"]
     f1, f2, f3, f4 = (float(g) for g in gains)
     limit = physics.torque_limit_nm
+    s = SLOPE_SCENE
     n = round(REST_S / dt)
     n_avg = round(AVERAGE_S / dt)
     rows = []
     for k in range(n):
         t = k * dt
-        pos, vel, _ = min_jerk(t, *MOVE_S, SLOPE_GOAL_M) if on_slope else (0.0, 0.0, 0.0)
+        pos, vel, _ = (
+            min_jerk(t, s.move_start_s, s.move_duration_s, s.goal_m)
+            if on_slope
+            else (0.0, 0.0, 0.0)
+        )
         ref, ref_rate = pos / r_w, vel / r_w
         physics.set_pulses(force_n if t >= QUIET_S else 0.0, height_m, 0.0)
         psi, theta, dpsi, dtheta = physics.robot_state()

@@ -39,10 +39,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from wipcart.baselines import calibrated, make
+from wipcart.baselines import calibrated
 from wipcart.baselines.controllers import OBSERVER_SETTLING_S
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import calibrated_weights, lqr_gains, sampled_loop_margins
+from wipcart.calibration.factory import controller as make_controller
 from wipcart.calibration.identify import paper_direction
 from wipcart.core.errors import UsageError, install_hint
 from wipcart.core.files import write_text_atomic
@@ -77,7 +78,8 @@ def _episode(task: tuple[str, dict[str, float], dict[str, Any], int]) -> dict[st
         _ENVS[key] = gym.make(env_id, params=overrides)
     env = _ENVS[key]
     name = settings.pop("name", "lqr_dob_ff")
-    controller = make(name, env, **settings)
+    # The factory identifies D for a robot without shipped data (a --param search).
+    controller = make_controller(name, env, **settings)
     return episode_metrics(rollout(env, controller, seed=seed, options={"split": "train"}))
 
 
