@@ -173,6 +173,7 @@ def test_the_leaderboard_reports_jobs_writes_its_files_and_is_reproducible(board
     md = (out / "leaderboard.md").read_text()
     assert f"`wipcart leaderboard {root}`" in md
     assert "| m | 2 | 2.375 [" in md and "+5.0 % [-40.0, +50.0]" in md and FAILED in md
+    assert "(a row's seeds: those finished)" in md  # a job failed: not every seed is in
     for name in ("intervals_test.png", "profiles_test.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
         assert f"]({name})" in md
@@ -183,8 +184,13 @@ def test_a_directory_without_a_finished_sweep_is_refused(tmp_path):
     with pytest.raises(UsageError, match=r"no sweep\.json"):
         write_leaderboard(tmp_path)
     (tmp_path / "sweep.json").write_text(json.dumps({"config": CFG}))
+    old = tmp_path / "leaderboard"
+    old.mkdir()
+    for name in ("leaderboard.md", "leaderboard.json", "intervals_test.png"):
+        (old / name).write_text("an earlier build, of jobs no longer there")
     with pytest.raises(UsageError, match=r"no job of .* has finished yet"):
         write_leaderboard(tmp_path)
+    assert list(old.iterdir()) == []
 
 
 def test_a_rebuild_leaves_no_figure_it_did_not_draw(tmp_path):

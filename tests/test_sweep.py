@@ -443,6 +443,16 @@ BAD = [
 ]
 
 
+def test_the_command_line_exits_2_on_a_bad_grid_and_an_empty_sweep_folder(tmp_path, capsys):
+    from wipcart.cli import main
+
+    cfg = _config(tmp_path / "bad.yaml", classical=[], methods=[])
+    assert main(["sweep", str(cfg), "--out", str(tmp_path / "out"), "--num-cpus", "1"]) == 2
+    assert "is empty" in capsys.readouterr().err and not (tmp_path / "out").exists()
+    assert main(["leaderboard", str(tmp_path)]) == 2
+    assert "no sweep.json" in capsys.readouterr().err
+
+
 @pytest.mark.parametrize(("change", "message"), BAD, ids=[m for _, m in BAD])
 def test_a_bad_grid_is_refused_before_any_job_starts(tmp_path, change, message):
     cfg = _config(tmp_path / "bad.yaml", **change)

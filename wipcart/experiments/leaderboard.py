@@ -63,6 +63,13 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
 
     root = Path(sweep_dir)
     cfg, jobs, groups = _collect(root)
+    out = root / "leaderboard"
+    if not jobs["finished"]:  # an earlier build's tables would describe jobs no longer there
+        for stale in (*out.glob("*.png"), out / "leaderboard.md", out / "leaderboard.json"):
+            stale.unlink(missing_ok=True)
+        raise UsageError(
+            f"no job of {root} has finished yet; run `wipcart sweep CONFIG --out {root}` first"
+        )
     ref = REFERENCE_CONTROLLER if REFERENCE_CONTROLLER in cfg["classical"] else None
     order = [*cfg["classical"], *(m["name"] for m in cfg["methods"])]
     bases = {m["name"]: m["base"] for m in cfg["methods"]}
@@ -87,7 +94,6 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
         aggregates = _aggregates(groups, split, ref)
         aggregates = {c: aggregates[c] for c in order if c in aggregates}
         board["splits"][split] = {"scenarios": scen, "aggregate": aggregates}
-    out = root / "leaderboard"
     out.mkdir(exist_ok=True)
     for stale in out.glob("*.png"):  # a figure this build does not draw must not linger
         stale.unlink()
@@ -127,17 +133,10 @@ def _collect(root: Path) -> tuple[dict[str, Any], dict[str, list[str]], dict[tup
             continue
         jobs["finished"].append(job["job_id"])
         for split, rel in done["episodes"].items():
-            found = [
-                r
-                for r in read_csv(root / "jobs" / job["job_id"] / rel)
-                if r["controller"] == job["controller"] and r["env_id"] == job["env_id"]
-            ]
             key = (split, job["env_id"], job["controller"])
+            found = read_csv(root / "jobs" / job["job_id"] / rel)
+            found = [r for r in found if (split, r["env_id"], r["controller"]) == key]
             rows.setdefault(key, []).append((job["seed"], found))
-    if not jobs["finished"]:
-        raise UsageError(
-            f"no job of {root} has finished yet; run `wipcart sweep CONFIG --out {root}` first"
-        )
     return cfg, jobs, {key: _matrices(key, runs, cfg["episodes"]) for key, runs in rows.items()}
 
 
@@ -305,8 +304,8 @@ def _versus_base_lines(ranked: list[tuple[str, dict[str, Any]]]) -> list[str]:
 
 def leaderboard_markdown(board: dict[str, Any]) -> str:
     """The leaderboard as markdown tables (rows by mean RMS, best first)."""
-    ref, st = board["reference"], board["settings"]
-    jobs = board["jobs"]
+    ref, st, jobs = board["reference"], board["settings"], board["jobs"]
+    some = " (a row's seeds: those finished)" if jobs["failed"] or jobs["not_finished"] else ""
     lines = [
         f"# Leaderboard of sweep `{board['sweep']}`",
         "",
@@ -315,8 +314,8 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
         f"Episode RMS tracking error in metres (a failure is scored over the whole episode, "
         f"docs/design.md, Scoring) on {st['episodes']} paired episodes per split and scenario "
         f"(benchmark seed {st['benchmark_seed']}); learned methods over training seeds "
-        f"{st['seeds']}. Intervals: 95 % percentile bootstrap, {N_RESAMPLES} resamples, two-way "
-        "over training seeds x episodes for a controller, over seeds for the relative "
+        f"{st['seeds']}{some}. Intervals: 95 % percentile bootstrap, {N_RESAMPLES} resamples, "
+        "two-way over training seeds x episodes for a controller, over seeds for the relative "
         "improvement, stratified by scenario for the aggregates.",
         "",
         f"Jobs: {len(jobs['finished'])} finished, {len(jobs['failed'])} failed"
