@@ -64,6 +64,24 @@ def test_ramp_errors(report):
     assert s["D_identified_rel_error"] < 1e-4  # measured 3e-5: the rests are simulated
 
 
+def test_the_gap_to_the_paper_is_measured_on_the_same_episodes(report):
+    s, gap = report[1]["summary"], report[1]["gap"]
+    # The nominal case is the table's own episode: the same number, to the bit.
+    assert gap["nominal"]["wipcart/RampTraverse-v1"] == s["ramp_error_ff_m"]
+    assert gap["nominal"]["wipcart/PushCartRamp-v1"] == s["cart_ramp_steady_error_m"]
+    # A D off in scale under- or over-compensates the slope: a larger error either way.
+    for case in ("D scaled x 0.8", "D scaled x 1.25"):
+        for env_id, nominal_error in gap["nominal"].items():
+            assert gap[case][env_id] > 1.2 * nominal_error, (case, env_id)
+    # A bound met far below the paper's value is reported as such, not as agreement.
+    md = (report[0] / "reproduction.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| 10° ramp, with comp"))
+    ratio = report[1]["paper"]["ramp_error_ff_m"] / s["ramp_error_ff_m"]
+    assert row.split(" | ")[3] == (
+        "yes" if ratio <= 2 else f"smaller: {ratio:.1f}× below (see below)"
+    )
+
+
 def test_cart_ramp_breakaway_and_overshoot(report):
     r = report[1]
     brk = r["cart_ramp"]["breakaway"]["lqr_dob_ff"]

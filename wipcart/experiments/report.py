@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from wipcart.calibration import identify
+
 
 def _m(value: float) -> str:
     return "n/a" if value is None or not math.isfinite(value) else f"{value:.3f} m"
@@ -12,6 +14,13 @@ def _m(value: float) -> str:
 
 def _agree(ok: bool) -> str:
     return "yes" if ok else "**no**"
+
+
+def _below(value: float, paper: float) -> str:
+    """A bound met far below the paper's value is not agreement: say by how much."""
+    if value > paper:
+        return "**no**"
+    return "yes" if value >= paper / 2 else f"smaller: {paper / value:.1f}× below (see below)"
 
 
 def _vec(v: list[float]) -> str:
@@ -38,7 +47,9 @@ def _table(r: dict[str, Any]) -> list[str]:
         f"({100 * s['observer_steady_error_rel']:.1f} % off; moment F h = "
         f"{obs['applied_torque_nm']:.2f} N m); 2 % settling {s['observer_settling_time_s']:.2f} s"
         f" | {_agree(obs_ok)} | force at {obs['height_m']:.1f} m, a height the identification "
-        f"did not use ({', '.join(f'{h:.1f}' for h in obs['identification_heights_m'])} m) |",
+        f"did not use ({', '.join(f'{h:.1f}' for h in obs['identification_heights_m'])} m); "
+        "the observer's rate is set for the paper's 4 s, so the settling time checks the "
+        "implementation, not a prediction |",
         "| disturbance → offsets (Fig. 7) | larger disturbance, larger psi and theta_w offsets | "
         + ", ".join(
             f"{o['force_n']:.0f} N: {math.degrees(o['pitch_offset_rad']):.1f} deg / "
@@ -52,7 +63,8 @@ def _table(r: dict[str, Any]) -> list[str]:
         f"the slowest closed-loop mode ({slowest:.2f} 1/s) settles, the 40 s identification run "
         "does not |",
         f"| 10° ramp, with compensator (Fig. 10) | ≈ 0.1 m | {_m(s['ramp_error_ff_m'])} "
-        f"| {_agree(s['ramp_error_ff_m'] <= 0.15)} | the paper's Eq. 15 with `D` identified by "
+        f"| {_below(s['ramp_error_ff_m'], r['paper']['ramp_error_ff_m'])} | the paper's Eq. 15 "
+        "with `D` identified by "
         "experiment; ablations: hand-force `D` "
         f"{_m(ramp['lqr_dob_ff_handforce']['steady_error_m'])}, `G [1, 1]` "
         f"{_m(ramp['lqr_dob_ff_analytic']['steady_error_m'])} |",
@@ -61,13 +73,40 @@ def _table(r: dict[str, Any]) -> list[str]:
         f"breaks away at {bx['time_s']:.2f} s, the grip force peaks at {bx['grip_peak_n']:.2f} N "
         f"and dips to {bx['grip_dip_after_n']:.2f} N; the wheel leads its reference by up to "
         f"{bx['max_overshoot_after_m']:.3f} m after it | "
-        f"{_agree(s['cart_ramp_steady_error_m'] <= 0.2)} | ablations: hand-force `D` "
+        f"{_below(s['cart_ramp_steady_error_m'], r['paper']['cart_ramp_steady_error_m'])} | "
+        "ablations: hand-force `D` "
         f"{_m(cart['lqr_dob_ff_handforce']['steady_error_m'])}, `G [1, 1]` "
         f"{_m(cart['lqr_dob_ff_analytic']['steady_error_m'])}. The breakaway peak is small: the "
         f"nominal cart's static-to-kinetic drop ({cal['cart_static_friction_n']:g} to "
         f"{cal['cart_kinetic_friction_n']:g} N) comes while the robot still accelerates it, and "
         f"the {obs['designed_settling_time_s']:.0f}-s observer smooths it out of the estimate "
         "(Fig. 14) |",
+    ]
+
+
+def _gap(r: dict[str, Any]) -> list[str]:
+    gap = r["gap"]
+    ids = list(next(iter(gap.values())))
+    nominal = gap["nominal"]
+    paper = r["paper"]
+    return [
+        "## Why the compensated errors are smaller than the paper's",
+        "",
+        f"With compensation the simulation leaves {_m(nominal[ids[0]])} on the ramp and "
+        f"{_m(nominal[ids[1]])} with the cart (paper: about {paper['ramp_error_ff_m']:g} and "
+        f"{paper['cart_ramp_steady_error_m']:g} m). `lqr_dob_ff`'s steady error on the same "
+        "nominal episodes with what a real robot adds (noise, bias: mean over seeds "
+        f"0-{r['gap_seeds'] - 1}):",
+        "",
+        "| case | " + " | ".join(f"`{i.split('/')[1]}` steady" for i in ids) + " |",
+        "|---|" + "---|" * len(ids),
+        *(f"| {case} | " + " | ".join(_m(row[i]) for i in ids) + " |" for case, row in gap.items()),
+        "",
+        "Sensor noise, a delay and a pitch bias leave the errors where they are. A `D` off in "
+        "scale can reach the paper's ramp error, but then misses its cart error by far, so no "
+        "single scale error explains both. What the model leaves out and this table cannot "
+        "try are the real drivetrain's effects (motor and gear friction, backlash, tyre "
+        "compliance and rolling resistance): candidates, not a measured explanation.",
     ]
 
 
@@ -80,9 +119,10 @@ def _identification(r: dict[str, Any]) -> list[str]:
         "## The identified D",
         "",
         'The paper obtained `D` "through experimentation". `wipcart identify` repeats that in '
-        "simulation: under the plain LQR the robot rests (40 s, averaged over the last 2 s) with "
-        "a known force at the hands at two heights and standing on the 10° ramp. Eq. 15 cancels "
-        "an experiment's wheel offset `dtheta` when the scalar estimate equals "
+        f"simulation: under the plain LQR the robot rests ({identify.REST_S:g} s, averaged over "
+        f"the last {identify.AVERAGE_S:g} s) with a known force on the body axis at two heights "
+        "and standing on the 10° ramp. Eq. 15 cancels an experiment's wheel offset `dtheta` "
+        "when the scalar estimate equals "
         "`tau* = dtheta M_g g l_g f2 / f1`; the scalar observer settles at `w . r`, with "
         "`r = -(A x + B tau_w)` the model's residual at rest and `w = D / (D^T D)`. The least-"
         "squares `w` over the experiments gives `D = w / (w . w)`:",
@@ -139,6 +179,8 @@ def reproduction_markdown(r: dict[str, Any]) -> str:
         "of the episode, after the reference has stopped.",
         "",
         *_table(r),
+        "",
+        *_gap(r),
         "",
         *_identification(r),
         "",

@@ -2,7 +2,7 @@
 
 Every number comes from a simulation run here; the paper's values are quoted
 from the seed text and never enter a computation. Error definitions
-(DESIGN.md): steady-state error = mean |e| over the last 2 s of an episode,
+(:mod:`wipcart.evaluation.metrics`): steady-state error = mean |e| over the last 2 s of an episode,
 after the reference has stopped.
 """
 
@@ -18,12 +18,15 @@ import gymnasium as gym
 import numpy as np
 
 from wipcart.baselines.identification import compensating_direction, equivalent_pitch_row
-from wipcart.baselines.lqr import calibrated_weights, static_wheel_error_m
+from wipcart.baselines.lqr import (
+    CALIBRATION_SLOPE_DEG,
+    calibrated_weights,
+    static_wheel_error_m,
+)
 from wipcart.baselines.observer import SETTLING_FRACTION
 from wipcart.calibration import identify
 from wipcart.calibration.factory import controller
 from wipcart.core.files import json_text, write_text_atomic
-from wipcart.core.quantities import robot_weight_n
 from wipcart.core.version import __version__
 from wipcart.evaluation.metrics import episode_metrics, match_bumps, steady_steps
 from wipcart.evaluation.rollout import Trace, episode_seed, rollout
@@ -41,6 +44,25 @@ COMPARED = (
 )
 DETECTOR_EPISODES = 30
 BUMP_FREE_IDS = ("wipcart/RampTraverse-v1", "wipcart/PushCartRamp-v1", "wipcart/PullCart-v1")
+# Effects a real robot has and the nominal simulation does not, tried on the two steady
+# errors smaller than the paper's: the robustness table's sensor noise (README), a delay,
+# an IMU pitch bias, and a D whose scale is off (each noisy case over GAP_SEEDS).
+GAP_SEEDS = 4
+GAP_CASES: dict[str, dict[str, Any]] = {
+    "nominal": {},
+    "sensor noise": {
+        "sensor_noise_std": {
+            "pitch_rad": 0.002,
+            "pitch_rate_radps": 0.02,
+            "wheel_angle_rad": 0.001,
+            "wheel_rate_radps": 0.05,
+        }
+    },
+    "action delay 30 ms": {"action_delay_steps": 3},
+    "pitch bias (std 0.01 rad)": {"sensor_bias_std": {"pitch_rad": 0.01}},
+    "D scaled x 0.8": {"d_scale": 0.8},
+    "D scaled x 1.25": {"d_scale": 1.25},
+}
 PAPER = {
     "observer_settling_time_s": 4.0,
     "ramp_error_no_ff_m": 0.4,
@@ -251,7 +273,7 @@ def calibration() -> dict[str, Any]:
         "lqr_weights_q": calibrated_weights(c.model).tolist(),
         "lqr_gains_f": c.gains.tolist(),
         "predicted_uncompensated_ramp_error_m": static_wheel_error_m(
-            c.model, c.gains, 10.0, p["wheel_radius_m"], robot_weight_n(p)
+            c.model, c.gains, CALIBRATION_SLOPE_DEG
         ),
         "closed_loop_poles": [
             [z.real, z.imag]
@@ -271,6 +293,27 @@ def calibration() -> dict[str, Any]:
     }
 
 
+def gap_experiment() -> dict[str, dict[str, float]]:
+    """Case of :data:`GAP_CASES` -> env id -> ``lqr_dob_ff``'s steady error (m), the mean
+    over :data:`GAP_SEEDS` seeds where the case is random: what could explain a real
+    robot's larger errors on the ramp and with the cart."""
+    rows: dict[str, dict[str, float]] = {}
+    for case, kwargs in GAP_CASES.items():
+        kwargs = dict(kwargs)
+        scale = kwargs.pop("d_scale", 1.0)
+        rows[case] = {}
+        for env_id in ("wipcart/RampTraverse-v1", "wipcart/PushCartRamp-v1"):
+            env = gym.make(env_id, randomize=False, **kwargs)
+            d = controller("lqr_dob_ff", env).disturbance_direction
+            c = controller("lqr_dob_ff", env, disturbance_direction=scale * d)
+            errors = [
+                episode_metrics(rollout(env, c, seed=seed))["final_tracking_error_m"]
+                for seed in range(GAP_SEEDS if kwargs else 1)
+            ]
+            rows[case][env_id] = float(np.mean(errors))
+    return rows
+
+
 def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
     """Run all experiments, write ``reproduction.json``, ``reproduction.md`` and figures."""
     start = time.perf_counter()
@@ -283,6 +326,7 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         name: breakaway(cart["_traces"][name]) for name in ("lqr_dob_ff", "lqr_dob_ff_handforce")
     }
     det = detector_experiment()
+    gap = gap_experiment()
     cal = calibration()
     steady = {f"ramp_error_{k}_m": v["steady_error_m"] for k, v in ramp["rows"].items()}
     steady |= {
@@ -312,6 +356,8 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         "ramp": _public(ramp),
         "cart_ramp": {**_public(cart), "breakaway": cart_break},
         "detector": _public(det),
+        "gap": gap,
+        "gap_seeds": GAP_SEEDS,
         "calibration": cal,
         "figures": figures,
         "wall_time_s": elapsed,
