@@ -133,6 +133,25 @@ def test_one_row_is_exactly_the_episode_bootstrap(statistic, seed):
     assert ours == stats.bootstrap_ci(row, statistic, n_resamples=500, seed=seed)
 
 
+def test_every_interval_is_95_percent_unless_told():
+    # The leaderboard prints "95 %": each function's default level must be that.
+    m = _lognormal((3, 40), 4)
+    at = {"confidence": 0.95}
+    assert bootstrap_matrix_ci(m, np.mean) == bootstrap_matrix_ci(m, np.mean, **at)
+    assert bootstrap_matrix_ci(m, np.mean) != bootstrap_matrix_ci(m, np.mean, confidence=0.9)
+    assert stats.bootstrap_ci(m[0], np.mean) == stats.bootstrap_ci(m[0], np.mean, **at)
+    assert summarize_matrix(m) == summarize_matrix(m, **at)
+    both = {"a": m, "b": 2 * m}
+    assert stratified_bootstrap_ci(both, aggregate_mean) == stratified_bootstrap_ci(
+        both, aggregate_mean, **at
+    )
+    taus = np.linspace(0.0, 0.5, 11)
+    for ours, told in zip(
+        performance_profile_ci(m, taus), performance_profile_ci(m, taus, **at), strict=True
+    ):
+        np.testing.assert_array_equal(ours, told)
+
+
 def test_one_column_is_exactly_the_seed_bootstrap():
     column = _lognormal(9, 5)
     ours = bootstrap_matrix_ci(column[:, None], np.mean, n_resamples=500, seed=5)

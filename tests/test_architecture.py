@@ -36,19 +36,40 @@ def _module_name(path: Path) -> str:
 MODULES = {_module_name(p): p for p in ROOT.rglob("*.py")}
 
 
+def _absolute(path: Path, node: ast.ImportFrom) -> str | None:
+    """The absolute module of a ``from ... import``, relative ones ("from ..envs") resolved."""
+    if node.level == 0:
+        return node.module
+    package = _module_name(path).split(".")
+    if path.name != "__init__.py":
+        package = package[:-1]  # a module's "." is its package
+    base = package[: len(package) - node.level + 1]
+    return ".".join(base + ([node.module] if node.module else []))
+
+
 def _imports(path: Path) -> set[str]:
     """Every wipcart module ``path`` imports, at the top or inside functions."""
     found = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             found |= {a.name for a in node.names if a.name.split(".")[0] == "wipcart"}
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            if node.module.split(".")[0] == "wipcart":
+        elif isinstance(node, ast.ImportFrom) and (module := _absolute(path, node)):
+            if module.split(".")[0] == "wipcart":
                 # "from wipcart.envs import params" imports the module wipcart.envs.params.
                 for alias in node.names:
-                    sub = f"{node.module}.{alias.name}"
-                    found.add(sub if sub in MODULES else node.module)
+                    sub = f"{module}.{alias.name}"
+                    found.add(sub if sub in MODULES else module)
     return found
+
+
+def test_relative_imports_resolve_as_python_does():
+    # In wipcart/baselines/lqr.py, "from ..experiments import harness" is the harness.
+    lqr = ROOT / "baselines" / "lqr.py"
+    node = ast.parse("from ..experiments import harness").body[0]
+    assert _absolute(lqr, node) == "wipcart.experiments"
+    node = ast.parse("from . import observer").body[0]
+    assert _absolute(ROOT / "baselines" / "__init__.py", node) == "wipcart.baselines"
+    assert _absolute(lqr, node) == "wipcart.baselines"
 
 
 GRAPH = {name: _imports(path) for name, path in MODULES.items()}
@@ -133,13 +154,25 @@ def test_baselines_run_on_arrays_without_gymnasium_or_mujoco():
 
 
 def test_loading_a_saved_policy_does_not_import_the_training_stack():
-    code = (
-        "import sys; import wipcart.agents.policies; "
-        "print(sorted(m for m in sys.modules if m.startswith('wipcart.agents')))"
+    code = textwrap.dedent(
+        """
+        import sys
+        import gymnasium as gym
+        import numpy as np
+        from wipcart.agents.policies import LearnedPolicy, pretrained_path
+
+        env = gym.make("wipcart/PushCartRamp-v1")
+        path = pretrained_path("wipcart/PushCartRamp-v1", "residual_pretrained")
+        policy = LearnedPolicy.load(path, env)
+        obs, _ = env.reset(seed=0)
+        assert np.isfinite(policy(obs)).all()
+        print(sorted(m for m in sys.modules if m.startswith("wipcart.agents")))
+        """
     )
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
-    loaded = eval(done.stdout)  # a printed list of module names
+    loaded = eval(done.stdout.splitlines()[-1])  # a printed list of module names
+    assert "wipcart.agents.residual" in loaded  # the policy was really built
     assert not {
         "wipcart.agents.training",
         "wipcart.agents.callbacks",

@@ -17,7 +17,12 @@ from wipcart.baselines.identification import (
     equivalent_pitch_row,
     fit_disturbance_direction,
 )
-from wipcart.baselines.lqr import lqr_gains, sampled_loop_margins, static_wheel_error_m
+from wipcart.baselines.lqr import (
+    lqr_gains,
+    sampled_loop_margins,
+    static_wheel_error_m,
+    static_wheel_shift_rad,
+)
 from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate, rate_for_settling_time
 from wipcart.envs import params as P
 
@@ -122,8 +127,12 @@ def test_lqr_loop_has_the_lqr_margins_continuous_and_at_10_ms():
 def test_calibration_rule_gives_the_documented_uncompensated_error():
     f = lqr_gains(MODEL)
     weight = MODEL.total_mass_kg * 9.81
-    err = static_wheel_error_m(MODEL, f, 10.0, PARAMS["wheel_radius_m"], weight)
+    err = static_wheel_error_m(MODEL, f, 10.0)
     assert err == pytest.approx(0.40, abs=1e-6)
+    # The slope is a wheel-row disturbance -W r_w sin(alpha): the general statics agree.
+    slope_nm = -weight * PARAMS["wheel_radius_m"] * math.sin(math.radians(10.0))
+    shift = static_wheel_shift_rad(MODEL, f, 0.0, slope_nm)
+    assert PARAMS["wheel_radius_m"] * shift == pytest.approx(err, rel=1e-12)
     # ... and the linear loop really settles there under the slope's wheel-row torque.
     c = make("lqr", params=PARAMS, dt=0.01)
     xs, _, _ = _closed_loop(

@@ -247,9 +247,9 @@ def test_tau_d_and_grip_are_what_mujoco_applies_at_the_returned_state(env_id, kw
         assert len(slopes) > 10  # flat, both fillets' chords, the face, the top
 
 
-def _breakaway_time(control_period_s: float) -> float:
+def _breakaway_time(control_period_s: float, physics_timestep_s: float) -> float:
     """When a cart pushed at 1.2 x its static friction first moves 1 mm (s), interpolated."""
-    p = P.nominal({"physics_timestep_s": 0.001, "control_period_s": control_period_s})
+    p = P.nominal({"physics_timestep_s": physics_timestep_s, "control_period_s": control_period_s})
     physics = Physics(p, with_cart=True, with_ramp=False)
     physics.model.tendon_stiffness[0] = physics.model.tendon_damping[0] = 0.0
     mujoco.mj_forward(physics.model, physics.data)  # a changed model: before the next step
@@ -264,7 +264,9 @@ def _breakaway_time(control_period_s: float) -> float:
     raise AssertionError("the cart never broke away")
 
 
-def test_cart_friction_acts_at_the_physics_rate_whatever_the_control_period():
-    fast, slow = _breakaway_time(0.005), _breakaway_time(0.010)
+# 5 ms is not a whole number of the shipped 2 ms steps: at 1 ms, and at 2 ms with 4 ms.
+@pytest.mark.parametrize("fast_s, physics_s", [(0.005, 0.001), (0.004, 0.002)])
+def test_cart_friction_acts_at_the_physics_rate_whatever_the_control_period(fast_s, physics_s):
+    fast, slow = _breakaway_time(fast_s, physics_s), _breakaway_time(0.010, physics_s)
     assert 0.0 < fast < 1.0
     assert abs(fast - slow) < 0.002

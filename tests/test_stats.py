@@ -85,8 +85,9 @@ def test_bootstrap_ci_contains_sample_mean_of_normal_sample():
     x = np.random.default_rng(1).normal(3.0, 1.0, size=200)
     low, high = bootstrap_ci(x, np.mean)
     assert low < np.mean(x) < high
-    # The normal-theory 95 % half-width is 1.96 / sqrt(200) = 0.139.
-    assert 0.10 < (high - low) / 2.0 < 0.18
+    # The normal-theory 95 % half-width, 1.96 s / sqrt(n), within 5 % (a 90 % interval
+    # would be 16 % narrower): the default level is 95 %.
+    assert (high - low) / 2.0 == pytest.approx(1.96 * np.std(x) / np.sqrt(len(x)), rel=0.05)
 
 
 def test_bootstrap_ci_width_shrinks_like_inverse_sqrt_n():
@@ -136,10 +137,13 @@ def test_paired_ci_resamples_pairs_jointly():
 def test_paired_ci_uses_the_given_statistic():
     # Differences [0, 0, 0, 0, 0, 0, 0, 10]: the IQM of any resample ignores a single 10
     # unless it is drawn at least 3 times of 8, which the 2.5 % quantile never sees.
+    # The mean's interval reaches higher (a single 10 moves it by 1.25).
     a = [1, 2, 3, 4, 5, 6, 7, 18]
     b = [1, 2, 3, 4, 5, 6, 7, 8]
-    low, _ = paired_bootstrap_ci(a, b, iqm)
-    assert low == 0.0
+    ci = paired_bootstrap_ci(a, b, iqm)
+    assert ci[0] == 0.0
+    assert ci == bootstrap_ci(np.subtract(a, b), iqm)
+    assert ci[1] < paired_bootstrap_ci(a, b, np.mean)[1]
 
 
 # --- probability_of_improvement --------------------------------------------------------------

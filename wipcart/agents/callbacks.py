@@ -110,18 +110,18 @@ class TrainingCallback(BaseCallback):
         policy = LearnedPolicy(
             model, self.composer, *stats, action_repeat=int(self.cfg.get("action_repeat", 1))
         )
-        rms, lengths, falls = [], [], 0
+        rms, lengths, failures = [], [], 0
         for i in range(self.cfg["eval_episodes"]):
             tr = rollout(self.eval_env, policy, seed=EVAL_SEED0 + i)
             m = episode_metrics(tr)  # a failure is scored over the registered length
             rms.append(m["rms_tracking_error_m"])
-            falls += m["failed"]
+            failures += m["failed"]
             lengths.append(tr.steps)
         row = {
             "timesteps": int(model.num_timesteps),
             "wall_time_s": round(time.perf_counter() - self.start, 1),
             "rms_tracking_error_m": float(np.mean(rms)),
-            "falls": falls,
+            "falls": failures,  # every failure; the column keeps its first name
             "mean_episode_steps": float(np.mean(lengths)),
         }
         path = self.out / "eval.csv"

@@ -1,4 +1,4 @@
-"""Residual policies: ``tau = tau_baseline + s * tau_max * a`` (DESIGN.md, "Learned controllers").
+"""Residual policies: ``tau = tau_baseline + s * tau_max * a`` (README, "Learned controllers").
 
 :class:`ResidualComposer` is the one place where a learned action and a
 baseline's torque are combined and where the learner's observation is built;

@@ -45,7 +45,7 @@ import numpy as np
 from wipcart.baselines import calibrated
 from wipcart.baselines.detector import DEFAULT_THRESHOLD_NM, SafeHold, SuddenForceDetector
 from wipcart.baselines.linear_model import LinearModel
-from wipcart.baselines.lqr import calibrated_weights, lqr_gains
+from wipcart.baselines.lqr import calibrated_weights, lqr_gains, static_wheel_shift_rad
 from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate, rate_for_settling_time
 from wipcart.core.checks import check_choice
 from wipcart.core.observation import N_STATE, REF_WHEEL_ACCEL, REF_WHEEL_ANGLE, REF_WHEEL_RATE
@@ -222,9 +222,7 @@ class PaperController:
         if kind == "feedforward":
             return -float(d_hat[0]) * f1 / (gl * f2), 0.0  # Eq. 15
         if kind == "exact":
-            d_psi, d_theta = float(d_hat[0]), float(d_hat[1])
-            psi_rest = (-d_theta - d_psi) / gl
-            return (f1 * psi_rest + d_theta) / f2, 0.0
+            return float(static_wheel_shift_rad(self.model, self._gains, d_hat[0], d_hat[1])), 0.0
         if kind == "fifth_term":
             return 0.0, self.fifth_gain * float(d_hat[0])
         return 0.0, 0.0

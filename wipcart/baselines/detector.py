@@ -10,10 +10,10 @@ statistic. An alarm is raised when the statistic exceeds ``threshold_nm`` for
 ``confirm_steps`` consecutive control periods.
 
 The fast observer estimates both rows ``d = [d_psi, d_theta]`` (N m), whatever
-the controller's own observer does. A scalar observer along the identified
-``D`` (a force at the handle, mostly the pitch row) explains the wheel-row
-torque of a 10 deg slope (5.8 N m) as a 38 N m pitch disturbance, so driving
-onto the ramp looked like a bump; with both rows the slope stays 5.8 N m,
+the controller's own observer does. A scalar observer explains the wheel-row
+torque of a 10 deg slope (5.8 N m) along its ``D``: along the hand-force ``D``
+(a force at the handle, mostly the pitch row) as a 38 N m pitch disturbance, so
+driving onto the ramp looked like a bump; with both rows the slope stays 5.8 N m,
 while a bump on the body at height h is ``F h`` on the pitch row.
 
 Safe reaction (:class:`SafeHold`): on an alarm the reference stops where it

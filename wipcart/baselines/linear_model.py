@@ -5,7 +5,7 @@ body pitch from the vertical (positive leaning forward) and absolute wheel
 angle. Input: the total wheel torque ``tau_w`` (N m), acting +tau_w on the
 wheel row and -tau_w on the body row. The paper's printed coefficients are
 garbled (its ``a31 = M_g l_g / Delta`` is not even dimensionally right), so
-they are derived here from the mass matrix (DESIGN.md, "Linear model")::
+they are derived here from the mass matrix (docs/design.md, "The linear model")::
 
     M [psi_dd, theta_dd]^T = [M_g g l_g psi, 0]^T - C [psi_d, theta_d]^T + [-1, 1]^T tau_w + d
 

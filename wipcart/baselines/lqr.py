@@ -1,8 +1,8 @@
 """LQR state feedback (seed Eq. 7) and the rule that calibrates its weights.
 
 The paper computes ``tau_w = f1 psi + f2 theta_w + f3 psi_dot + f4 theta_w_dot``
-by LQR but gives no weights. wipcart fixes them by a written rule (DESIGN.md,
-"Calibrate only what the paper does not give"):
+by LQR but gives no weights. wipcart fixes them by a written rule (README,
+"The paper's controller"):
 
     Q = diag(100 /rad^2, q_theta /rad^2, 1 /(rad/s)^2, 10 /(rad/s)^2),  R = 1 /(N m)^2,
 
@@ -64,35 +64,41 @@ def lqr_gains(
     return -np.asarray(k).ravel()
 
 
-def static_wheel_error_m(
-    model: LinearModel,
-    gains: np.ndarray,
-    slope_deg: float,
-    wheel_radius_m: float,
-    weight_n: float,
+def static_wheel_shift_rad(
+    model: LinearModel, gains: np.ndarray, d_psi_nm: float, d_theta_nm: float
 ) -> float:
+    """Wheel angle (rad) by which Eq. 7 rests off its reference under a constant ``d``.
+
+    At rest the body leans ``psi = -(d_psi + d_theta) / (M_g g l_g)`` (the two rows'
+    torques balance gravity) and the wheel row leaves ``(f1 psi + d_theta) / f2``: the
+    reference shift that cancels ``d`` exactly (``lqr_dob_ff_exact``).
+    """
+    psi_rest = (-d_theta_nm - d_psi_nm) / model.gravity_torque_nm_per_rad
+    return (gains[0] * psi_rest + d_theta_nm) / gains[1]
+
+
+def static_wheel_error_m(model: LinearModel, gains: np.ndarray, slope_deg: float) -> float:
     """Steady wheel error ``x_ref - x`` (m) of the uncompensated loop on a slope, from Eq. 3-4, 7.
 
     At rest on slope alpha the wheel row needs ``tau_w = W r_w sin(alpha)``, the
     body leans ``psi = tau_w / (M_g g l_g)`` and Eq. 7 leaves the wheel
-    ``(tau_w - f1 psi) / f2`` off its reference.
+    ``(tau_w - f1 psi) / f2`` off its reference: :func:`static_wheel_shift_rad` of the
+    slope's wheel-row disturbance ``-tau_w``, times ``r_w`` (the calibration's q_theta was
+    solved with this order of operations; keep it to the last bit).
     """
-    tau = weight_n * wheel_radius_m * math.sin(math.radians(slope_deg))
+    r_w = model.wheel_radius_m
+    tau = model.total_mass_kg * GRAVITY_MPS2 * r_w * math.sin(math.radians(slope_deg))
     psi = tau / model.gravity_torque_nm_per_rad
-    return -wheel_radius_m * (tau - gains[0] * psi) / gains[1]
+    return -r_w * (tau - gains[0] * psi) / gains[1]
 
 
 def calibrated_weights(model: LinearModel) -> np.ndarray:
     """The documented LQR weights with ``q_theta`` solved for a 0.40 m uncompensated error."""
-    r_w = model.wheel_radius_m
-    weight = model.total_mass_kg * GRAVITY_MPS2
 
     def error(log_q: float) -> float:
         q = [PITCH_WEIGHT, math.exp(log_q), PITCH_RATE_WEIGHT, WHEEL_RATE_WEIGHT]
         gains = lqr_gains(model, q)
-        return static_wheel_error_m(model, gains, CALIBRATION_SLOPE_DEG, r_w, weight) - (
-            CALIBRATION_ERROR_M
-        )
+        return static_wheel_error_m(model, gains, CALIBRATION_SLOPE_DEG) - CALIBRATION_ERROR_M
 
     log_q = brentq(error, math.log(1e-3), math.log(1e4), xtol=1e-10)
     return np.array([PITCH_WEIGHT, math.exp(log_q), PITCH_RATE_WEIGHT, WHEEL_RATE_WEIGHT])

@@ -1,8 +1,8 @@
 """Physical parameters of the wipcart scene, their units, defaults and randomisation ranges.
 
 No measured I-PENTAR parameter table is public. The defaults describe a light,
-human-scale assistant robot of the I-PENTAR class (DESIGN.md, "Default
-parameters"); every key carries its unit as a suffix (``_kg``, ``_m``,
+human-scale assistant robot of the I-PENTAR class (README, "Using the
+environments"); every key carries its unit as a suffix (``_kg``, ``_m``,
 ``_nm`` ...), and the same keys are used in ``info["params"]``.
 
 Randomisation ranges per split
@@ -39,7 +39,7 @@ class ParamSpec:
 
 # Order matters only for documentation and for the CSV columns of the harness.
 PARAM_SPECS: dict[str, ParamSpec] = {
-    # --- robot (two-DOF wheeled inverted pendulum, DESIGN.md Physics) ---
+    # --- robot (two-DOF wheeled inverted pendulum, docs/design.md, "The linear model") ---
     "body_mass_kg": ParamSpec(30.0, "kg", "M_g, body mass including arms"),
     "wheel_mass_kg": ParamSpec(4.0, "kg", "m_w, both wheels lumped"),
     "wheel_radius_m": ParamSpec(0.10, "m", "r_w, wheel radius"),

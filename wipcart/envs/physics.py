@@ -1,7 +1,7 @@
 """MuJoCo physics of one wipcart scene: readings in the paper's coordinates and applied forces.
 
 This layer knows nothing about rewards, references or Gymnasium (dm_control's
-physics/task split). Conventions (DESIGN.md, "Coordinates"):
+physics/task split). Conventions (the paper's):
 
 - ``psi`` (rad): body pitch from the true vertical, positive leaning forward;
 - ``theta_w`` (rad): absolute wheel angle = body pitch + wheel joint angle;

@@ -1,7 +1,7 @@
 """Scenario presets: what the scene holds, the reference move and the disturbances.
 
 Each registered env id is one :class:`Scenario` of the single env class
-:class:`wipcart.envs.wipcart_env.WipCartEnv` (DESIGN.md, "Scenarios").
+:class:`wipcart.envs.env.WipCartEnv` (README, "Using the environments").
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from wipcart.envs.disturbances import BumpConfig
 
 @dataclasses.dataclass(frozen=True)
 class Scenario:
-    """One preset of :class:`~wipcart.envs.wipcart_env.WipCartEnv`.
+    """One preset of :class:`~wipcart.envs.env.WipCartEnv`.
 
     Attributes
     ----------

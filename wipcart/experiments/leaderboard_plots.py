@@ -12,15 +12,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from wipcart.experiments import aggregate as agg
+from wipcart.experiments.plots import save_figure
 
 N_TAUS = 101
-
-
-def _save(fig: Any, path: Path) -> str:
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path.name
 
 
 def _intervals(ax: Any, items: list[tuple[str, float, list[float]]], xlabel: str) -> None:
@@ -73,7 +67,7 @@ def interval_figure(path: Path, split: str, part: dict[str, Any], ref: str | Non
                 title = col.split("/", 1)[-1]
             ax.set_title(f"{title}, split {split}", fontsize=10)
     fig.suptitle("95 % bootstrap intervals (lower is better)", fontsize=11)
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def profile_figure(path: Path, split: str, scores: dict[str, dict[str, Any]]) -> str:
@@ -94,7 +88,7 @@ def profile_figure(path: Path, split: str, scores: dict[str, dict[str, Any]]) ->
     ax.set_title(f"Performance profiles, split {split} (higher and further left is better)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
-    return _save(fig, path)
+    return save_figure(fig, path)
 
 
 def learning_curve_figure(path: Path, curves: dict[str, dict[str, dict[int, Any]]]) -> str:
@@ -115,4 +109,4 @@ def learning_curve_figure(path: Path, curves: dict[str, dict[str, dict[int, Any]
         ax.set_yscale("log")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-    return _save(fig, path)
+    return save_figure(fig, path)

@@ -27,7 +27,8 @@ _STYLE = {
 }
 
 
-def _save(fig: Any, path: Path) -> str:
+def save_figure(fig: Any, path: Path) -> str:
+    """Save ``fig`` to ``path`` (120 dpi), close it and return the file name."""
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -67,7 +68,7 @@ def fig6(out: Path, obs: dict[str, Any]) -> str:
     )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    return _save(fig, out / "fig6_observer.png")
+    return save_figure(fig, out / "fig6_observer.png")
 
 
 def fig7(out: Path, obs: dict[str, Any]) -> str:
@@ -82,7 +83,7 @@ def fig7(out: Path, obs: dict[str, Any]) -> str:
     for a in (a1, a2):
         a.grid(alpha=0.3)
     a1.legend(fontsize=7)
-    return _save(fig, out / "fig7_offsets.png")
+    return save_figure(fig, out / "fig7_offsets.png")
 
 
 def wheel_figure(out: Path, traces: dict[str, Trace], name: str, title: str) -> str:
@@ -96,7 +97,7 @@ def wheel_figure(out: Path, traces: dict[str, Trace], name: str, title: str) -> 
     ax.set(xlabel="time [s]", ylabel="wheel displacement [m]", title=title)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7)
-    return _save(fig, out / name)
+    return save_figure(fig, out / name)
 
 
 def pitch_estimate_figure(
@@ -132,7 +133,7 @@ def pitch_estimate_figure(
         a.grid(alpha=0.3)
     a1.legend(fontsize=6)
     a2.legend(fontsize=6, ncol=2)
-    return _save(fig, out / name)
+    return save_figure(fig, out / name)
 
 
 def reproduction_figures(
@@ -203,7 +204,7 @@ def benchmark_figures(
             ax.set(ylabel=label)
             ax.grid(alpha=0.3, axis="y")
         fig.suptitle(f"{short}: distributions over paired episodes")
-        files.append(_save(fig, out / f"{short}_distributions.png"))
+        files.append(save_figure(fig, out / f"{short}_distributions.png"))
         fig, ax = plt.subplots(figsize=(6.5, 3.6))
         drawn_ref = False
         for n in names:
@@ -222,41 +223,34 @@ def benchmark_figures(
         )
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7)
-        files.append(_save(fig, out / f"{short}_episode0.png"))
+        files.append(save_figure(fig, out / f"{short}_episode0.png"))
     return files
 
 
 def plot_learning_curve(out: Path) -> Path | None:
-    """``learning_curve.png`` of a run directory from its ``eval.csv`` and ``manifest.json``."""
+    """``learning_curve.png`` of a run directory from its ``eval.csv`` and ``manifest.json``:
+    RMS tracking error against env steps."""
     if not (out / "eval.csv").exists():
         return None
-    episodes = json.loads((out / "manifest.json").read_text())["config"]["eval_episodes"]
-    return plot_learning_curves({out.name: out}, out / "learning_curve.png", episodes)
-
-
-def plot_learning_curves(runs: dict[str, Path], path: Path, eval_episodes: int) -> Path:
-    """One figure of several runs' ``eval.csv``: RMS tracking error against env steps."""
+    manifest = json.loads((out / "manifest.json").read_text())
+    with open(out / "eval.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    steps = [int(r["timesteps"]) * manifest.get("action_repeat", 1) for r in rows]
+    rms = [float(r["rms_tracking_error_m"]) for r in rows]
     fig, ax = plt.subplots(figsize=(6, 3.4))
-    for label, run in runs.items():
-        repeat = json.loads((run / "manifest.json").read_text()).get("action_repeat", 1)
-        with open(run / "eval.csv", newline="") as fh:
-            rows = list(csv.DictReader(fh))
-        steps = [int(r["timesteps"]) * repeat for r in rows]
-        rms = [float(r["rms_tracking_error_m"]) for r in rows]
-        ax.plot(steps, rms, "o-", ms=3, label=label)
-        # RMS over an episode cut short by a fall looks small; mark those points.
-        fell = [(x, y) for x, y, r in zip(steps, rms, rows, strict=True) if int(r["falls"])]
-        if fell:
-            ax.plot(*zip(*fell, strict=True), "kx", ms=8)
+    ax.plot(steps, rms, "o-", ms=3, label=out.name)
+    # The column "falls" counts every failure (a fall, a lost cart): mark those evaluations.
+    failed = [(x, y) for x, y, r in zip(steps, rms, rows, strict=True) if int(r["falls"])]
+    if failed:
+        ax.plot(*zip(*failed, strict=True), "kx", ms=8)
+    episodes = manifest["config"]["eval_episodes"]
     ax.set(
         xlabel="env steps",
         ylabel="RMS tracking error [m]",
-        title=f"learning curve (deterministic, {eval_episodes} fixed train-split episodes; "
-        "x: falls)",
+        title=f"learning curve (deterministic, {episodes} fixed train-split episodes; "
+        "x: a failure)",
     )
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    save_figure(fig, out / "learning_curve.png")
+    return out / "learning_curve.png"
