@@ -220,6 +220,8 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "eval_freq=0"], "config eval_freq must be a whole number >= 1, got 0"),
         (["--set", "residual_scale=abc"], "config residual_scale must be a number > 0.0"),
         (["--set", "hold_zero=3"], "config hold_zero must be true or false, got 3"),
+        (["--set", "preview_s=[0.5, -1]"], "config preview_s must be a list of look-aheads > 0"),
+        (["--set", "preview_s=0.5"], "config preview_s must be a list of look-aheads > 0"),
         (["--set", "hyperparams.learning_rate=-1"], "hyperparams.learning_rate must be a number"),
         (["--set", "env_kwargs.split=test"], "env_kwargs may not set 'split'"),
         (["--set", "env_kwargs.fall_pitch_rad=0.01"], "bad env_kwargs"),
@@ -517,6 +519,37 @@ def test_ars_starts_at_the_base_and_ships_its_best_policy(tmp_path, capsys):
     assert rows[0][0] == "0"
     assert float(rows[0][2]) == _learning_curve_rms("wipcart/PullCart-v1", make("lqr_dob_ff", env))
     policy = LearnedPolicy.load(out / "model.zip", env)
+    assert _learning_curve_rms("wipcart/PullCart-v1", policy) == best["rms_tracking_error_m"]
+
+
+def test_the_preview_shows_how_far_the_reference_moves_ahead():
+    env = gym.make("wipcart/PullCart-v1")
+    wrapped = ResidualWrapper(env, "lqr_dob_ff_tuned", scale=1.0, preview_s=(0.25, 0.5))
+    n_obs = len(OBSERVATION_NAMES) + len(SIGNAL_NAMES)
+    assert wrapped.observation_space.shape == (n_obs + 2,)
+    view, _ = wrapped.reset(seed=0)
+    views, x_ref = [view], [0.0]  # the reference at t = 0 (before its move at 1 s)
+    for _ in range(700):
+        view, _, _, _, info = wrapped.step(np.zeros(1, dtype=np.float32))
+        views.append(view)
+        x_ref.append(info["x_ref"])
+    r_w = env.unwrapped.physics.wheel_radius_m
+    x_ref = np.array(x_ref)
+    for k in (0, 70, 100, 120, 300, 450):  # before, at and during the move
+        expected = (x_ref[[k + 25, k + 50]] - x_ref[k]) / r_w
+        assert views[k][n_obs:] == pytest.approx(expected, rel=1e-6, abs=1e-7)
+    assert views[70][n_obs + 1] < 0 == views[70][n_obs]  # at 0.7 s the pull shows 0.5 s ahead only
+    assert np.all(views[700][n_obs:] == 0.0)  # after the move: nothing ahead
+
+
+def test_a_policy_trained_with_a_preview_reloads_with_it(tmp_path):
+    sets = [f"hyperparams.{k}=1" for k in ("n_delta", "n_top", "n_eval_episodes")]
+    out = _train(tmp_path, "ars", "keep_best=true", "preview_s=[0.2, 0.4]", *sets)
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["preview_s"] == [0.2, 0.4]
+    best = json.loads((out / "best" / "best.json").read_text())
+    policy = LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PullCart-v1"))
+    assert policy.composer.preview.horizons_s == (0.2, 0.4)
     assert _learning_curve_rms("wipcart/PullCart-v1", policy) == best["rms_tracking_error_m"]
 
 

@@ -383,6 +383,7 @@ README_CONFIGS = [
     ("pure_rl", 9, 3),
     ("pullcart_long", 5, 2),
     ("bump_hold", 5, 1),
+    ("pullcart_preview", 5, 2),
 ]
 
 
@@ -418,6 +419,18 @@ def test_the_hold_experiment_differs_from_the_shipped_residual_only_in_the_hold(
         shipped["timesteps"],
     )
     assert hold["set"] == ["hold_zero=false"] and not shipped["set"]
+
+
+def test_the_preview_experiment_differs_from_the_long_run_only_in_the_preview():
+    long_cfg, preview_cfg = (
+        load_sweep(SWEEPS / f"{n}.yaml") for n in ("pullcart_long", "pullcart_preview")
+    )
+    (long_run,), (preview,) = long_cfg["methods"], preview_cfg["methods"]
+    keys = ("algo", "base", "timesteps")
+    assert [preview[k] for k in keys] == [long_run[k] for k in keys]
+    assert preview["set"] == ["preview_s=[0.2, 0.4, 0.8]"] and not long_run["set"]
+    same = ("envs", "seeds", "episodes", "splits", "benchmark_seed", "classical")
+    assert [preview_cfg[k] for k in same] == [long_cfg[k] for k in same]
 
 
 BAD = [

@@ -54,6 +54,7 @@ class TrainingCallback(BaseCallback):
             cfg["residual_scale"],
             cfg["include_signals"],
             cfg.get("hold_zero", False),
+            preview_s=cfg.get("preview_s") or (),
         )
 
     def close(self) -> None:

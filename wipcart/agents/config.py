@@ -42,6 +42,7 @@ CONFIG_KEYS = frozenset(
         "critic_warmup_steps",
         "warmup_noise_std",
         "keep_best",
+        "preview_s",
     }
 )
 
@@ -168,6 +169,18 @@ def _check_values(cfg: dict[str, Any]) -> None:
             raise TrainConfigError(f"config {name} must be {what} {bound}, got {value!r}")
         if value > most:
             raise TrainConfigError(f"config {name} must be <= {most:g}, got {value!r}")
+    preview = cfg.get("preview_s")
+    if preview is not None and not (
+        isinstance(preview, list)
+        and all(
+            isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) and t > 0
+            for t in preview
+        )
+    ):
+        raise TrainConfigError(
+            f"config preview_s must be a list of look-aheads > 0 in seconds (e.g. [0.25, 0.5]),"
+            f" got {preview!r}"
+        )
     if (hp.get("n_top") or 0) > (hp.get("n_delta") or math.inf):  # None: ARS's default
         raise TrainConfigError(
             f"config hyperparams.n_top ({hp['n_top']}) must be <= hyperparams.n_delta"

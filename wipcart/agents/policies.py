@@ -134,6 +134,7 @@ class LearnedPolicy:
             manifest["include_signals"],
             manifest.get("hold_zero", False),
             tuple(manifest.get("signals", LEGACY_SIGNALS)),
+            manifest.get("preview_s", ()),
         )
         mean = var = None
         clip, eps = 10.0, 1e-8

@@ -10,8 +10,12 @@ The learner's observation is the env's observation, followed, if
 ``include_signals``, by the baseline's internal signals: the disturbance
 estimate (two entries; the scalar observer fills the first), the reference
 shift ``theta_ff`` (rad), the baseline's own action (normalised torque) and
-whether its safe hold is active (0/1). With ``base=None`` the learner acts
-alone (pure RL) and ``scale`` is 1.
+whether its safe hold is active (0/1); then, for each look-ahead ``tau`` of
+``preview_s``, how far the reference will have moved ``tau`` seconds from now,
+``(x_ref(t + tau) - x_ref(t)) / r_w`` (rad, the units of the observation's reference).
+The reference is planned ahead (a min-jerk move known at reset), so a learner may
+see it in advance, as a preview controller would; the classical rows do not. With
+``base=None`` the learner acts alone (pure RL) and ``scale`` is 1.
 
 ``hold_zero``: while the baseline's collision detector holds the reference (a
 bump was detected), the residual is zero, so that the learner cannot undo the
@@ -21,6 +25,7 @@ safe reaction; the baseline alone acts until the hold ends.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import gymnasium as gym
@@ -38,6 +43,7 @@ SIGNAL_NAMES: tuple[str, ...] = (
 )
 # Observation bounds of the signals: far beyond what a standing robot produces.
 _SIGNAL_HIGH = np.array([1e3, 1e3, 1e4, 1.0, 1.0], dtype=np.float32)
+_PREVIEW_HIGH = 1e4  # rad of wheel angle: far beyond any scenario's move
 
 
 # Policies trained before the safe-hold flag joined the signals saw the first four.
@@ -45,7 +51,11 @@ LEGACY_SIGNALS = SIGNAL_NAMES[:4]
 
 
 def residual_settings(
-    base: str | None, scale: float, include_signals: bool, hold_zero: bool = False
+    base: str | None,
+    scale: float,
+    include_signals: bool,
+    hold_zero: bool = False,
+    preview_s: Sequence[float] = (),
 ) -> dict[str, Any]:
     """What a residual really uses: without a baseline the policy acts alone (scale 1, no
     signals, no hold). Training records these in the manifest; evaluation rebuilds from them."""
@@ -57,7 +67,55 @@ def residual_settings(
         "include_signals": signals,
         "signals": list(SIGNAL_NAMES) if signals else [],
         "hold_zero": bool(hold_zero) and not alone,
+        "preview_s": [float(tau) for tau in preview_s],
     }
+
+
+class ReferencePreview:
+    """The reference's displacement ahead of now, ``(x_ref(t + tau) - x_ref(t)) / r_w`` (rad)
+    for each look-ahead ``tau`` (s) of ``horizons_s``, read once per control period.
+
+    Parameters
+    ----------
+    reference : callable
+        ``t_s -> (x_ref m, velocity m/s, acceleration m/s^2)``, the env's planned reference.
+    dt_s : float
+        Control period (s): the clock advances by it on every :meth:`next`.
+    wheel_radius_m : float
+        Converts the displacement to the observation's wheel-angle units.
+    horizons_s : sequence of float
+        The look-aheads (s), each > 0.
+    """
+
+    def __init__(
+        self,
+        reference: Callable[[float], tuple[float, float, float]],
+        dt_s: float,
+        wheel_radius_m: float,
+        horizons_s: Sequence[float],
+    ) -> None:
+        horizons = tuple(float(tau) for tau in horizons_s)
+        if not horizons or not all(math.isfinite(tau) and tau > 0 for tau in horizons):
+            raise ValueError(
+                f"preview_s must be a non-empty list of look-aheads > 0 (s), got {horizons_s!r}"
+            )
+        self.horizons_s = horizons
+        self._reference, self._dt, self._r_w = reference, float(dt_s), float(wheel_radius_m)
+        self._out = np.zeros(len(horizons), dtype=np.float32)
+        self._k = 0
+
+    def reset(self) -> None:
+        """Back to t = 0 (the env's clock after a reset)."""
+        self._k = 0
+
+    def next(self) -> np.ndarray:
+        """The preview at the current control step; then the clock moves one period on."""
+        t = self._k * self._dt
+        self._k += 1
+        now = self._reference(t)[0]
+        for i, tau in enumerate(self.horizons_s):
+            self._out[i] = (self._reference(t + tau)[0] - now) / self._r_w
+        return self._out
 
 
 class ResidualComposer:
@@ -75,6 +133,10 @@ class ResidualComposer:
         (ignored without a baseline).
     hold_zero : bool
         Zero the residual while the baseline's safe hold is active.
+    signals : tuple of str
+        Which of :data:`SIGNAL_NAMES` (a prefix) the learner sees.
+    preview : ReferencePreview or None
+        The reference ahead, appended after the signals (with or without a baseline).
     """
 
     def __init__(
@@ -84,6 +146,7 @@ class ResidualComposer:
         include_signals: bool,
         hold_zero: bool = False,
         signals: tuple[str, ...] = SIGNAL_NAMES,
+        preview: ReferencePreview | None = None,
     ) -> None:
         if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"residual scale must be > 0, got {scale!r}")
@@ -97,26 +160,32 @@ class ResidualComposer:
         self.scale = settings["residual_scale"]
         self.include_signals = settings["include_signals"]
         self.hold_zero = settings["hold_zero"]
+        self.preview = preview
         self._base_action = 0.0
         self._extra = np.zeros(len(SIGNAL_NAMES), dtype=np.float32)
 
     @property
     def n_signals(self) -> int:
-        """How many entries the learner's observation has beyond the env's."""
+        """How many of the baseline's signals the learner's observation has."""
         return self._n_signals if self.include_signals else 0
 
     def observation_space(self, env_space: gym.spaces.Box) -> gym.spaces.Box:
         """The learner's observation space for an env with ``env_space``."""
-        if not self.include_signals:
+        n_preview = 0 if self.preview is None else len(self.preview.horizons_s)
+        if not (self.n_signals or n_preview):
             return env_space
-        high = np.concatenate([env_space.high, _SIGNAL_HIGH[: self.n_signals]])
+        high = np.concatenate(
+            [env_space.high, _SIGNAL_HIGH[: self.n_signals], np.full(n_preview, _PREVIEW_HIGH)]
+        )
         high = high.astype(np.float32)
         return gym.spaces.Box(-high, high, dtype=np.float32)
 
     def reset(self) -> None:
-        """Start a new episode (resets the baseline's observer and detector)."""
+        """Start a new episode: the baseline's observer and detector, the preview's clock."""
         if self.base is not None:
             self.base.reset()
+        if self.preview is not None:
+            self.preview.reset()
 
     @property
     def base_action(self) -> float:
@@ -125,11 +194,12 @@ class ResidualComposer:
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
         """Run the baseline on the env's ``obs`` (once per step) and return the learner's view."""
+        ahead = () if self.preview is None else (self.preview.next(),)
         if self.base is None:
-            return obs
+            return np.concatenate([obs, *ahead]) if ahead else obs
         self._base_action = float(self.base(obs)[0])
         if not self.include_signals:
-            return obs
+            return np.concatenate([obs, *ahead]) if ahead else obs
         sig = self.base.signals
         d_hat = np.ravel(sig["tau_d_hat_nm"])
         extra = self._extra
@@ -139,7 +209,7 @@ class ResidualComposer:
         extra[3] = self._base_action
         extra[4] = float(sig["safe_hold"])
         np.clip(extra, -_SIGNAL_HIGH, _SIGNAL_HIGH, out=extra)
-        return np.concatenate([obs, extra[: self._n_signals]])
+        return np.concatenate([obs, extra[: self._n_signals], *ahead])
 
     def compose(self, action: np.ndarray) -> np.ndarray:
         """The env action for the learned ``action`` after the last :meth:`observe`."""
@@ -164,10 +234,18 @@ def make_composer(
     include_signals: bool,
     hold_zero: bool = False,
     signals: tuple[str, ...] = SIGNAL_NAMES,
+    preview_s: Sequence[float] = (),
 ) -> ResidualComposer:
-    """A composer for ``env`` with the baseline named ``base`` (or None for pure RL)."""
+    """A composer for ``env`` with the baseline named ``base`` (or None for pure RL), and a
+    preview of ``env``'s reference if ``preview_s`` names look-aheads (s)."""
     base_controller = None if base in (None, "none") else controller(base, env)
-    return ResidualComposer(base_controller, scale, include_signals, hold_zero, signals)
+    u = env.unwrapped
+    preview = (
+        ReferencePreview(u.task.reference, u.dt, u.physics.wheel_radius_m, preview_s)
+        if len(preview_s)
+        else None
+    )
+    return ResidualComposer(base_controller, scale, include_signals, hold_zero, signals, preview)
 
 
 class ResidualWrapper(gym.Wrapper):
@@ -185,8 +263,8 @@ class ResidualWrapper(gym.Wrapper):
     fixed-multiplier stand-in for a constrained learner, and charges a termination ``c``
     for each step it skips up to the time limit: a costly upright step earns more than
     ``-c`` (the env keeps every upright step's reward positive), so ending the episode
-    early never pays even when staying up would cost on every step; ``hold_zero`` as in
-    :class:`ResidualComposer`.
+    early never pays even when staying up would cost on every step; ``hold_zero`` and
+    ``preview_s`` as in :class:`ResidualComposer` and :func:`make_composer`.
     """
 
     def __init__(
@@ -199,6 +277,7 @@ class ResidualWrapper(gym.Wrapper):
         hold_zero: bool = False,
         residual_penalty: float = 0.0,
         cost_penalty: float = 0.0,
+        preview_s: Sequence[float] = (),
     ) -> None:
         super().__init__(env)
         if int(action_repeat) != action_repeat or action_repeat < 1:
@@ -214,7 +293,9 @@ class ResidualWrapper(gym.Wrapper):
                 " episode's time limit: make the env with gym.make (or max_episode_steps=...)"
             )
         self._elapsed_steps = 0
-        self.composer = make_composer(env, base, scale, include_signals, hold_zero)
+        self.composer = make_composer(
+            env, base, scale, include_signals, hold_zero, preview_s=preview_s
+        )
         self.action_repeat = int(action_repeat)
         self.residual_penalty = float(residual_penalty)
         self.observation_space = self.composer.observation_space(env.observation_space)

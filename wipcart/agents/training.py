@@ -78,6 +78,7 @@ def make_training_env(
             "hold_zero": cfg.get("hold_zero", False),
             "residual_penalty": cfg.get("residual_penalty", 0.0),
             "cost_penalty": cfg.get("cost_penalty", 0.0),
+            "preview_s": cfg.get("preview_s") or (),
         },
         monitor_dir=None if monitor_dir is None else str(monitor_dir),
         # A resumed session appends to the episode logs instead of wiping them.
@@ -335,7 +336,11 @@ def _manifest(
         "env_kwargs": {"split": "train", **cfg.get("env_kwargs", {})},
         "algo": algo,
         **residual_settings(
-            base, cfg["residual_scale"], cfg["include_signals"], cfg.get("hold_zero", False)
+            base,
+            cfg["residual_scale"],
+            cfg["include_signals"],
+            cfg.get("hold_zero", False),
+            cfg.get("preview_s") or (),
         ),
         "normalize": bool(cfg["normalize"]),
         "action_repeat": int(cfg.get("action_repeat", 1)),
