@@ -85,6 +85,9 @@ class ReferencePreview:
         Converts the displacement to the observation's wheel-angle units.
     horizons_s : sequence of float
         The look-aheads (s), each > 0.
+
+    The clock counts control periods from the reset, and ``dt_s`` and ``wheel_radius_m``
+    are the env's at construction, as the baseline's model is.
     """
 
     def __init__(
