@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from wipcart.experiments.summary import SUMMARY_METRICS, summarize, summary_markdown
+from wipcart.experiments.summary import SUMMARY_METRICS, benchmark_summary, summary_markdown
 
 ENV = "wipcart/PushCartBump-v1"
 
@@ -21,7 +21,7 @@ def _rows(name: str, failed: list[int]) -> list[dict[str, object]]:
 
 
 def _markdown(rows: list[dict[str, object]], names: list[str]) -> tuple[dict, str]:
-    summary = summarize(rows, names, [ENV])
+    summary = benchmark_summary(rows, names, [ENV])
     summary["settings"] = {"episodes": 6, "split": "test", "seed": 0}
     return summary, summary_markdown(summary)
 

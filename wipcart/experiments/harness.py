@@ -38,7 +38,7 @@ from wipcart.experiments.specs import (
     fingerprint,
     validate,
 )
-from wipcart.experiments.summary import summarize, summary_markdown
+from wipcart.experiments.summary import benchmark_summary, summary_markdown
 
 # Built policies per process, keyed by the spec's fingerprint: another factory or model
 # under the same name is another key.
@@ -141,7 +141,7 @@ def benchmark(
     ]
     _run(tasks, rows, out, names, workers, progress)
     wanted = [r for r in rows if r["controller"] in names and int(r["episode"]) < episodes]
-    summary = summarize(wanted, names, env_ids)
+    summary = benchmark_summary(wanted, names, env_ids)
     summary["settings"] = settings
     write_text_atomic(out / "summary.json", json_text(summary))
     summary["markdown"] = summary_markdown(summary)

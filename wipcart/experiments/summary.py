@@ -22,7 +22,9 @@ SUMMARY_METRICS = (
 )
 
 
-def summarize(rows: list[dict[str, Any]], names: list[str], env_ids: list[str]) -> dict[str, Any]:
+def benchmark_summary(
+    rows: list[dict[str, Any]], names: list[str], env_ids: list[str]
+) -> dict[str, Any]:
     """Mean and IQM with 95 % bootstrap CIs per controller, failure rate and CVaR 90 % of the
     RMS error (the mean of the worst decile), and paired comparisons: bootstrap for the
     continuous metrics, McNemar's exact test for the failures."""
