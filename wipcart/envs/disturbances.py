@@ -42,7 +42,10 @@ class BumpConfig:
     Bump start times form a Poisson process of ``rate_hz`` after ``earliest_s``;
     each bump hits the robot (on its body axis, at a uniform height in
     ``height_range_m`` above the axle) or the cart with equal probability, from
-    the front or the back, with a uniform magnitude and duration.
+    the front or the back, with a uniform magnitude and duration. No bump starts in the
+    episode's last ``end_margin_s`` (s), so every bump ends inside the episode. Start
+    times are rounded to 10 ms, the default control period, so that at that period
+    each onset falls on a control step.
     """
 
     rate_hz: float = 0.25
@@ -51,6 +54,7 @@ class BumpConfig:
     duration_range_s: tuple[float, float] = (0.05, 0.15)
     height_range_m: tuple[float, float] = (0.3, 0.9)
     min_gap_s: float = 1.0
+    end_margin_s: float = 0.5
 
     def sample(self, rng: np.random.Generator, episode_s: float) -> tuple[ForcePulse, ...]:
         """Draw a bump schedule for an episode of ``episode_s`` seconds from ``rng``."""
@@ -58,7 +62,7 @@ class BumpConfig:
         t = self.earliest_s
         while True:
             t += max(self.min_gap_s, float(rng.exponential(1.0 / self.rate_hz)))
-            if t >= episode_s - 0.5:
+            if t >= episode_s - self.end_margin_s:
                 break
             magnitude = float(rng.uniform(*self.magnitude_range_n))
             sign = 1.0 if rng.random() < 0.5 else -1.0

@@ -12,6 +12,7 @@ import numpy as np
 
 V_MAX_MPS = 20.0  # speed bound, far beyond what the motor can reach
 A_MAX_MPS2 = 100.0  # acceleration bound
+PITCH_RATE_MAX_RADPS = 100.0  # pitch-rate bound, far beyond a falling body's
 
 
 def action_space() -> gym.spaces.Box:
@@ -28,7 +29,7 @@ def observation_bounds(model: mujoco.MjModel, params: Mapping[str, float]) -> np
         (
             math.pi,
             x_max / r_w,
-            100.0,
+            PITCH_RATE_MAX_RADPS,
             V_MAX_MPS / r_w,
             x_max / r_w,
             V_MAX_MPS / r_w,
