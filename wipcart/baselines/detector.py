@@ -80,6 +80,7 @@ class SuddenForceDetector:
         G = np.asarray(G, dtype=float).reshape(4, 2)
         self.observer = DisturbanceObserver(A, B, G, gain_for_rate(G, fast_rate_radps), dt)
         self.threshold_nm = float(threshold_nm)
+        self.baseline_time_s = float(baseline_time_s)
         self.confirm_steps = int(confirm_steps)
         self._alpha = 1.0 - math.exp(-dt / baseline_time_s)
         self.reset()

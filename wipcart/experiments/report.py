@@ -5,7 +5,9 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from wipcart.baselines.lqr import CALIBRATION_ERROR_M
 from wipcart.calibration import identify
+from wipcart.envs.scenarios import SCENARIOS
 
 
 def _m(value: float) -> str:
@@ -59,7 +61,8 @@ def _table(r: dict[str, Any]) -> list[str]:
         + f" | {_agree(s['offsets_grow_with_force'])} | LQR only |",
         f"| 10° ramp, no compensator (Fig. 10) | ≈ 0.4 m | {_m(s['ramp_error_no_ff_m'])} at the "
         f"episode's end; {_m(rest_error)} at rest | {_agree(0.3 <= s['ramp_error_no_ff_m'] <= 0.5)}"
-        " | LQR weights calibrated on the linear model for 0.40 m; the 16 s episode ends before "
+        f" | LQR weights calibrated on the linear model for {CALIBRATION_ERROR_M:.2f} m; the "
+        f"{SCENARIOS['ramp_traverse'].episode_s:.0f} s episode ends before "
         f"the slowest closed-loop mode ({slowest:.2f} 1/s) settles, the 40 s identification run "
         "does not |",
         f"| 10° ramp, with compensator (Fig. 10) | ≈ 0.1 m | {_m(s['ramp_error_ff_m'])} "
@@ -187,7 +190,8 @@ def reproduction_markdown(r: dict[str, Any]) -> str:
         "## Calibration",
         "",
         f"- LQR weights Q = diag({', '.join(f'{q:.4g}' for q in cal['lqr_weights_q'])}), R = 1; "
-        "`q_theta` solved on the nominal linear model for a 0.40 m uncompensated 10° error.",
+        f"`q_theta` solved on the nominal linear model for a {CALIBRATION_ERROR_M:.2f} m "
+        "uncompensated 10° error.",
         f"- Gains f = [{', '.join(f'{g:.3f}' for g in gains)}] (N m/rad, N m/rad, N m s/rad, "
         "N m s/rad); closed-loop poles "
         + ", ".join(f"{p[0]:.2f}{p[1]:+.2f}j" for p in cal["closed_loop_poles"])
@@ -210,7 +214,8 @@ def reproduction_markdown(r: dict[str, Any]) -> str:
         "## Sudden-force (collision) detector",
         "",
         f"Threshold {det['threshold_nm']:.0f} N m on the fast two-row estimate's departure from "
-        "its 0.5 s low-pass, chosen on train-split episodes (seeds 0-29); measured here on the "
+        f"its {det['baseline_time_s']:g} s low-pass, chosen on train-split episodes "
+        '(docs/design.md, "The collision detector\'s threshold"); measured here on the '
         f"benchmark's test episodes. PushCartBump, {det['episodes']} episodes, "
         f"{det['bumps']} bumps: {det['detected']} detected "
         f"({100 * det['detection_rate']:.0f} %); of the {det['bumps_above_1_5x_threshold']} "

@@ -239,6 +239,7 @@ def detector_experiment(episodes: int = DETECTOR_EPISODES) -> dict[str, Any]:
     above = sizes >= 1.5 * threshold
     return {
         "threshold_nm": threshold,
+        "baseline_time_s": paper.detector.baseline_time_s,
         "episodes": episodes,
         "bumps": len(bumps),
         "detected": int(caught.sum()),
