@@ -55,6 +55,21 @@ QUIET_S = 1.0  # standing still before each hand force steps on
 FORCE_S = 6.0  # how long each hand force acts
 
 
+def _lqr_torque(
+    gains: tuple[float, float, float, float],
+    state: tuple[float, float, float, float],
+    ref_rad: float,
+    ref_rate_radps: float,
+    limit_nm: float,
+) -> float:
+    """Eq. 7's plain LQR (N m) on ``state`` ``(psi, theta_w, psi_dot, theta_w_dot)`` about the
+    wheel reference, clamped to the motor's +-``limit_nm``."""
+    f1, f2, f3, f4 = gains
+    psi, theta, dpsi, dtheta = state
+    tau = f1 * psi + f2 * (theta - ref_rad) + f3 * dpsi + f4 * (dtheta - ref_rate_radps)
+    return min(limit_nm, max(-limit_nm, tau))
+
+
 def rest_experiment(
     params: Mapping[str, float],
     gains: np.ndarray,
@@ -71,7 +86,7 @@ def rest_experiment(
     p = {**params, **SLOPE_SCENE.param_defaults}
     physics = Physics(p, with_cart=False, with_ramp=on_slope)
     dt, r_w = physics.control_period_s, p["wheel_radius_m"]
-    f1, f2, f3, f4 = (float(g) for g in gains)
+    f = tuple(float(g) for g in gains)
     limit = physics.torque_limit_nm
     s = SLOPE_SCENE
     n = round(REST_S / dt)
@@ -86,9 +101,8 @@ def rest_experiment(
         )
         ref, ref_rate = pos / r_w, vel / r_w
         physics.set_pulses(force_n if t >= QUIET_S else 0.0, height_m, 0.0)
-        psi, theta, dpsi, dtheta = physics.robot_state()
-        tau = f1 * psi + f2 * (theta - ref) + f3 * dpsi + f4 * (dtheta - ref_rate)
-        tau = min(limit, max(-limit, tau))
+        psi, theta, dpsi, dtheta = state = physics.robot_state()
+        tau = _lqr_torque(f, state, ref, ref_rate, limit)
         if k >= n - n_avg:
             rows.append([psi, theta, dpsi, dtheta, tau, theta - ref, *physics.disturbance_nm()])
         physics.step(tau)
@@ -150,15 +164,17 @@ def handforce_record(
     dt = physics.control_period_s
     n_quiet = round(QUIET_S / dt)
     n_total = n_quiet + round(FORCE_S / dt)
-    x = np.array(physics.robot_state())
-    states, torques, known = [x], [], []
+    f = tuple(float(g) for g in gains)
+    limit = physics.torque_limit_nm
+    state = physics.robot_state()
+    states, torques, known = [state], [], []
     for k in range(n_total):
         applied = force_n if k >= n_quiet else 0.0
         physics.set_pulses(applied, height_m, 0.0)
-        tau = float(np.clip(gains @ x, -physics.torque_limit_nm, physics.torque_limit_nm))
+        tau = _lqr_torque(f, state, 0.0, 0.0, limit)
         physics.step(tau)
-        x = np.array(physics.robot_state())
-        states.append(x)
+        state = physics.robot_state()
+        states.append(state)
         torques.append(tau)
         known.append(applied * height_m)
     return np.array(states), np.array(torques), np.array(known)
