@@ -141,13 +141,25 @@ def test_each_algo_trains_saves_and_reloads(trained, algo):
     assert manifest["timesteps"] >= 300
     assert manifest["versions"]["stable-baselines3"]
     assert (out / "vecnormalize.pkl").exists() and (out / "learning_curve.png").exists()
-    # Every learning curve starts at step 0, the base (off-policy learners too).
-    assert (out / "eval.csv").read_text().splitlines()[1].startswith("0,")
+    # Every learning curve starts at step 0, the base (off-policy learners too), and
+    # evaluates each step count once.
+    steps = [int(r.split(",")[0]) for r in (out / "eval.csv").read_text().splitlines()[1:]]
+    assert steps[0] == 0 and steps == sorted(set(steps))
     # The reloaded policy (model, VecNormalize statistics, residual settings) is the one
     # the final evaluation scored, bit for bit (eval_episodes=1).
     policy = LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PushCartRamp-v1"))
     rms = _learning_curve_rms("wipcart/PushCartRamp-v1", policy)
     assert rms == manifest["final_eval"]["rms_tracking_error_m"]
+
+
+def test_an_off_policy_run_evaluates_its_last_step_once(tmp_path):
+    # eval_freq divides the budget: SB3 calls back at step 200 before its last updates,
+    # and the final evaluation after them is the one that counts.
+    out = _train(
+        tmp_path, "sac", "hyperparams.learning_starts=100", "eval_freq=100", timesteps="200"
+    )
+    steps = [int(r.split(",")[0]) for r in (out / "eval.csv").read_text().splitlines()[1:]]
+    assert steps == [0, 100, 200]
 
 
 def test_resume_continues_the_step_counter(trained, capsys):

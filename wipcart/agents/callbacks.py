@@ -83,11 +83,14 @@ class TrainingCallback(BaseCallback):
 
     def _on_step(self) -> bool:
         if self.off_policy:
-            self._due(self.model.num_timesteps)
+            # SB3 calls back before the last step's gradient updates: the final policy is
+            # evaluated once, after them (train()), not also here.
+            n = self.model.num_timesteps
+            self._due(n, evaluate=n < self.cfg["n_timesteps"])
         return True
 
-    def _due(self, n: int) -> None:
-        if n >= self.next_eval:
+    def _due(self, n: int, evaluate: bool = True) -> None:
+        if evaluate and n >= self.next_eval:
             self.evaluate(self.model)
             self.next_eval = n + self.cfg["eval_freq"]
         if n >= self.next_ckpt:
