@@ -148,6 +148,19 @@ def test_bumps_detected_missed_and_false_alarms():
     assert [r["size_nm"] for r in records] == [30.0, 0.0]  # the change of d during each
 
 
+def test_a_bumps_size_is_measured_from_the_row_at_its_start():
+    # 5.1 / 0.01 rounds below 510: the row at 5.10 s (row 509, the state before the bump
+    # acts) is the reference, not the one a step earlier.
+    n = 700
+    d = np.zeros(n)
+    d[509] = 10.0  # the disturbance just before the bump (a load that was already there)
+    d[510:520] = 40.0
+    trace = _trace([0.0] * n, tau_d_psi_nm=d)
+    trace.bump_schedule = [{"start_s": 5.1, "duration_s": 0.1, "force_n": 100.0, "target": "robot"}]
+    (record,), _ = match_bumps(trace)
+    assert record["size_nm"] == 30.0
+
+
 def test_the_detection_and_aftermath_windows_include_their_last_period():
     # 5.1 + 0.3 rounds below 5.4 in floats: an alarm at 5.40 s still detects the bump,
     # one at 5.41 s is late; one at 6.10 s is the bump's aftermath, one at 6.11 s false.

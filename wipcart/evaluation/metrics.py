@@ -99,7 +99,9 @@ def match_bumps(trace: Trace) -> tuple[list[dict[str, Any]], int]:
         t1 = t0 + bump["duration_s"]
         if t0 >= t[-1]:
             continue  # the episode ended first
-        before = d[max(0, int(t0 / trace.dt) - 1)]
+        # The last row before the bump acts is the one at its start time (row k is the state
+        # after step k); found by time, as t0 / dt may round below the step it names.
+        before = d[min(int(np.searchsorted(t, t0 - _WINDOW_TOLERANCE_S)), len(d) - 1)]
         during = (t >= t0) & (t < t1 + 0.1)
         size = float(np.max(np.linalg.norm(d[during] - before, axis=1))) if during.any() else 0.0
         after = alarm_times - t1
