@@ -232,8 +232,9 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "eval_freq=0"], "config eval_freq must be a whole number >= 1, got 0"),
         (["--set", "residual_scale=abc"], "config residual_scale must be a number > 0.0"),
         (["--set", "hold_zero=3"], "config hold_zero must be true or false, got 3"),
-        (["--set", "preview_s=[0.5, -1]"], "config preview_s must be a list of look-aheads > 0"),
-        (["--set", "preview_s=0.5"], "config preview_s must be a list of look-aheads > 0"),
+        (["--set", "preview_s=[0.5, -1]"], "config preview_s must be a non-empty list of look"),
+        (["--set", "preview_s=0.5"], "config preview_s must be a non-empty list of look-ahead"),
+        (["--set", "preview_s=[]"], "config preview_s must be a non-empty list of look-ahead"),
         (["--set", "hyperparams.learning_rate=-1"], "hyperparams.learning_rate must be a number"),
         (["--set", "env_kwargs.split=test"], "env_kwargs may not set 'split'"),
         (["--set", "env_kwargs.fall_pitch_rad=0.01"], "bad env_kwargs"),
@@ -354,6 +355,9 @@ def test_ars_defaults_and_whole_number_floats_pass_the_checks():
     cfg = load_config("ars", "wipcart/PullCart-v1", overrides=sets)
     assert cfg["hyperparams"]["n_top"] is None and cfg["hyperparams"]["n_delta"] == 8
     assert isinstance(cfg["hyperparams"]["n_delta"], int)
+    # YAML 1.1 reads 1e-1 as a string; a look-ahead written so is still a number.
+    cfg = load_config("ars", "wipcart/PullCart-v1", overrides=["preview_s=[1e-1, 0.5]"])
+    assert cfg["preview_s"] == [0.1, 0.5]
 
 
 @pytest.mark.parametrize("command", ["train", "evaluate", "benchmark", "tune"])
@@ -430,20 +434,26 @@ class _Recorder(gym.Wrapper):
         return self.env.step(action)
 
 
-def test_evaluation_adapter_decides_exactly_as_the_training_wrapper():
+@pytest.mark.parametrize("preview_s", [None, (0.2, 0.4)])
+def test_evaluation_adapter_decides_exactly_as_the_training_wrapper(preview_s):
+    # Two episodes of 2 s each: the preview (the move starts at 1 s) enters the scripted
+    # model's decisions, and each episode restarts its clock.
     inner = _Recorder(gym.make("wipcart/PushCartRamp-v1"))
-    wrapper = ResidualWrapper(inner, "lqr_dob_ff", scale=0.4, action_repeat=5)
+    wrapper = ResidualWrapper(inner, "lqr_dob_ff", 0.4, action_repeat=5, preview_s=preview_s)
     model = _Scripted(wrapper.observation_space)
-    view, _ = wrapper.reset(seed=5)
-    for _ in range(40):
-        view, *_ = wrapper.step(model.predict(view)[0])
+    for seed in (5, 6):
+        view, _ = wrapper.reset(seed=seed)
+        for _ in range(40):
+            view, *_ = wrapper.step(model.predict(view)[0])
     env = _Recorder(gym.make("wipcart/PushCartRamp-v1"))
-    policy = LearnedPolicy(model, ResidualWrapper(env, "lqr_dob_ff", 0.4).composer, action_repeat=5)
-    obs, _ = env.reset(seed=5)
-    policy.reset()
-    for _ in range(200):
-        obs, *_ = env.step(policy(obs))
-    assert len(inner.actions) == len(env.actions) == 200
+    composer = ResidualWrapper(env, "lqr_dob_ff", 0.4, preview_s=preview_s).composer
+    policy = LearnedPolicy(model, composer, action_repeat=5)
+    for seed in (5, 6):
+        obs, _ = env.reset(seed=seed)
+        policy.reset()
+        for _ in range(200):
+            obs, *_ = env.step(policy(obs))
+    assert len(inner.actions) == len(env.actions) == 400
     assert inner.actions == env.actions
 
 
@@ -539,19 +549,22 @@ def test_the_preview_shows_how_far_the_reference_moves_ahead():
     wrapped = ResidualWrapper(env, "lqr_dob_ff_tuned", scale=1.0, preview_s=(0.25, 0.5))
     n_obs = len(OBSERVATION_NAMES) + len(SIGNAL_NAMES)
     assert wrapped.observation_space.shape == (n_obs + 2,)
-    view, _ = wrapped.reset(seed=0)
-    views, x_ref = [view], [0.0]  # the reference at t = 0 (before its move at 1 s)
-    for _ in range(700):
-        view, _, _, _, info = wrapped.step(np.zeros(1, dtype=np.float32))
-        views.append(view)
-        x_ref.append(info["x_ref"])
     r_w = env.unwrapped.physics.wheel_radius_m
-    x_ref = np.array(x_ref)
-    for k in (0, 70, 100, 120, 300, 450):  # before, at and during the move
-        expected = (x_ref[[k + 25, k + 50]] - x_ref[k]) / r_w
-        assert views[k][n_obs:] == pytest.approx(expected, rel=1e-6, abs=1e-7)
-    assert views[70][n_obs + 1] < 0 == views[70][n_obs]  # at 0.7 s the pull shows 0.5 s ahead only
-    assert np.all(views[700][n_obs:] == 0.0)  # after the move: nothing ahead
+    for seed in (0, 1):  # the second episode's clock starts again at its reset
+        view, _ = wrapped.reset(seed=seed)
+        views, x_ref = [view], [0.0]  # the reference at t = 0 (before its move at 1 s)
+        for _ in range(700):
+            view, _, _, _, info = wrapped.step(np.zeros(1, dtype=np.float32))
+            views.append(view)
+            x_ref.append(info["x_ref"])
+        x_ref = np.array(x_ref)
+        for k in (0, 70, 100, 120, 300, 450):  # before, at and during the move
+            expected = (x_ref[[k + 25, k + 50]] - x_ref[k]) / r_w
+            assert views[k][n_obs:] == pytest.approx(expected, rel=1e-6, abs=1e-7)
+        # At 0.7 s the pull (from 1 s on) shows 0.5 s ahead, not yet 0.25 s ahead.
+        assert views[70][n_obs] == 0.0
+        assert views[70][n_obs + 1] < 0.0
+        assert np.all(views[700][n_obs:] == 0.0)  # after the move: nothing ahead
 
 
 def test_a_policy_trained_with_a_preview_reloads_with_it(tmp_path):

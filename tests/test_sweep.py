@@ -426,11 +426,15 @@ def test_the_preview_experiment_differs_from_the_long_run_only_in_the_preview():
         load_sweep(SWEEPS / f"{n}.yaml") for n in ("pullcart_long", "pullcart_preview")
     )
     (long_run,), (preview,) = long_cfg["methods"], preview_cfg["methods"]
-    keys = ("algo", "base", "timesteps")
-    assert [preview[k] for k in keys] == [long_run[k] for k in keys]
     assert preview["set"] == ["preview_s=[0.2, 0.4, 0.8]"] and not long_run["set"]
-    same = ("envs", "seeds", "episodes", "splits", "benchmark_seed", "classical")
-    assert [preview_cfg[k] for k in same] == [long_cfg[k] for k in same]
+
+    def rest(method):
+        return {k: v for k, v in method.items() if k not in ("name", "set")}
+
+    assert rest(preview) == rest(long_run)
+    assert {k: v for k, v in preview_cfg.items() if k not in ("name", "methods")} == {
+        k: v for k, v in long_cfg.items() if k not in ("name", "methods")
+    }
 
 
 BAD = [

@@ -54,7 +54,7 @@ class TrainingCallback(BaseCallback):
             cfg["residual_scale"],
             cfg["include_signals"],
             cfg.get("hold_zero", False),
-            preview_s=cfg.get("preview_s") or (),
+            preview_s=cfg.get("preview_s"),
         )
 
     def close(self) -> None:
@@ -84,7 +84,7 @@ class TrainingCallback(BaseCallback):
     def _on_step(self) -> bool:
         if self.off_policy:
             # SB3 calls back before the last step's gradient updates: the final policy is
-            # evaluated once, after them (train()), not also here.
+            # evaluated once, after them (wipcart.agents.training.train), not also here.
             n = self.model.num_timesteps
             self._due(n, evaluate=n < self.cfg["n_timesteps"])
         return True

@@ -136,6 +136,14 @@ _POLICY_BOUNDS = {"log_std_init": _Bound(float, -math.inf, False)}
 _FLAGS = ("include_signals", "normalize", "hold_zero", "zero_init_actor", "keep_best")
 
 
+def _number_or_self(value: Any) -> Any:
+    """``float(value)`` for a string that reads as a number, else ``value`` itself."""
+    try:
+        return float(value) if isinstance(value, str) else value
+    except ValueError:
+        return value
+
+
 def _check_values(cfg: dict[str, Any]) -> None:
     """Refuse values of the wrong type or out of range before any env is built."""
     hp = cfg.get("hyperparams") or {}
@@ -150,10 +158,7 @@ def _check_values(cfg: dict[str, Any]) -> None:
     for node, key, name, (kind, least, inclusive, most) in checks:
         value = node.get(key)
         if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
-            try:
-                value = node[key] = float(value)
-            except ValueError:
-                pass
+            value = node[key] = _number_or_self(value)
         if value is None or (key == "train_freq" and isinstance(value, list)):
             continue
         if kind is int and isinstance(value, float) and value.is_integer():
@@ -170,16 +175,19 @@ def _check_values(cfg: dict[str, Any]) -> None:
         if value > most:
             raise TrainConfigError(f"config {name} must be <= {most:g}, got {value!r}")
     preview = cfg.get("preview_s")
+    if isinstance(preview, list):  # as above, for each look-ahead
+        preview = cfg["preview_s"] = [_number_or_self(t) for t in preview]
     if preview is not None and not (
         isinstance(preview, list)
+        and preview
         and all(
             isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) and t > 0
             for t in preview
         )
     ):
         raise TrainConfigError(
-            f"config preview_s must be a list of look-aheads > 0 in seconds (e.g. [0.25, 0.5]),"
-            f" got {preview!r}"
+            f"config preview_s must be a non-empty list of look-aheads > 0 in seconds (e.g."
+            f" [0.25, 0.5]; leave it out for none), got {preview!r}"
         )
     if (hp.get("n_top") or 0) > (hp.get("n_delta") or math.inf):  # None: ARS's default
         raise TrainConfigError(

@@ -127,15 +127,18 @@ class LearnedPolicy:
             model = algo.load(model_path, device="cpu")
         except Exception as err:  # a truncated or foreign zip: say so, not a traceback
             raise PolicyLoadError(f"cannot read SB3 model {model_path}: {err}") from err
-        composer = make_composer(
-            env,
-            manifest["base"],
-            manifest["residual_scale"],
-            manifest["include_signals"],
-            manifest.get("hold_zero", False),
-            tuple(manifest.get("signals", LEGACY_SIGNALS)),
-            manifest.get("preview_s", ()),
-        )
+        try:
+            composer = make_composer(
+                env,
+                manifest["base"],
+                manifest["residual_scale"],
+                manifest["include_signals"],
+                manifest.get("hold_zero", False),
+                tuple(manifest.get("signals", LEGACY_SIGNALS)),
+                manifest.get("preview_s"),
+            )
+        except ValueError as err:  # a hand-edited manifest: say which file, not a traceback
+            raise PolicyLoadError(f"{model_path.parent / 'manifest.json'}: {err}") from err
         mean = var = None
         clip, eps = 10.0, 1e-8
         stats = model_path.parent / "vecnormalize.pkl"
@@ -152,7 +155,9 @@ class LearnedPolicy:
         if model.observation_space.shape != expected:
             raise PolicyLoadError(
                 f"{model_path} expects observations of shape {model.observation_space.shape}, "
-                f"but {manifest['env_id']} with base {manifest['base']!r} gives {expected}"
+                f"but {manifest['env_id']} with base {manifest['base']!r}, signals "
+                f"{manifest.get('signals', list(LEGACY_SIGNALS))} and preview_s "
+                f"{manifest.get('preview_s') or []} gives {expected}"
             )
         name = manifest.get("name") or model_path.parent.name
         return cls(

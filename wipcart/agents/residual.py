@@ -55,10 +55,11 @@ def residual_settings(
     scale: float,
     include_signals: bool,
     hold_zero: bool = False,
-    preview_s: Sequence[float] = (),
+    preview_s: Sequence[float] | None = None,
 ) -> dict[str, Any]:
     """What a residual really uses: without a baseline the policy acts alone (scale 1, no
-    signals, no hold). Training records these in the manifest; evaluation rebuilds from them."""
+    signals, no hold; a preview of the reference, ``preview_s`` look-aheads in s, either
+    way). Training records these in the manifest; evaluation rebuilds from them."""
     alone = base in (None, "none")
     signals = bool(include_signals) and not alone
     return {
@@ -67,7 +68,7 @@ def residual_settings(
         "include_signals": signals,
         "signals": list(SIGNAL_NAMES) if signals else [],
         "hold_zero": bool(hold_zero) and not alone,
-        "preview_s": [float(tau) for tau in preview_s],
+        "preview_s": [float(tau) for tau in preview_s or ()],
     }
 
 
@@ -81,20 +82,21 @@ class ReferencePreview:
         ``t_s -> (x_ref m, velocity m/s, acceleration m/s^2)``, the env's planned reference.
     dt_s : float
         Control period (s): the clock advances by it on every :meth:`next`.
-    wheel_radius_m : float
-        Converts the displacement to the observation's wheel-angle units.
+    wheel_radius_m : callable
+        ``() -> r_w`` (m), the episode's wheel radius: converts the displacement to the
+        observation's wheel-angle units.
     horizons_s : sequence of float
         The look-aheads (s), each > 0.
 
-    The clock counts control periods from the reset, and ``dt_s`` and ``wheel_radius_m``
-    are the env's at construction, as the baseline's model is.
+    The clock counts control periods from the reset; ``dt_s`` is the env's at construction
+    (no episode may change it).
     """
 
     def __init__(
         self,
         reference: Callable[[float], tuple[float, float, float]],
         dt_s: float,
-        wheel_radius_m: float,
+        wheel_radius_m: Callable[[], float],
         horizons_s: Sequence[float],
     ) -> None:
         horizons = tuple(float(tau) for tau in horizons_s)
@@ -103,7 +105,7 @@ class ReferencePreview:
                 f"preview_s must be a non-empty list of look-aheads > 0 (s), got {horizons_s!r}"
             )
         self.horizons_s = horizons
-        self._reference, self._dt, self._r_w = reference, float(dt_s), float(wheel_radius_m)
+        self._reference, self._dt, self._r_w = reference, float(dt_s), wheel_radius_m
         self._out = np.zeros(len(horizons), dtype=np.float32)
         self._k = 0
 
@@ -112,12 +114,14 @@ class ReferencePreview:
         self._k = 0
 
     def next(self) -> np.ndarray:
-        """The preview at the current control step; then the clock moves one period on."""
+        """The preview at the current control step; then the clock moves one period on. The
+        array is a buffer that the next call overwrites (the composer copies it at once)."""
         t = self._k * self._dt
         self._k += 1
         now = self._reference(t)[0]
+        r_w = self._r_w()
         for i, tau in enumerate(self.horizons_s):
-            self._out[i] = (self._reference(t + tau)[0] - now) / self._r_w
+            self._out[i] = (self._reference(t + tau)[0] - now) / r_w
         return self._out
 
 
@@ -196,13 +200,18 @@ class ResidualComposer:
         return self._base_action
 
     def observe(self, obs: np.ndarray) -> np.ndarray:
-        """Run the baseline on the env's ``obs`` (once per step) and return the learner's view."""
-        ahead = () if self.preview is None else (self.preview.next(),)
-        if self.base is None:
-            return np.concatenate([obs, *ahead]) if ahead else obs
-        self._base_action = float(self.base(obs)[0])
-        if not self.include_signals:
-            return np.concatenate([obs, *ahead]) if ahead else obs
+        """Run the baseline on the env's ``obs`` and return the learner's view. Call it once
+        per env step, after :meth:`reset` for each episode: the preview's clock counts calls."""
+        parts = [obs]
+        if self.base is not None:
+            self._base_action = float(self.base(obs)[0])
+            if self.include_signals:
+                parts.append(self._signals())
+        if self.preview is not None:
+            parts.append(self.preview.next())
+        return np.concatenate(parts) if len(parts) > 1 else obs
+
+    def _signals(self) -> np.ndarray:
         sig = self.base.signals
         d_hat = np.ravel(sig["tau_d_hat_nm"])
         extra = self._extra
@@ -212,7 +221,7 @@ class ResidualComposer:
         extra[3] = self._base_action
         extra[4] = float(sig["safe_hold"])
         np.clip(extra, -_SIGNAL_HIGH, _SIGNAL_HIGH, out=extra)
-        return np.concatenate([obs, extra[: self._n_signals], *ahead])
+        return extra[: self._n_signals]
 
     def compose(self, action: np.ndarray) -> np.ndarray:
         """The env action for the learned ``action`` after the last :meth:`observe`."""
@@ -237,15 +246,15 @@ def make_composer(
     include_signals: bool,
     hold_zero: bool = False,
     signals: tuple[str, ...] = SIGNAL_NAMES,
-    preview_s: Sequence[float] = (),
+    preview_s: Sequence[float] | None = None,
 ) -> ResidualComposer:
     """A composer for ``env`` with the baseline named ``base`` (or None for pure RL), and a
     preview of ``env``'s reference if ``preview_s`` names look-aheads (s)."""
     base_controller = None if base in (None, "none") else controller(base, env)
     u = env.unwrapped
     preview = (
-        ReferencePreview(u.task.reference, u.dt, u.physics.wheel_radius_m, preview_s)
-        if len(preview_s)
+        ReferencePreview(u.task.reference, u.dt, lambda: u.physics.wheel_radius_m, preview_s)
+        if preview_s
         else None
     )
     return ResidualComposer(base_controller, scale, include_signals, hold_zero, signals, preview)
@@ -280,7 +289,7 @@ class ResidualWrapper(gym.Wrapper):
         hold_zero: bool = False,
         residual_penalty: float = 0.0,
         cost_penalty: float = 0.0,
-        preview_s: Sequence[float] = (),
+        preview_s: Sequence[float] | None = None,
     ) -> None:
         super().__init__(env)
         if int(action_repeat) != action_repeat or action_repeat < 1:

@@ -78,7 +78,7 @@ def make_training_env(
             "hold_zero": cfg.get("hold_zero", False),
             "residual_penalty": cfg.get("residual_penalty", 0.0),
             "cost_penalty": cfg.get("cost_penalty", 0.0),
-            "preview_s": cfg.get("preview_s") or (),
+            "preview_s": cfg.get("preview_s"),
         },
         monitor_dir=None if monitor_dir is None else str(monitor_dir),
         # A resumed session appends to the episode logs instead of wiping them.
@@ -340,7 +340,7 @@ def _manifest(
             cfg["residual_scale"],
             cfg["include_signals"],
             cfg.get("hold_zero", False),
-            cfg.get("preview_s") or (),
+            cfg.get("preview_s"),
         ),
         "normalize": bool(cfg["normalize"]),
         "action_repeat": int(cfg.get("action_repeat", 1)),

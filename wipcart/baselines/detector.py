@@ -34,9 +34,9 @@ from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate
 # bump-free episodes of RampTraverse, PushCartRamp and PullCart the statistic peaked at
 # 7.4 N m (train) and 8.8 N m (ood) under the paper's controller with its identified D,
 # as under the exact compensation (docs/design.md, "The collision detector's threshold",
-# with the command that measures them). 20 N m clears every bump-free peak; the weakest
-# bumps of PushCartBump (60 N at 0.3 m, 18 N m) lie below it and may be missed, which the
-# missed-bump count reports.
+# with the command that measures them). 20 N m clears every bump-free peak of the paper's
+# controller; the weakest bumps of PushCartBump (60 N at 0.3 m, 18 N m) lie below it and
+# may be missed, which the missed-bump count reports.
 DEFAULT_THRESHOLD_NM = 20.0
 
 

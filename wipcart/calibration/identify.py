@@ -62,8 +62,9 @@ def _lqr_torque(
     ref_rate_radps: float,
     limit_nm: float,
 ) -> float:
-    """Eq. 7's plain LQR (N m) on ``state`` ``(psi, theta_w, psi_dot, theta_w_dot)`` about the
-    wheel reference, clamped to the motor's +-``limit_nm``."""
+    """Eq. 7's plain LQR (N m) with ``gains`` (N m/rad, N m/rad, N m s/rad, N m s/rad) on
+    ``state`` ``(psi, theta_w, psi_dot, theta_w_dot)`` (rad, rad/s) about the wheel reference
+    ``ref_rad`` and its rate, clamped to the motor's +-``limit_nm``."""
     f1, f2, f3, f4 = gains
     psi, theta, dpsi, dtheta = state
     tau = f1 * psi + f2 * (theta - ref_rad) + f3 * dpsi + f4 * (dtheta - ref_rate_radps)

@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+START_DECIMALS = 2  # bump start times in s, on a 10 ms grid
+
 
 @dataclass(frozen=True)
 class ForcePulse:
@@ -43,9 +45,10 @@ class BumpConfig:
     each bump hits the robot (on its body axis, at a uniform height in
     ``height_range_m`` above the axle) or the cart with equal probability, from
     the front or the back, with a uniform magnitude and duration. No bump starts in the
-    episode's last ``end_margin_s`` (s), so every bump ends inside the episode. Start
-    times are rounded to 10 ms, the default control period, so that at that period
-    each onset falls on a control step.
+    episode's last ``end_margin_s`` (s), longer than the default bumps last (at most 0.15
+    s), so that a bump is over before the episode ends. Start times are rounded to 10 ms
+    (:data:`START_DECIMALS`), the default control period, so that at that period each
+    onset falls on a control step.
     """
 
     rate_hz: float = 0.25
@@ -69,7 +72,7 @@ class BumpConfig:
             target = "robot" if rng.random() < 0.5 else "cart"
             pulses.append(
                 ForcePulse(
-                    start_s=round(t, 2),
+                    start_s=round(t, START_DECIMALS),
                     duration_s=float(rng.uniform(*self.duration_range_s)),
                     force_n=sign * magnitude,
                     target=target,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from wipcart.baselines.lqr import CALIBRATION_ERROR_M
+from wipcart.baselines.lqr import CALIBRATION_ERROR_M, CALIBRATION_SLOPE_DEG
 from wipcart.calibration import identify
 from wipcart.envs.scenarios import SCENARIOS
 
@@ -63,8 +63,8 @@ def _table(r: dict[str, Any]) -> list[str]:
         f"episode's end; {_m(rest_error)} at rest | {_agree(0.3 <= s['ramp_error_no_ff_m'] <= 0.5)}"
         f" | LQR weights calibrated on the linear model for {CALIBRATION_ERROR_M:.2f} m; the "
         f"{SCENARIOS['ramp_traverse'].episode_s:.0f} s episode ends before "
-        f"the slowest closed-loop mode ({slowest:.2f} 1/s) settles, the 40 s identification run "
-        "does not |",
+        f"the slowest closed-loop mode ({slowest:.2f} 1/s) settles, the {identify.REST_S:g} s "
+        "identification run does not |",
         f"| 10° ramp, with compensator (Fig. 10) | ≈ 0.1 m | {_m(s['ramp_error_ff_m'])} "
         f"| {_below(s['ramp_error_ff_m'], r['paper']['ramp_error_ff_m'])} | the paper's Eq. 15 "
         "with `D` identified by "
@@ -191,7 +191,7 @@ def reproduction_markdown(r: dict[str, Any]) -> str:
         "",
         f"- LQR weights Q = diag({', '.join(f'{q:.4g}' for q in cal['lqr_weights_q'])}), R = 1; "
         f"`q_theta` solved on the nominal linear model for a {CALIBRATION_ERROR_M:.2f} m "
-        "uncompensated 10° error.",
+        f"uncompensated {CALIBRATION_SLOPE_DEG:g}° error.",
         f"- Gains f = [{', '.join(f'{g:.3f}' for g in gains)}] (N m/rad, N m/rad, N m s/rad, "
         "N m s/rad); closed-loop poles "
         + ", ".join(f"{p[0]:.2f}{p[1]:+.2f}j" for p in cal["closed_loop_poles"])
