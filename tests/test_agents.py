@@ -576,6 +576,12 @@ def test_a_policy_trained_with_a_preview_reloads_with_it(tmp_path):
     policy = LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PullCart-v1"))
     assert policy.composer.preview.horizons_s == (0.2, 0.4)
     assert _learning_curve_rms("wipcart/PullCart-v1", policy) == best["rms_tracking_error_m"]
+    # A hand-edited manifest with an impossible preview is refused with its file's name.
+    from wipcart.agents.policies import PolicyLoadError
+
+    (out / "manifest.json").write_text(json.dumps({**manifest, "preview_s": [-1.0]}))
+    with pytest.raises(PolicyLoadError, match=r"manifest\.json: preview_s must be"):
+        LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PullCart-v1"))
 
 
 def test_zero_init_actor_makes_step_zero_the_base_controller(tmp_path):
