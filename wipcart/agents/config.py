@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import yaml
 
 from wipcart.agents.algorithms import ALGOS, TrainConfigError
-from wipcart.core.checks import check_choice, parse_assignments
+from wipcart.core.checks import check_choice, parse_assignments, preview_horizons
 
 CONFIG_KEYS = frozenset(
     {
@@ -177,18 +177,11 @@ def _check_values(cfg: dict[str, Any]) -> None:
     preview = cfg.get("preview_s")
     if isinstance(preview, list):  # as above, for each look-ahead
         preview = cfg["preview_s"] = [_number_or_self(t) for t in preview]
-    if preview is not None and not (
-        isinstance(preview, list)
-        and preview
-        and all(
-            isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) and t > 0
-            for t in preview
-        )
-    ):
-        raise TrainConfigError(
-            f"config preview_s must be a non-empty list of look-aheads > 0 in seconds (e.g."
-            f" [0.25, 0.5]; leave it out for none), got {preview!r}"
-        )
+    if preview is not None:
+        try:
+            preview_horizons(preview)
+        except ValueError as err:
+            raise TrainConfigError(f"config {err}") from None
     if (hp.get("n_top") or 0) > (hp.get("n_delta") or math.inf):  # None: ARS's default
         raise TrainConfigError(
             f"config hyperparams.n_top ({hp['n_top']}) must be <= hyperparams.n_delta"

@@ -33,6 +33,7 @@ import numpy as np
 
 from wipcart.baselines import PaperController
 from wipcart.calibration.factory import controller
+from wipcart.core.checks import preview_horizons
 
 SIGNAL_NAMES: tuple[str, ...] = (
     "base_d_psi_hat_nm",
@@ -99,14 +100,9 @@ class ReferencePreview:
         wheel_radius_m: Callable[[], float],
         horizons_s: Sequence[float],
     ) -> None:
-        horizons = tuple(float(tau) for tau in horizons_s)
-        if not horizons or not all(math.isfinite(tau) and tau > 0 for tau in horizons):
-            raise ValueError(
-                f"preview_s must be a non-empty list of look-aheads > 0 (s), got {horizons_s!r}"
-            )
-        self.horizons_s = horizons
+        self.horizons_s = preview_horizons(horizons_s)
         self._reference, self._dt, self._r_w = reference, float(dt_s), wheel_radius_m
-        self._out = np.zeros(len(horizons), dtype=np.float32)
+        self._out = np.zeros(len(self.horizons_s), dtype=np.float32)
         self._k = 0
 
     def reset(self) -> None:

@@ -1,8 +1,10 @@
-"""The checks every layer shares: a name among valid ones, counts, and ``KEY=VALUE`` pairs."""
+"""The checks every layer shares: a name among valid ones, counts, ``KEY=VALUE`` pairs, and a
+residual's preview look-aheads (its training config and its saved manifest)."""
 
 from __future__ import annotations
 
 import argparse
+import math
 from collections.abc import Iterable, Sequence
 from typing import Any, TypeVar
 
@@ -79,3 +81,22 @@ def seed_number(text: str) -> int:
 def positive_number(text: str) -> int:
     """An argparse type: a whole number >= 1 (a count or a size in pixels)."""
     return _whole_number(text, 1)
+
+
+def preview_horizons(values: Any) -> tuple[float, ...]:
+    """The look-aheads (s) of a residual's ``preview_s``: a non-empty list of numbers > 0;
+    ValueError otherwise."""
+    ok = (
+        isinstance(values, (list, tuple))
+        and values
+        and all(
+            isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) and t > 0
+            for t in values
+        )
+    )
+    if not ok:
+        raise ValueError(
+            "preview_s must be a non-empty list of look-aheads > 0 in seconds (e.g. [0.25, 0.5];"
+            f" leave it out for none), got {values!r}"
+        )
+    return tuple(float(t) for t in values)
