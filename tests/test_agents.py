@@ -250,6 +250,10 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "hyperparams.gae_lambda=2"], "gae_lambda must be <= 1, got 2"),
         (["--set", "hyperparams.clip_range=-1"], "clip_range must be a number > 0"),
         (["--algo", "sac", "--set", "hyperparams.train_freq=0"], "train_freq must be a whole"),
+        (["--set", "common_episodes=true"], "common_episodes is for ARS with n_envs 1"),
+        (["--algo", "ars", "--n-envs", "2", "--set", "common_episodes=true"], "n_envs 2"),
+        (["--set", "residual_inputs=state"], "unknown config residual_inputs 'state'"),
+        (["--base", "none", "--set", "residual_inputs=reference"], "needs a --base"),
     ],
 )
 def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, message):
@@ -567,14 +571,18 @@ def test_the_preview_shows_how_far_the_reference_moves_ahead():
         assert np.all(views[700][n_obs:] == 0.0)  # after the move: nothing ahead
 
 
-def test_a_policy_trained_with_a_preview_reloads_with_it(tmp_path):
+@pytest.mark.parametrize("inputs", ["all", "reference"])
+def test_a_policy_trained_with_a_preview_reloads_with_it(tmp_path, inputs):
     sets = [f"hyperparams.{k}=1" for k in ("n_delta", "n_top", "n_eval_episodes")]
+    sets.append(f"residual_inputs={inputs}")
     out = _train(tmp_path, "ars", "keep_best=true", "preview_s=[0.2, 0.4]", *sets)
     manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["preview_s"] == [0.2, 0.4]
+    assert manifest["preview_s"] == [0.2, 0.4] and manifest["residual_inputs"] == inputs
     best = json.loads((out / "best" / "best.json").read_text())
     policy = LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PullCart-v1"))
     assert policy.composer.preview.horizons_s == (0.2, 0.4)
+    n_seen = 3 if inputs == "reference" else len(OBSERVATION_NAMES) + len(SIGNAL_NAMES)
+    assert policy.model.observation_space.shape == (n_seen + 2,)
     assert _learning_curve_rms("wipcart/PullCart-v1", policy) == best["rms_tracking_error_m"]
     # A hand-edited manifest with an impossible preview is refused with its file's name.
     from wipcart.agents.policies import PolicyLoadError
@@ -582,6 +590,34 @@ def test_a_policy_trained_with_a_preview_reloads_with_it(tmp_path):
     (out / "manifest.json").write_text(json.dumps({**manifest, "preview_s": [-1.0]}))
     with pytest.raises(PolicyLoadError, match=r"manifest\.json: preview_s must be"):
         LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PullCart-v1"))
+
+
+def test_a_reference_only_residual_sees_the_same_on_every_cart():
+    """residual_inputs="reference": the learner's view is the reference and its preview,
+    the same at each step of two episodes with other carts (a learned feedforward cannot
+    react to the state), while the full view differs between them."""
+    views = {}
+    for inputs in ("all", "reference"):
+        env = gym.make("wipcart/PullCart-v1")
+        wrapped = ResidualWrapper(
+            env, "lqr_dob_ff_tuned", scale=1.0, preview_s=(0.25,), residual_inputs=inputs
+        )
+        runs = []
+        for seed in (0, 1):
+            view, info = wrapped.reset(seed=seed)
+            steps = [view]
+            for _ in range(300):
+                view, *_ = wrapped.step(np.full(1, 0.1, dtype=np.float32))
+                steps.append(view)
+            runs.append((np.array(steps), info["params"]["cart_mass_kg"]))
+        views[inputs] = runs
+    (full0, mass0), (full1, mass1) = views["all"]
+    assert mass0 != mass1 and not np.array_equal(full0, full1)
+    (ref0, _), (ref1, _) = views["reference"]
+    assert ref0.shape == (301, 4) and np.array_equal(ref0, ref1)
+    reference = [OBSERVATION_NAMES.index(n) for n in OBSERVATION_NAMES if n.startswith("ref_")]
+    assert np.array_equal(ref0[:, :3], full0[:, reference])
+    assert np.array_equal(ref0[:, 3], full0[:, -1])  # the preview, last in both
 
 
 def test_zero_init_actor_makes_step_zero_the_base_controller(tmp_path):
@@ -765,3 +801,44 @@ def test_a_scenario_without_a_shipped_policy_says_which_are_shipped():
     shipped = r"shipped: \[.*'PushCartBump/residual_tuned'"
     with pytest.raises(PolicyLoadError, match=rf"shipped for wipcart/RampTraverse-v1; {shipped}"):
         pretrained_path("wipcart/RampTraverse-v1", "residual_pretrained")
+
+
+def test_common_episodes_give_every_candidate_of_an_update_the_same_carts():
+    """ARS starts each candidate with reset(); the candidates of one update (here 2: n_delta
+    1) meet the same two episodes, each seeded as the wrapper says, and the next update
+    new ones."""
+    from wipcart.agents.config import load_config
+    from wipcart.agents.training import make_training_env
+
+    env_id = "wipcart/PullCart-v1"
+    sets = ["common_episodes=true", "hyperparams.n_delta=1", "hyperparams.n_top=1"]
+    cfg = load_config("ars", env_id, overrides=sets)
+    venv = make_training_env(env_id, "lqr_dob_ff", cfg, seed=7, monitor_dir=None, norm_reward=False)
+    common = venv.venv  # under VecNormalize
+    physics = common.venv.envs[0].unwrapped.physics
+    carts = []  # per candidate: the cart mass of each episode it met
+    for _ in range(4):
+        venv.reset()
+        masses = [physics.params["cart_mass_kg"]]
+        done = 0
+        while done < 2:
+            _, _, dones, _ = venv.step(np.zeros((1, 1), dtype=np.float32))
+            if dones[0]:
+                done += 1
+                masses.append(physics.params["cart_mass_kg"])
+        carts.append(masses[:2])  # the third is SB3's automatic reset, discarded
+    assert carts[0] == carts[1] and carts[2] == carts[3]
+    assert carts[0] != carts[2] and carts[0][0] != carts[0][1]
+    for update in (0, 1):
+        expected = []
+        for seed in common.update_seeds(update):
+            _, info = gym.make(env_id, split="train").reset(seed=seed)
+            expected.append(info["params"]["cart_mass_kg"])
+        assert carts[2 * update] == expected
+    venv.close()
+
+
+def test_a_tiny_ars_run_with_common_episodes_trains_and_records_it(tmp_path):
+    out = _train(tmp_path, "ars", "common_episodes=true", timesteps="600")
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["config"]["common_episodes"] is True and manifest["complete"]

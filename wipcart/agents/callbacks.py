@@ -55,6 +55,7 @@ class TrainingCallback(BaseCallback):
             cfg["include_signals"],
             cfg.get("hold_zero", False),
             preview_s=cfg.get("preview_s"),
+            inputs=cfg.get("residual_inputs", "all"),
         )
 
     def close(self) -> None:

@@ -17,6 +17,7 @@ from typing import Any, NamedTuple
 import yaml
 
 from wipcart.agents.algorithms import ALGOS, TrainConfigError
+from wipcart.agents.residual import RESIDUAL_INPUTS
 from wipcart.core.checks import check_choice, parse_assignments, preview_horizons
 
 CONFIG_KEYS = frozenset(
@@ -43,6 +44,8 @@ CONFIG_KEYS = frozenset(
         "warmup_noise_std",
         "keep_best",
         "preview_s",
+        "common_episodes",
+        "residual_inputs",
     }
 )
 
@@ -94,6 +97,21 @@ def load_config(
     return cfg
 
 
+def check_combination(algo: str, base: str | None, cfg: dict[str, Any]) -> None:
+    """Refuse options that the run's algo, base or ``n_envs`` cannot honour (call once
+    ``n_envs`` is final: ``--n-envs`` overrides the file)."""
+    if cfg.get("common_episodes") and (algo != "ars" or cfg["n_envs"] != 1):
+        raise TrainConfigError(
+            f"config common_episodes is for ARS with n_envs 1 (got algo {algo!r}, n_envs "
+            f"{cfg['n_envs']}): it seeds the episodes of each update's candidates alike"
+        )
+    if base is None and cfg.get("residual_inputs", "all") != "all":
+        raise TrainConfigError(
+            f"config residual_inputs {cfg['residual_inputs']!r} needs a --base: a policy "
+            "acting alone must see the state to balance"
+        )
+
+
 class _Bound(NamedTuple):
     """A config value's type and range: above ``least`` (or at it, if ``inclusive``), and at
     most ``most``."""
@@ -133,7 +151,14 @@ _HYPER_BOUNDS = {
     "target_kl": _Bound(float, 0.0, False),
 }
 _POLICY_BOUNDS = {"log_std_init": _Bound(float, -math.inf, False)}
-_FLAGS = ("include_signals", "normalize", "hold_zero", "zero_init_actor", "keep_best")
+_FLAGS = (
+    "include_signals",
+    "normalize",
+    "hold_zero",
+    "zero_init_actor",
+    "keep_best",
+    "common_episodes",
+)
 
 
 def _number_or_self(value: Any) -> Any:
@@ -182,6 +207,10 @@ def _check_values(cfg: dict[str, Any]) -> None:
             preview_horizons(preview)
         except ValueError as err:
             raise TrainConfigError(f"config {err}") from None
+    if "residual_inputs" in cfg:
+        check_choice(
+            cfg["residual_inputs"], RESIDUAL_INPUTS, "config residual_inputs", TrainConfigError
+        )
     if (hp.get("n_top") or 0) > (hp.get("n_delta") or math.inf):  # None: ARS's default
         raise TrainConfigError(
             f"config hyperparams.n_top ({hp['n_top']}) must be <= hyperparams.n_delta"

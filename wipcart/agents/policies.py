@@ -136,6 +136,7 @@ class LearnedPolicy:
                 manifest.get("hold_zero", False),
                 tuple(manifest.get("signals", LEGACY_SIGNALS)),
                 manifest.get("preview_s"),
+                manifest.get("residual_inputs", "all"),
             )
         except ValueError as err:  # a hand-edited manifest: say which file, not a traceback
             raise PolicyLoadError(f"{model_path.parent / 'manifest.json'}: {err}") from err
@@ -157,7 +158,8 @@ class LearnedPolicy:
                 f"{model_path} expects observations of shape {model.observation_space.shape}, "
                 f"but {manifest['env_id']} with base {manifest['base']!r}, signals "
                 f"{manifest.get('signals', list(LEGACY_SIGNALS))} and preview_s "
-                f"{manifest.get('preview_s') or []} gives {expected}"
+                f"{manifest.get('preview_s') or []} (residual_inputs "
+                f"{manifest.get('residual_inputs', 'all')!r}) gives {expected}"
             )
         name = manifest.get("name") or model_path.parent.name
         return cls(

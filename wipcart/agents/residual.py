@@ -17,6 +17,14 @@ The reference is planned ahead (a min-jerk move known at reset), so a learner ma
 see it in advance, as a preview controller would; the classical rows do not. With
 ``base=None`` the learner acts alone (pure RL) and ``scale`` is 1.
 
+``residual_inputs="reference"`` gives the learner the reference alone: the
+observation's reference entries (``x, v, a`` of the move, in rad) and the preview,
+none of the state nor the baseline's signals. Such a residual is a learned
+feedforward: what it adds depends on the time and the planned move only, so the closed
+loop's feedback, and with it its stability margins, stay the baseline's for every cart.
+Its torque still adds to the baseline's: where the sum saturates the motor (a cart far
+heavier than in training) it can still make the robot fall.
+
 ``hold_zero``: while the baseline's collision detector holds the reference (a
 bump was detected), the residual is zero, so that the learner cannot undo the
 safe reaction; the baseline alone acts until the hold ends.
@@ -33,7 +41,8 @@ import numpy as np
 
 from wipcart.baselines import PaperController
 from wipcart.calibration.factory import controller
-from wipcart.core.checks import preview_horizons
+from wipcart.core.checks import check_choice, preview_horizons
+from wipcart.core.observation import REF_WHEEL_ACCEL, REF_WHEEL_ANGLE
 
 SIGNAL_NAMES: tuple[str, ...] = (
     "base_d_psi_hat_nm",
@@ -45,6 +54,9 @@ SIGNAL_NAMES: tuple[str, ...] = (
 # Observation bounds of the signals: far beyond what a standing robot produces.
 _SIGNAL_HIGH = np.array([1e3, 1e3, 1e4, 1.0, 1.0], dtype=np.float32)
 _PREVIEW_HIGH = 1e4  # rad of wheel angle: far beyond any scenario's move
+# What the learner sees: everything, or the reference alone (a learned feedforward).
+RESIDUAL_INPUTS = ("all", "reference")
+_REFERENCE = slice(REF_WHEEL_ANGLE, REF_WHEEL_ACCEL + 1)
 
 
 # Policies trained before the safe-hold flag joined the signals saw the first four.
@@ -57,12 +69,20 @@ def residual_settings(
     include_signals: bool,
     hold_zero: bool = False,
     preview_s: Sequence[float] | None = None,
+    residual_inputs: str = "all",
 ) -> dict[str, Any]:
     """What a residual really uses: without a baseline the policy acts alone (scale 1, no
     signals, no hold; a preview of the reference, ``preview_s`` look-aheads in s, either
-    way). Training records these in the manifest; evaluation rebuilds from them."""
+    way); with ``residual_inputs="reference"`` it sees no signals. Training records these
+    in the manifest; evaluation rebuilds from them."""
     alone = base in (None, "none")
-    signals = bool(include_signals) and not alone
+    check_choice(residual_inputs, RESIDUAL_INPUTS, "residual_inputs")
+    if alone and residual_inputs != "all":
+        raise ValueError(
+            f"residual_inputs {residual_inputs!r} needs a base controller: a policy acting "
+            "alone must see the state to balance; use residual_inputs 'all'"
+        )
+    signals = bool(include_signals) and not alone and residual_inputs == "all"
     return {
         "base": "none" if alone else base,
         "residual_scale": 1.0 if alone else float(scale),
@@ -70,6 +90,7 @@ def residual_settings(
         "signals": list(SIGNAL_NAMES) if signals else [],
         "hold_zero": bool(hold_zero) and not alone,
         "preview_s": [float(tau) for tau in preview_s or ()],
+        "residual_inputs": residual_inputs,
     }
 
 
@@ -140,6 +161,9 @@ class ResidualComposer:
         Which of :data:`SIGNAL_NAMES` (a prefix) the learner sees.
     preview : ReferencePreview or None
         The reference ahead, appended after the signals (with or without a baseline).
+    inputs : {"all", "reference"}
+        ``"reference"``: the learner sees the observation's reference entries and the
+        preview only (no state, no signals; needs a baseline).
     """
 
     def __init__(
@@ -150,6 +174,7 @@ class ResidualComposer:
         hold_zero: bool = False,
         signals: tuple[str, ...] = SIGNAL_NAMES,
         preview: ReferencePreview | None = None,
+        inputs: str = "all",
     ) -> None:
         if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"residual scale must be > 0, got {scale!r}")
@@ -158,8 +183,13 @@ class ResidualComposer:
         self.base = base
         self._n_signals = len(signals)
         settings = residual_settings(
-            None if base is None else "base", scale, include_signals, hold_zero
+            None if base is None else "base",
+            scale,
+            include_signals,
+            hold_zero,
+            residual_inputs=inputs,
         )
+        self.inputs = inputs
         self.scale = settings["residual_scale"]
         self.include_signals = settings["include_signals"]
         self.hold_zero = settings["hold_zero"]
@@ -175,10 +205,11 @@ class ResidualComposer:
     def observation_space(self, env_space: gym.spaces.Box) -> gym.spaces.Box:
         """The learner's observation space for an env with ``env_space``."""
         n_preview = 0 if self.preview is None else len(self.preview.horizons_s)
-        if not (self.n_signals or n_preview):
+        if not (self.n_signals or n_preview) and self.inputs == "all":
             return env_space
+        seen = env_space.high if self.inputs == "all" else env_space.high[_REFERENCE]
         high = np.concatenate(
-            [env_space.high, _SIGNAL_HIGH[: self.n_signals], np.full(n_preview, _PREVIEW_HIGH)]
+            [seen, _SIGNAL_HIGH[: self.n_signals], np.full(n_preview, _PREVIEW_HIGH)]
         )
         high = high.astype(np.float32)
         return gym.spaces.Box(-high, high, dtype=np.float32)
@@ -198,14 +229,14 @@ class ResidualComposer:
     def observe(self, obs: np.ndarray) -> np.ndarray:
         """Run the baseline on the env's ``obs`` and return the learner's view. Call it once
         per env step, after :meth:`reset` for each episode: the preview's clock counts calls."""
-        parts = [obs]
+        parts = [obs if self.inputs == "all" else obs[_REFERENCE]]
         if self.base is not None:
             self._base_action = float(self.base(obs)[0])
             if self.include_signals:
                 parts.append(self._signals())
         if self.preview is not None:
             parts.append(self.preview.next())
-        return np.concatenate(parts) if len(parts) > 1 else obs
+        return np.concatenate(parts) if len(parts) > 1 else parts[0]
 
     def _signals(self) -> np.ndarray:
         sig = self.base.signals
@@ -243,9 +274,11 @@ def make_composer(
     hold_zero: bool = False,
     signals: tuple[str, ...] = SIGNAL_NAMES,
     preview_s: Sequence[float] | None = None,
+    inputs: str = "all",
 ) -> ResidualComposer:
-    """A composer for ``env`` with the baseline named ``base`` (or None for pure RL), and a
-    preview of ``env``'s reference if ``preview_s`` names look-aheads (s)."""
+    """A composer for ``env`` with the baseline named ``base`` (or None for pure RL), a
+    preview of ``env``'s reference if ``preview_s`` names look-aheads (s), and the
+    learner's ``inputs`` (:data:`RESIDUAL_INPUTS`)."""
     base_controller = None if base in (None, "none") else controller(base, env)
     u = env.unwrapped
     preview = (
@@ -253,7 +286,9 @@ def make_composer(
         if preview_s
         else None
     )
-    return ResidualComposer(base_controller, scale, include_signals, hold_zero, signals, preview)
+    return ResidualComposer(
+        base_controller, scale, include_signals, hold_zero, signals, preview, inputs
+    )
 
 
 class ResidualWrapper(gym.Wrapper):
@@ -272,7 +307,8 @@ class ResidualWrapper(gym.Wrapper):
     for each step it skips up to the time limit: a costly upright step earns more than
     ``-c`` (the env keeps every upright step's reward positive), so ending the episode
     early never pays even when staying up would cost on every step; ``hold_zero`` and
-    ``preview_s`` as in :class:`ResidualComposer` and :func:`make_composer`.
+    ``preview_s`` and ``residual_inputs`` as in :class:`ResidualComposer` and
+    :func:`make_composer`.
     """
 
     def __init__(
@@ -286,6 +322,7 @@ class ResidualWrapper(gym.Wrapper):
         residual_penalty: float = 0.0,
         cost_penalty: float = 0.0,
         preview_s: Sequence[float] | None = None,
+        residual_inputs: str = "all",
     ) -> None:
         super().__init__(env)
         if int(action_repeat) != action_repeat or action_repeat < 1:
@@ -302,7 +339,13 @@ class ResidualWrapper(gym.Wrapper):
             )
         self._elapsed_steps = 0
         self.composer = make_composer(
-            env, base, scale, include_signals, hold_zero, preview_s=preview_s
+            env,
+            base,
+            scale,
+            include_signals,
+            hold_zero,
+            preview_s=preview_s,
+            inputs=residual_inputs,
         )
         self.action_repeat = int(action_repeat)
         self.residual_penalty = float(residual_penalty)

@@ -18,6 +18,7 @@ appends to the episode logs and trains the remaining steps
 from __future__ import annotations
 
 import copy
+import inspect
 import json
 import platform
 import shutil
@@ -45,7 +46,8 @@ from wipcart.agents.checkpoints import (
     load_checkpoint,
     trim_eval_log,
 )
-from wipcart.agents.config import load_config
+from wipcart.agents.common_episodes import CommonEpisodes
+from wipcart.agents.config import check_combination, load_config
 from wipcart.agents.residual import ResidualWrapper, residual_settings
 from wipcart.agents.warm_start import CriticWarmup, zero_last_actor_layer
 from wipcart.baselines import VARIANTS
@@ -79,11 +81,18 @@ def make_training_env(
             "residual_penalty": cfg.get("residual_penalty", 0.0),
             "cost_penalty": cfg.get("cost_penalty", 0.0),
             "preview_s": cfg.get("preview_s"),
+            "residual_inputs": cfg.get("residual_inputs", "all"),
         },
         monitor_dir=None if monitor_dir is None else str(monitor_dir),
         # A resumed session appends to the episode logs instead of wiping them.
         monitor_kwargs={"override_existing": not resume},
     )
+    if cfg.get("common_episodes"):
+        hp = cfg["hyperparams"]
+        ars = inspect.signature(algo_class("ars")).parameters
+        n_delta = hp.get("n_delta", ars["n_delta"].default)
+        episodes = hp.get("n_eval_episodes", ars["n_eval_episodes"].default)
+        venv = CommonEpisodes(venv, seed, 2 * n_delta, episodes)
     if cfg["normalize"]:
         venv = VecNormalize(
             venv,
@@ -128,6 +137,7 @@ def train(
         raise TrainConfigError("timesteps and n_envs must be >= 1")
     check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
     check_budget(algo, cfg)
+    check_combination(algo, base, cfg)
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise TrainConfigError(f"--out {out} is a file; choose a directory")
@@ -341,6 +351,7 @@ def _manifest(
             cfg["include_signals"],
             cfg.get("hold_zero", False),
             cfg.get("preview_s"),
+            cfg.get("residual_inputs", "all"),
         ),
         "normalize": bool(cfg["normalize"]),
         "action_repeat": int(cfg.get("action_repeat", 1)),
