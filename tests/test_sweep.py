@@ -384,6 +384,9 @@ README_CONFIGS = [
     ("pullcart_long", 5, 2),
     ("bump_hold", 5, 1),
     ("pullcart_preview", 5, 2),
+    ("pullcart_crn", 5, 2),
+    ("pullcart_feedforward", 5, 2),
+    ("bump_crn", 10, 2),
 ]
 
 
@@ -435,6 +438,31 @@ def test_the_preview_experiment_differs_from_the_long_run_only_in_the_preview():
     assert {k: v for k, v in preview_cfg.items() if k not in ("name", "methods")} == {
         k: v for k, v in long_cfg.items() if k not in ("name", "methods")
     }
+
+
+def test_the_pullcart_experiments_add_one_option_at_a_time():
+    """preview -> common episodes (at 400 000 decisions) -> reference-only inputs (at the
+    README rows' budget): each differs from the one before in what its ``set`` adds."""
+    names = ("pullcart_preview", "pullcart_crn", "pullcart_feedforward")
+    (preview,), (crn,), (ff,) = (load_sweep(SWEEPS / f"{n}.yaml")["methods"] for n in names)
+    assert crn["set"] == [*preview["set"], "common_episodes=true"]
+    assert sorted(ff["set"]) == sorted([*crn["set"], "residual_inputs=reference"])
+    assert (preview["timesteps"], crn["timesteps"]) == (500000, 400000)
+    shipped = next(
+        m for m in load_sweep(SWEEPS / "residuals.yaml")["methods"] if m["name"] == "residual_tuned"
+    )
+    assert ff["timesteps"] == shipped["timesteps"]
+    assert {m["base"] for m in (preview, crn, ff, shipped)} == {"lqr_dob_ff_tuned"}
+
+
+def test_the_bump_experiment_differs_from_the_readme_rows_only_in_common_episodes():
+    rows = {m["base"]: m for m in load_sweep(SWEEPS / "residuals.yaml")["methods"]}
+    crn = load_sweep(SWEEPS / "bump_crn.yaml")
+    assert crn["envs"] == ["wipcart/PushCartBump-v1"] and len(crn["methods"]) == len(rows)
+    for method in crn["methods"]:
+        row = rows[method["base"]]
+        assert method["set"] == ["common_episodes=true"] and not row["set"]
+        assert (method["algo"], method["timesteps"]) == (row["algo"], row["timesteps"])
 
 
 BAD = [
