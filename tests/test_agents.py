@@ -803,42 +803,66 @@ def test_a_scenario_without_a_shipped_policy_says_which_are_shipped():
         pretrained_path("wipcart/RampTraverse-v1", "residual_pretrained")
 
 
-def test_common_episodes_give_every_candidate_of_an_update_the_same_carts():
-    """ARS starts each candidate with reset(); the candidates of one update (here 2: n_delta
-    1) meet the same two episodes, each seeded as the wrapper says, and the next update
-    new ones."""
+def test_common_episodes_give_every_candidate_of_an_ars_update_the_same_carts(
+    tmp_path, monkeypatch
+):
+    """A real ARS run (n_delta 1: 2 candidates of 2 episodes per update): each candidate's
+    episodes, read from the env at every seeded reset, are its update's, the same for both
+    candidates, new for the next update; SB3's reset before the first update starts none."""
+    import sb3_contrib.ars.ars as ars_module
+
+    from wipcart.agents.common_episodes import CommonEpisodes
+
+    carts: list[float] = []
+    reset = ResidualWrapper.reset
+
+    def spy_reset(self, **kwargs):
+        out = reset(self, **kwargs)
+        if kwargs.get("seed") is not None:  # the schedule's resets (SB3's own are unseeded)
+            carts.append(self.unwrapped.physics.params["cart_mass_kg"])
+        return out
+
+    candidates, evaluate, wrappers = [], ars_module.evaluate_policy, []
+
+    def spy_evaluate(model, env, n_eval_episodes, **kwargs):
+        wrappers.append(env.venv)
+        first = len(carts)
+        out = evaluate(model, env, n_eval_episodes, **kwargs)
+        candidates.append(carts[first : first + n_eval_episodes])
+        return out
+
+    monkeypatch.setattr(ResidualWrapper, "reset", spy_reset)
+    monkeypatch.setattr(ars_module, "evaluate_policy", spy_evaluate)
+    sets = ["common_episodes=true", "hyperparams.n_delta=1", "hyperparams.n_top=1"]
+    out = _train(tmp_path, "ars", *sets, "eval_freq=100000", timesteps="2000", seed=3)
+    assert json.loads((out / "manifest.json").read_text())["config"]["common_episodes"] is True
+    assert isinstance(wrappers[0], CommonEpisodes) and len(candidates) >= 4
+    updates = [candidates[i : i + 2] for i in range(0, len(candidates) - 1, 2)]
+    for u, (plus, minus) in enumerate(updates):
+        assert plus == minus and len(plus) == 2 and plus[0] != plus[1]
+        expected = []
+        for seed in wrappers[0].update_seeds(u):
+            _, info = gym.make("wipcart/PullCart-v1", split="train").reset(seed=seed)
+            expected.append(info["params"]["cart_mass_kg"])
+        assert plus == expected
+    assert updates[0][0] != updates[1][0]
+
+
+def test_after_an_episode_common_episodes_return_the_next_scheduled_one():
+    """The observation returned with ``done`` is the first of the schedule's next episode,
+    not of SB3's discarded automatic reset."""
     from wipcart.agents.config import load_config
     from wipcart.agents.training import make_training_env
 
     env_id = "wipcart/PullCart-v1"
-    sets = ["common_episodes=true", "hyperparams.n_delta=1", "hyperparams.n_top=1"]
-    cfg = load_config("ars", env_id, overrides=sets)
+    sets = ["common_episodes=true", "normalize=false", "hyperparams.n_delta=1"]
+    cfg = load_config("ars", env_id, overrides=[*sets, "hyperparams.n_top=1"])
     venv = make_training_env(env_id, "lqr_dob_ff", cfg, seed=7, monitor_dir=None, norm_reward=False)
-    common = venv.venv  # under VecNormalize
-    physics = common.venv.envs[0].unwrapped.physics
-    carts = []  # per candidate: the cart mass of each episode it met
-    for _ in range(4):
-        venv.reset()
-        masses = [physics.params["cart_mass_kg"]]
-        done = 0
-        while done < 2:
-            _, _, dones, _ = venv.step(np.zeros((1, 1), dtype=np.float32))
-            if dones[0]:
-                done += 1
-                masses.append(physics.params["cart_mass_kg"])
-        carts.append(masses[:2])  # the third is SB3's automatic reset, discarded
-    assert carts[0] == carts[1] and carts[2] == carts[3]
-    assert carts[0] != carts[2] and carts[0][0] != carts[0][1]
-    for update in (0, 1):
-        expected = []
-        for seed in common.update_seeds(update):
-            _, info = gym.make(env_id, split="train").reset(seed=seed)
-            expected.append(info["params"]["cart_mass_kg"])
-        assert carts[2 * update] == expected
+    venv.reset()
+    dones = [False]
+    while not dones[0]:
+        obs, _, dones, _ = venv.step(np.zeros((1, 1), dtype=np.float32))
+    fresh = ResidualWrapper(gym.make(env_id, split="train"), "lqr_dob_ff", scale=1.0)
+    expected, _ = fresh.reset(seed=venv.update_seeds(0)[1])
+    assert np.array_equal(obs[0], expected)
     venv.close()
-
-
-def test_a_tiny_ars_run_with_common_episodes_trains_and_records_it(tmp_path):
-    out = _train(tmp_path, "ars", "common_episodes=true", timesteps="600")
-    manifest = json.loads((out / "manifest.json").read_text())
-    assert manifest["config"]["common_episodes"] is True and manifest["complete"]

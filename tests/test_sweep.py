@@ -485,6 +485,11 @@ BAD = [
     ({"methods": [{**BASE["methods"][0], "config": "missing.yaml"}]}, "cannot read training"),
     ({"methods": [{**BASE["methods"][0], "set": ["env_kwargs.split=test"]}]}, "may not set"),
     ({"methods": [{**BASE["methods"][0], "set": ["env_kwargs.foo=1"]}]}, "bad env_kwargs"),
+    ({"methods": [{**BASE["methods"][0], "set": ["common_episodes=true"]}]}, "for ARS with"),
+    (
+        {"methods": [{**BASE["methods"][0], "base": None, "set": ["residual_inputs=reference"]}]},
+        "needs a --base",
+    ),
 ]
 
 

@@ -12,7 +12,11 @@ Each update draws new episodes, so the search still sees the whole training spli
 The wrapper sits between the per-episode envs and :class:`VecNormalize`: ARS starts
 every candidate with ``reset()``, and an episode that ends is followed by the next one
 of the update's list (seeded by ``reset(seed=...)``; SB3's own automatic reset before it
-is discarded).
+is discarded). A ``reset()`` with no step since the one before starts no new candidate:
+SB3's ``learn`` resets once before ARS's first update (and again on a resumed run),
+which would otherwise shift every update's last candidate onto the next update's
+episodes. The env's own ``seed()`` is overridden by the schedule at every reset; update
+numbers count from 0 in each training session (a resumed one gets its own ``seed``).
 """
 
 from __future__ import annotations
@@ -58,6 +62,7 @@ class CommonEpisodes(VecEnvWrapper):
         self._candidates = 0
         self._seeds: list[int] = []
         self._episode = 0
+        self._stepped = False
 
     def update_seeds(self, update: int) -> list[int]:
         """The episode seeds of update ``update`` (0-based)."""
@@ -67,14 +72,17 @@ class CommonEpisodes(VecEnvWrapper):
         return [int(s) for s in state]
 
     def reset(self) -> Any:
-        self._seeds = self.update_seeds(self._candidates // self.candidates_per_update)
-        self._candidates += 1
+        if self._stepped or not self._seeds:
+            self._seeds = self.update_seeds(self._candidates // self.candidates_per_update)
+            self._candidates += 1
+        self._stepped = False
         self._episode = 0
         self.venv.seed(self._seeds[0])
         return self.venv.reset()
 
     def step_wait(self) -> Any:
         obs, rewards, dones, infos = self.venv.step_wait()
+        self._stepped = True
         if dones[0]:
             self._episode += 1
             if self._episode < len(self._seeds):

@@ -18,7 +18,8 @@ see it in advance, as a preview controller would; the classical rows do not. Wit
 ``base=None`` the learner acts alone (pure RL) and ``scale`` is 1.
 
 ``residual_inputs="reference"`` gives the learner the reference alone: the
-observation's reference entries (``x, v, a`` of the move, in rad) and the preview,
+observation's reference entries (``x, v, a`` of the move, in rad, rad/s, rad/s^2) and
+the preview,
 none of the state nor the baseline's signals. Such a residual is a learned
 feedforward: what it adds depends on the time and the planned move only, so the closed
 loop's feedback, and with it its stability margins, stay the baseline's for every cart.
@@ -229,7 +230,7 @@ class ResidualComposer:
     def observe(self, obs: np.ndarray) -> np.ndarray:
         """Run the baseline on the env's ``obs`` and return the learner's view. Call it once
         per env step, after :meth:`reset` for each episode: the preview's clock counts calls."""
-        parts = [obs if self.inputs == "all" else obs[_REFERENCE]]
+        parts = [obs if self.inputs == "all" else obs[_REFERENCE].copy()]
         if self.base is not None:
             self._base_action = float(self.base(obs)[0])
             if self.include_signals:

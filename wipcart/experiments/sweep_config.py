@@ -25,7 +25,7 @@ from typing import Any
 import yaml
 
 from wipcart.agents.algorithms import ALGOS
-from wipcart.agents.config import load_config
+from wipcart.agents.config import check_combination, load_config
 from wipcart.agents.policies import PRETRAINED
 from wipcart.baselines import VARIANTS
 from wipcart.core.checks import check_choice
@@ -247,6 +247,7 @@ def _check_training(method: dict[str, Any], env_id: str) -> None:
         if method["timesteps"] is not None:
             cfg["n_timesteps"] = method["timesteps"]
         check_budget(method["algo"], cfg)
+        check_combination(method["algo"], None if method["base"] == "none" else method["base"], cfg)
         check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
     except UsageError as err:
         raise SweepError(f"method {method['name']} on {env_id}: {err}") from err
