@@ -24,7 +24,8 @@ none of the state nor the baseline's signals. Such a residual is a learned
 feedforward: what it adds depends on the time and the planned move only, so the closed
 loop's feedback, and with it its stability margins, stay the baseline's for every cart.
 Its torque still adds to the baseline's: where the sum saturates the motor (a cart far
-heavier than in training) it can still make the robot fall.
+heavier than in training) it can still make the robot fall. With ``hold_zero`` the
+detector's safe hold, which the state triggers, still zeroes it.
 
 ``hold_zero``: while the baseline's collision detector holds the reference (a
 bump was detected), the residual is zero, so that the learner cannot undo the
