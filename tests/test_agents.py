@@ -866,3 +866,40 @@ def test_after_an_episode_common_episodes_return_the_next_scheduled_one():
     expected, _ = fresh.reset(seed=venv.update_seeds(0)[1])
     assert np.array_equal(obs[0], expected)
     venv.close()
+
+
+def test_ars_scores_its_candidates_with_the_penalised_return():
+    """SB3's evaluate_policy (ARS's scoring) reads returns from the Monitor: the training
+    env's Monitor must see the residual wrapper's penalised rewards, not the env's own."""
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from wipcart.agents.config import load_config
+    from wipcart.agents.training import make_training_env
+
+    env_id = "wipcart/PullCart-v1"
+
+    def score(*penalties: str) -> tuple[float, float]:
+        cfg = load_config("ars", env_id, overrides=["normalize=false", *penalties])
+        venv = make_training_env(
+            env_id, "lqr_dob_ff", cfg, seed=7, monitor_dir=None, norm_reward=False
+        )
+        rng = np.random.default_rng(0)
+        rewards: list[float] = []
+
+        class RandomResidual:
+            def predict(self, obs, state=None, episode_start=None, deterministic=True):
+                return rng.uniform(-1, 1, (1, 1)).astype(np.float32), None
+
+        def record(local, _globals):
+            rewards.append(float(local["rewards"][0]))
+
+        returns, _ = evaluate_policy(
+            RandomResidual(), venv, n_eval_episodes=1, return_episode_rewards=True, callback=record
+        )
+        venv.close()
+        return returns[0], sum(rewards)
+
+    scored, received = score("residual_penalty=0.5", "cost_penalty=1.0")
+    assert scored == pytest.approx(received, abs=1e-3)  # the Monitor rounds each return to 1e-6
+    plain, _ = score("residual_penalty=0", "cost_penalty=0")
+    assert plain - scored > 10  # the same episode and actions: the penalties are in the score

@@ -421,7 +421,9 @@ def test_the_hold_experiment_differs_from_the_shipped_residual_only_in_the_hold(
         "lqr_dob_ff",
         shipped["timesteps"],
     )
-    assert hold["set"] == ["hold_zero=false"] and not shipped["set"]
+    # The hold experiment predates the rows' common episodes (README, "Tried: a residual that
+    # keeps acting during the hold").
+    assert hold["set"] == ["hold_zero=false"] and shipped["set"] == ["common_episodes=true"]
 
 
 def test_the_preview_experiment_differs_from_the_long_run_only_in_the_preview():
@@ -455,13 +457,15 @@ def test_the_pullcart_experiments_add_one_option_at_a_time():
     assert {m["base"] for m in (preview, crn, ff, shipped)} == {"lqr_dob_ff_tuned"}
 
 
-def test_the_bump_experiment_differs_from_the_readme_rows_only_in_common_episodes():
+def test_the_bump_experiment_is_the_readme_rows_recipe_on_pushcartbump():
+    """bump_crn tried common episodes before the rows adopted them (and before ARS's score
+    took the penalties, README): the same recipe, run on PushCartBump alone."""
     rows = {m["base"]: m for m in load_sweep(SWEEPS / "residuals.yaml")["methods"]}
     crn = load_sweep(SWEEPS / "bump_crn.yaml")
     assert crn["envs"] == ["wipcart/PushCartBump-v1"] and len(crn["methods"]) == len(rows)
     for method in crn["methods"]:
         row = rows[method["base"]]
-        assert method["set"] == ["common_episodes=true"] and not row["set"]
+        assert method["set"] == row["set"] == ["common_episodes=true"]
         assert (method["algo"], method["timesteps"]) == (row["algo"], row["timesteps"])
 
 

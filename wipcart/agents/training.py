@@ -66,23 +66,31 @@ def make_training_env(
     resume: bool = False,
 ) -> Any:
     """The vectorised (and, if configured, normalised) training env."""
+    wrapper_kwargs = {
+        "base": base,
+        "scale": cfg["residual_scale"],
+        "include_signals": cfg["include_signals"],
+        "action_repeat": cfg.get("action_repeat", 1),
+        "hold_zero": cfg.get("hold_zero", False),
+        "residual_penalty": cfg.get("residual_penalty", 0.0),
+        "cost_penalty": cfg.get("cost_penalty", 0.0),
+        "preview_s": cfg.get("preview_s"),
+        "residual_inputs": cfg.get("residual_inputs", "all"),
+    }
+
+    def residual_env(**env_kwargs: Any) -> ResidualWrapper:
+        return ResidualWrapper(
+            gym.make(env_id, render_mode="rgb_array", **env_kwargs), **wrapper_kwargs
+        )
+
+    # The Monitor goes outside the residual wrapper (make_vec_env would put it inside): its
+    # episode returns are the shaped ones the agent is trained on, and ARS scores its
+    # candidates with them (SB3's evaluate_policy reads the Monitor's returns).
     venv = make_vec_env(
-        env_id,
+        residual_env,
         n_envs=cfg["n_envs"],
         seed=seed,
         env_kwargs={"split": "train", **cfg.get("env_kwargs", {})},
-        wrapper_class=ResidualWrapper,
-        wrapper_kwargs={
-            "base": base,
-            "scale": cfg["residual_scale"],
-            "include_signals": cfg["include_signals"],
-            "action_repeat": cfg.get("action_repeat", 1),
-            "hold_zero": cfg.get("hold_zero", False),
-            "residual_penalty": cfg.get("residual_penalty", 0.0),
-            "cost_penalty": cfg.get("cost_penalty", 0.0),
-            "preview_s": cfg.get("preview_s"),
-            "residual_inputs": cfg.get("residual_inputs", "all"),
-        },
         monitor_dir=None if monitor_dir is None else str(monitor_dir),
         # A resumed session appends to the episode logs instead of wiping them.
         monitor_kwargs={"override_existing": not resume},
