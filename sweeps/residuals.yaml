@@ -1,8 +1,9 @@
 # The README's learned rows: ARS residuals on the paper's controller and on the tuned one,
 # 5 training seeds on each cart scenario, benchmarked on the test and ood splits beside the
 # classical rows (docs/sweeps.md). Every candidate of an ARS update is scored on the same
-# episodes (common_episodes; README, "Common episodes for ARS"). On the 2-core development
-# machine:
+# episodes (common_episodes; README, "Common episodes for ARS"), and the residual fades out
+# as the base's torque nears the motor's limit (fade_above; README, "The fade near
+# saturation"). On the 2-core development machine:
 #   wipcart sweep sweeps/residuals.yaml --out runs/sweeps/residuals --num-cpus 2   (leaderboard copied to docs/sweeps/residuals)
 name: residuals
 envs: [wipcart/PushCartRamp-v1, wipcart/PullCart-v1, wipcart/PushCartBump-v1]
@@ -15,8 +16,8 @@ methods:
   - name: residual            # shipped as residual_pretrained
     algo: ars
     base: lqr_dob_ff
-    set: ["common_episodes=true"]
+    set: ["common_episodes=true", "fade_above=0.5"]
   - name: residual_tuned      # shipped as residual_tuned_pretrained
     algo: ars
     base: lqr_dob_ff_tuned
-    set: ["common_episodes=true"]
+    set: ["common_episodes=true", "fade_above=0.5"]

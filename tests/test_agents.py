@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from wipcart.agents.policies import LearnedPolicy
-from wipcart.agents.residual import SIGNAL_NAMES, ResidualWrapper
+from wipcart.agents.residual import SIGNAL_NAMES, ResidualComposer, ResidualWrapper
 from wipcart.baselines import make
 from wipcart.cli import main
 from wipcart.core.observation import OBSERVATION_NAMES
@@ -254,6 +254,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--algo", "ars", "--n-envs", "2", "--set", "common_episodes=true"], "n_envs 2"),
         (["--set", "residual_inputs=state"], "unknown config residual_inputs 'state'"),
         (["--base", "none", "--set", "residual_inputs=reference"], "needs a --base"),
+        (["--set", "fade_above=1"], "config fade_above must be a fraction of the torque limit"),
     ],
 )
 def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, message):
@@ -574,13 +575,15 @@ def test_the_preview_shows_how_far_the_reference_moves_ahead():
 @pytest.mark.parametrize("inputs", ["all", "reference"])
 def test_a_policy_trained_with_a_preview_reloads_with_it(tmp_path, inputs):
     sets = [f"hyperparams.{k}=1" for k in ("n_delta", "n_top", "n_eval_episodes")]
-    sets.append(f"residual_inputs={inputs}")
+    sets += [f"residual_inputs={inputs}", "fade_above=0.5"]
     out = _train(tmp_path, "ars", "keep_best=true", "preview_s=[0.2, 0.4]", *sets)
     manifest = json.loads((out / "manifest.json").read_text())
     assert manifest["preview_s"] == [0.2, 0.4] and manifest["residual_inputs"] == inputs
+    assert manifest["fade_above"] == 0.5
     best = json.loads((out / "best" / "best.json").read_text())
     policy = LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PullCart-v1"))
     assert policy.composer.preview.horizons_s == (0.2, 0.4)
+    assert policy.composer.fade_above == 0.5
     n_seen = 3 if inputs == "reference" else len(OBSERVATION_NAMES) + len(SIGNAL_NAMES)
     assert policy.model.observation_space.shape == (n_seen + 2,)
     assert _learning_curve_rms("wipcart/PullCart-v1", policy) == best["rms_tracking_error_m"]
@@ -707,6 +710,43 @@ def test_penalties_and_the_hold_shape_the_residual():
     else:
         raise AssertionError("no bump was detected in the episode")
     assert cost_steps > 0  # the cost penalty was exercised
+
+
+def test_the_fade_gives_the_base_the_motor_near_saturation():
+    """fade_above g: the residual added is a * clip((1 - |base|) / (1 - g), 0, 1), all of it
+    while the base asks for at most g of the torque limit, none when it asks for all."""
+    wrapped = ResidualWrapper(
+        gym.make("wipcart/PushCartRamp-v1"), "lqr_dob_ff", scale=1.0, fade_above=0.6
+    )
+    wrapped.reset(seed=2)
+    seen = {"full": 0, "faded": 0, "none": 0}
+    for k in range(400):
+        # A bang-bang residual rocks the robot until the base asks for the whole motor.
+        a = 1.0 if (k // 40) % 2 else -1.0
+        base = wrapped.composer.base_action
+        _, _, terminated, truncated, info = wrapped.step(np.array([a], dtype=np.float32))
+        assert info["base_action"] == base
+        share = min(1.0, max(0.0, (1.0 - abs(base)) / 0.4))
+        expected = min(1.0, max(-1.0, base + a * share)) - base
+        assert info["residual_action"] == pytest.approx(expected, abs=1e-6)
+        seen["full" if share == 1.0 else "none" if share == 0.0 else "faded"] += 1
+        if terminated or truncated:
+            break
+    assert seen["full"] > 0 and seen["faded"] > 0, seen  # both regimes were exercised
+    assert seen["none"] == 0  # with the fade on, the rocking never takes the whole motor
+
+    class Saturated:  # a base that asks for the whole motor: the residual adds nothing
+        def __init__(self):
+            self.signals = {"tau_d_hat_nm": [0.0], "theta_ff_rad": 0.0, "safe_hold": False}
+
+        def __call__(self, obs):
+            return np.array([-1.0])
+
+    composer = ResidualComposer(Saturated(), 1.0, True, fade_above=0.6)
+    composer.observe(np.zeros(len(OBSERVATION_NAMES), dtype=np.float32))
+    assert composer.compose(np.array([0.9]))[0] == -1.0
+    with pytest.raises(ValueError, match=r"fade_above must be a fraction in \[0, 1\)"):
+        ResidualWrapper(gym.make("wipcart/PushCartRamp-v1"), "lqr_dob_ff", fade_above=1.5)
 
 
 def test_the_cost_penalty_charges_a_termination_for_the_steps_it_skips():

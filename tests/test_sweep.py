@@ -423,7 +423,8 @@ def test_the_hold_experiment_differs_from_the_shipped_residual_only_in_the_hold(
     )
     # The hold experiment predates the rows' common episodes (README, "Tried: a residual that
     # keeps acting during the hold").
-    assert hold["set"] == ["hold_zero=false"] and shipped["set"] == ["common_episodes=true"]
+    assert hold["set"] == ["hold_zero=false"]
+    assert shipped["set"] == ["common_episodes=true", "fade_above=0.5"]
 
 
 def test_the_preview_experiment_differs_from_the_long_run_only_in_the_preview():
@@ -448,7 +449,8 @@ def test_the_pullcart_experiments_add_one_option_at_a_time():
     names = ("pullcart_preview", "pullcart_crn", "pullcart_feedforward")
     (preview,), (crn,), (ff,) = (load_sweep(SWEEPS / f"{n}.yaml")["methods"] for n in names)
     assert crn["set"] == [*preview["set"], "common_episodes=true"]
-    assert sorted(ff["set"]) == sorted([*crn["set"], "residual_inputs=reference"])
+    added = ["residual_inputs=reference", "fade_above=0.5"]
+    assert sorted(ff["set"]) == sorted([*crn["set"], *added])
     assert (preview["timesteps"], crn["timesteps"]) == (500000, 400000)
     shipped = next(
         m for m in load_sweep(SWEEPS / "residuals.yaml")["methods"] if m["name"] == "residual_tuned"
@@ -465,7 +467,9 @@ def test_the_bump_experiment_is_the_readme_rows_recipe_on_pushcartbump():
     assert crn["envs"] == ["wipcart/PushCartBump-v1"] and len(crn["methods"]) == len(rows)
     for method in crn["methods"]:
         row = rows[method["base"]]
-        assert method["set"] == row["set"] == ["common_episodes=true"]
+        # ... and before the fade near saturation.
+        assert method["set"] == ["common_episodes=true"]
+        assert row["set"] == [*method["set"], "fade_above=0.5"]
         assert (method["algo"], method["timesteps"]) == (row["algo"], row["timesteps"])
 
 

@@ -56,6 +56,7 @@ class TrainingCallback(BaseCallback):
             cfg.get("hold_zero", False),
             preview_s=cfg.get("preview_s"),
             inputs=cfg.get("residual_inputs", "all"),
+            fade_above=cfg.get("fade_above"),
         )
 
     def close(self) -> None:

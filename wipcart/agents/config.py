@@ -46,6 +46,7 @@ CONFIG_KEYS = frozenset(
         "preview_s",
         "common_episodes",
         "residual_inputs",
+        "fade_above",
     }
 )
 
@@ -210,6 +211,14 @@ def _check_values(cfg: dict[str, Any]) -> None:
     if "residual_inputs" in cfg:
         check_choice(
             cfg["residual_inputs"], RESIDUAL_INPUTS, "config residual_inputs", TrainConfigError
+        )
+    fade = cfg.get("fade_above")
+    if fade is not None and (
+        isinstance(fade, bool) or not isinstance(fade, (int, float)) or not 0 <= fade < 1
+    ):
+        raise TrainConfigError(
+            f"config fade_above must be a fraction of the torque limit in [0, 1), or null for"
+            f" no fade, got {fade!r}"
         )
     if (hp.get("n_top") or 0) > (hp.get("n_delta") or math.inf):  # None: ARS's default
         raise TrainConfigError(

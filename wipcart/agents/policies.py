@@ -137,6 +137,7 @@ class LearnedPolicy:
                 tuple(manifest.get("signals", LEGACY_SIGNALS)),
                 manifest.get("preview_s"),
                 manifest.get("residual_inputs", "all"),
+                manifest.get("fade_above"),
             )
         except ValueError as err:  # a hand-edited manifest: say which file, not a traceback
             raise PolicyLoadError(f"{model_path.parent / 'manifest.json'}: {err}") from err

@@ -30,6 +30,11 @@ detector's safe hold, which the state triggers, still zeroes it.
 ``hold_zero``: while the baseline's collision detector holds the reference (a
 bump was detected), the residual is zero, so that the learner cannot undo the
 safe reaction; the baseline alone acts until the hold ends.
+
+``fade_above`` ``g`` (a fraction of the torque limit) scales the residual by
+``clip((1 - |a_base|) / (1 - g), 0, 1)``: near saturation the baseline needs the motor to
+keep the robot up, and a residual that extrapolates (a cart heavier than in training) must
+not cancel its stabilising torque (README, "The fade near saturation").
 """
 
 from __future__ import annotations
@@ -60,7 +65,6 @@ _PREVIEW_HIGH = 1e4  # rad of wheel angle: far beyond any scenario's move
 RESIDUAL_INPUTS = ("all", "reference")
 _REFERENCE = slice(REF_WHEEL_ANGLE, REF_WHEEL_ACCEL + 1)
 
-
 # Policies trained before the safe-hold flag joined the signals saw the first four.
 LEGACY_SIGNALS = SIGNAL_NAMES[:4]
 
@@ -72,13 +76,16 @@ def residual_settings(
     hold_zero: bool = False,
     preview_s: Sequence[float] | None = None,
     residual_inputs: str = "all",
+    fade_above: float | None = None,
 ) -> dict[str, Any]:
     """What a residual really uses: without a baseline the policy acts alone (scale 1, no
-    signals, no hold; a preview of the reference, ``preview_s`` look-aheads in s, either
-    way); with ``residual_inputs="reference"`` it sees no signals. Training records these
-    in the manifest; evaluation rebuilds from them."""
+    signals, no hold, no fade; a preview of the reference, ``preview_s`` look-aheads in s,
+    either way); with ``residual_inputs="reference"`` it sees no signals. Training records
+    these in the manifest; evaluation rebuilds from them."""
     alone = base in (None, "none")
     check_choice(residual_inputs, RESIDUAL_INPUTS, "residual_inputs")
+    if fade_above is not None and not (isinstance(fade_above, float | int) and 0 <= fade_above < 1):
+        raise ValueError(f"fade_above must be a fraction in [0, 1) or null, got {fade_above!r}")
     if alone and residual_inputs != "all":
         raise ValueError(
             f"residual_inputs {residual_inputs!r} needs a base controller: a policy acting "
@@ -93,6 +100,7 @@ def residual_settings(
         "hold_zero": bool(hold_zero) and not alone,
         "preview_s": [float(tau) for tau in preview_s or ()],
         "residual_inputs": residual_inputs,
+        "fade_above": None if alone or fade_above is None else float(fade_above),
     }
 
 
@@ -166,6 +174,8 @@ class ResidualComposer:
     inputs : {"all", "reference"}
         ``"reference"``: the learner sees the observation's reference entries and the
         preview only (no state, no signals; needs a baseline).
+    fade_above : float or None
+        Fade the residual out as the base's ``|action|`` rises from this to 1; None: never.
     """
 
     def __init__(
@@ -177,6 +187,7 @@ class ResidualComposer:
         signals: tuple[str, ...] = SIGNAL_NAMES,
         preview: ReferencePreview | None = None,
         inputs: str = "all",
+        fade_above: float | None = None,
     ) -> None:
         if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"residual scale must be > 0, got {scale!r}")
@@ -190,8 +201,10 @@ class ResidualComposer:
             include_signals,
             hold_zero,
             residual_inputs=inputs,
+            fade_above=fade_above,
         )
         self.inputs = inputs
+        self.fade_above = settings["fade_above"]
         self.scale = settings["residual_scale"]
         self.include_signals = settings["include_signals"]
         self.hold_zero = settings["hold_zero"]
@@ -257,6 +270,8 @@ class ResidualComposer:
         a = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
         if self.hold_zero and self.base.hold.active:
             a = 0.0
+        if self.fade_above is not None:
+            a *= min(1.0, max(0.0, (1.0 - abs(self._base_action)) / (1.0 - self.fade_above)))
         env_action = np.array(
             [min(1.0, max(-1.0, self._base_action + self.scale * a))], dtype=np.float32
         )
@@ -277,10 +292,11 @@ def make_composer(
     signals: tuple[str, ...] = SIGNAL_NAMES,
     preview_s: Sequence[float] | None = None,
     inputs: str = "all",
+    fade_above: float | None = None,
 ) -> ResidualComposer:
     """A composer for ``env`` with the baseline named ``base`` (or None for pure RL), a
-    preview of ``env``'s reference if ``preview_s`` names look-aheads (s), and the
-    learner's ``inputs`` (:data:`RESIDUAL_INPUTS`)."""
+    preview of ``env``'s reference if ``preview_s`` names look-aheads (s), the learner's
+    ``inputs`` (:data:`RESIDUAL_INPUTS`) and the fade near saturation (``fade_above``)."""
     base_controller = None if base in (None, "none") else controller(base, env)
     u = env.unwrapped
     preview = (
@@ -289,7 +305,7 @@ def make_composer(
         else None
     )
     return ResidualComposer(
-        base_controller, scale, include_signals, hold_zero, signals, preview, inputs
+        base_controller, scale, include_signals, hold_zero, signals, preview, inputs, fade_above
     )
 
 
@@ -309,8 +325,8 @@ class ResidualWrapper(gym.Wrapper):
     for each step it skips up to the time limit: a costly upright step earns more than
     ``-c`` (the env keeps every upright step's reward positive), so ending the episode
     early never pays even when staying up would cost on every step; ``hold_zero`` and
-    ``preview_s`` and ``residual_inputs`` as in :class:`ResidualComposer` and
-    :func:`make_composer`.
+    ``preview_s``, ``residual_inputs`` and ``fade_above`` as in :class:`ResidualComposer`
+    and :func:`make_composer`.
     """
 
     def __init__(
@@ -325,6 +341,7 @@ class ResidualWrapper(gym.Wrapper):
         cost_penalty: float = 0.0,
         preview_s: Sequence[float] | None = None,
         residual_inputs: str = "all",
+        fade_above: float | None = None,
     ) -> None:
         super().__init__(env)
         if int(action_repeat) != action_repeat or action_repeat < 1:
@@ -348,6 +365,7 @@ class ResidualWrapper(gym.Wrapper):
             hold_zero,
             preview_s=preview_s,
             inputs=residual_inputs,
+            fade_above=fade_above,
         )
         self.action_repeat = int(action_repeat)
         self.residual_penalty = float(residual_penalty)

@@ -76,6 +76,7 @@ def make_training_env(
         "cost_penalty": cfg.get("cost_penalty", 0.0),
         "preview_s": cfg.get("preview_s"),
         "residual_inputs": cfg.get("residual_inputs", "all"),
+        "fade_above": cfg.get("fade_above"),
     }
 
     def residual_env(**env_kwargs: Any) -> ResidualWrapper:
@@ -360,6 +361,7 @@ def _manifest(
             cfg.get("hold_zero", False),
             cfg.get("preview_s"),
             cfg.get("residual_inputs", "all"),
+            cfg.get("fade_above"),
         ),
         "normalize": bool(cfg["normalize"]),
         "action_repeat": int(cfg.get("action_repeat", 1)),
