@@ -1,5 +1,5 @@
 # Experiment: the preview residual on the tuned PullCart controller, with every candidate of an
-# ARS update scored on the same episodes (common_episodes; README, "Common episodes for ARS").
+# ARS update scored on the same episodes (common_episodes; docs/experiments.md, "Common episodes for ARS").
 # The recipe of sweeps/pullcart_preview.yaml (lqr_dob_ff_tuned base, preview 0.2, 0.4 and
 # 0.8 s ahead, 5 training seeds) at 400 000 decisions instead of 500 000, to stay within the
 # 10 minutes of training per seed on this machine. On the 2-core development machine:

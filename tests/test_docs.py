@@ -22,7 +22,9 @@ def _tracked() -> set[str]:
     return set(out.splitlines())
 
 
-@pytest.mark.parametrize("doc", ["README.md", "docs/design.md", "examples/README.md"])
+@pytest.mark.parametrize(
+    "doc", ["README.md", "docs/design.md", "docs/experiments.md", "examples/README.md"]
+)
 def test_every_relative_link_and_image_is_tracked_by_git(doc):
     tracked = _tracked()
     links = [m for m in LINK.findall((ROOT / doc).read_text()) if "://" not in m]

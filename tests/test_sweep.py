@@ -421,8 +421,8 @@ def test_the_hold_experiment_differs_from_the_shipped_residual_only_in_the_hold(
         "lqr_dob_ff",
         shipped["timesteps"],
     )
-    # The hold experiment predates the rows' common episodes (README, "Tried: a residual that
-    # keeps acting during the hold").
+    # The hold experiment predates the rows' common episodes (docs/experiments.md, "Tried: a
+    # residual that keeps acting during the hold").
     assert hold["set"] == ["hold_zero=false"]
     assert shipped["set"] == ["common_episodes=true", "fade_above=0.5"]
 
@@ -449,8 +449,7 @@ def test_the_pullcart_experiments_add_one_option_at_a_time():
     names = ("pullcart_preview", "pullcart_crn", "pullcart_feedforward")
     (preview,), (crn,), (ff,) = (load_sweep(SWEEPS / f"{n}.yaml")["methods"] for n in names)
     assert crn["set"] == [*preview["set"], "common_episodes=true"]
-    added = ["residual_inputs=reference", "fade_above=0.5"]
-    assert sorted(ff["set"]) == sorted([*crn["set"], *added])
+    assert sorted(ff["set"]) == sorted([*crn["set"], "residual_inputs=reference"])
     assert (preview["timesteps"], crn["timesteps"]) == (500000, 400000)
     shipped = next(
         m for m in load_sweep(SWEEPS / "residuals.yaml")["methods"] if m["name"] == "residual_tuned"
