@@ -18,7 +18,12 @@ import yaml
 
 from wipcart.agents.algorithms import ALGOS, TrainConfigError
 from wipcart.agents.residual import RESIDUAL_INPUTS
-from wipcart.core.checks import check_choice, parse_assignments, preview_horizons
+from wipcart.core.checks import (
+    check_choice,
+    fade_fraction,
+    parse_assignments,
+    preview_horizons,
+)
 
 CONFIG_KEYS = frozenset(
     {
@@ -212,14 +217,10 @@ def _check_values(cfg: dict[str, Any]) -> None:
         check_choice(
             cfg["residual_inputs"], RESIDUAL_INPUTS, "config residual_inputs", TrainConfigError
         )
-    fade = cfg.get("fade_above")
-    if fade is not None and (
-        isinstance(fade, bool) or not isinstance(fade, (int, float)) or not 0 <= fade < 1
-    ):
-        raise TrainConfigError(
-            f"config fade_above must be a fraction of the torque limit in [0, 1), or null for"
-            f" no fade, got {fade!r}"
-        )
+    try:
+        fade_fraction(cfg.get("fade_above"))
+    except ValueError as err:
+        raise TrainConfigError(f"config {err}") from None
     if (hp.get("n_top") or 0) > (hp.get("n_delta") or math.inf):  # None: ARS's default
         raise TrainConfigError(
             f"config hyperparams.n_top ({hp['n_top']}) must be <= hyperparams.n_delta"

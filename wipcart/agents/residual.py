@@ -48,7 +48,7 @@ import numpy as np
 
 from wipcart.baselines import PaperController
 from wipcart.calibration.factory import controller
-from wipcart.core.checks import check_choice, preview_horizons
+from wipcart.core.checks import check_choice, fade_fraction, preview_horizons
 from wipcart.core.observation import REF_WHEEL_ACCEL, REF_WHEEL_ANGLE
 
 SIGNAL_NAMES: tuple[str, ...] = (
@@ -84,8 +84,7 @@ def residual_settings(
     these in the manifest; evaluation rebuilds from them."""
     alone = base in (None, "none")
     check_choice(residual_inputs, RESIDUAL_INPUTS, "residual_inputs")
-    if fade_above is not None and not (isinstance(fade_above, float | int) and 0 <= fade_above < 1):
-        raise ValueError(f"fade_above must be a fraction in [0, 1) or null, got {fade_above!r}")
+    fade_above = fade_fraction(fade_above)
     if alone and residual_inputs != "all":
         raise ValueError(
             f"residual_inputs {residual_inputs!r} needs a base controller: a policy acting "
@@ -100,7 +99,7 @@ def residual_settings(
         "hold_zero": bool(hold_zero) and not alone,
         "preview_s": [float(tau) for tau in preview_s or ()],
         "residual_inputs": residual_inputs,
-        "fade_above": None if alone or fade_above is None else float(fade_above),
+        "fade_above": None if alone else fade_above,
     }
 
 

@@ -100,3 +100,16 @@ def preview_horizons(values: Any) -> tuple[float, ...]:
             f" leave it out for none), got {values!r}"
         )
     return tuple(float(t) for t in values)
+
+
+def fade_fraction(value: Any) -> float | None:
+    """A residual's ``fade_above``: None (no fade) or a fraction of the torque limit in
+    [0, 1); ValueError otherwise."""
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 1:
+        raise ValueError(
+            "fade_above must be a fraction of the torque limit in [0, 1), or null for no fade,"
+            f" got {value!r}"
+        )
+    return float(value)
