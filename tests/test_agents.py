@@ -10,10 +10,13 @@ import numpy as np
 import pytest
 
 from wipcart.agents.policies import LearnedPolicy
-from wipcart.agents.residual import SIGNAL_NAMES, ResidualComposer, ResidualWrapper
+from wipcart.agents.residual import SIGNAL_NAMES, ResidualComposer, make_composer
+from wipcart.agents.wrapper import ResidualWrapper
 from wipcart.baselines import make
 from wipcart.cli import main
 from wipcart.core.observation import OBSERVATION_NAMES
+from wipcart.evaluation.metrics import episode_metrics
+from wipcart.evaluation.rollout import rollout
 
 from .conftest import run_episode
 
@@ -255,6 +258,8 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "residual_inputs=state"], "unknown config residual_inputs 'state'"),
         (["--base", "none", "--set", "residual_inputs=reference"], "needs a --base"),
         (["--set", "fade_above=1"], "config fade_above must be a fraction of the torque limit"),
+        (["--base", "lqr", "--set", "detector_penalty=10"], "and base 'lqr' has none"),
+        (["--set", "detector_penalty=-1"], "config detector_penalty must be a number >= 0"),
     ],
 )
 def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, message):
@@ -775,9 +780,55 @@ def test_the_cost_penalty_charges_a_termination_for_the_steps_it_skips():
     assert r1 < -c * (limit - t + 1)
 
 
-def test_a_cost_penalty_without_a_time_limit_is_refused():
+class _Pushing:
+    """The base plus a constant residual ``push``, as a rollout policy (with its signals)."""
+
+    def __init__(self, env: gym.Env, push: float) -> None:
+        self.composer = make_composer(env, "lqr_dob_ff", 1.0, True)
+        self.push = np.full(1, push, dtype=np.float32)
+
+    def reset(self) -> None:
+        self.composer.reset()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        self.composer.observe(obs)
+        return self.composer.compose(self.push)
+
+    @property
+    def signals(self) -> dict:
+        return self.composer.base.signals
+
+
+# A missed bump; a false alarm (zero residual: the base's episode); a full push on top of
+# the base, which falls before the bumps: each is met and missed, as the metric counts it.
+@pytest.mark.parametrize(("seed", "push"), [(1, 0.0), (32, 0.0), (1, 1.0)])
+def test_the_detector_penalty_charges_the_metrics_false_alarms_and_missed_bumps(seed, push):
+    """The penalty charged on the episode's last step is p times the false alarms plus missed
+    bumps that the metric counts on a rollout of the same policy."""
+    env_id, p = "wipcart/PushCartBump-v1", 3.0
+    env = gym.make(env_id)
+    m = episode_metrics(rollout(env, _Pushing(env, push), seed=seed))
+    mistakes = m["false_alarms"] + m["collisions_missed"]
+    assert mistakes >= 1 and m["failed"] == (push != 0)
+    plain = ResidualWrapper(gym.make(env_id), "lqr_dob_ff", scale=1.0)
+    shaped = ResidualWrapper(gym.make(env_id), "lqr_dob_ff", scale=1.0, detector_penalty=p)
+    plain.reset(seed=seed)
+    shaped.reset(seed=seed)
+    action = np.full(1, push, dtype=np.float32)
+    done = False
+    while not done:
+        _, r0, *_ = plain.step(action)
+        _, r1, terminated, truncated, _ = shaped.step(action)
+        done = terminated or truncated
+        assert r1 == (r0 - p * mistakes if done else r0)
+    assert terminated == (push != 0)
+
+
+def test_a_penalty_the_env_or_base_cannot_honour_is_refused():
     with pytest.raises(ValueError, match="time limit"):
         ResidualWrapper(gym.make("wipcart/PushCartRamp-v1").unwrapped, "lqr_dob_ff", cost_penalty=1)
+    with pytest.raises(ValueError, match="base 'lqr' has none"):
+        ResidualWrapper(gym.make("wipcart/PushCartBump-v1"), "lqr", detector_penalty=1)
 
 
 def test_a_recurrent_policy_carries_its_memory_through_the_episode(tmp_path):

@@ -387,6 +387,9 @@ README_CONFIGS = [
     ("pullcart_crn", 5, 2),
     ("pullcart_feedforward", 5, 2),
     ("bump_crn", 10, 2),
+    ("bump_detector", 10, 2),
+    ("pullcart_feedforward_fade", 5, 2),
+    ("bump_feedforward", 5, 2),
 ]
 
 
@@ -470,6 +473,30 @@ def test_the_bump_experiment_is_the_readme_rows_recipe_on_pushcartbump():
         assert method["set"] == ["common_episodes=true"]
         assert row["set"] == [*method["set"], "fade_above=0.5"]
         assert (method["algo"], method["timesteps"]) == (row["algo"], row["timesteps"])
+
+
+def test_the_detector_and_fade_experiments_add_one_option_to_what_they_test():
+    """bump_detector is the rows' PushCartBump recipe plus the detector penalty;
+    pullcart_feedforward_fade is the learned feedforward plus the rows' fade, and
+    bump_feedforward the same on PushCartBump."""
+    rows = {m["base"]: m for m in load_sweep(SWEEPS / "residuals.yaml")["methods"]}
+    detector = load_sweep(SWEEPS / "bump_detector.yaml")
+    assert detector["envs"] == ["wipcart/PushCartBump-v1"]
+    assert {m["base"] for m in detector["methods"]} == set(rows)
+    for method in detector["methods"]:
+        row = rows[method["base"]]
+        assert method["set"] == [*row["set"], "detector_penalty=10"]
+        assert (method["algo"], method["timesteps"]) == (row["algo"], row["timesteps"])
+    (ff,), (faded,) = (
+        load_sweep(SWEEPS / f"{n}.yaml")["methods"]
+        for n in ("pullcart_feedforward", "pullcart_feedforward_fade")
+    )
+    assert faded["set"] == [*ff["set"], "fade_above=0.5"]
+    assert {k: v for k, v in faded.items() if k != "set"} == {
+        k: v for k, v in ff.items() if k != "set"
+    }
+    bump = load_sweep(SWEEPS / "bump_feedforward.yaml")
+    assert bump["envs"] == ["wipcart/PushCartBump-v1"] and bump["methods"] == [faded]
 
 
 BAD = [

@@ -2,7 +2,7 @@
 
 :class:`ResidualComposer` is the one place where a learned action and a
 baseline's torque are combined and where the learner's observation is built;
-the training wrapper (:class:`ResidualWrapper`) and the evaluation adapter
+the training wrapper (:class:`wipcart.agents.wrapper.ResidualWrapper`) and the evaluation adapter
 (:class:`wipcart.agents.policies.LearnedPolicy`) both use it, so a policy sees
 exactly at evaluation what it saw in training.
 
@@ -306,92 +306,3 @@ def make_composer(
     return ResidualComposer(
         base_controller, scale, include_signals, hold_zero, signals, preview, inputs, fade_above
     )
-
-
-class ResidualWrapper(gym.Wrapper):
-    """Gymnasium wrapper: the agent's action is a residual on ``base``'s action.
-
-    The baseline runs every env step; the learned residual is held for
-    ``action_repeat`` steps (the rewards of those steps are summed), which
-    shortens the horizon the learner must assign credit over without slowing
-    the balance loop. ``info["base_action"]`` and ``info["residual_action"]``
-    record both parts of the last step. A zero action reproduces the baseline
-    exactly. ``residual_penalty`` ``w`` subtracts ``w a_res^2`` per env step from the
-    reward, ``a_res`` the normalised torque the residual really added (a penalty on the
-    residual's size, Johannink et al. 2019); ``cost_penalty`` ``c`` subtracts ``c`` on every
-    env step with a safety event (``info["cost"]``: tilt margin, saturation, failure), a
-    fixed-multiplier stand-in for a constrained learner, and charges a termination ``c``
-    for each step it skips up to the time limit: a costly upright step earns more than
-    ``-c`` (the env keeps every upright step's reward positive), so ending the episode
-    early never pays even when staying up would cost on every step; ``hold_zero`` and
-    ``preview_s``, ``residual_inputs`` and ``fade_above`` as in :class:`ResidualComposer`
-    and :func:`make_composer`.
-    """
-
-    def __init__(
-        self,
-        env: gym.Env,
-        base: str | None,
-        scale: float = 0.3,
-        include_signals: bool = True,
-        action_repeat: int = 1,
-        hold_zero: bool = False,
-        residual_penalty: float = 0.0,
-        cost_penalty: float = 0.0,
-        preview_s: Sequence[float] | None = None,
-        residual_inputs: str = "all",
-        fade_above: float | None = None,
-    ) -> None:
-        super().__init__(env)
-        if int(action_repeat) != action_repeat or action_repeat < 1:
-            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
-        for name, value in (("residual_penalty", residual_penalty), ("cost_penalty", cost_penalty)):
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
-        self.cost_penalty = float(cost_penalty)
-        self.max_episode_steps = env.spec.max_episode_steps if env.spec is not None else None
-        if self.cost_penalty > 0 and self.max_episode_steps is None:
-            raise ValueError(
-                "cost_penalty > 0 charges a termination for the steps it skips, which needs the"
-                " episode's time limit: make the env with gym.make (or max_episode_steps=...)"
-            )
-        self._elapsed_steps = 0
-        self.composer = make_composer(
-            env,
-            base,
-            scale,
-            include_signals,
-            hold_zero,
-            preview_s=preview_s,
-            inputs=residual_inputs,
-            fade_above=fade_above,
-        )
-        self.action_repeat = int(action_repeat)
-        self.residual_penalty = float(residual_penalty)
-        self.observation_space = self.composer.observation_space(env.observation_space)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-
-    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
-        obs, info = self.env.reset(**kwargs)
-        self._elapsed_steps = 0
-        self.composer.reset()
-        return self.composer.observe(obs), info
-
-    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        total = 0.0
-        for _ in range(self.action_repeat):
-            env_action = self.composer.compose(action)
-            base_action = self.composer.base_action
-            obs, reward, terminated, truncated, info = self.env.step(env_action)
-            self._elapsed_steps += 1
-            residual = float(env_action[0]) - base_action
-            total += float(reward) - self.residual_penalty * residual * residual
-            total -= self.cost_penalty * info["cost"]
-            view = self.composer.observe(obs)
-            if terminated and self.cost_penalty:
-                total -= self.cost_penalty * max(self.max_episode_steps - self._elapsed_steps, 0)
-            if terminated or truncated:
-                break
-        info["base_action"] = base_action
-        info["residual_action"] = residual
-        return view, total, terminated, truncated, info

@@ -48,8 +48,9 @@ from wipcart.agents.checkpoints import (
 )
 from wipcart.agents.common_episodes import CommonEpisodes
 from wipcart.agents.config import check_combination, load_config
-from wipcart.agents.residual import ResidualWrapper, residual_settings
+from wipcart.agents.residual import residual_settings
 from wipcart.agents.warm_start import CriticWarmup, zero_last_actor_layer
+from wipcart.agents.wrapper import ResidualWrapper
 from wipcart.baselines import VARIANTS
 from wipcart.core.checks import check_choice
 from wipcart.core.files import write_atomic, write_text_atomic
@@ -77,6 +78,7 @@ def make_training_env(
         "preview_s": cfg.get("preview_s"),
         "residual_inputs": cfg.get("residual_inputs", "all"),
         "fade_above": cfg.get("fade_above"),
+        "detector_penalty": cfg.get("detector_penalty", 0.0),
     }
 
     def residual_env(**env_kwargs: Any) -> ResidualWrapper:

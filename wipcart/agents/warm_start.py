@@ -14,7 +14,7 @@ What the residual-RL literature does to improve a good base controller (Silver e
 Low initial exploration is each algorithm's own setting (PPO's and SAC's
 ``policy_kwargs.log_std_init``, TD3's ``action_noise_std``, ARS's ``delta_std``); the
 penalty on the residual's size is the wrapper's ``residual_penalty``
-(:class:`wipcart.agents.residual.ResidualWrapper`).
+(:class:`wipcart.agents.wrapper.ResidualWrapper`).
 """
 
 from __future__ import annotations

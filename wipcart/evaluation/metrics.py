@@ -78,8 +78,50 @@ def steady_steps(dt: float) -> int:
     return round(STEADY_WINDOW_S / dt)
 
 
+def match_alarms(
+    alarm_times_s: np.ndarray, bump_schedule: list[dict[str, Any]], end_s: float
+) -> tuple[list[tuple[dict[str, Any], np.ndarray]], int]:
+    """The bumps that start before ``end_s`` (s), each with the alarms (times in s) that
+    detect it, and how many alarms are false.
+
+    An alarm from a bump's start to :data:`DETECT_WINDOW_S` after its end detects it; one up
+    to :data:`AFTERMATH_WINDOW_S` after its end belongs to it; any other alarm is false. One
+    rule for the metric (:func:`match_bumps`) and for training signals that charge the
+    detector's mistakes (``detector_penalty`` of the residual wrapper).
+
+    Returns
+    -------
+    met : list of (dict, ndarray)
+        In schedule order, each bump starting before ``end_s`` and the indices into
+        ``alarm_times_s`` of the alarms that detect it (empty: missed).
+    false_alarms : int
+        Alarms belonging to no bump.
+    """
+    alarm_times_s = np.asarray(alarm_times_s, dtype=float)
+    used = np.zeros(len(alarm_times_s), dtype=bool)
+    met = []
+    for bump in bump_schedule:
+        t0 = bump["start_s"]
+        if t0 >= end_s:
+            continue  # the episode ended first
+        after = alarm_times_s - (t0 + bump["duration_s"])
+        started = alarm_times_s >= t0
+        detecting = started & (after <= DETECT_WINDOW_S + _WINDOW_TOLERANCE_S)
+        met.append((bump, np.nonzero(detecting)[0]))
+        used[started & (after <= AFTERMATH_WINDOW_S + _WINDOW_TOLERANCE_S)] = True
+    return met, int((~used).sum())
+
+
+def bumps_starting(bump_schedule: list[dict[str, Any]], from_s: float, to_s: float) -> int:
+    """How many bumps of ``bump_schedule`` start in ``[from_s, to_s)`` (s): after a failure
+    at ``from_s``, the bumps the episode's registered length ``to_s`` still held, each
+    counted as met and missed."""
+    return sum(1 for b in bump_schedule if from_s <= b["start_s"] < to_s)
+
+
 def match_bumps(trace: Trace) -> tuple[list[dict[str, Any]], int]:
-    """One record per bump (true size, detected, latency) and the count of false alarms.
+    """One record per bump (true size, detected, latency) and the count of false alarms
+    (:func:`match_alarms`).
 
     A bump's *size* is the largest change of the true generalised disturbance
     (norm of ``[d_psi, d_theta]``, N m) from just before it to 0.1 s after it
@@ -92,32 +134,27 @@ def match_bumps(trace: Trace) -> tuple[list[dict[str, Any]], int]:
     else:
         alarm_times = np.zeros(0)
     d = np.column_stack([trace["tau_d_psi_nm"], trace["tau_d_theta_nm"]])
-    used = np.zeros(len(alarm_times), dtype=bool)
+    met, false_alarms = match_alarms(alarm_times, trace.bump_schedule, t[-1])
     records = []
-    for bump in trace.bump_schedule:
+    for bump, detecting in met:
         t0 = bump["start_s"]
         t1 = t0 + bump["duration_s"]
-        if t0 >= t[-1]:
-            continue  # the episode ended first
         # The last row before the bump acts is the one at its start time (row k is the state
         # after step k); found by time, as t0 / dt may round below the step it names.
         before = d[min(int(np.searchsorted(t, t0 - _WINDOW_TOLERANCE_S)), len(d) - 1)]
         during = (t >= t0) & (t < t1 + 0.1)
         size = float(np.max(np.linalg.norm(d[during] - before, axis=1))) if during.any() else 0.0
-        after = alarm_times - t1
-        hits = np.nonzero((alarm_times >= t0) & (after <= DETECT_WINDOW_S + _WINDOW_TOLERANCE_S))[0]
-        used[(alarm_times >= t0) & (after <= AFTERMATH_WINDOW_S + _WINDOW_TOLERANCE_S)] = True
         records.append(
             {
                 "target": bump["target"],
                 "force_n": bump["force_n"],
                 "duration_s": bump["duration_s"],
                 "size_nm": size,
-                "detected": len(hits) > 0,
-                "latency_s": float(alarm_times[hits[0]] - t0) if len(hits) else math.nan,
+                "detected": len(detecting) > 0,
+                "latency_s": float(alarm_times[detecting[0]] - t0) if len(detecting) else math.nan,
             }
         )
-    return records, int((~used).sum())
+    return records, false_alarms
 
 
 def lost_steps(trace: Trace) -> int:
@@ -141,8 +178,9 @@ def skipped_bumps(trace: Trace) -> int:
     last step and before the registered length ends. Each counts as missed."""
     if not lost_steps(trace):
         return 0
-    end_s, length_s = trace["time_s"][-1], trace.registered_steps * trace.dt
-    return sum(1 for b in trace.bump_schedule if end_s <= b["start_s"] < length_s)
+    return bumps_starting(
+        trace.bump_schedule, trace["time_s"][-1], trace.registered_steps * trace.dt
+    )
 
 
 def episode_metrics(trace: Trace) -> dict[str, float]:

@@ -1,0 +1,153 @@
+"""The training env of a residual: the learned action composed with a baseline's torque
+(:class:`wipcart.agents.residual.ResidualComposer`) and the reward the learner is trained
+on, the env's reward less the configured penalties (README, "Learned controllers")."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from wipcart.agents.residual import make_composer
+from wipcart.evaluation.metrics import bumps_starting, match_alarms
+
+
+class ResidualWrapper(gym.Wrapper):
+    """Gymnasium wrapper: the agent's action is a residual on ``base``'s action.
+
+    The baseline runs every env step; the learned residual is held for
+    ``action_repeat`` steps (the rewards of those steps are summed), which
+    shortens the horizon the learner must assign credit over without slowing
+    the balance loop. ``info["base_action"]`` and ``info["residual_action"]``
+    record both parts of the last step. A zero action reproduces the baseline
+    exactly. ``residual_penalty`` ``w`` subtracts ``w a_res^2`` per env step from the
+    reward, ``a_res`` the normalised torque the residual really added (a penalty on the
+    residual's size, Johannink et al. 2019); ``cost_penalty`` ``c`` subtracts ``c`` on every
+    env step with a safety event (``info["cost"]``: tilt margin, saturation, failure), a
+    fixed-multiplier stand-in for a constrained learner, and charges a termination ``c``
+    for each step it skips up to the time limit: a costly upright step earns more than
+    ``-c`` (the env keeps every upright step's reward positive), so ending the episode
+    early never pays even when staying up would cost on every step.
+    ``detector_penalty`` ``p`` charges the safety events the env cannot see, the base's
+    collision detector's: ``p`` for each false alarm and each missed bump, matched to the
+    episode's bump schedule by the metric's rule
+    (:func:`wipcart.evaluation.metrics.match_alarms`; after a failure, the bumps the episode
+    did not live to meet count as missed) and subtracted on the episode's last step, when
+    the matching is final (an alarm up to 1 s after a bump still belongs to it).
+    ``hold_zero``, ``preview_s``, ``residual_inputs`` and ``fade_above`` as in
+    :class:`~wipcart.agents.residual.ResidualComposer` and
+    :func:`~wipcart.agents.residual.make_composer`.
+    """
+
+    def __init__(
+        self,
+        env: gym.Env,
+        base: str | None,
+        scale: float = 0.3,
+        include_signals: bool = True,
+        action_repeat: int = 1,
+        hold_zero: bool = False,
+        residual_penalty: float = 0.0,
+        cost_penalty: float = 0.0,
+        preview_s: Sequence[float] | None = None,
+        residual_inputs: str = "all",
+        fade_above: float | None = None,
+        detector_penalty: float = 0.0,
+    ) -> None:
+        super().__init__(env)
+        if int(action_repeat) != action_repeat or action_repeat < 1:
+            raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
+        penalties = {
+            "residual_penalty": residual_penalty,
+            "cost_penalty": cost_penalty,
+            "detector_penalty": detector_penalty,
+        }
+        for name, value in penalties.items():
+            if not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+        self.cost_penalty = float(cost_penalty)
+        self.max_episode_steps = env.spec.max_episode_steps if env.spec is not None else None
+        if self.cost_penalty > 0 and self.max_episode_steps is None:
+            raise ValueError(
+                "cost_penalty > 0 charges a termination for the steps it skips, which needs the"
+                " episode's time limit: make the env with gym.make (or max_episode_steps=...)"
+            )
+        self._elapsed_steps = 0
+        self.composer = make_composer(
+            env,
+            base,
+            scale,
+            include_signals,
+            hold_zero,
+            preview_s=preview_s,
+            inputs=residual_inputs,
+            fade_above=fade_above,
+        )
+        self.detector_penalty = float(detector_penalty)
+        detector = getattr(self.composer.base, "detector", None)
+        if self.detector_penalty > 0 and detector is None:
+            raise ValueError(
+                f"detector_penalty > 0 charges the base's collision detector, and base {base!r}"
+                " has none: use a base with a detector (lqr_dob_ff, lqr_dob_ff_tuned, ...) or"
+                " detector_penalty 0"
+            )
+        self.action_repeat = int(action_repeat)
+        self.residual_penalty = float(residual_penalty)
+        self.observation_space = self.composer.observation_space(env.observation_space)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self._bump_schedule: list[dict[str, Any]] = []
+        self._alarm_times_s: list[float] = []
+        self._time_s = 0.0
+
+    def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self._elapsed_steps = 0
+        self.composer.reset()
+        view = self.composer.observe(obs)
+        self._bump_schedule = info["bump_schedule"]
+        self._alarm_times_s = []
+        self._time_s = info["time_s"]
+        return view, info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        total = 0.0
+        for _ in range(self.action_repeat):
+            env_action = self.composer.compose(action)
+            base_action = self.composer.base_action
+            if self.detector_penalty and self.composer.base.signals["detector_alarm"]:
+                # Kept with the time of the observation that raised it, as the metric does.
+                self._alarm_times_s.append(self._time_s)
+            obs, reward, terminated, truncated, info = self.env.step(env_action)
+            self._elapsed_steps += 1
+            self._time_s = info["time_s"]
+            residual = float(env_action[0]) - base_action
+            total += float(reward) - self.residual_penalty * residual * residual
+            total -= self.cost_penalty * info["cost"]
+            view = self.composer.observe(obs)
+            if terminated and self.cost_penalty:
+                total -= self.cost_penalty * max(self.max_episode_steps - self._elapsed_steps, 0)
+            if terminated or truncated:
+                total -= self.detector_penalty * self.detector_mistakes(terminated)
+                break
+        info["base_action"] = base_action
+        info["residual_action"] = residual
+        return view, total, terminated, truncated, info
+
+    def detector_mistakes(self, failed: bool = False) -> int:
+        """The base detector's false alarms and missed bumps so far in the episode, as the
+        metric counts them: after a failure (``failed``) the bumps the episode's registered
+        length still held count as missed. 0 without ``detector_penalty``, which records no
+        alarms."""
+        if not self.detector_penalty:
+            return 0
+        met, false_alarms = match_alarms(
+            np.asarray(self._alarm_times_s), self._bump_schedule, self._time_s
+        )
+        missed = sum(1 for _, hits in met if len(hits) == 0)
+        if failed:
+            u = self.env.unwrapped
+            missed += bumps_starting(self._bump_schedule, self._time_s, u.episode_steps * u.dt)
+        return false_alarms + missed
