@@ -994,3 +994,14 @@ def test_ars_scores_its_candidates_with_the_penalised_return():
     assert scored == pytest.approx(received, abs=1e-3)  # the Monitor rounds each return to 1e-6
     plain, _ = score("residual_penalty=0", "cost_penalty=0")
     assert plain - scored > 10  # the same episode and actions: the penalties are in the score
+
+
+def test_the_training_env_takes_the_detector_penalty_from_the_config():
+    from wipcart.agents.config import load_config
+    from wipcart.agents.training import make_training_env
+
+    env_id = "wipcart/PushCartBump-v1"
+    cfg = load_config("ars", env_id, overrides=["detector_penalty=2.5"])
+    venv = make_training_env(env_id, "lqr_dob_ff", cfg, seed=0, monitor_dir=None, norm_reward=False)
+    assert venv.get_attr("detector_penalty") == [2.5]
+    venv.close()
