@@ -18,7 +18,7 @@ import yaml
 
 from wipcart.agents.algorithms import ALGOS, TrainConfigError
 from wipcart.agents.residual import RESIDUAL_INPUTS
-from wipcart.baselines import VARIANTS
+from wipcart.agents.wrapper import check_detector_penalty
 from wipcart.core.checks import (
     check_choice,
     fade_fraction,
@@ -113,12 +113,10 @@ def check_combination(algo: str, base: str | None, cfg: dict[str, Any]) -> None:
             f"config common_episodes is for ARS with n_envs 1 (got algo {algo!r}, n_envs "
             f"{cfg['n_envs']}): it seeds the episodes of each update's candidates alike"
         )
-    if cfg.get("detector_penalty") and (base is None or not VARIANTS[base].detector):
-        raise TrainConfigError(
-            f"config detector_penalty charges the base's collision detector, and base {base!r}"
-            " has none: train on a base with a detector (lqr_dob_ff, lqr_dob_ff_tuned, ...) or"
-            " set detector_penalty=0"
-        )
+    try:
+        check_detector_penalty(cfg.get("detector_penalty", 0.0), base)
+    except ValueError as err:
+        raise TrainConfigError(f"config {err}") from None
     if base is None and cfg.get("residual_inputs", "all") != "all":
         raise TrainConfigError(
             f"config residual_inputs {cfg['residual_inputs']!r} needs a --base: a policy "

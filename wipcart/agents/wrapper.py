@@ -12,7 +12,18 @@ import gymnasium as gym
 import numpy as np
 
 from wipcart.agents.residual import make_composer
+from wipcart.baselines import VARIANTS
 from wipcart.evaluation.metrics import bumps_starting, match_alarms
+
+
+def check_detector_penalty(penalty: float, base: str | None) -> None:
+    """Refuse a ``detector_penalty`` for a base without a collision detector (ValueError)."""
+    if penalty and (base in (None, "none") or not VARIANTS[base].detector):
+        raise ValueError(
+            f"detector_penalty charges the base's collision detector, and base {base!r} has"
+            " none: use a base with a detector (lqr_dob_ff, lqr_dob_ff_tuned, ...) or"
+            " detector_penalty 0"
+        )
 
 
 class ResidualWrapper(gym.Wrapper):
@@ -86,14 +97,8 @@ class ResidualWrapper(gym.Wrapper):
             inputs=residual_inputs,
             fade_above=fade_above,
         )
+        check_detector_penalty(detector_penalty, base)
         self.detector_penalty = float(detector_penalty)
-        detector = getattr(self.composer.base, "detector", None)
-        if self.detector_penalty > 0 and detector is None:
-            raise ValueError(
-                f"detector_penalty > 0 charges the base's collision detector, and base {base!r}"
-                " has none: use a base with a detector (lqr_dob_ff, lqr_dob_ff_tuned, ...) or"
-                " detector_penalty 0"
-            )
         self.action_repeat = int(action_repeat)
         self.residual_penalty = float(residual_penalty)
         self.observation_space = self.composer.observation_space(env.observation_space)
