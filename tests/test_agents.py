@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import json
 import sys
 
@@ -9,8 +10,14 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
+from wipcart.agents.algorithms import TrainConfigError
 from wipcart.agents.policies import LearnedPolicy
-from wipcart.agents.residual import SIGNAL_NAMES, ResidualComposer, make_composer
+from wipcart.agents.residual import (
+    SIGNAL_NAMES,
+    ResidualComposer,
+    make_composer,
+    residual_settings,
+)
 from wipcart.agents.wrapper import ResidualWrapper
 from wipcart.baselines import make
 from wipcart.cli import main
@@ -256,7 +263,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "common_episodes=true"], "common_episodes is for ARS with n_envs 1"),
         (["--algo", "ars", "--n-envs", "2", "--set", "common_episodes=true"], "n_envs 2"),
         (["--set", "residual_inputs=state"], "unknown config residual_inputs 'state'"),
-        (["--base", "none", "--set", "residual_inputs=reference"], "needs a --base"),
+        (["--base", "none", "--set", "residual_inputs=reference"], "needs a base controller"),
         (["--set", "fade_above=1"], "config fade_above must be a fraction of the torque limit"),
         (["--base", "lqr", "--set", "detector_penalty=10"], "and base 'lqr' has none"),
         (["--set", "detector_penalty=-1"], "config detector_penalty must be a number >= 0"),
@@ -634,7 +641,7 @@ def test_zero_init_actor_makes_step_zero_the_base_controller(tmp_path):
     from wipcart.agents.training import _new_model, _warm_start, make_training_env
 
     cfg = load_config("ppo", "wipcart/PullCart-v1", None, ["n_envs=1", "zero_init_actor=true"])
-    venv = make_training_env("wipcart/PullCart-v1", "lqr_dob_ff", cfg, 0, None, False)
+    venv = make_training_env("wipcart/PullCart-v1", "ppo", "lqr_dob_ff", cfg, 0, None)
     model = _new_model("ppo", algo_class("ppo"), venv, cfg, 0, None)
     _warm_start(model, "ppo", cfg, fresh=True)
     obs = venv.reset()
@@ -652,7 +659,7 @@ def test_critic_warmup_freezes_the_actor_and_then_lets_it_learn():
 
     sets = ["n_envs=1", "hyperparams.n_steps=64", "hyperparams.batch_size=64"]
     cfg = load_config("ppo", "wipcart/PullCart-v1", None, sets)
-    venv = make_training_env("wipcart/PullCart-v1", "lqr_dob_ff", cfg, 0, None, False)
+    venv = make_training_env("wipcart/PullCart-v1", "ppo", "lqr_dob_ff", cfg, 0, None)
     model = _new_model("ppo", algo_class("ppo"), venv, cfg, 0, None)
 
     def snapshot():
@@ -677,7 +684,7 @@ def test_off_policy_warm_up_acts_with_a_small_residual_not_random_torque():
 
     sets = ["warmup_noise_std=0.05", "hyperparams.learning_starts=200"]
     cfg = load_config("sac", "wipcart/PullCart-v1", None, sets)
-    venv = make_training_env("wipcart/PullCart-v1", "lqr_dob_ff", cfg, 0, None, False)
+    venv = make_training_env("wipcart/PullCart-v1", "sac", "lqr_dob_ff", cfg, 0, None)
     model = _new_model("sac", algo_class("sac"), venv, cfg, 0, None)
     _warm_start(model, "sac", cfg, fresh=True)
     model.learn(150)  # all inside learning_starts
@@ -760,7 +767,7 @@ def test_the_cost_penalty_charges_a_termination_for_the_steps_it_skips():
     shaped = ResidualWrapper(
         gym.make("wipcart/PushCartRamp-v1"), "lqr_dob_ff", scale=1.0, cost_penalty=c
     )
-    limit = shaped.max_episode_steps
+    limit = shaped.unwrapped.episode_steps  # the registered length, as the metric's
     plain.reset(seed=3)
     shaped.reset(seed=3)
     push = np.ones(1, dtype=np.float32)  # full forward torque on top of the base: it falls
@@ -824,11 +831,45 @@ def test_the_detector_penalty_charges_the_metrics_false_alarms_and_missed_bumps(
     assert terminated == (push != 0)
 
 
-def test_a_penalty_the_env_or_base_cannot_honour_is_refused():
-    with pytest.raises(ValueError, match="time limit"):
-        ResidualWrapper(gym.make("wipcart/PushCartRamp-v1").unwrapped, "lqr_dob_ff", cost_penalty=1)
-    with pytest.raises(ValueError, match="base 'lqr' has none"):
-        ResidualWrapper(gym.make("wipcart/PushCartBump-v1"), "lqr", detector_penalty=1)
+def test_a_detector_penalty_for_a_base_without_a_detector_is_refused():
+    with pytest.raises(ValueError, match=r"^detector_penalty charges .* base 'lqr' has none"):
+        ResidualWrapper(gym.make("wipcart/PushCartBump-v1"), "lqr", detector_penalty=1.0)
+
+
+def test_the_shipped_hold_zero_is_valid_for_every_base_and_no_time_limit_is_needed():
+    from wipcart.agents.config import check_combination, load_config
+
+    cfg = load_config("ars", "wipcart/PushCartBump-v1")
+    assert cfg["hold_zero"]  # the shipped ARS default, for every base
+    for base in (None, "lqr", "lqr_dob_ff"):
+        check_combination("ars", base, cfg)
+    # The charge of a termination counts up to the env's own registered length.
+    ResidualWrapper(gym.make("wipcart/PushCartRamp-v1").unwrapped, "lqr_dob_ff", cost_penalty=1)
+
+
+@pytest.mark.parametrize("scale", [-1.0, 0.0, float("nan"), float("inf")])
+def test_a_residual_scale_that_is_not_a_finite_positive_number_is_refused(scale):
+    message = r"residual scale must be a finite number > 0 \(the residual's reach"
+    with pytest.raises(ValueError, match=message):
+        residual_settings("lqr_dob_ff", scale, True)
+    with pytest.raises(ValueError, match=message):
+        ResidualWrapper(gym.make("wipcart/PushCartRamp-v1"), "lqr_dob_ff", scale=scale)
+
+
+def test_the_budget_checks_read_the_installed_libraries_defaults():
+    from sb3_contrib import RecurrentPPO
+    from stable_baselines3 import SAC
+
+    from wipcart.agents.training import check_budget, hyperparameter
+
+    steps = inspect.signature(RecurrentPPO).parameters["n_steps"].default
+    cfg = {"hyperparams": {"n_steps": None}, "n_timesteps": steps - 1, "n_envs": 1}
+    with pytest.raises(TrainConfigError, match=rf"\(n_steps x n_envs = {steps}\)"):
+        check_budget("recurrent_ppo", cfg)
+    warmup = inspect.signature(SAC).parameters["learning_starts"].default
+    with pytest.raises(TrainConfigError, match=rf"\(learning_starts = {warmup}\)"):
+        check_budget("sac", {"hyperparams": {}, "n_timesteps": warmup, "n_envs": 1})
+    assert hyperparameter("ars", cfg, "gamma") is None  # ARS has none: VecNormalize's own
 
 
 def test_a_recurrent_policy_carries_its_memory_through_the_episode(tmp_path):
@@ -948,7 +989,7 @@ def test_after_an_episode_common_episodes_return_the_next_scheduled_one():
     env_id = "wipcart/PullCart-v1"
     sets = ["common_episodes=true", "normalize=false", "hyperparams.n_delta=1"]
     cfg = load_config("ars", env_id, overrides=[*sets, "hyperparams.n_top=1"])
-    venv = make_training_env(env_id, "lqr_dob_ff", cfg, seed=7, monitor_dir=None, norm_reward=False)
+    venv = make_training_env(env_id, "ars", "lqr_dob_ff", cfg, seed=7, monitor_dir=None)
     venv.reset()
     dones = [False]
     while not dones[0]:
@@ -971,9 +1012,7 @@ def test_ars_scores_its_candidates_with_the_penalised_return():
 
     def score(*penalties: str) -> tuple[float, float]:
         cfg = load_config("ars", env_id, overrides=["normalize=false", *penalties])
-        venv = make_training_env(
-            env_id, "lqr_dob_ff", cfg, seed=7, monitor_dir=None, norm_reward=False
-        )
+        venv = make_training_env(env_id, "ars", "lqr_dob_ff", cfg, seed=7, monitor_dir=None)
         rng = np.random.default_rng(0)
         rewards: list[float] = []
 
@@ -1002,6 +1041,6 @@ def test_the_training_env_takes_the_detector_penalty_from_the_config():
 
     env_id = "wipcart/PushCartBump-v1"
     cfg = load_config("ars", env_id, overrides=["detector_penalty=2.5"])
-    venv = make_training_env(env_id, "lqr_dob_ff", cfg, seed=0, monitor_dir=None, norm_reward=False)
+    venv = make_training_env(env_id, "ars", "lqr_dob_ff", cfg, seed=0, monitor_dir=None)
     assert venv.get_attr("detector_penalty") == [2.5]
     venv.close()

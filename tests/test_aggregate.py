@@ -15,6 +15,8 @@ from wipcart.experiments.aggregate import (
     normalized_scores,
     performance_profile,
     performance_profile_ci,
+    relative_improvement,
+    relative_improvement_ci,
     seed_means,
     stratified_bootstrap_ci,
     summarize_matrix,
@@ -382,3 +384,30 @@ def test_summarize_one_row_matches_stats_summarize_intervals():
     )
     for key in ("mean", "mean_ci_low", "mean_ci_high", "iqm", "iqm_ci_low", "iqm_ci_high"):
         assert ours[key] == pytest.approx(theirs[key], rel=1e-12)
+
+
+def test_the_improvement_interval_of_one_row_is_the_paired_episode_bootstrap():
+    rng = np.random.default_rng(5)
+    ref = rng.uniform(0.2, 1.0, size=(1, 30))
+    x = ref * rng.uniform(0.3, 1.2, size=(1, 30))
+    idx = np.arange(30, dtype=float)
+
+    def gain(draw: np.ndarray) -> float:  # the statistic on a resample of episode indices
+        i = draw.astype(int)
+        return 1.0 - x[0, i].mean() / ref[0, i].mean()
+
+    assert relative_improvement(x, ref) == pytest.approx([gain(idx)])
+    assert relative_improvement_ci(x, ref, seed=3) == pytest.approx(
+        stats.bootstrap_ci(idx, gain, seed=3)
+    )
+
+
+def test_the_improvement_interval_of_proportional_seeds_is_the_seeds_range():
+    # Each seed a constant fraction of the reference on every episode: drawing episodes
+    # changes no gain, and two seeds give both-equal draws with probability 1/4 each.
+    ref = np.array([[1.0, 2.0, 3.0, 4.0]])
+    x = np.vstack([0.5 * ref, 1.0 * ref])
+    assert relative_improvement(x, ref) == pytest.approx([0.5, 0.0])
+    assert relative_improvement_ci(x, ref) == pytest.approx((0.0, 0.5))
+    with pytest.raises(ValueError, match=r"one row on the same 4 episodes"):
+        relative_improvement_ci(x, np.ones((1, 3)))

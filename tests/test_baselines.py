@@ -11,6 +11,7 @@ from scipy.integrate import solve_ivp
 
 from wipcart.baselines import VARIANTS, LinearModel, make
 from wipcart.baselines.calibrated import NotCalibrated
+from wipcart.baselines.controllers import SETTINGS
 from wipcart.baselines.detector import SafeHold
 from wipcart.baselines.identification import (
     compensating_direction,
@@ -28,6 +29,9 @@ from wipcart.envs import params as P
 
 PARAMS = P.nominal()
 MODEL = LinearModel.from_params(PARAMS)
+# A 1 ms control period, where discretisation error would hide a rate; the shipped D is
+# for 10 ms, so the tests at 1 ms pass theirs.
+FAST = {**PARAMS, "control_period_s": 0.001, "physics_timestep_s": 0.001}
 
 
 def _closed_loop(controller, d: np.ndarray, dt: float, seconds: float, x0=None):
@@ -67,9 +71,11 @@ def test_linear_model_matches_the_mass_matrix_derivation():
 
 @pytest.mark.parametrize("two_rows", [False, True])
 def test_observer_converges_to_a_constant_disturbance_at_the_designed_rate(two_rows):
-    dt = 0.001
-    name = "lqr_dob_ff_exact" if two_rows else "lqr_dob"
-    c = make(name, params=PARAMS, dt=dt, disturbance_direction=MODEL.D_analytic)
+    dt = FAST["control_period_s"]
+    if two_rows:
+        c = make("lqr_dob_ff_exact", params=FAST, dt=dt)
+    else:
+        c = make("lqr_dob", params=FAST, dt=dt, disturbance_direction=MODEL.D_analytic)
     d = np.array([3.0, -2.0]) if two_rows else 4.0 * np.array([1.0, 1.0])  # along D if scalar
     target = d if two_rows else np.array([4.0])
     _, _, hats = _closed_loop(c, d, dt, seconds=25.0)
@@ -215,13 +221,14 @@ def test_paper_with_the_closed_form_d_is_the_exact_two_row_compensator():
 
 
 def test_reference_feedforward_tracks_a_constant_acceleration_exactly():
-    dt, accel = 0.001, 2.0  # rad/s^2: the wheel speeds up at 0.2 m/s^2
+    dt, accel = FAST["control_period_s"], 2.0  # rad/s^2: the wheel speeds up at 0.2 m/s^2
+    direction = compensating_direction(MODEL, lqr_gains(MODEL))
     (_, m12), (_, m22) = MODEL.mass_matrix
     psi_ff = (m12 + m22) * accel / MODEL.gravity_torque_nm_per_rad
     ad, bd, _ = MODEL.discretize(dt)
     errors = {}
     for name in ("lqr_dob_ff", "lqr_dob_ff_2dof"):
-        c = make(name, params=PARAMS, dt=dt)
+        c = make(name, params=FAST, dt=dt, disturbance_direction=direction)
         x = np.array([psi_ff, 0.0, 0.0, 0.0])  # already leaning as the feedforward asks
         obs = np.zeros(9)
         for k in range(2000):
@@ -292,6 +299,89 @@ def test_factory_names_and_errors():
     action = c(np.zeros(9, dtype=np.float32))
     assert action.shape == (1,) and action.dtype == np.float32
     assert set(c.signals) >= {"tau_d_hat_nm", "theta_ff_rad", "torque_raw_nm", "detector_alarm"}
+
+
+@pytest.mark.parametrize(
+    ("name", "kwargs", "match"),
+    [
+        ("lqr", {"dt": -0.01}, r"dt must be the control period, a number > 0 s, got -0\.01"),
+        ("lqr", {"dt": 0.0}, r"dt must be the control period, a number > 0 s, got 0\.0"),
+        ("lqr", {"dt": math.nan}, r"dt must be the control period, a number > 0 s, got nan"),
+        ("lqr_dob_ff", {"dt": 0.02}, r"dt=0\.02 s is not the robot's control period .* 0\.01 s"),
+        (
+            "lqr_dob_ff_exact",
+            {"disturbance_direction": MODEL.D_analytic},
+            r"'lqr_dob_ff_exact' does not use disturbance_direction: .*\(lqr_dob, lqr_dob_ff, ",
+        ),
+        ("lqr", {"disturbance_direction": MODEL.D_analytic}, "'lqr' does not use disturbance_d"),
+        (
+            "lqr",
+            {"observer_settling_s": -1.0},
+            r"'lqr' does not use observer_settling_s: .* \(lqr_dob, lqr_dob_ff, .*_exact, ",
+        ),
+        ("lqr", {"detector_threshold_nm": -5.0}, "'lqr' does not use detector_threshold_nm"),
+        ("lqr", {"hold_s": 1.0}, "'lqr' does not use hold_s: drop it, or choose a variant"),
+        ("lqr", {"resume_speed_mps": 0.1}, "'lqr' does not use resume_speed_mps"),
+        ("lqr_dob_ff", {"observer_settling_s": -1.0}, r"settling time must be > 0 s, got -1\.0"),
+        ("lqr_dob_ff_exact", {"observer_settling_s": 0.0}, "settling time must be > 0 s"),
+        ("lqr_dob_ff", {"detector_threshold_nm": -5.0}, "threshold_nm must be > 0 N m, got -5"),
+        ("lqr_dob", {"detector_threshold_nm": 0.0}, "threshold_nm must be > 0 N m, got 0"),
+        ("lqr_dob", {"hold_s": -1.0}, r"need hold_s >= 0 and resume_speed_mps > 0, got -1\.0"),
+        ("lqr_dob", {"resume_speed_mps": 0.0}, "need hold_s >= 0 and resume_speed_mps > 0"),
+    ],
+)
+def test_an_impossible_period_or_a_setting_the_variant_ignores_is_refused(name, kwargs, match):
+    kwargs = {"dt": 0.01, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        make(name, params=PARAMS, **kwargs)
+
+
+# Written out by hand, not read from SETTINGS: what each variant is made of.
+_HOLD = {"detector_threshold_nm", "hold_s", "resume_speed_mps"}
+_SCALAR = {"observer_settling_s", "disturbance_direction", *_HOLD}
+USED_SETTINGS = {
+    "lqr": set(),
+    "lqr_dob": _SCALAR,
+    "lqr_dob_ff": _SCALAR,
+    "lqr_dob_ff_handforce": _SCALAR,
+    "lqr_dob_ff_analytic": _SCALAR,
+    "lqr_dob_ff_exact": {"observer_settling_s", *_HOLD},
+    "lqr_dob_ff_2dof": _SCALAR,
+    "lqr_dob_ff_tuned": _SCALAR,
+}
+
+
+def test_the_settings_table_names_what_each_variant_uses():
+    assert set(USED_SETTINGS) == set(VARIANTS)
+    for name, used in USED_SETTINGS.items():
+        assert {k for k, (_, uses) in SETTINGS.items() if uses(VARIANTS[name])} == used, name
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_every_setting_a_variant_uses_is_accepted_and_acts(name):
+    used = USED_SETTINGS[name]
+    settings = {
+        "observer_settling_s": 2.0,
+        "disturbance_direction": MODEL.D_analytic,
+        "detector_threshold_nm": 7.0,
+        "hold_s": 0.5,
+        "resume_speed_mps": 0.1,
+    }
+    c = make(
+        name,
+        params=PARAMS,
+        dt=0.01,
+        env_id="wipcart/PushCartRamp-v1",
+        **{k: v for k, v in settings.items() if k in used},
+    )
+    if "observer_settling_s" in used:
+        assert c.observer.settling_time_s == pytest.approx(2.0)
+    if "disturbance_direction" in used:
+        np.testing.assert_array_equal(c.disturbance_direction, MODEL.D_analytic)
+    if "detector_threshold_nm" in used:
+        assert c.detector.threshold_nm == 7.0 and c.hold.hold_steps == 50
+        assert c.hold.max_rate_radps == pytest.approx(0.1 / PARAMS["wheel_radius_m"])
+    assert used or name == "lqr"
 
 
 def test_torque_is_clipped_to_the_limit_and_the_observer_sees_the_clipped_value():

@@ -13,8 +13,10 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import wipcart
 from wipcart.baselines import make
+from wipcart.core import observation as O
 from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.envs import params as P
+from wipcart.envs.disturbances import START_DECIMALS
 from wipcart.envs.env import WipCartEnv
 from wipcart.envs.scenarios import SCENARIOS
 from wipcart.envs.task import COST_EVENTS, FAILURE_EVENTS, REWARD_TERMS, SAFETY_EVENTS, Task
@@ -36,7 +38,8 @@ def test_both_make_forms_work_and_register_time_limits():
     assert env.spec.max_episode_steps == 1600
     for scenario in SCENARIOS.values():
         spec = gym.spec(scenario.env_id)
-        assert spec.max_episode_steps == round(scenario.episode_s / 0.01)
+        period_s = P.PARAM_SPECS["control_period_s"].default
+        assert spec.max_episode_steps == round(scenario.episode_s / period_s)
 
 
 def test_spaces_and_names_derive_from_the_model():
@@ -51,6 +54,22 @@ def test_spaces_and_names_derive_from_the_model():
     _obs, info = env.reset(seed=0)
     _, _, _, _, info = env.step(np.array([1.0], dtype=np.float32))
     assert info["torque_nm"] == pytest.approx(25.0)
+
+
+@pytest.mark.parametrize(
+    ("index", "name"),
+    [
+        (O.PITCH, "pitch_rad"),
+        (O.WHEEL_ANGLE, "wheel_angle_rad"),
+        (O.PITCH_RATE, "pitch_rate_radps"),
+        (O.WHEEL_RATE, "wheel_rate_radps"),
+        (O.REF_WHEEL_ANGLE, "ref_wheel_angle_rad"),
+        (O.REF_WHEEL_RATE, "ref_wheel_rate_radps"),
+        (O.REF_WHEEL_ACCEL, "ref_wheel_accel_radps2"),
+    ],
+)
+def test_each_observation_index_constant_points_at_its_name(index, name):
+    assert OBSERVATION_NAMES[index] == name
 
 
 def test_info_contract():
@@ -167,9 +186,9 @@ def test_reset_noise_tilts_the_start_within_its_scale():
     starts = []
     for seed in range(20):
         obs, info = env.reset(seed=seed)
-        psi0 = float(obs[0])
+        psi0 = float(obs[O.PITCH])
         # The wheel's absolute angle starts at psi_0 (the wheel joint at rest), x at r_w psi_0.
-        assert obs[1] == obs[0] and obs[2] == obs[3] == 0.0
+        assert obs[O.WHEEL_ANGLE] == psi0 and obs[O.PITCH_RATE] == obs[O.WHEEL_RATE] == 0.0
         assert info["x"] == pytest.approx(info["params"]["wheel_radius_m"] * psi0)
         starts.append(psi0)
     assert max(np.abs(starts)) <= 0.05 and np.ptp(starts) > 0.05  # uniform in [-0.05, 0.05]
@@ -225,6 +244,8 @@ def test_bumps_start_on_the_step_their_time_names():
     assert flags[first - 1] == (False, False)
     assert flags[first] == (True, True)  # the step that starts at start_s
     assert flags[first + 1] == (True, False)
+    # Start times are rounded to decimals: only a power-of-ten default period is their grid.
+    assert 10.0**-START_DECIMALS == P.PARAM_SPECS["control_period_s"].default
 
 
 def test_a_longer_control_period_keeps_the_scenario_length():

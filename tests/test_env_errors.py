@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 
 from wipcart.envs import params as P
+from wipcart.envs.disturbances import BumpConfig
 from wipcart.envs.physics import BAD_STEP_WARNINGS
+from wipcart.envs.scenarios import SCENARIOS, default_max_episode_steps
 
 
 @pytest.fixture
@@ -142,6 +144,66 @@ def test_bad_options_of_the_constructor():
         gym.make("wipcart/ObserverTest-v1", fall_pitch_rad=0.2)
     with pytest.raises(ValueError, match="render_mode"), pytest.warns(UserWarning):
         gym.make("wipcart/ObserverTest-v1", render_mode="depth_array")
+
+
+@pytest.mark.parametrize("randomize", ["no", 0, None])
+def test_randomize_must_be_a_bool(randomize):
+    with pytest.raises(ValueError, match="randomize must be True or False"):
+        gym.make("wipcart/ObserverTest-v1", randomize=randomize)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"action_delay_steps": True}, "action_delay_steps must be a whole number"),
+        ({"sensor_noise_std": {"pitch_rad": True}}, r"sensor_noise_std\['pitch_rad'\] must"),
+        ({"sensor_bias_std": {"pitch_rad": np.True_}}, r"sensor_bias_std\['pitch_rad'\] must"),
+        ({"reset_noise_scale": True}, "reset_noise_scale must be a finite number >= 0"),
+        ({"tracking_weight": True}, "tracking_weight must be a finite number >= 0"),
+        ({"healthy_reward": True}, "healthy_reward must be finite"),
+        ({"fall_pitch_rad": True}, "tilt_margin_rad <= fall_pitch_rad"),
+        ({"params": {"grip_reach_m": True}}, "parameter grip_reach_m must be a number in m"),
+    ],
+)
+def test_a_bool_is_no_number_for_a_numeric_setting(kwargs, message):
+    with pytest.raises(ValueError, match=message):
+        gym.make("wipcart/ObserverTest-v1", **kwargs)
+
+
+def test_a_bool_is_no_number_for_a_pinned_parameter(env):
+    with pytest.raises(ValueError, match="pinned parameter cart_mass_kg must be a number in kg"):
+        env.reset(seed=0, options={"params": {"cart_mass_kg": True}})
+
+
+def test_a_negative_healthy_reward_is_a_reward_design_not_an_error():
+    env = gym.make("wipcart/ObserverTest-v1", healthy_reward=-1.0)
+    env.reset(seed=0)
+    assert env.step(np.zeros(1, dtype=np.float32))[4]["reward_terms"]["healthy"] == -1.0
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "message"),
+    [
+        ("rate_hz", -1.0, r"rate_hz must be finite and > 0 \(in Hz\)"),
+        ("rate_hz", 0.0, r"rate_hz must be finite and > 0"),
+        ("earliest_s", -1.0, r"earliest_s must be finite and >= 0 \(in s\)"),
+        ("min_gap_s", -3, r"min_gap_s must be finite and >= 0 \(in s\)"),
+        ("end_margin_s", float("nan"), r"end_margin_s must be finite and >= 0"),
+        ("magnitude_range_n", (-60.0, 140.0), r"magnitude_range_n's low must be finite and >= 0"),
+        ("duration_range_s", (0.0, 0.15), r"duration_range_s's low must be finite and > 0"),
+        ("duration_range_s", (0.15, 0.05), r"duration_range_s must be \(low, high\) in s"),
+        ("height_range_m", (0.3, float("inf")), r"height_range_m must be \(low, high\) in m"),
+    ],
+)
+def test_bump_config_outside_its_physical_range_is_refused(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        BumpConfig(**{field: value})
+
+
+@pytest.mark.parametrize("period_s", [-0.01, 0.0, float("nan"), float("inf")])
+def test_episode_steps_need_a_finite_positive_control_period(period_s):
+    with pytest.raises(ValueError, match="control_period_s must be a finite period > 0"):
+        default_max_episode_steps(SCENARIOS["pull_cart"], period_s)
 
 
 def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):

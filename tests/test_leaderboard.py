@@ -106,14 +106,25 @@ def test_the_paired_comparison_with_the_reference_matches_the_hand_values(board)
     # Per seed 1 - mean RMS / reference's: 1 - 1.25 / 2.5 and 1 - 3.5 / 2.5.
     assert vs["relative_improvement_per_seed"] == pytest.approx({"0": 0.5, "1": -0.4})
     assert vs["relative_improvement"] == pytest.approx(0.05)
-    # Resampling two seeds: both draws equal have probability 1/4 each, above 2.5 %.
-    assert vs["relative_improvement_ci"] == pytest.approx([-0.4, 0.5])
+    # The two-way interval of aggregate.py, with the episodes' spread: wider than the
+    # seeds' own range here, as seed 1's last episode weighs on every draw holding it.
+    # The upper end is both seeds' draws at seed 0's gain (no episode draw moves it: seed 0
+    # is half the reference on every episode); the lower end was read off this table.
+    assert vs["relative_improvement_ci"] == pytest.approx([-8 / 11, 0.5])
+    # On B each seed scores a constant fraction of the reference on every episode (1 / 2,
+    # 2 / 2): drawing episodes changes nothing, drawing two seeds gives both-equal draws
+    # with probability 1/4 each, above 2.5 %: the interval is the seeds' range.
+    vs_b = b["splits"]["test"]["scenarios"][B]["m"]["vs_reference"]
+    assert vs_b["relative_improvement_per_seed"] == pytest.approx({"0": 0.5, "1": 0.0})
+    assert vs_b["relative_improvement_ci"] == pytest.approx([0.0, 0.5])
     assert vs["energy_ratio"] == pytest.approx(1.3)
     # Seed 0 wins 4 of 4; seed 1 ties 3 (1/2 each) and loses 1: 5.5 of 8.
     assert vs["p_better"] == pytest.approx(5.5 / 8)
     lqr = b["splits"]["test"]["scenarios"][A]["lqr"]["vs_reference"]
     assert lqr["relative_improvement"] == pytest.approx(0.2)
-    assert lqr["relative_improvement_ci"] == pytest.approx([0.2, 0.2])  # one row, no spread
+    # One row: the episodes' spread alone (lqr scores 2 where the reference's vary).
+    low, high = lqr["relative_improvement_ci"]
+    assert low < 0.2 < high
     assert lqr["p_better"] == pytest.approx(2.5 / 4)
     assert lqr["energy_ratio"] == pytest.approx(0.9)
 
@@ -172,7 +183,7 @@ def test_the_leaderboard_reports_jobs_writes_its_files_and_is_reproducible(board
     assert json.loads((out / "leaderboard.json").read_text()) == b
     md = (out / "leaderboard.md").read_text()
     assert f"`wipcart leaderboard {root}`" in md
-    assert "| m | 2 | 2.375 [" in md and "+5.0 % [-40.0, +50.0]" in md and FAILED in md
+    assert "| m | 2 | 2.375 [" in md and "+5.0 % [-72.7, +50.0]" in md and FAILED in md
     assert "(a row's seeds: those finished)" in md  # a job failed: not every seed is in
     for name in ("intervals_test.png", "profiles_test.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"

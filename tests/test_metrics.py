@@ -75,6 +75,23 @@ def test_a_failed_episode_is_scored_over_the_registered_length():
     assert (m["failed"], m["fell"], m["tilt_margin_entries"], m["safety_events"]) == (1, 1, 0, 1)
 
 
+def test_errors_beyond_the_cap_do_not_make_a_failure_pay():
+    # An upright run drifting past 5 m (as the ablations with a wrong D do on ood) against
+    # the same run ending in a fall at each step: the fall never scores better.
+    drift = np.linspace(0.0, 2.0 * FAILURE_ERROR_M, 400)
+    stayed = episode_metrics(_trace(drift))
+    assert stayed["max_tracking_error_m"] == FAILURE_ERROR_M
+    keys = ("rms_tracking_error_m", "max_tracking_error_m", "final_tracking_error_m")
+    for k in range(1, 400, 7):
+        fall = np.zeros(k, dtype=bool)
+        fall[-1] = True
+        fell = episode_metrics(
+            _trace(drift[:k], registered=400, terminated=True, fall=fall, tilt_margin=fall)
+        )
+        for key in keys:
+            assert fell[key] >= stayed[key], (k, key, fell[key], stayed[key])
+
+
 def test_a_failure_completes_the_bumps_the_energy_and_the_saturation():
     n, registered = 100, 400
     fall = np.zeros(n, dtype=bool)
@@ -105,9 +122,10 @@ def test_a_failure_completes_the_bumps_the_energy_and_the_saturation():
     assert whole["torque_saturation_fraction"] == pytest.approx(0.04)
 
 
-def test_a_larger_final_error_persists():
+def test_an_error_beyond_the_cap_counts_the_cap_lived_and_lost():
     trace = _trace([-7.0] * 10, registered=20, terminated=True, cart_lost=[False] * 9 + [True])
-    assert np.all(completed_error(trace)[10:] == 7.0)
+    assert len(completed_error(trace)) == 20
+    assert np.all(completed_error(trace) == FAILURE_ERROR_M)
     m = episode_metrics(trace)
     assert (m["failed"], m["fell"], m["cart_lost"], m["safety_events"]) == (1, 0, 1, 1)
 

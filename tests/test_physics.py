@@ -104,6 +104,12 @@ def test_standing_on_a_slope_leans_as_statics_predict(slope_deg):
     assert torque_nm == pytest.approx(-d_theta, rel=1e-4)
 
 
+def _cart_motion(physics: Physics) -> tuple[float, float]:
+    """The cart's displacement from its start (m) and its velocity (m/s), as a step reports."""
+    *_, cart_x_m, cart_velocity_mps, _ = physics.readings()
+    return cart_x_m, cart_velocity_mps
+
+
 def _push_cart(force_n: float, steps: int = 300) -> tuple[np.ndarray, np.ndarray, dict]:
     """Push the cart alone (grip spring removed) with ``force_n`` from step 50 on."""
     p = P.nominal({"ramp_slope_deg": 0.0})
@@ -115,8 +121,9 @@ def _push_cart(force_n: float, steps: int = 300) -> tuple[np.ndarray, np.ndarray
     for k in range(steps):
         physics.set_pulses(0.0, 0.0, force_n if k >= 50 else 0.0)
         physics.step(0.0)
-        xs.append(physics.cart_x_m())
-        vs.append(physics.cart_velocity_mps())
+        x, v = _cart_motion(physics)
+        xs.append(x)
+        vs.append(v)
     return np.array(xs), np.array(vs), p
 
 
@@ -253,11 +260,11 @@ def _breakaway_time(control_period_s: float, physics_timestep_s: float) -> float
     physics = Physics(p, with_cart=True, with_ramp=False)
     physics.model.tendon_stiffness[0] = physics.model.tendon_damping[0] = 0.0
     mujoco.mj_forward(physics.model, physics.data)  # a changed model: before the next step
-    x0, t_prev, x_prev = physics.cart_x_m(), 0.0, 0.0
+    x0, t_prev, x_prev = _cart_motion(physics)[0], 0.0, 0.0
     while physics.time_s < 2.0:
         physics.set_pulses(0.0, 0.0, 1.2 * p["cart_static_friction_n"])
         physics.step(0.0)
-        x = physics.cart_x_m() - x0
+        x = _cart_motion(physics)[0] - x0
         if x > 1e-3:
             return t_prev + (1e-3 - x_prev) / (x - x_prev) * (physics.time_s - t_prev)
         t_prev, x_prev = physics.time_s, x

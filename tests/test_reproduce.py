@@ -5,10 +5,13 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
 import pytest
 
+from wipcart.baselines import VARIANTS
 from wipcart.cli import main
 from wipcart.envs.params import nominal
+from wipcart.experiments import plots
 
 REQUIRED = (
     "observer_settling_time_s",
@@ -109,3 +112,13 @@ def test_detector_catches_bumps_and_stays_quiet_without_them(report):
     assert det["alarms_not_near_a_bump"] <= 0.1 * det["episodes"]
     for per_env in det["false_alarms_bump_free"].values():
         assert sum(per_env.values()) == 0
+
+
+def test_every_variant_has_its_own_plot_style_and_can_be_plotted(tmp_path):
+    colours, labels = zip(*(plots.variant_style(name) for name in VARIANTS), strict=True)
+    assert len(set(colours)) == len(set(labels)) == len(VARIANTS)  # told apart in one legend
+    t = np.linspace(0.0, 1.0, 11)
+    traces = {name: {"time_s": t, "x_ref": t, "x": k * t} for k, name in enumerate(VARIANTS)}
+    assert plots.wheel_figure(tmp_path, traces, "all.png", "every variant") == "all.png"
+    with pytest.raises(ValueError, match=r"unknown controller variant 'pid'; valid ones are"):
+        plots.variant_style("pid")

@@ -522,7 +522,7 @@ BAD = [
     ({"methods": [{**BASE["methods"][0], "set": ["common_episodes=true"]}]}, "for ARS with"),
     (
         {"methods": [{**BASE["methods"][0], "base": None, "set": ["residual_inputs=reference"]}]},
-        "needs a --base",
+        "needs a base controller",
     ),
 ]
 

@@ -133,14 +133,13 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _cmd_tune(args: argparse.Namespace) -> int:
     from wipcart.calibration import tune
 
+    counts = {n: getattr(args, n) for n in ("trials", "episodes", "validation_episodes")}
     result = tune.search(
         args.env,
-        trials=args.trials,
-        episodes=args.episodes,
         seed=args.seed,
         workers=args.workers,
         params=parse_float_values(args.param, "--param"),
-        validation_episodes=args.validation_episodes,
+        **{n: v for n, v in counts.items() if not isinstance(v, _TuneDefault)},  # else its own
     )
     if args.write:
         tune.write_entry(result["entry"])
@@ -209,6 +208,19 @@ class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
         if action.default is None or action.default is False or action.required:
             return action.help
         return super()._get_help_string(action)
+
+
+class _TuneDefault:
+    """The :mod:`wipcart.calibration.tune` constant ``name`` as a default of ``wipcart tune``,
+    imported only when ``--help`` shows it: every command would pay that import (seconds)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __str__(self) -> str:
+        from wipcart.calibration import tune
+
+        return str(getattr(tune, self.name))
 
 
 def _command(sub: Any, name: str, summary: str) -> argparse.ArgumentParser:
@@ -322,15 +334,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="nominal parameter")
-    p.add_argument("--trials", type=int, default=100, help="Optuna trials")
-    p.add_argument("--episodes", type=int, default=16, help="train episodes per trial")
+    p.add_argument("--trials", type=int, default=_TuneDefault("TRIALS"), help="Optuna trials")
+    episodes = _TuneDefault("TUNING_EPISODES")
+    p.add_argument("--episodes", type=int, default=episodes, help="train episodes per trial")
     p.add_argument("--seed", type=seed_number, default=0, help="sampler seed")
     p.add_argument("--workers", type=int, default=2, help="processes running episodes")
     p.add_argument(
         "--validation-episodes",
         type=int,
-        default=64,
-        help="other train episodes on which the 10 best and the starting settings are checked",
+        default=_TuneDefault("VALIDATION_EPISODES"),
+        help="other train episodes on which the best trials and the starting settings are checked",
     )
     p.add_argument("--out", default=None, help="directory for the trial log (CSV)")
     p.add_argument("--write", action="store_true", help="store the result in the shipped data")

@@ -15,12 +15,20 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from stable_baselines3.common.vec_env import VecNormalize
-
 from wipcart.agents.algorithms import TrainConfigError
 from wipcart.core.files import write_atomic, write_text_atomic
 
-CHECKPOINT_NAME = re.compile(r"model_(\d+)_steps\.zip$")
+# A checkpoint at n steps is its model, model_<n>_steps.zip (written last: the checkpoint
+# counts once it exists), and model_<part>_<n>_steps.pkl for each of _PARTS it has (SB3's
+# CheckpointCallback's names). The sweep ships and prunes run folders by these patterns.
+_PARTS = ("vecnormalize", "replay_buffer")  # normalisation statistics, replay buffer
+CHECKPOINT_MODEL = re.compile(r"model_(\d+)_steps\.zip$")
+CHECKPOINT_FILE = re.compile(rf"model_(?:(?:{'|'.join(_PARTS)})_)?(\d+)_steps\.(?:zip|pkl)$")
+
+
+def _part(folder: Path, part: str, steps: int) -> Path:
+    """The file of checkpoint ``steps``'s ``part`` (one of ``_PARTS``) in ``folder``."""
+    return folder / f"model_{part}_{steps}_steps.pkl"
 
 
 def latest_checkpoint(ckpt_dir: Path) -> Path | None:
@@ -28,27 +36,30 @@ def latest_checkpoint(ckpt_dir: Path) -> Path | None:
     found = [
         (int(m.group(1)), p)
         for p in ckpt_dir.glob("model_*_steps.zip")
-        if (m := CHECKPOINT_NAME.search(p.name))
+        if (m := CHECKPOINT_MODEL.search(p.name))
     ]
     return max(found)[1] if found else None
 
 
 def checkpoint_steps(path: Path) -> int:
     """The step count in a checkpoint's file name."""
-    return int(CHECKPOINT_NAME.search(path.name).group(1))
+    return int(CHECKPOINT_MODEL.search(path.name).group(1))
 
 
 def save_checkpoint(out: Path, model: Any, off_policy: bool) -> None:
     """Model, normalisation statistics and (off-policy) replay buffer at the current step."""
+    # Imported here: the sweep's driver reads the name patterns above without the train extra.
+    from stable_baselines3.common.vec_env import VecNormalize
+
     d = out / "checkpoints"
     d.mkdir(exist_ok=True)
     n = model.num_timesteps
     env = model.get_env()
-    # Statistics and buffer first: a checkpoint counts once its model file exists.
+    # Statistics and buffer first: the model file completes the checkpoint.
     if isinstance(env, VecNormalize):
-        write_atomic(d / f"model_vecnormalize_{n}_steps.pkl", lambda p: env.save(str(p)))
+        write_atomic(_part(d, "vecnormalize", n), lambda p: env.save(str(p)))
     if off_policy:
-        write_atomic(d / f"model_replay_buffer_{n}_steps.pkl", model.save_replay_buffer)
+        write_atomic(_part(d, "replay_buffer", n), model.save_replay_buffer)
     write_atomic(d / f"model_{n}_steps.zip", model.save)
 
 
@@ -62,14 +73,16 @@ def load_checkpoint(
     off_policy: bool,
 ) -> Any:
     """The model of checkpoint ``latest`` with its statistics (and replay buffer) on ``venv``."""
+    from stable_baselines3.common.vec_env import VecNormalize  # as in save_checkpoint
+
     model = algo_cls.load(latest, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
     if cfg["normalize"]:
-        stats = latest.with_name(f"model_vecnormalize_{steps}_steps.pkl")
+        stats = _part(latest.parent, "vecnormalize", steps)
         if not stats.exists():
             raise TrainConfigError(f"--resume: {stats} is missing beside {latest.name}")
         model.set_env(VecNormalize.load(str(stats), venv.venv))
     if off_policy:
-        buffer = latest.with_name(f"model_replay_buffer_{steps}_steps.pkl")
+        buffer = _part(latest.parent, "replay_buffer", steps)
         if not buffer.exists():
             raise TrainConfigError(f"--resume: {buffer} is missing beside {latest.name}")
         model.load_replay_buffer(buffer)

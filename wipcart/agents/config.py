@@ -17,7 +17,7 @@ from typing import Any, NamedTuple
 import yaml
 
 from wipcart.agents.algorithms import ALGOS, TrainConfigError
-from wipcart.agents.residual import RESIDUAL_INPUTS
+from wipcart.agents.residual import RESIDUAL_INPUTS, check_residual_inputs
 from wipcart.agents.wrapper import check_detector_penalty
 from wipcart.core.checks import (
     check_choice,
@@ -114,14 +114,11 @@ def check_combination(algo: str, base: str | None, cfg: dict[str, Any]) -> None:
             f"{cfg['n_envs']}): it seeds the episodes of each update's candidates alike"
         )
     try:
+        # The wrapper's and the composer's own checks, before any env is built.
         check_detector_penalty(cfg.get("detector_penalty", 0.0), base)
+        check_residual_inputs(cfg.get("residual_inputs", "all"), base)
     except ValueError as err:
         raise TrainConfigError(f"config {err}") from None
-    if base is None and cfg.get("residual_inputs", "all") != "all":
-        raise TrainConfigError(
-            f"config residual_inputs {cfg['residual_inputs']!r} needs a --base: a policy "
-            "acting alone must see the state to balance"
-        )
 
 
 class _Bound(NamedTuple):

@@ -69,6 +69,15 @@ _REFERENCE = slice(REF_WHEEL_ANGLE, REF_WHEEL_ACCEL + 1)
 LEGACY_SIGNALS = SIGNAL_NAMES[:4]
 
 
+def check_residual_inputs(residual_inputs: str, base: str | None) -> None:
+    """Refuse ``residual_inputs`` other than ``"all"`` for a policy acting alone (ValueError)."""
+    if base in (None, "none") and residual_inputs != "all":
+        raise ValueError(
+            f"residual_inputs {residual_inputs!r} needs a base controller: a policy acting "
+            "alone must see the state to balance; name a base or use residual_inputs 'all'"
+        )
+
+
 def residual_settings(
     base: str | None,
     scale: float,
@@ -81,15 +90,17 @@ def residual_settings(
     """What a residual really uses: without a baseline the policy acts alone (scale 1, no
     signals, no hold, no fade; a preview of the reference, ``preview_s`` look-aheads in s,
     either way); with ``residual_inputs="reference"`` it sees no signals. Training records
-    these in the manifest; evaluation rebuilds from them."""
+    these in the manifest; evaluation rebuilds from them. ValueError for a ``scale`` that is
+    not a finite number > 0 (with or without a baseline) and for impossible inputs."""
     alone = base in (None, "none")
-    check_choice(residual_inputs, RESIDUAL_INPUTS, "residual_inputs")
-    fade_above = fade_fraction(fade_above)
-    if alone and residual_inputs != "all":
+    if not (math.isfinite(scale) and scale > 0):
         raise ValueError(
-            f"residual_inputs {residual_inputs!r} needs a base controller: a policy acting "
-            "alone must see the state to balance; use residual_inputs 'all'"
+            f"residual scale must be a finite number > 0 (the residual's reach, a fraction of"
+            f" the torque limit, e.g. 0.3), got {scale!r}"
         )
+    check_choice(residual_inputs, RESIDUAL_INPUTS, "residual_inputs")
+    check_residual_inputs(residual_inputs, base)
+    fade_above = fade_fraction(fade_above)
     signals = bool(include_signals) and not alone and residual_inputs == "all"
     return {
         "base": "none" if alone else base,
@@ -188,8 +199,6 @@ class ResidualComposer:
         inputs: str = "all",
         fade_above: float | None = None,
     ) -> None:
-        if not (math.isfinite(scale) and scale > 0):
-            raise ValueError(f"residual scale must be > 0, got {scale!r}")
         if tuple(signals) != SIGNAL_NAMES[: len(signals)]:
             raise ValueError(f"signals must be a prefix of {SIGNAL_NAMES}, got {signals!r}")
         self.base = base

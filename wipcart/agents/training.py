@@ -59,14 +59,14 @@ from wipcart.envs.scenarios import check_env_id
 
 def make_training_env(
     env_id: str,
+    algo: str,
     base: str | None,
     cfg: dict[str, Any],
     seed: int,
     monitor_dir: Path | None,
-    norm_reward: bool,
     resume: bool = False,
 ) -> Any:
-    """The vectorised (and, if configured, normalised) training env."""
+    """The vectorised (and, if configured, normalised) training env of ``algo``."""
     wrapper_kwargs = {
         "base": base,
         "scale": cfg["residual_scale"],
@@ -98,25 +98,37 @@ def make_training_env(
         # A resumed session appends to the episode logs instead of wiping them.
         monitor_kwargs={"override_existing": not resume},
     )
-    if cfg.get("common_episodes"):
-        hp = cfg["hyperparams"]
-        ars = inspect.signature(algo_class("ars")).parameters
-        n_delta = hp.get("n_delta", ars["n_delta"].default)
-        episodes = hp.get("n_eval_episodes", ars["n_eval_episodes"].default)
-        venv = CommonEpisodes(venv, seed, 2 * n_delta, episodes)
+    if cfg.get("common_episodes"):  # ARS only (check_combination)
+        n_delta = hyperparameter(algo, cfg, "n_delta")
+        venv = CommonEpisodes(venv, seed, 2 * n_delta, hyperparameter(algo, cfg, "n_eval_episodes"))
     if cfg["normalize"]:
+        # Reward normalisation helps PPO's value function; SAC's entropy target and TD3's
+        # critic want the reward on its own scale. The return it divides by is discounted
+        # with the learner's gamma (ARS has none: VecNormalize's own).
+        gamma = hyperparameter(algo, cfg, "gamma")
         venv = VecNormalize(
             venv,
             norm_obs=True,
-            norm_reward=norm_reward,
-            gamma=cfg["hyperparams"].get("gamma", 0.99),
+            norm_reward=algo == "ppo",
+            **({} if gamma is None else {"gamma": gamma}),
         )
     return venv
 
 
+def hyperparameter(algo: str, cfg: dict[str, Any], name: str) -> Any:
+    """The run's hyperparameter ``name``: the config's (``hyperparams``), else the default of
+    ``algo``'s constructor in the installed SB3 or sb3-contrib (None if it takes none), so
+    the checks follow the library that trains."""
+    value = cfg["hyperparams"].get(name)
+    if value is None:  # null in a config asks for the library's default, as for n_top
+        param = inspect.signature(algo_class(algo)).parameters.get(name)
+        value = None if param is None else param.default
+    return value
+
+
 def train(
     env_id: str,
-    algo: str = "ppo",
+    algo: str,
     base: str | None = "lqr_dob_ff",
     timesteps: int | None = None,
     seed: int = 0,
@@ -131,6 +143,7 @@ def train(
 ) -> dict[str, Any]:
     """Train; return a summary (steps, wall time, final evaluation). See the module docstring.
 
+    ``algo`` has no default here: the command line's (``wipcart train --algo``) is the one.
     ``command`` is recorded in the manifest (the CLI passes its own command line);
     ``on_checkpoint(out_dir)`` is called after every checkpoint is written (a sweep on a
     cluster copies the run directory home from there).
@@ -178,7 +191,7 @@ def train(
     steps_done = checkpoint_steps(latest) if resume else 0
     algo_cls = algo_class(algo)
     if not resume:  # a bad hyperparameter fails here, before any file is written
-        dry = make_training_env(env_id, base, cfg, seed, None, norm_reward=False)
+        dry = make_training_env(env_id, algo, base, cfg, seed, None)
         _new_model(algo, algo_cls, dry, cfg, seed, None).env.close()
     out.mkdir(parents=True, exist_ok=True)
     (out / "monitor").mkdir(exist_ok=True)
@@ -186,18 +199,8 @@ def train(
     # the envs and makes runs repeatable.
     torch.set_num_threads(1)
 
-    # Reward normalisation helps PPO's value function; SAC's entropy target and TD3's
-    # critic want the reward on its own scale. A resumed session seeds its envs anew so
-    # that it does not replay the run's first episodes.
-    venv = make_training_env(
-        env_id,
-        base,
-        cfg,
-        seed + steps_done,
-        out / "monitor",
-        norm_reward=algo == "ppo",
-        resume=resume,
-    )
+    # A resumed session seeds its envs anew so that it does not replay the run's first episodes.
+    venv = make_training_env(env_id, algo, base, cfg, seed + steps_done, out / "monitor", resume)
     off_policy = algo in OFF_POLICY
     if resume:
         model = load_checkpoint(algo_cls, latest, steps_done, venv, cfg, out, off_policy)
@@ -306,17 +309,16 @@ def _select_best(out: Path, cfg: dict[str, Any], final: dict[str, float]) -> dic
 def check_budget(algo: str, cfg: dict[str, Any]) -> None:
     """Refuse a budget too small to learn anything: less than one PPO rollout, or no step
     past an off-policy learner's warm-up."""
-    hp = cfg["hyperparams"]
     n = cfg["n_timesteps"]
     if algo in ("ppo", "recurrent_ppo"):
-        rollout = int(hp.get("n_steps", 2048 if algo == "ppo" else 128)) * cfg["n_envs"]
+        rollout = int(hyperparameter(algo, cfg, "n_steps")) * cfg["n_envs"]
         if n < rollout:
             raise TrainConfigError(
                 f"--timesteps {n} is less than one PPO rollout (n_steps x n_envs = {rollout}); "
                 "raise --timesteps or lower hyperparams.n_steps"
             )
     elif algo in OFF_POLICY:
-        warmup = int(hp.get("learning_starts", 100))
+        warmup = int(hyperparameter(algo, cfg, "learning_starts"))
         if n <= warmup:
             raise TrainConfigError(
                 f"--timesteps {n} ends within the warm-up (learning_starts = {warmup}); "

@@ -4,7 +4,6 @@ on, the env's reward less the configured penalties (README, "Learned controllers
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -13,11 +12,15 @@ import numpy as np
 
 from wipcart.agents.residual import make_composer
 from wipcart.baselines import VARIANTS
+from wipcart.core.checks import check_non_negative
 from wipcart.evaluation.metrics import bumps_starting, match_alarms
 
 
 def check_detector_penalty(penalty: float, base: str | None) -> None:
-    """Refuse a ``detector_penalty`` for a base without a collision detector (ValueError)."""
+    """Refuse a ``detector_penalty`` for a base without a collision detector (ValueError).
+
+    ``hold_zero`` needs no such check: on such a base the hold it waits for never comes,
+    so it holds vacuously, and the shipped configs turn it on for every base."""
     if penalty and (base in (None, "none") or not VARIANTS[base].detector):
         raise ValueError(
             f"detector_penalty charges the base's collision detector, and base {base!r} has"
@@ -39,7 +42,8 @@ class ResidualWrapper(gym.Wrapper):
     residual's size, Johannink et al. 2019); ``cost_penalty`` ``c`` subtracts ``c`` on every
     env step with a safety event (``info["cost"]``: tilt margin, saturation, failure), a
     fixed-multiplier stand-in for a constrained learner, and charges a termination ``c``
-    for each step it skips up to the time limit: a costly upright step earns more than
+    for each step it skips of the episode's registered length (``env.unwrapped.episode_steps``,
+    over which the metric scores a failure): a costly upright step earns more than
     ``-c`` (the env keeps every upright step's reward positive), so ending the episode
     early never pays even when staying up would cost on every step.
     ``detector_penalty`` ``p`` charges the safety events the env cannot see, the base's
@@ -77,15 +81,8 @@ class ResidualWrapper(gym.Wrapper):
             "detector_penalty": detector_penalty,
         }
         for name, value in penalties.items():
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a number >= 0, got {value!r}")
+            check_non_negative(name, value)
         self.cost_penalty = float(cost_penalty)
-        self.max_episode_steps = env.spec.max_episode_steps if env.spec is not None else None
-        if self.cost_penalty > 0 and self.max_episode_steps is None:
-            raise ValueError(
-                "cost_penalty > 0 charges a termination for the steps it skips, which needs the"
-                " episode's time limit: make the env with gym.make (or max_episode_steps=...)"
-            )
         self._elapsed_steps = 0
         self.composer = make_composer(
             env,
@@ -133,7 +130,8 @@ class ResidualWrapper(gym.Wrapper):
             total -= self.cost_penalty * info["cost"]
             view = self.composer.observe(obs)
             if terminated and self.cost_penalty:
-                total -= self.cost_penalty * max(self.max_episode_steps - self._elapsed_steps, 0)
+                skipped = self.env.unwrapped.episode_steps - self._elapsed_steps
+                total -= self.cost_penalty * max(skipped, 0)
             if terminated or truncated:
                 total -= self.detector_penalty * self.detector_mistakes(terminated)
                 break

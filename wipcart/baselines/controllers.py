@@ -37,7 +37,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -50,7 +50,9 @@ from wipcart.baselines.observer import DisturbanceObserver, gain_for_rate, rate_
 from wipcart.core.checks import check_choice
 from wipcart.core.observation import N_STATE, REF_WHEEL_ACCEL, REF_WHEEL_ANGLE, REF_WHEEL_RATE
 
-OBSERVER_SETTLING_S = 4.0  # the paper's Fig. 6: "settling time is approximately 4 s"
+# The paper's Fig. 6, "settling time is approximately 4 s" (its reproduction quotes it
+# from here).
+OBSERVER_SETTLING_S = 4.0
 DIRECTIONS = ("identified", "handforce", "analytic")  # a Variant's scalar-observer D
 # What the search of ``wipcart tune`` chooses for lqr_dob_ff_tuned.
 TUNED_KEYS = frozenset(
@@ -60,12 +62,12 @@ TUNED_KEYS = frozenset(
 
 @dataclasses.dataclass(frozen=True)
 class Variant:
-    """What a named controller is made of."""
+    """What a named controller is made of; ``label`` names it in the figures' legends."""
 
     observer: str  # "none", "scalar" or "two_row"
     compensation: str  # "none", "fifth_term", "feedforward" or "exact"
     detector: bool
-    doc: str
+    label: str
     direction: str | None = None  # the scalar observer's D, one of DIRECTIONS
     reference_feedforward: bool = False
     tuned: bool = False  # parameters from the shipped search for the env's scenario
@@ -76,33 +78,34 @@ class Variant:
 
 
 VARIANTS: dict[str, Variant] = {
-    "lqr": Variant("none", "none", False, "LQR state feedback only (Eq. 7)"),
-    "lqr_dob": Variant(
-        "scalar", "fifth_term", True, "LQR + observer, estimate as a fifth term", "identified"
-    ),
+    "lqr": Variant("none", "none", False, "LQR only (Eq. 7)"),
+    "lqr_dob": Variant("scalar", "fifth_term", True, "LQR + DOB (5th term)", "identified"),
     "lqr_dob_ff": Variant(
-        "scalar", "feedforward", True, "the paper: LQR + observer + Eq. 15", "identified"
+        "scalar", "feedforward", True, "paper: DOB + FF (identified D)", "identified"
     ),
     "lqr_dob_ff_handforce": Variant(
-        "scalar", "feedforward", True, "the paper, D fitted to a hand force", "handforce"
+        "scalar", "feedforward", True, "ablation: D fitted to a hand force", "handforce"
     ),
     "lqr_dob_ff_analytic": Variant(
-        "scalar", "feedforward", True, "the paper, D = G [1, 1] of Eq. 3-4", "analytic"
+        "scalar", "feedforward", True, "ablation: D = G [1, 1]", "analytic"
     ),
-    "lqr_dob_ff_exact": Variant(
-        "two_row", "exact", True, "two-row observer + exact shift (= the paper, closed-form D)"
-    ),
+    "lqr_dob_ff_exact": Variant("two_row", "exact", True, "exact compensation (two rows)"),
     "lqr_dob_ff_2dof": Variant(
-        "scalar", "feedforward", True, "the paper + reference feedforward", "identified", True
+        "scalar", "feedforward", True, "paper + reference feedforward", "identified", True
     ),
     "lqr_dob_ff_tuned": Variant(
-        "scalar",
-        "feedforward",
-        True,
-        "the paper, tuned on the train split",
-        "identified",
-        tuned=True,
+        "scalar", "feedforward", True, "paper, tuned on the train split", "identified", tuned=True
     ),
+}
+# PaperController's keyword settings that only some variants read (q_diag and
+# reference_feedforward act in every one): the default, and which variants use it. A
+# setting the variant would ignore is refused; the safe hold only starts on an alarm.
+SETTINGS: dict[str, tuple[Any, Callable[[Variant], bool]]] = {
+    "observer_settling_s": (OBSERVER_SETTLING_S, lambda v: v.observer != "none"),
+    "disturbance_direction": (None, lambda v: v.observer == "scalar"),  # None: the variant's
+    "detector_threshold_nm": (DEFAULT_THRESHOLD_NM, lambda v: v.detector),
+    "hold_s": (1.5, lambda v: v.detector),
+    "resume_speed_mps": (0.25, lambda v: v.detector),
 }
 
 
@@ -115,14 +118,16 @@ class PaperController:
         The robot's nominal parameters (keys of :mod:`wipcart.envs.params`); the
         cart's are never used: the controller does not know the cart.
     dt : float
-        Control period (s).
+        Control period (s): the robot's ``params["control_period_s"]``, for which its
+        shipped ``D`` and the detector's threshold were chosen.
     name : str
         One of :data:`VARIANTS`.
     q_diag : sequence of 4 floats, optional
         LQR state weights (R = 1, which fixes their scale); default: the calibrated
         rule of :mod:`wipcart.baselines.lqr`.
-    observer_settling_s : float
-        2 % settling time of the observer error (s); sets ``L``.
+    observer_settling_s : float, optional
+        2 % settling time of the observer error (s, > 0); sets ``L``; default
+        :data:`OBSERVER_SETTLING_S`.
     disturbance_direction : (4, 1) array, optional
         The scalar observer's ``D``; default: the variant's (``identified`` and
         ``handforce`` from the shipped data of :mod:`~wipcart.baselines.calibrated`,
@@ -130,10 +135,18 @@ class PaperController:
         unknown robot; ``analytic`` from the model).
     reference_feedforward : bool, optional
         Add the two-degree-of-freedom reference feedforward; default: the variant's.
-    detector_threshold_nm : float
-        Alarm level of :class:`~wipcart.baselines.detector.SuddenForceDetector` (N m).
-    hold_s, resume_speed_mps : float
-        Safe reaction: reference hold time (s) and catch-up speed (m/s).
+    detector_threshold_nm : float, optional
+        Alarm level of :class:`~wipcart.baselines.detector.SuddenForceDetector` (N m, > 0);
+        default :data:`~wipcart.baselines.detector.DEFAULT_THRESHOLD_NM`.
+    hold_s, resume_speed_mps : float, optional
+        Safe reaction: reference hold time (s, >= 0; default 1.5) and catch-up speed
+        (m/s, > 0; default 0.25).
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``name``, a ``dt`` other than the robot's control period, or a
+        setting of :data:`SETTINGS` that the variant does not use.
     """
 
     def __init__(
@@ -143,16 +156,24 @@ class PaperController:
         name: str = "lqr_dob_ff",
         *,
         q_diag: Any = None,
-        observer_settling_s: float = OBSERVER_SETTLING_S,
+        observer_settling_s: float | None = None,
         disturbance_direction: Any = None,
         reference_feedforward: bool | None = None,
-        detector_threshold_nm: float = DEFAULT_THRESHOLD_NM,
-        hold_s: float = 1.5,
-        resume_speed_mps: float = 0.25,
+        detector_threshold_nm: float | None = None,
+        hold_s: float | None = None,
+        resume_speed_mps: float | None = None,
     ) -> None:
         self.name = check_choice(name, VARIANTS, "controller")
         self.variant = v = VARIANTS[name]
-        self.dt = float(dt)
+        given = {
+            "observer_settling_s": observer_settling_s,
+            "disturbance_direction": disturbance_direction,
+            "detector_threshold_nm": detector_threshold_nm,
+            "hold_s": hold_s,
+            "resume_speed_mps": resume_speed_mps,
+        }
+        s = _settings(name, given)
+        self.dt = _checked_period_s(dt, params)
         self.model = m = LinearModel.from_params(params)
         self.q_diag = np.asarray(calibrated_weights(m) if q_diag is None else q_diag, dtype=float)
         self.gains = lqr_gains(m, self.q_diag)
@@ -169,22 +190,22 @@ class PaperController:
         self.disturbance_direction: np.ndarray | None = None
         self.fifth_gain = 0.0
         if v.observer == "scalar":
-            if disturbance_direction is None:
+            if s["disturbance_direction"] is None:
                 d = self._direction(v.direction, params)
             else:
-                d = _as_direction(disturbance_direction)
+                d = _as_direction(s["disturbance_direction"])
             self.disturbance_direction = np.asarray(d, dtype=float).reshape(4, 1)
             b = m.B.ravel()
             self.fifth_gain = float(-(b @ self.disturbance_direction.ravel()) / (b @ b))
         if v.observer != "none":
             D = self.disturbance_direction if v.observer == "scalar" else m.G
-            rate = rate_for_settling_time(observer_settling_s)
+            rate = rate_for_settling_time(s["observer_settling_s"])
             self.observer = DisturbanceObserver(m.A, m.B, D, gain_for_rate(D, rate), self.dt)
-        self.hold = SafeHold(hold_s, resume_speed_mps, m.wheel_radius_m, self.dt)
+        self.hold = SafeHold(s["hold_s"], s["resume_speed_mps"], m.wheel_radius_m, self.dt)
         self.detector: SuddenForceDetector | None = None
         if v.detector:
             self.detector = SuddenForceDetector(
-                m.A, m.B, m.G, self.dt, threshold_nm=detector_threshold_nm
+                m.A, m.B, m.G, self.dt, threshold_nm=s["detector_threshold_nm"]
             )
         self.signals: dict[str, Any] = {}
         self.reset()
@@ -290,6 +311,34 @@ class PaperController:
     def __call__(self, obs: np.ndarray) -> np.ndarray:
         """The env action: torque over the torque limit, shape (1,), float32."""
         return np.array([self.torque(obs) / self.torque_limit_nm], dtype=np.float32)
+
+
+def _settings(name: str, given: dict[str, Any]) -> dict[str, Any]:
+    """``given`` (None: not given) with the defaults filled in; refuses one ``name`` ignores."""
+    for key, value in given.items():
+        uses = SETTINGS[key][1]
+        if value is not None and not uses(VARIANTS[name]):
+            users = [n for n, v in VARIANTS.items() if uses(v)]
+            raise ValueError(
+                f"controller {name!r} does not use {key}: drop it, or choose a variant that "
+                f"does ({', '.join(users)})"
+            )
+    return {k: SETTINGS[k][0] if value is None else value for k, value in given.items()}
+
+
+def _checked_period_s(dt: float, params: Mapping[str, float]) -> float:
+    dt = float(dt)
+    if not (math.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be the control period, a number > 0 s, got {dt!r}")
+    period_s = float(params["control_period_s"])
+    # An env's dt is its MuJoCo timestep times the substeps: equal up to rounding.
+    if not math.isclose(dt, period_s, rel_tol=1e-9):
+        raise ValueError(
+            f"dt={dt!r} s is not the robot's control period (params['control_period_s'] = "
+            f"{period_s!r} s) that its shipped D and detector threshold are for: pass "
+            "dt=params['control_period_s'], or set control_period_s in params"
+        )
+    return dt
 
 
 def _as_direction(value: Any) -> np.ndarray:

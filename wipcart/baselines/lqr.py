@@ -30,7 +30,7 @@ PITCH_RATE_WEIGHT = 1.0
 WHEEL_RATE_WEIGHT = 10.0
 TORQUE_WEIGHT = 1.0
 CALIBRATION_SLOPE_DEG = 10.0
-CALIBRATION_ERROR_M = 0.40
+CALIBRATION_ERROR_M = 0.40  # the paper's Fig. 10; its reproduction quotes it from here
 
 
 def lqr_gains(

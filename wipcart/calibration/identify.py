@@ -27,12 +27,12 @@ one-step prediction residual (:func:`~wipcart.baselines.identification.fit_poole
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
-from wipcart.baselines import calibrated
+from wipcart.baselines import PaperController, calibrated
 from wipcart.baselines.identification import (
     compensating_direction,
     fit_compensating_direction,
@@ -41,6 +41,12 @@ from wipcart.baselines.identification import (
 )
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import calibrated_weights, lqr_gains
+from wipcart.core.observation import (
+    N_STATE,
+    OBSERVATION_NAMES,
+    REF_WHEEL_ANGLE,
+    REF_WHEEL_RATE,
+)
 from wipcart.envs.params import nominal
 from wipcart.envs.physics import Physics
 from wipcart.envs.scenarios import SCENARIOS, min_jerk
@@ -55,30 +61,33 @@ QUIET_S = 1.0  # standing still before each hand force steps on
 FORCE_S = 6.0  # how long each hand force acts
 
 
-def _lqr_torque(
-    gains: tuple[float, float, float, float],
-    state: tuple[float, float, float, float],
-    ref_rad: float,
-    ref_rate_radps: float,
-    limit_nm: float,
-) -> float:
-    """Eq. 7's plain LQR (N m) with ``gains`` (N m/rad, N m/rad, N m s/rad, N m s/rad) on
-    ``state`` ``(psi, theta_w, psi_dot, theta_w_dot)`` (rad, rad/s) about the wheel reference
-    ``ref_rad`` and its rate, clamped to the motor's +-``limit_nm``."""
-    f1, f2, f3, f4 = gains
-    psi, theta, dpsi, dtheta = state
-    tau = f1 * psi + f2 * (theta - ref_rad) + f3 * dpsi + f4 * (dtheta - ref_rate_radps)
-    return min(limit_nm, max(-limit_nm, tau))
+def _plain_lqr(
+    params: Mapping[str, float], q_diag: Sequence[float] | None, dt: float
+) -> Callable[..., float]:
+    """Eq. 7 alone, the controller ``lqr`` of weights ``q_diag`` (default: calibrated) at
+    period ``dt`` (s), as ``torque(state, ref_rad=0, ref_rate_radps=0)``: the wheel torque
+    (N m, within the limit) for ``state`` ``(psi, theta_w, psi_dot, theta_w_dot)`` (rad,
+    rad/s) about the wheel reference (rad) and its rate (rad/s)."""
+    lqr = PaperController(params, dt, "lqr", q_diag=q_diag)
+    obs = np.zeros(len(OBSERVATION_NAMES))
+
+    def torque(state: Sequence[float], ref_rad: float = 0.0, ref_rate_radps: float = 0.0) -> float:
+        obs[:N_STATE] = state
+        obs[REF_WHEEL_ANGLE], obs[REF_WHEEL_RATE] = ref_rad, ref_rate_radps
+        return lqr.torque(obs)
+
+    return torque
 
 
 def rest_experiment(
     params: Mapping[str, float],
-    gains: np.ndarray,
+    q_diag: Sequence[float] | None,
     force_n: float = 0.0,
     height_m: float = 0.0,
     on_slope: bool = False,
 ) -> dict[str, Any]:
-    """Run one experiment under LQR ``gains``; its rest state, averaged over the last 2 s.
+    """Run one experiment under the LQR of weights ``q_diag`` (default: calibrated); its rest
+    state, averaged over the last :data:`AVERAGE_S` (s).
 
     Returns the state ``[psi, theta_w, psi_dot, theta_w_dot]``, the wheel torque (N m),
     the wheel offset ``theta_w - theta_ref`` (rad) and the true generalised
@@ -87,8 +96,7 @@ def rest_experiment(
     p = {**params, **SLOPE_SCENE.param_defaults}
     physics = Physics(p, with_cart=False, with_ramp=on_slope)
     dt, r_w = physics.control_period_s, p["wheel_radius_m"]
-    f = tuple(float(g) for g in gains)
-    limit = physics.torque_limit_nm
+    lqr = _plain_lqr(p, q_diag, dt)
     s = SLOPE_SCENE
     n = round(REST_S / dt)
     n_avg = round(AVERAGE_S / dt)
@@ -103,7 +111,7 @@ def rest_experiment(
         ref, ref_rate = pos / r_w, vel / r_w
         physics.set_pulses(force_n if t >= QUIET_S else 0.0, height_m, 0.0)
         psi, theta, dpsi, dtheta = state = physics.robot_state()
-        tau = _lqr_torque(f, state, ref, ref_rate, limit)
+        tau = lqr(state, ref, ref_rate)
         if k >= n - n_avg:
             rows.append([psi, theta, dpsi, dtheta, tau, theta - ref, *physics.disturbance_nm()])
         physics.step(tau)
@@ -119,11 +127,14 @@ def rest_experiment(
     }
 
 
-def experiments(params: Mapping[str, float], gains: np.ndarray) -> list[dict[str, Any]]:
-    """The three identification experiments (two hand heights, the slope) under ``gains``."""
-    runs = [rest_experiment(params, gains, FORCE_N, h) for h in HEIGHTS_M]
+def experiments(
+    params: Mapping[str, float], q_diag: Sequence[float] | None
+) -> list[dict[str, Any]]:
+    """The three identification experiments (two hand heights, the slope) under the LQR of
+    weights ``q_diag`` (default: calibrated)."""
+    runs = [rest_experiment(params, q_diag, FORCE_N, h) for h in HEIGHTS_M]
     if params["ramp_slope_deg"] > 0:
-        runs.append(rest_experiment(params, gains, on_slope=True))
+        runs.append(rest_experiment(params, q_diag, on_slope=True))
     return runs
 
 
@@ -138,7 +149,7 @@ def _paper(key: tuple[tuple[str, float], ...], q_diag: tuple[float, ...]) -> tup
     params = nominal(dict(key))
     model = LinearModel.from_params(params)
     gains = lqr_gains(model, q_diag)
-    runs = experiments(params, gains)
+    runs = experiments(params, q_diag)
     residuals = [steady_residual(model, e["state"], e["torque_nm"]) for e in runs]
     offsets = [e["wheel_offset_rad"] for e in runs]
     d = fit_compensating_direction(np.array(residuals), np.array(offsets), model, gains)
@@ -157,22 +168,22 @@ def paper_direction(
 
 
 def handforce_record(
-    params: Mapping[str, float], force_n: float, height_m: float, gains: np.ndarray
+    params: Mapping[str, float], force_n: float, height_m: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(states, torques, tau_d)`` of the robot standing under LQR while ``force_n`` (N) acts
-    ``height_m`` above the axle after :data:`QUIET_S`; ``tau_d = F h`` (N m) per period."""
+    """``(states, torques, tau_d)`` of the robot standing under the calibrated LQR while
+    ``force_n`` (N) acts ``height_m`` above the axle after :data:`QUIET_S`; ``tau_d = F h``
+    (N m) per period."""
     physics = Physics(params, with_cart=False, with_ramp=False)
     dt = physics.control_period_s
     n_quiet = round(QUIET_S / dt)
     n_total = n_quiet + round(FORCE_S / dt)
-    f = tuple(float(g) for g in gains)
-    limit = physics.torque_limit_nm
+    lqr = _plain_lqr(params, None, dt)
     state = physics.robot_state()
     states, torques, known = [state], [], []
     for k in range(n_total):
         applied = force_n if k >= n_quiet else 0.0
         physics.set_pulses(applied, height_m, 0.0)
-        tau = _lqr_torque(f, state, 0.0, 0.0, limit)
+        tau = lqr(state)
         physics.step(tau)
         state = physics.robot_state()
         states.append(state)
@@ -185,8 +196,7 @@ def handforce_record(
 def _handforce(key: tuple[tuple[str, float], ...], height_m: float) -> np.ndarray:
     params = nominal(dict(key))
     model = LinearModel.from_params(params)
-    gains = lqr_gains(model)
-    records = [handforce_record(params, f, height_m, gains) for f in HANDFORCE_FORCES_N]
+    records = [handforce_record(params, f, height_m) for f in HANDFORCE_FORCES_N]
     return fit_pooled(records, model, params["control_period_s"])
 
 

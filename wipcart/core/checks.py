@@ -8,9 +8,23 @@ import math
 from collections.abc import Iterable, Sequence
 from typing import Any, TypeVar
 
+import numpy as np
+
 from wipcart.core.errors import UsageError
 
 T = TypeVar("T")
+
+
+def is_bool(value: object) -> bool:
+    """Whether ``value`` is a bool, which Python's number checks take for 0 or 1: the checks
+    of numeric settings refuse it by type."""
+    return isinstance(value, (bool, np.bool_))
+
+
+def check_non_negative(name: str, value: float) -> None:
+    """Refuse a setting ``name`` that is not a finite number >= 0 (a bool is no number)."""
+    if is_bool(value) or not (math.isfinite(value) and value >= 0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
 
 def check_choice(

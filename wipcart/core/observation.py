@@ -16,16 +16,9 @@ OBSERVATION_NAMES: tuple[str, ...] = (
     "tracking_error_m",
     "tracking_error_rate_mps",
 )
-(
-    PITCH,
-    WHEEL_ANGLE,
-    PITCH_RATE,
-    WHEEL_RATE,
-    REF_WHEEL_ANGLE,
-    REF_WHEEL_RATE,
-    REF_WHEEL_ACCEL,
-    TRACKING_ERROR,
-    TRACKING_ERROR_RATE,
-) = range(len(OBSERVATION_NAMES))
 N_STATE = 4  # the sensors: [psi, theta_w, psi_dot, theta_w_dot], the linear model's state
+# Indices of the entries that code reads: the sensors, then the reference (nothing reads
+# the tracking error and its rate by index).
+PITCH, WHEEL_ANGLE, PITCH_RATE, WHEEL_RATE = range(N_STATE)
+REF_WHEEL_ANGLE, REF_WHEEL_RATE, REF_WHEEL_ACCEL = range(N_STATE, N_STATE + 3)
 SENSOR_NAMES: tuple[str, ...] = OBSERVATION_NAMES[:N_STATE]

@@ -11,7 +11,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-START_DECIMALS = 2  # bump start times in s, on a 10 ms grid
+from wipcart.envs.params import PARAM_SPECS
+
+# Bump start times (s) are rounded to this many decimals: the default control period's grid,
+# which rounding to decimals can only hit for a power of ten (10 ms).
+START_DECIMALS = round(-math.log10(PARAM_SPECS["control_period_s"].default))
 
 
 @dataclass(frozen=True)
@@ -46,8 +50,8 @@ class BumpConfig:
     ``height_range_m`` above the axle) or the cart with equal probability, from
     the front or the back, with a uniform magnitude and duration. No bump starts in the
     episode's last ``end_margin_s`` (s), longer than the default bumps last (at most 0.15
-    s), so that a bump is over before the episode ends. Start times are rounded to 10 ms
-    (:data:`START_DECIMALS`), the default control period, so that at that period each
+    s), so that a bump is over before the episode ends. Start times are rounded to the
+    default control period (10 ms, :data:`START_DECIMALS`), so that at that period each
     onset falls on a control step.
     """
 
@@ -58,6 +62,29 @@ class BumpConfig:
     height_range_m: tuple[float, float] = (0.3, 0.9)
     min_gap_s: float = 1.0
     end_margin_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        # A rate of 0 would divide by zero and a pulse of 0 s acts on no control step; the
+        # sign of a bump is drawn, so its magnitude is >= 0; heights are above the axle.
+        for name, unit, positive in (
+            ("rate_hz", "Hz", True),
+            ("earliest_s", "s", False),
+            ("min_gap_s", "s", False),
+            ("end_margin_s", "s", False),
+        ):
+            _check_bound(name, getattr(self, name), unit, positive)
+        for name, unit, positive in (
+            ("magnitude_range_n", "N", False),
+            ("duration_range_s", "s", True),
+            ("height_range_m", "m", False),
+        ):
+            low, high = getattr(self, name)
+            _check_bound(f"{name}'s low", low, unit, positive)
+            if not (math.isfinite(high) and high >= low):
+                raise ValueError(
+                    f"BumpConfig.{name} must be (low, high) in {unit} with a finite high >= low, "
+                    f"got {getattr(self, name)!r}"
+                )
 
     def sample(self, rng: np.random.Generator, episode_s: float) -> tuple[ForcePulse, ...]:
         """Draw a bump schedule for an episode of ``episode_s`` seconds from ``rng``."""
@@ -80,3 +107,11 @@ class BumpConfig:
                 )
             )
         return tuple(pulses)
+
+
+def _check_bound(name: str, value: float, unit: str, positive: bool) -> None:
+    """Refuse a :class:`BumpConfig` value that is not finite or is below 0 (or at 0, if
+    ``positive``)."""
+    if not (math.isfinite(value) and (value > 0 if positive else value >= 0)):
+        bound = "> 0" if positive else ">= 0"
+        raise ValueError(f"BumpConfig.{name} must be finite and {bound} (in {unit}), got {value!r}")

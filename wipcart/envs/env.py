@@ -17,7 +17,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from wipcart.core.checks import check_choice
+from wipcart.core.checks import check_choice, check_non_negative, is_bool
 from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.envs import params as params_mod
 from wipcart.envs import scenarios, spaces
@@ -223,10 +223,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self.split = params_mod.check_split(split)
         if render_mode is not None:
             check_choice(render_mode, self.metadata["render_modes"], "render_mode")
-        if not (math.isfinite(reset_noise_scale) and reset_noise_scale >= 0):
-            raise ValueError(
-                f"reset_noise_scale must be a finite number >= 0, got {reset_noise_scale!r}"
-            )
+        check_non_negative("reset_noise_scale", reset_noise_scale)
+        if not is_bool(randomize):  # any object would count by its truth value
+            raise ValueError(f"randomize must be True or False, got {randomize!r}")
         self.reward = Reward(
             healthy_reward,
             tracking_weight,

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from wipcart.core.checks import check_choice
+from wipcart.core.checks import check_choice, is_bool
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,6 +169,18 @@ def check_overrides(
         )
 
 
+def _floats(values: Mapping[str, float], what: str) -> dict[str, float]:
+    """``values`` as floats, refused (``ValueError``) if a key is not a parameter or a value
+    is a bool."""
+    check_keys(values, what)
+    for key, value in values.items():
+        if is_bool(value):
+            raise ValueError(
+                f"{what} {key} must be a number in {PARAM_SPECS[key].unit}, got {value!r}"
+            )
+    return {k: float(v) for k, v in values.items()}
+
+
 def check_keys(keys: Any, what: str) -> None:
     """Raise ``ValueError`` naming the valid keys if any of ``keys`` is not a parameter."""
     for key in sorted(set(keys) - set(PARAM_SPECS)):
@@ -213,8 +225,7 @@ def nominal(overrides: Mapping[str, float] | None = None) -> dict[str, float]:
     """Return the default parameter set with ``overrides`` applied and validated."""
     params = {key: spec.default for key, spec in PARAM_SPECS.items()}
     if overrides:
-        check_keys(overrides, "parameter")
-        params.update({k: float(v) for k, v in overrides.items()})
+        params.update(_floats(overrides, "parameter"))
     validate(params)
     return params
 
@@ -244,14 +255,14 @@ def sample(
     if fraction is not None:
         params["cart_kinetic_friction_n"] = fraction * params["cart_static_friction_n"]
     if pinned:
-        check_keys(pinned, "pinned parameter")
+        floats = _floats(pinned, "pinned parameter")
         timing = sorted(set(pinned) & set(TIMING_KEYS))
         if timing:
             raise ValueError(
                 f"{timing} cannot be pinned per episode because they set the env's dt; "
                 "pass them to the constructor instead: gym.make(id, params={...})"
             )
-        params.update({k: float(v) for k, v in pinned.items()})
+        params.update(floats)
         if (
             fraction is not None
             and "cart_static_friction_n" in pinned

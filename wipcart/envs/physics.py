@@ -128,14 +128,6 @@ class Physics:
         dpsi = float(v[self._vp])
         return psi, psi + float(q[self._qw]), dpsi, dpsi + float(v[self._vw])
 
-    def cart_x_m(self) -> float:
-        """Horizontal displacement of the cart from where it started (m); 0 without a cart."""
-        return float(self._qpos[self._qcx]) if self.with_cart else 0.0
-
-    def cart_velocity_mps(self) -> float:
-        """Horizontal cart velocity (m/s); 0 without a cart."""
-        return float(self._qvel[self._vcx]) if self.with_cart else 0.0
-
     def is_finite(self) -> bool:
         """False once MuJoCo met a NaN/inf or huge position, velocity, acceleration or control.
 

@@ -12,6 +12,7 @@ from collections.abc import Mapping
 
 from wipcart.core.checks import check_choice
 from wipcart.envs.disturbances import BumpConfig
+from wipcart.envs.params import PARAM_SPECS
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,8 +178,16 @@ def by_env_id(env_id: str, error: type[Exception] = ValueError) -> Scenario:
     return next(s for s in SCENARIOS.values() if s.env_id == env_id)
 
 
-def default_max_episode_steps(scenario: Scenario, control_period_s: float = 0.01) -> int:
-    """Episode length in env steps at ``control_period_s``."""
+def default_max_episode_steps(
+    scenario: Scenario, control_period_s: float = PARAM_SPECS["control_period_s"].default
+) -> int:
+    """Episode length in env steps at ``control_period_s`` (s; by default the default
+    period, which gives the registered ``max_episode_steps``)."""
+    if not (math.isfinite(control_period_s) and control_period_s > 0):
+        raise ValueError(
+            "control_period_s must be a finite period > 0 in seconds (the default is "
+            f"{PARAM_SPECS['control_period_s'].default}), got {control_period_s!r}"
+        )
     return math.ceil(scenario.episode_s / control_period_s - 1e-9)
 
 

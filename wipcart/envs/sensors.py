@@ -8,7 +8,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from wipcart.core.checks import check_choice
+from wipcart.core.checks import check_choice, is_bool
 from wipcart.core.observation import N_STATE, SENSOR_NAMES
 
 
@@ -17,8 +17,10 @@ def sensor_vector(values: Mapping[str, float] | None, what: str) -> np.ndarray:
     vec = np.zeros(N_STATE)
     for name, std in (values or {}).items():
         check_choice(name, SENSOR_NAMES, f"sensor in {what}")
-        if not (math.isfinite(std) and std >= 0):
-            raise ValueError(f"{what}[{name!r}] must be a finite std >= 0, got {std!r}")
+        if is_bool(std) or not (math.isfinite(std) and std >= 0):
+            raise ValueError(
+                f"{what}[{name!r}] must be a finite std >= 0 in the sensor's unit, got {std!r}"
+            )
         vec[SENSOR_NAMES.index(name)] = std
     return vec
 
@@ -112,8 +114,10 @@ class ActionDelay:
     """A queue that makes each action act ``steps`` control periods after it was given."""
 
     def __init__(self, steps: int) -> None:
-        if int(steps) != steps or steps < 0:
-            raise ValueError(f"action_delay_steps must be an integer >= 0, got {steps!r}")
+        if is_bool(steps) or int(steps) != steps or steps < 0:
+            raise ValueError(
+                f"action_delay_steps must be a whole number of control steps >= 0, got {steps!r}"
+            )
         self.steps = int(steps)
         self._queue: deque[tuple[float, bool]] = deque()
 

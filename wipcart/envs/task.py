@@ -14,6 +14,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from wipcart.core.checks import check_non_negative, is_bool
 from wipcart.envs import scenarios
 from wipcart.envs.disturbances import ForcePulse
 
@@ -52,10 +53,13 @@ class Reward:
 
     def __post_init__(self) -> None:
         for name in ("tracking_weight", "tracking_cap_m", "effort_weight", "tilt_weight"):
-            _check_non_negative(name, getattr(self, name))
-        _check_non_negative("fall_penalty", self.fall_penalty)
-        if not math.isfinite(self.healthy_reward):
-            raise ValueError(f"healthy_reward must be finite, got {self.healthy_reward!r}")
+            check_non_negative(name, getattr(self, name))
+        check_non_negative("fall_penalty", self.fall_penalty)
+        # Any sign is a reward design; only a bool (True counts as 1) or NaN/inf is a mistake.
+        if is_bool(self.healthy_reward) or not math.isfinite(self.healthy_reward):
+            raise ValueError(
+                f"healthy_reward must be finite (a number of any sign), got {self.healthy_reward!r}"
+            )
 
     def terms(
         self, e_m: float, action: float, psi_rad: float, failed: bool
@@ -77,11 +81,6 @@ class Reward:
         return terms, healthy + tracking + effort + tilt + failure
 
 
-def _check_non_negative(name: str, value: float) -> None:
-    if not (math.isfinite(value) and value >= 0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-
-
 class Task:
     """Reference, pulse schedule and judgement of the episodes of one scenario.
 
@@ -96,9 +95,12 @@ class Task:
     def __init__(
         self, scenario: scenarios.Scenario, fall_pitch_rad: float, tilt_margin_rad: float
     ) -> None:
-        if not (0 < fall_pitch_rad < math.pi / 2 and 0 < tilt_margin_rad <= fall_pitch_rad):
+        bools = is_bool(fall_pitch_rad) or is_bool(tilt_margin_rad)
+        if bools or not (
+            0 < fall_pitch_rad < math.pi / 2 and 0 < tilt_margin_rad <= fall_pitch_rad
+        ):
             raise ValueError(
-                "need 0 < tilt_margin_rad <= fall_pitch_rad < pi/2, got "
+                "need numbers 0 < tilt_margin_rad <= fall_pitch_rad < pi/2 (rad), got "
                 f"tilt_margin_rad={tilt_margin_rad!r}, fall_pitch_rad={fall_pitch_rad!r}"
             )
         self.scenario = scenario

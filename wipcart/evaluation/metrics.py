@@ -4,15 +4,18 @@ Error definitions used everywhere: *final* (steady-state) error = mean |e| over
 the last 2 s of the episode, after the reference has stopped; *RMS* and *max*
 error over the whole episode.
 
-Scores cannot be gamed by ending early. An episode that ends in a failure (a
-fall, a lost cart, a physics blow-up) is scored over the scenario's registered
-length: every step it did not live counts the error ``max(|e_end|,
-FAILURE_ERROR_M)``, as if the robot had stayed that far off.
-:data:`FAILURE_ERROR_M` is twice the longest reference move (5 m), so ending
-early never scores better than living on with errors below 5 m, and a robot that
-falls early scores worse than one that stands still and does nothing (whose
-error never exceeds the move). A failure in the last moments of an episode adds
-little, as the steps it loses are few. RMS, max and final error, and everything
+Scores cannot be gamed by ending early. Every error magnitude is capped at
+:data:`FAILURE_ERROR_M`, twice the longest reference move (5 m), and an episode that
+ends in a failure (a fall, a lost cart, a physics blow-up) is scored over the
+scenario's registered length: every step it did not live counts the cap, as if the
+robot had stayed that far off. No lived error exceeds the cap, so ending early never
+scores better than living on, whatever the errors would have been; and a robot that
+falls early scores worse than one that stands still and does nothing (whose error
+never exceeds the move). Upright errors beyond 5 m occur under the controllers that
+leave a disturbance uncompensated or compensate the wrong one (plain LQR and the
+fifth-term and ``D = G [1, 1]`` variants on ObserverTest's ood forces, the hand-force
+``D`` on the ramp), which count 5 m there. A failure in the last moments of an episode
+adds little, as the steps it loses are few. RMS, max and final error, and everything
 built on them (IQM, probability of improvement, CVaR), use the completed error.
 
 Safety events count, per episode: a failure (once), each entry into the tilt
@@ -164,13 +167,13 @@ def lost_steps(trace: Trace) -> int:
 
 
 def completed_error(trace: Trace) -> np.ndarray:
-    """The tracking error magnitude (m) over the registered length: a failed episode's
-    missing steps count ``max(|e_end|, FAILURE_ERROR_M)`` (module docstring)."""
-    e = np.abs(np.asarray(trace["tracking_error"], dtype=float))
+    """The tracking error magnitude (m), capped at ``FAILURE_ERROR_M``, over the registered
+    length: a failed episode's missing steps count the cap (module docstring)."""
+    e = np.minimum(np.abs(np.asarray(trace["tracking_error"], dtype=float)), FAILURE_ERROR_M)
     missing = lost_steps(trace)
     if not missing:
         return e
-    return np.concatenate([e, np.full(missing, max(float(e[-1]), FAILURE_ERROR_M))])
+    return np.concatenate([e, np.full(missing, FAILURE_ERROR_M)])
 
 
 def skipped_bumps(trace: Trace) -> int:

@@ -216,6 +216,53 @@ def bootstrap_matrix_ci(
     return float(low), float(high)
 
 
+def _paired(scores: ArrayLike, reference_scores: ArrayLike) -> tuple[Matrix, Matrix]:
+    x, ref = _as_matrix(scores), _as_matrix(reference_scores, "reference_scores")
+    if ref.shape != (1, x.shape[1]):
+        raise ValueError(
+            f"reference_scores must be one row on the same {x.shape[1]} episodes, got shape "
+            f"{ref.shape}"
+        )
+    return x, ref
+
+
+def relative_improvement(scores: ArrayLike, reference_scores: ArrayLike) -> NDArray[np.float64]:
+    """Per training seed, ``1 - seed mean / reference mean`` on the same episodes.
+
+    ``scores`` is a matrix ``[seed, episode]``, ``reference_scores`` a one-row matrix (a
+    classical controller) on the same episodes; a positive value is the fraction of the
+    reference's mean that the seed removes."""
+    x, ref = _paired(scores, reference_scores)
+    return 1.0 - x.mean(axis=1) / ref.mean()
+
+
+def relative_improvement_ci(
+    scores: ArrayLike,
+    reference_scores: ArrayLike,
+    *,
+    n_resamples: int = 2000,
+    confidence: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Two-way percentile interval of the mean over seeds of :func:`relative_improvement`.
+
+    Each replicate draws seeds and episodes with replacement, the reference read on the
+    drawn episodes (the pairing kept), so the interval holds both what another training
+    seed and what other episodes would change; a one-seed row gets the episodes' spread,
+    not a point. Settings and errors as in :func:`bootstrap_matrix_ci`."""
+    x, ref = _paired(scores, reference_scores)
+    # The two-way draw indexes seeds and episodes of one (seed, episode, 2) array whose
+    # last axis carries each episode's reference score along.
+    paired = np.stack([x, np.broadcast_to(ref, x.shape)], axis=-1)
+
+    def mean_gain(blocks: list[NDArray[np.float64]]) -> float:
+        b = blocks[0]
+        return float(np.mean(1.0 - b[..., 0].mean(axis=1) / b[0, :, 1].mean()))
+
+    low, high = _ci([paired], mean_gain, n_resamples, confidence, seed)
+    return float(low), float(high)
+
+
 def stratified_bootstrap_ci(
     score_dict: Mapping[Any, ArrayLike],
     aggregate: Callable[[Sequence[Matrix]], float],

@@ -23,6 +23,14 @@ from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import lqr_gains
 from wipcart.calibration import factory
 from wipcart.core.errors import UsageError
+from wipcart.core.observation import (
+    PITCH,
+    PITCH_RATE,
+    REF_WHEEL_ANGLE,
+    REF_WHEEL_RATE,
+    WHEEL_ANGLE,
+    WHEEL_RATE,
+)
 from wipcart.core.version import __version__
 from wipcart.envs.scenarios import ENV_IDS
 
@@ -45,8 +53,14 @@ def env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, Any]:
     action = np.zeros(1, dtype=np.float32)
     start = time.perf_counter()
     for _ in range(steps):
+        # Plain floats, not the controller class: its NumPy calls would blur the env's rate.
         o = obs.tolist()
-        action[0] = f1 * o[0] + f2 * (o[1] - o[4]) + f3 * o[2] + f4 * (o[3] - o[5])
+        action[0] = (
+            f1 * o[PITCH]
+            + f2 * (o[WHEEL_ANGLE] - o[REF_WHEEL_ANGLE])
+            + f3 * o[PITCH_RATE]
+            + f4 * (o[WHEEL_RATE] - o[REF_WHEEL_RATE])
+        )
         obs, _, terminated, truncated, _ = env.step(action)
         if terminated or truncated:
             obs, _ = env.reset()

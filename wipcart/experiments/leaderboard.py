@@ -24,7 +24,7 @@ from wipcart.core.errors import UsageError
 from wipcart.core.files import json_text, write_text_atomic
 from wipcart.experiments import aggregate as agg
 from wipcart.experiments.results import read_csv
-from wipcart.experiments.stats import bootstrap_ci, iqm, probability_of_improvement
+from wipcart.experiments.stats import iqm, probability_of_improvement
 from wipcart.experiments.summary import REFERENCE_CONTROLLER
 from wipcart.experiments.sweep_config import plan_jobs, read_done
 
@@ -215,12 +215,12 @@ def _versus(
 ) -> dict[str, Any]:
     """``m`` paired with a classical controller ``other`` on the same episodes."""
     # The primary test: per training seed, 1 - its mean RMS / the other's on the same
-    # episodes; the spread of that over seeds is what another seed would change.
-    gain = 1.0 - m[RMS].mean(axis=1) / other[RMS].mean()
+    # episodes, with the two-way interval of its mean (seeds and episodes redrawn).
+    gain = agg.relative_improvement(m[RMS], other[RMS])
     other_energy = float(np.mean(other[ENERGY]))
     return {
         "relative_improvement": float(np.mean(gain)),
-        "relative_improvement_ci": list(bootstrap_ci(gain, np.mean, **boot)),
+        "relative_improvement_ci": list(agg.relative_improvement_ci(m[RMS], other[RMS], **boot)),
         "relative_improvement_per_seed": dict(zip(labels, map(float, gain), strict=True)),
         "energy_ratio": float(np.mean(m[ENERGY])) / other_energy if other_energy > 0 else None,
         "p_better": probability_of_improvement(
@@ -279,6 +279,13 @@ def _ids(job_ids: list[str]) -> str:
     return f" ({', '.join(job_ids)})" if job_ids else ""
 
 
+def _versus_cells(c: dict[str, Any]) -> str:
+    """Improvement [CI], per seed and energy ratio of a paired comparison, as table cells."""
+    per = ", ".join(f"{k}: {_pct(v)}" for k, v in c["relative_improvement_per_seed"].items())
+    gain = _pct(c["relative_improvement"], c["relative_improvement_ci"])
+    return f"{gain} | {per} | {_f(c['energy_ratio'], 2)} | {_f(c['p_better'], 2)}"
+
+
 def _versus_base_lines(ranked: list[tuple[str, dict[str, Any]]]) -> list[str]:
     rows = [(n, s) for n, s in ranked if "vs_base" in s]
     if not rows:
@@ -292,13 +299,7 @@ def _versus_base_lines(ranked: list[tuple[str, dict[str, Any]]]) -> list[str]:
         "|---|---|---|---|---|---|",
     ]
     for name, s in rows:
-        c = s["vs_base"]
-        per = ", ".join(f"{k}: {_pct(v)}" for k, v in c["relative_improvement_per_seed"].items())
-        gain = _pct(c["relative_improvement"], c["relative_improvement_ci"])
-        lines.append(
-            f"| {name} | `{c['base']}` | {gain} | {per} | {_f(c['energy_ratio'], 2)} | "
-            f"{_f(c['p_better'], 2)} |"
-        )
+        lines.append(f"| {name} | `{s['vs_base']['base']}` | {_versus_cells(s['vs_base'])} |")
     return lines
 
 
@@ -315,8 +316,8 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
         f"docs/design.md, Scoring) on {st['episodes']} paired episodes per split and scenario "
         f"(benchmark seed {st['benchmark_seed']}); learned methods over training seeds "
         f"{st['seeds']}{some}. Intervals: 95 % percentile bootstrap, {N_RESAMPLES} resamples, "
-        "two-way over training seeds x episodes for a controller, over seeds for the relative "
-        "improvement, stratified by scenario for the aggregates.",
+        "two-way over training seeds x episodes (the reference read on the same drawn "
+        "episodes for the relative improvement), stratified by scenario for the aggregates.",
         "",
         f"Jobs: {len(jobs['finished'])} finished, {len(jobs['failed'])} failed"
         f"{_ids(jobs['failed'])}, {len(jobs['not_finished'])} not finished"
@@ -351,7 +352,8 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
                     "",
                     f"Paired with `{ref}` on the same episodes: relative improvement "
                     "1 - mean RMS / reference's per training seed, its mean over seeds "
-                    "[95 % CI over seeds]; energy ratio; P(better) over paired episodes; "
+                    "[95 % CI, two-way over seeds x paired episodes]; energy ratio; P(better) over "
+                    "paired episodes; "
                     "normalised score (RMS / reference's RMS, per episode).",
                     "",
                     "| controller | improvement [95 % CI] | per seed | energy ratio | "
@@ -359,14 +361,8 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
                     "|---|---|---|---|---|---|",
                 ]
                 for name, s in vs:
-                    c = s["vs_reference"]
-                    per = ", ".join(
-                        f"{k}: {_pct(v)}" for k, v in c["relative_improvement_per_seed"].items()
-                    )
-                    gain = _pct(c["relative_improvement"], c["relative_improvement_ci"])
                     lines.append(
-                        f"| {name} | {gain} | {per} | {_f(c['energy_ratio'], 2)} | "
-                        f"{_f(c['p_better'], 2)} | "
+                        f"| {name} | {_versus_cells(s['vs_reference'])} | "
                         f"{_f(s['normalized_score_mean'])} / {_f(s['normalized_score_iqm'])} |"
                     )
             lines += _versus_base_lines(ranked)
@@ -375,9 +371,10 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
                 "",
                 f"### Across scenarios: normalised score (RMS / `{ref}`'s RMS), lower is better",
                 "",
-                "The IQM leaves out each scenario's best and worst quarter of episodes, so up "
-                "to a quarter of failures leave it unchanged: read it beside the failure rate "
-                "and the safety events (means over the scenarios' episodes).",
+                "The IQM pools every scenario's episodes and leaves out the best and worst "
+                "quarter of the pool, so failures in up to a quarter of it, even all of one "
+                "scenario's, can leave it unchanged: read it beside the failure rate and the "
+                "safety events (means over the scenarios' episodes).",
                 "",
                 "| controller | scenarios | IQM [95 % CI] | mean [95 % CI] | failure rate | "
                 "safety events / ep |",

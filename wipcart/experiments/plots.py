@@ -14,17 +14,27 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
+from wipcart.baselines import VARIANTS
+from wipcart.core.checks import check_choice
 from wipcart.evaluation.rollout import Trace
 
-_STYLE = {
-    "lqr": ("tab:gray", "LQR only"),
-    "lqr_dob": ("tab:purple", "LQR + DOB (5th term)"),
-    "lqr_dob_ff": ("tab:red", "paper: DOB + FF (identified D)"),
-    "lqr_dob_ff_handforce": ("tab:brown", "ablation: D fitted to a hand force"),
-    "lqr_dob_ff_analytic": ("tab:orange", "ablation: D = G [1, 1]"),
-    "lqr_dob_ff_exact": ("tab:blue", "exact compensation (two rows)"),
-    "lqr_dob_ff_2dof": ("tab:green", "paper + reference feedforward"),
+# A colour per variant: the legend's labels are the variants' own (Variant.label).
+_COLORS = {
+    "lqr": "tab:gray",
+    "lqr_dob": "tab:purple",
+    "lqr_dob_ff": "tab:red",
+    "lqr_dob_ff_handforce": "tab:brown",
+    "lqr_dob_ff_analytic": "tab:orange",
+    "lqr_dob_ff_exact": "tab:blue",
+    "lqr_dob_ff_2dof": "tab:green",
+    "lqr_dob_ff_tuned": "tab:pink",
 }
+
+
+def variant_style(name: str) -> tuple[str, str]:
+    """``(colour, legend label)`` of the controller variant ``name`` (one of ``VARIANTS``)."""
+    check_choice(name, VARIANTS, "controller variant")
+    return _COLORS[name], VARIANTS[name].label
 
 
 def save_figure(fig: Any, path: Path) -> str:
@@ -92,7 +102,7 @@ def wheel_figure(out: Path, traces: dict[str, Trace], name: str, title: str) -> 
     first = next(iter(traces.values()))
     ax.plot(first["time_s"], first["x_ref"], "k--", label="reference")
     for key, tr in traces.items():
-        color, label = _STYLE[key]
+        color, label = variant_style(key)
         ax.plot(tr["time_s"], tr["x"], color=color, label=label)
     ax.set(xlabel="time [s]", ylabel="wheel displacement [m]", title=title)
     ax.grid(alpha=0.3)
@@ -111,7 +121,7 @@ def pitch_estimate_figure(
     the times ``marks`` (s)."""
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(6, 4.8), sharex=True)
     for key, tr in traces.items():
-        color, label = _STYLE[key]
+        color, label = variant_style(key)
         a1.plot(tr["time_s"], np.degrees(tr["pitch_rad"]), color=color, label=label)
         if "ctrl_tau_d_hat_nm" in tr.columns:
             est = tr["ctrl_tau_d_hat_nm"]

@@ -8,6 +8,10 @@ from typing import Any
 from wipcart.baselines.lqr import CALIBRATION_ERROR_M, CALIBRATION_SLOPE_DEG
 from wipcart.calibration import identify
 from wipcart.envs.scenarios import SCENARIOS
+from wipcart.evaluation.metrics import STEADY_WINDOW_S
+
+# A measured value within this fraction of the paper's agrees with it (4 s: 3-5 s).
+AGREEMENT_REL = 0.25
 
 
 def _m(value: float) -> str:
@@ -16,6 +20,10 @@ def _m(value: float) -> str:
 
 def _agree(ok: bool) -> str:
     return "yes" if ok else "**no**"
+
+
+def _near(value: float, paper: float) -> bool:
+    return (1 - AGREEMENT_REL) * paper <= value <= (1 + AGREEMENT_REL) * paper
 
 
 def _below(value: float, paper: float) -> str:
@@ -31,6 +39,7 @@ def _vec(v: list[float]) -> str:
 
 def _table(r: dict[str, Any]) -> list[str]:
     s = r["summary"]
+    paper = r["paper"]
     obs = r["observer"]
     ramp = r["ramp"]["rows"]
     cart = r["cart_ramp"]["rows"]
@@ -39,19 +48,22 @@ def _table(r: dict[str, Any]) -> list[str]:
     rest = next(e for e in cal["identification_experiments"] if e["slope_deg"] > 0)
     rest_error = -rest["wheel_offset_rad"] * cal["wheel_radius_m"]
     slowest = min(-p[0] for p in cal["closed_loop_poles"])
-    obs_ok = s["observer_steady_error_rel"] < 0.05 and 3 <= s["observer_settling_time_s"] <= 5
+    settling_s = paper["observer_settling_time_s"]
+    obs_ok = s["observer_steady_error_rel"] < 0.05 and _near(
+        s["observer_settling_time_s"], settling_s
+    )
     return [
         "| experiment | paper | simulation | agrees | note |",
         "|---|---|---|---|---|",
         "| observer on a known force (Fig. 6) | estimate approaches the applied value; "
-        f"settling ≈ 4 s | estimate {obs['estimate_final_nm']:.2f} N m vs the force's "
+        f"settling ≈ {settling_s:g} s | estimate {obs['estimate_final_nm']:.2f} N m vs the force's "
         f"equivalent pitch torque {obs['equivalent_pitch_torque_nm']:.2f} N m "
         f"({100 * s['observer_steady_error_rel']:.1f} % off; moment F h = "
         f"{obs['applied_torque_nm']:.2f} N m); 2 % settling {s['observer_settling_time_s']:.2f} s"
         f" | {_agree(obs_ok)} | force at {obs['height_m']:.1f} m, a height the identification "
         f"did not use ({', '.join(f'{h:.1f}' for h in obs['identification_heights_m'])} m); "
-        "the observer's rate is set for the paper's 4 s, so the settling time checks the "
-        "implementation, not a prediction |",
+        f"the observer's rate is set for the paper's {settling_s:g} s, so the settling time "
+        "checks the implementation, not a prediction |",
         "| disturbance → offsets (Fig. 7) | larger disturbance, larger psi and theta_w offsets | "
         + ", ".join(
             f"{o['force_n']:.0f} N: {math.degrees(o['pitch_offset_rad']):.1f} deg / "
@@ -59,24 +71,27 @@ def _table(r: dict[str, Any]) -> list[str]:
             for o in obs["offsets"]
         )
         + f" | {_agree(s['offsets_grow_with_force'])} | LQR only |",
-        f"| 10° ramp, no compensator (Fig. 10) | ≈ 0.4 m | {_m(s['ramp_error_no_ff_m'])} at the "
-        f"episode's end; {_m(rest_error)} at rest | {_agree(0.3 <= s['ramp_error_no_ff_m'] <= 0.5)}"
+        f"| 10° ramp, no compensator (Fig. 10) | ≈ {paper['ramp_error_no_ff_m']:g} m | "
+        f"{_m(s['ramp_error_no_ff_m'])} at the episode's end; {_m(rest_error)} at rest | "
+        f"{_agree(_near(s['ramp_error_no_ff_m'], paper['ramp_error_no_ff_m']))}"
         f" | LQR weights calibrated on the linear model for {CALIBRATION_ERROR_M:.2f} m; the "
         f"{SCENARIOS['ramp_traverse'].episode_s:.0f} s episode ends before "
         f"the slowest closed-loop mode ({slowest:.2f} 1/s) settles, the {identify.REST_S:g} s "
         "identification run does not |",
-        f"| 10° ramp, with compensator (Fig. 10) | ≈ 0.1 m | {_m(s['ramp_error_ff_m'])} "
-        f"| {_below(s['ramp_error_ff_m'], r['paper']['ramp_error_ff_m'])} | the paper's Eq. 15 "
+        f"| 10° ramp, with compensator (Fig. 10) | ≈ {paper['ramp_error_ff_m']:g} m | "
+        f"{_m(s['ramp_error_ff_m'])} | {_below(s['ramp_error_ff_m'], paper['ramp_error_ff_m'])} "
+        "| the paper's Eq. 15 "
         "with `D` identified by "
         "experiment; ablations: hand-force `D` "
         f"{_m(ramp['lqr_dob_ff_handforce']['steady_error_m'])}, `G [1, 1]` "
         f"{_m(ramp['lqr_dob_ff_analytic']['steady_error_m'])} |",
-        f"| cart up the ramp, compensator (Fig. 13-14) | ≈ 0.12 m steady; friction peaks at "
+        f"| cart up the ramp, compensator (Fig. 13-14) | ≈ {paper['cart_ramp_steady_error_m']:g}"
+        " m steady; friction peaks at "
         f"breakaway; overshoot after | {_m(s['cart_ramp_steady_error_m'])} steady; the cart "
         f"breaks away at {bx['time_s']:.2f} s, the grip force peaks at {bx['grip_peak_n']:.2f} N "
         f"and dips to {bx['grip_dip_after_n']:.2f} N; the wheel leads its reference by up to "
         f"{bx['max_overshoot_after_m']:.3f} m after it | "
-        f"{_below(s['cart_ramp_steady_error_m'], r['paper']['cart_ramp_steady_error_m'])} | "
+        f"{_below(s['cart_ramp_steady_error_m'], paper['cart_ramp_steady_error_m'])} | "
         "ablations: hand-force `D` "
         f"{_m(cart['lqr_dob_ff_handforce']['steady_error_m'])}, `G [1, 1]` "
         f"{_m(cart['lqr_dob_ff_analytic']['steady_error_m'])}. The breakaway peak is small: the "
@@ -178,8 +193,8 @@ def reproduction_markdown(r: dict[str, Any]) -> str:
         "# Reproduction of the paper on wipcart",
         "",
         "Generated by `wipcart reproduce` (nominal parameters, seed 0, "
-        f"{r['wall_time_s']:.0f} s wall time). Steady-state error = mean |e| over the last 2 s "
-        "of the episode, after the reference has stopped.",
+        f"{r['wall_time_s']:.0f} s wall time). Steady-state error = mean |e| over the last "
+        f"{STEADY_WINDOW_S:g} s of the episode, after the reference has stopped.",
         "",
         *_table(r),
         "",

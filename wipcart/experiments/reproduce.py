@@ -1,9 +1,12 @@
 """``wipcart reproduce``: the paper's experiments on the nominal parameters, paper vs simulation.
 
-Every number comes from a simulation run here; the paper's values are quoted
-from the seed text and never enter a computation. Error definitions
-(:mod:`wipcart.evaluation.metrics`): steady-state error = mean |e| over the last 2 s of an episode,
-after the reference has stopped.
+Every number comes from a simulation run here; the paper's values (:data:`PAPER`) are
+quoted from the seed text and never enter a measurement. Two of them are design targets
+of the baselines and are taken from there: the observer's 4 s settling time
+(:data:`~wipcart.baselines.controllers.OBSERVER_SETTLING_S`) and the 0.4 m uncompensated
+ramp error the LQR weights are calibrated for (:data:`~wipcart.baselines.lqr.CALIBRATION_ERROR_M`).
+Error definitions (:mod:`wipcart.evaluation.metrics`): steady-state error = mean |e| over
+the last ``STEADY_WINDOW_S`` (2 s) of an episode, after the reference has stopped.
 """
 
 from __future__ import annotations
@@ -17,8 +20,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from wipcart.baselines.controllers import OBSERVER_SETTLING_S
 from wipcart.baselines.identification import compensating_direction, equivalent_pitch_row
 from wipcart.baselines.lqr import (
+    CALIBRATION_ERROR_M,
     CALIBRATION_SLOPE_DEG,
     calibrated_weights,
     static_wheel_error_m,
@@ -64,8 +69,8 @@ GAP_CASES: dict[str, dict[str, Any]] = {
     "D scaled x 1.25": {"d_scale": 1.25},
 }
 PAPER = {
-    "observer_settling_time_s": 4.0,
-    "ramp_error_no_ff_m": 0.4,
+    "observer_settling_time_s": OBSERVER_SETTLING_S,
+    "ramp_error_no_ff_m": CALIBRATION_ERROR_M,
     "ramp_error_ff_m": 0.1,
     "cart_ramp_steady_error_m": 0.12,
 }

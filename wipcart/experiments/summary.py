@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from wipcart.evaluation.metrics import FAILURE_ERROR_M
 from wipcart.experiments import stats
 from wipcart.experiments.aggregate import cvar
 
@@ -75,7 +76,8 @@ def summary_markdown(summary: dict[str, Any]) -> str:
         f"Benchmark: {s['episodes']} paired episodes per controller, split `{s['split']}`, "
         f"seed {s['seed']}. Mean [95 % bootstrap CI]; IQM = interquartile mean; CVaR 90 % = "
         "mean of the worst decile; failures = falls, lost carts and blow-ups, each scored over "
-        "the registered length (the steps it lost count an error of at least 5 m, full torque "
+        f"the registered length (the steps it lost count the error's cap of {FAILURE_ERROR_M:g} m, "
+        "full torque "
         "and every bump they held as missed); safety events = failures, tilt-margin entries, "
         "missed bumps and false alarms (the last two in brackets); energy = mean of the "
         "integral of torque squared [N^2 m^2 s]. "

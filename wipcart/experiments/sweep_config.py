@@ -25,6 +25,7 @@ from typing import Any
 import yaml
 
 from wipcart.agents.algorithms import ALGOS
+from wipcart.agents.checkpoints import CHECKPOINT_FILE, CHECKPOINT_MODEL
 from wipcart.agents.config import check_combination, load_config
 from wipcart.agents.policies import PRETRAINED
 from wipcart.baselines import VARIANTS
@@ -41,9 +42,6 @@ METHOD_KEYS = ("name", "algo", "base", "timesteps", "n_envs", "config", "set")
 LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
 DONE = "done.json"  # written last: a job is finished exactly when it exists
 JOB_LOG = "log.jsonl"  # one line per attempt, training session, split and end; never shipped
-# Checkpoint files (wipcart.agents.checkpoints): model, normalisation statistics, replay buffer.
-CHECKPOINT_FILE = re.compile(r"model_(?:vecnormalize_|replay_buffer_)?(\d+)_steps\.(?:zip|pkl)$")
-CHECKPOINT_MODEL = re.compile(r"model_(\d+)_steps\.zip$")
 CONNECT_TIMEOUT_S = 3.0
 
 
