@@ -104,7 +104,7 @@ def preview_horizons(values: Any) -> tuple[float, ...]:
         isinstance(values, (list, tuple))
         and values
         and all(
-            isinstance(t, (int, float)) and not isinstance(t, bool) and math.isfinite(t) and t > 0
+            isinstance(t, (int, float)) and not is_bool(t) and math.isfinite(t) and t > 0
             for t in values
         )
     )
@@ -121,7 +121,7 @@ def fade_fraction(value: Any) -> float | None:
     [0, 1); ValueError otherwise."""
     if value is None:
         return None
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not 0 <= value < 1:
+    if is_bool(value) or not isinstance(value, (int, float)) or not 0 <= value < 1:
         raise ValueError(
             "fade_above must be a fraction of the torque limit in [0, 1), or null for no fade,"
             f" got {value!r}"
