@@ -267,6 +267,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "fade_above=1"], "config fade_above must be a fraction of the torque limit"),
         (["--base", "lqr", "--set", "detector_penalty=10"], "and base 'lqr' has none"),
         (["--set", "detector_penalty=-1"], "config detector_penalty must be a number >= 0"),
+        (["--set", "grip_penalty=-1"], "config grip_penalty must be a number >= 0"),
     ],
 )
 def test_bad_training_input_fails_before_any_work(tmp_path, capsys, args, message):
@@ -831,6 +832,28 @@ def test_the_detector_penalty_charges_the_metrics_false_alarms_and_missed_bumps(
     assert terminated == (push != 0)
 
 
+def test_the_grip_penalty_charges_the_squared_excess_over_half_the_grip_limit():
+    """Episode 11's grip passes half the 250 N limit on one step (214 N under the base):
+    there, and only there, the reward is ``g (2 |F| / F_limit - 1)^2`` lower."""
+    env_id, g = "wipcart/PushCartBump-v1", 4.0
+    plain = ResidualWrapper(gym.make(env_id), "lqr_dob_ff", scale=1.0)
+    shaped = ResidualWrapper(gym.make(env_id), "lqr_dob_ff", scale=1.0, grip_penalty=g)
+    plain.reset(seed=11)
+    _, info = shaped.reset(seed=11)
+    limit = info["params"]["grip_force_limit_n"]
+    action = np.zeros(1, dtype=np.float32)
+    charged, done = [], False
+    while not done:
+        _, r0, *_ = plain.step(action)
+        _, r1, terminated, truncated, info = shaped.step(action)
+        done = terminated or truncated
+        excess = max(0.0, 2.0 * abs(info["grip_force_n"]) / limit - 1.0)
+        assert r1 == pytest.approx(r0 - g * excess**2, abs=1e-12)
+        if excess:
+            charged.append(r0 - r1)
+    assert len(charged) == 1 and charged[0] > 1.0
+
+
 def test_a_detector_penalty_for_a_base_without_a_detector_is_refused():
     with pytest.raises(ValueError, match=r"^detector_penalty charges .* base 'lqr' has none"):
         ResidualWrapper(gym.make("wipcart/PushCartBump-v1"), "lqr", detector_penalty=1.0)
@@ -1035,12 +1058,13 @@ def test_ars_scores_its_candidates_with_the_penalised_return():
     assert plain - scored > 10  # the same episode and actions: the penalties are in the score
 
 
-def test_the_training_env_takes_the_detector_penalty_from_the_config():
+def test_the_training_env_takes_the_detector_and_grip_penalties_from_the_config():
     from wipcart.agents.config import load_config
     from wipcart.agents.training import make_training_env
 
     env_id = "wipcart/PushCartBump-v1"
-    cfg = load_config("ars", env_id, overrides=["detector_penalty=2.5"])
+    cfg = load_config("ars", env_id, overrides=["detector_penalty=2.5", "grip_penalty=7"])
     venv = make_training_env(env_id, "ars", "lqr_dob_ff", cfg, seed=0, monitor_dir=None)
     assert venv.get_attr("detector_penalty") == [2.5]
+    assert venv.get_attr("grip_penalty") == [7.0]
     venv.close()

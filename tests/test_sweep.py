@@ -390,6 +390,7 @@ README_CONFIGS = [
     ("bump_detector", 10, 2),
     ("pullcart_feedforward_fade", 5, 2),
     ("bump_feedforward", 5, 2),
+    ("bump_grip", 10, 2),
 ]
 
 

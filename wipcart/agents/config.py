@@ -54,6 +54,7 @@ CONFIG_KEYS = frozenset(
         "residual_inputs",
         "fade_above",
         "detector_penalty",
+        "grip_penalty",
     }
 )
 
@@ -136,6 +137,7 @@ _BOUNDS = {
     "residual_penalty": _Bound(float, 0.0, True),
     "cost_penalty": _Bound(float, 0.0, True),
     "detector_penalty": _Bound(float, 0.0, True),
+    "grip_penalty": _Bound(float, 0.0, True),
     "action_noise_std": _Bound(float, 0.0, True),
     "warmup_noise_std": _Bound(float, 0.0, True),
     "critic_warmup_steps": _Bound(int, 0, True),

@@ -79,6 +79,7 @@ def make_training_env(
         "residual_inputs": cfg.get("residual_inputs", "all"),
         "fade_above": cfg.get("fade_above"),
         "detector_penalty": cfg.get("detector_penalty", 0.0),
+        "grip_penalty": cfg.get("grip_penalty", 0.0),
     }
 
     def residual_env(**env_kwargs: Any) -> ResidualWrapper:

@@ -52,6 +52,10 @@ class ResidualWrapper(gym.Wrapper):
     (:func:`wipcart.evaluation.metrics.match_alarms`; after a failure, the bumps the episode
     did not live to meet count as missed) and subtracted on the episode's last step, when
     the matching is final (an alarm up to 1 s after a bump still belongs to it).
+    ``grip_penalty`` ``g`` subtracts ``g h^2`` per env step with
+    ``h = max(0, 2 |F_grip| / F_limit - 1)``: nothing while the grip force is under half the
+    limit at which the cart is lost (``grip_force_limit_n``), ``g`` at the limit; a dense
+    warning of the rare lost cart that the termination charges (nothing without a cart).
     ``hold_zero``, ``preview_s``, ``residual_inputs`` and ``fade_above`` as in
     :class:`~wipcart.agents.residual.ResidualComposer` and
     :func:`~wipcart.agents.residual.make_composer`.
@@ -71,6 +75,7 @@ class ResidualWrapper(gym.Wrapper):
         residual_inputs: str = "all",
         fade_above: float | None = None,
         detector_penalty: float = 0.0,
+        grip_penalty: float = 0.0,
     ) -> None:
         super().__init__(env)
         if int(action_repeat) != action_repeat or action_repeat < 1:
@@ -79,6 +84,7 @@ class ResidualWrapper(gym.Wrapper):
             "residual_penalty": residual_penalty,
             "cost_penalty": cost_penalty,
             "detector_penalty": detector_penalty,
+            "grip_penalty": grip_penalty,
         }
         for name, value in penalties.items():
             check_non_negative(name, value)
@@ -98,6 +104,8 @@ class ResidualWrapper(gym.Wrapper):
         self.detector_penalty = float(detector_penalty)
         self.action_repeat = int(action_repeat)
         self.residual_penalty = float(residual_penalty)
+        self.grip_penalty = float(grip_penalty)
+        self._grip_limit_n = 1.0
         self.observation_space = self.composer.observation_space(env.observation_space)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
         self._bump_schedule: list[dict[str, Any]] = []
@@ -112,6 +120,7 @@ class ResidualWrapper(gym.Wrapper):
         self._bump_schedule = info["bump_schedule"]
         self._alarm_times_s = []
         self._time_s = info["time_s"]
+        self._grip_limit_n = info["params"]["grip_force_limit_n"]
         return view, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -128,6 +137,10 @@ class ResidualWrapper(gym.Wrapper):
             residual = float(env_action[0]) - base_action
             total += float(reward) - self.residual_penalty * residual * residual
             total -= self.cost_penalty * info["cost"]
+            if self.grip_penalty:
+                excess = 2.0 * abs(info["grip_force_n"]) / self._grip_limit_n - 1.0
+                if excess > 0.0:
+                    total -= self.grip_penalty * excess * excess
             view = self.composer.observe(obs)
             if terminated and self.cost_penalty:
                 skipped = self.env.unwrapped.episode_steps - self._elapsed_steps
