@@ -1,18 +1,22 @@
-"""Throughput benchmark: env steps per second against a bare ``mj_step`` loop on the same model.
+"""Throughput benchmark: env steps per second against a bare ``mj_step`` loop on the same episodes.
 
-Both loops run the same state-feedback law, written in plain Python floats, so
-that the robot stays up and the episode is the scene the env is for; the bare
-loop reads the state straight from ``MjData`` and makes exactly the MuJoCo calls
-of an env step (:meth:`wipcart.envs.physics.Physics.step`: ``mj_step2``, ``mj_step``
-with the remaining substeps, ``mj_step1`` for the returned state), so the ratio of the
-two rates is what the Python layer (action checks, forces, observation, reward, info)
-costs.
+The env runs a state-feedback law written in plain Python floats, so that the robot
+stays up and the episodes are the scenes the env is for. The bare loop then replays
+those episodes: from each reset's state, on a copy of that episode's model, it applies
+the controls each step applied and makes exactly the MuJoCo calls of an env step
+(:meth:`wipcart.envs.physics.Physics.step`: ``mj_step2``, ``mj_step`` with the remaining
+substeps, ``mj_step1`` for the returned state), and ends every episode in the env's state
+bit for bit. Both loops thus pay for the same contacts and constraints, and the ratio of
+the two rates is what the Python layer (action checks, forces, observation, reward,
+info) costs.
 """
 
 from __future__ import annotations
 
+import copy
 import platform
 import time
+from dataclasses import dataclass, field
 from typing import Any
 
 import gymnasium as gym
@@ -37,6 +41,20 @@ from wipcart.envs.scenarios import ENV_IDS
 # A familiar Gymnasium MuJoCo env, and the wipcart id whose rate is compared with it.
 REFERENCE_ID = "InvertedPendulum-v5"
 PAIRED_ID = "wipcart/PushCartRamp-v1"
+# Everything mj_step reads: the state and the inputs (controls, applied forces, warm start).
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+
+
+@dataclass
+class Episode:
+    """One episode of the env loop, as the bare loop replays it."""
+
+    model: mujoco.MjModel
+    state: np.ndarray  # MuJoCo's integration state after the reset (_STATE)
+    n_substeps: int
+    inputs: list[tuple[list[float], list[float]]] = field(default_factory=list)
+    """Per env step: ``data.ctrl`` and the x row of ``data.xfrc_applied`` (N) it applied."""
+    final_qpos: np.ndarray | None = None
 
 
 def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, float]:
@@ -45,12 +63,29 @@ def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, floa
     return tuple(float(g) for g in gains)  # type: ignore[return-value]
 
 
-def env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, Any]:
-    """Env steps per second of ``gym.make(env_id)`` under the balancing feedback; also the env."""
+def _snapshot(env: Any) -> Episode:
+    """The env's model (a copy: a reset writes a new cart into it) and state, after a reset."""
+    physics = env.unwrapped.physics
+    state = np.empty(mujoco.mj_stateSize(physics.model, _STATE))
+    mujoco.mj_getState(physics.model, physics.data, state, _STATE)
+    return Episode(copy.deepcopy(physics.model), state, physics.n_substeps)
+
+
+def env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, list[Episode], Any]:
+    """Env steps per second of ``gym.make(env_id)`` under the balancing feedback; also the
+    episodes it ran (for :func:`bare_rate`) and the env.
+
+    After each step the loop keeps the controls the step applied (two list appends per
+    step, charged to the env's rate); the copies of the model at a reset are not timed.
+    """
     env = gym.make(env_id)
     f1, f2, f3, f4 = _feedback_gains(env.unwrapped.nominal_params)
     obs, _ = env.reset(seed=seed)
+    episodes = [_snapshot(env)]
+    data = env.unwrapped.physics.data
+    ctrl, xfrc, inputs = data.ctrl, data.xfrc_applied, episodes[-1].inputs
     action = np.zeros(1, dtype=np.float32)
+    untimed = 0.0
     start = time.perf_counter()
     for _ in range(steps):
         # Plain floats, not the controller class: its NumPy calls would blur the env's rate.
@@ -62,37 +97,51 @@ def env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, Any]:
             + f4 * (o[WHEEL_RATE] - o[REF_WHEEL_RATE])
         )
         obs, _, terminated, truncated, _ = env.step(action)
+        inputs.append((ctrl.tolist(), xfrc[:, 0].tolist()))
         if terminated or truncated:
+            episodes[-1].final_qpos = data.qpos.copy()
             obs, _ = env.reset()
-    return steps / (time.perf_counter() - start), env
+            t0 = time.perf_counter()
+            episodes.append(_snapshot(env))
+            data = env.unwrapped.physics.data
+            ctrl, xfrc, inputs = data.ctrl, data.xfrc_applied, episodes[-1].inputs
+            untimed += time.perf_counter() - t0
+    elapsed = time.perf_counter() - start - untimed
+    episodes[-1].final_qpos = data.qpos.copy()
+    return steps / elapsed, episodes, env
 
 
-def bare_rate(env: Any, steps: int) -> float:
-    """Loops per second of the MuJoCo calls of one env step on the env's current model:
-    ``mj_step2``, ``mj_step`` with the other ``n_substeps - 1`` and ``mj_step1``."""
-    physics = env.unwrapped.physics
-    model, data, n = physics.model, physics.data, physics.n_substeps
-    f1, f2, f3, f4 = _feedback_gains(physics.params)
-    tau_max = physics.torque_limit_nm
-    mujoco.mj_resetData(model, data)
-    mujoco.mj_forward(model, data)  # mj_step2 starts from the stages mj_step1 computes
-    qp = int(model.joint("pitch").qposadr[0])
-    qw = int(model.joint("wheel").qposadr[0])
-    vp = int(model.joint("pitch").dofadr[0])
-    vw = int(model.joint("wheel").dofadr[0])
-    qpos, qvel, ctrl = data.qpos, data.qvel, data.ctrl
-    start = time.perf_counter()
-    for _ in range(steps):
-        psi = qpos.item(qp)
-        dpsi = qvel.item(vp)
-        ctrl[0] = tau_max * (
-            f1 * psi + f2 * (psi + qpos.item(qw)) + f3 * dpsi + f4 * (dpsi + qvel.item(vw))
-        )
-        mujoco.mj_step2(model, data)
-        if n > 1:
-            mujoco.mj_step(model, data, n - 1)
-        mujoco.mj_step1(model, data)
-    return steps / (time.perf_counter() - start)
+def bare_rate(episodes: list[Episode]) -> tuple[float, bool]:
+    """Loops per second of the MuJoCo calls of the env's steps, replayed on its own episodes:
+    per step the motor torque, the pulses where they change, then ``mj_step2``, ``mj_step``
+    with the other ``n_substeps - 1`` and ``mj_step1``; also whether every replayed episode
+    ended in the env's state bit for bit (the same physics, contact for contact)."""
+    elapsed, loops, identical = 0.0, 0, True
+    for episode in episodes:
+        model, n = episode.model, episode.n_substeps
+        data = mujoco.MjData(model)
+        mujoco.mj_setState(model, data, episode.state, _STATE)
+        mujoco.mj_forward(model, data)  # mj_step2 starts from the stages mj_step1 computes
+        ctrl, xfrc = data.ctrl, data.xfrc_applied
+        plan, last = [], None
+        for controls, forces in episode.inputs:
+            pulses = (controls[1:], forces)
+            plan.append((controls[0], None if pulses == last else pulses))
+            last = pulses
+        start = time.perf_counter()
+        for torque, pulses in plan:
+            if pulses is not None:
+                ctrl[1:] = pulses[0]
+                xfrc[:, 0] = pulses[1]
+            ctrl[0] = torque
+            mujoco.mj_step2(model, data)
+            if n > 1:
+                mujoco.mj_step(model, data, n - 1)
+            mujoco.mj_step1(model, data)
+        elapsed += time.perf_counter() - start
+        loops += len(plan)
+        identical = identical and bool(np.array_equal(data.qpos, episode.final_qpos))
+    return loops / elapsed, identical
 
 
 def controller_cost(env_id: str, name: str, steps: int, seed: int = 0) -> dict[str, float]:
@@ -155,9 +204,11 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
     paired: list[float] = []
     for env_id in env_ids:
         env_rates, bare_rates, ratios = [], [], []
+        identical = True
         for _ in range(repeats):
-            env_sps, env = env_rate(env_id, steps)
-            bare = bare_rate(env, steps)
+            env_sps, episodes, env = env_rate(env_id, steps)
+            bare, same = bare_rate(episodes)
+            identical = identical and same
             env_rates.append(env_sps)
             bare_rates.append(bare)
             ratios.append(env_sps / bare)
@@ -173,6 +224,7 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
             "bare_mj_step_loops_per_s": round(float(np.median(bare_rates)), 1),
             "ratio_env_to_bare": round(float(np.median(ratios)), 3),
             "ratio_range": [round(min(ratios), 3), round(max(ratios), 3)],
+            "bare_replay_identical": identical,
             "substeps_per_env_step": physics.n_substeps,
             "physics_timestep_s": physics.model.opt.timestep,
         }
