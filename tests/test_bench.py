@@ -19,7 +19,6 @@ def test_report_pairs_each_rate_with_its_bare_loop_and_the_reference():
         row["env_steps_per_s"] / row["bare_mj_step_loops_per_s"], abs=2e-3
     )
     assert row["ratio_range"][0] == row["ratio_range"][1] == row["ratio_env_to_bare"]
-    assert row["bare_replay_identical"] is True
     assert row["substeps_per_env_step"] * row["physics_timestep_s"] == pytest.approx(0.01)
     ref = report["reference"]
     rate = ref[f"{bench.REFERENCE_ID}_steps_per_s"]
@@ -36,19 +35,30 @@ def test_the_bare_loop_replays_the_env_episodes_bit_for_bit_pulses_and_resets_in
     # 1700 steps of PushCartBump (1600 per episode): past the first episode's end (a reset,
     # a new cart) and, with seed 1, through bumps on the robot (pulse actuators) and on the
     # cart (an applied force).
-    _, episodes, env = bench.env_rate("wipcart/PushCartBump-v1", 1700, seed=1)
+    _, env, episodes = bench.env_rate("wipcart/PushCartBump-v1", 1700, seed=1, record=True)
     env.close()
     assert len(episodes) >= 2
     assert episodes[0].model.body_mass.tolist() != episodes[1].model.body_mass.tolist()
     pulses = [(c[1:], f) for e in episodes for c, f in e.inputs]
     assert any(any(c) for c, _ in pulses) and any(any(f) for _, f in pulses)
     assert bench.bare_rate(episodes)[1] is True
-    # The check can fail: without one step's cart push the replay ends elsewhere.
+    # The check can fail: without one step's cart push the replay ends elsewhere, and so
+    # does a replay from a start one nanoradian off in pitch.
     episode = next(e for e in episodes if any(any(f) for _, f in e.inputs))
     k = next(i for i, (_, f) in enumerate(episode.inputs) if any(f))
     controls, forces = episode.inputs[k]
     episode.inputs[k] = (controls, [0.0] * len(forces))
-    assert bench.bare_rate(episodes)[1] is False
+    assert bench.bare_rate([episode])[1] is False
+    episode.inputs[k] = (controls, forces)
+    assert bench.bare_rate([episode])[1] is True
+    episode.state[1 + env.unwrapped.physics.pitch_qposadr] += 1e-9  # state: time, qpos, ...
+    assert bench.bare_rate([episode])[1] is False
+
+
+def test_a_replay_that_leaves_the_env_episodes_is_refused(monkeypatch):
+    monkeypatch.setattr(bench, "bare_rate", lambda episodes: (1000.0, False))
+    with pytest.raises(RuntimeError, match="replay of wipcart/ObserverTest-v1 left the env"):
+        bench.run(steps=100, env_ids=("wipcart/ObserverTest-v1",), repeats=1)
 
 
 def test_reference_is_measured_without_the_paired_env(monkeypatch):

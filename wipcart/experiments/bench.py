@@ -6,9 +6,9 @@ those episodes: from each reset's state, on a copy of that episode's model, it a
 the controls each step applied and makes exactly the MuJoCo calls of an env step
 (:meth:`wipcart.envs.physics.Physics.step`: ``mj_step2``, ``mj_step`` with the remaining
 substeps, ``mj_step1`` for the returned state), and ends every episode in the env's state
-bit for bit. Both loops thus pay for the same contacts and constraints, and the ratio of
-the two rates is what the Python layer (action checks, forces, observation, reward,
-info) costs.
+bit for bit (checked: a replay that does not is refused, no rate printed). Both loops thus
+pay for the same contacts and constraints, and the ratio of the two rates is what the
+Python layer (action checks, forces, observation, reward, info) costs.
 """
 
 from __future__ import annotations
@@ -54,7 +54,7 @@ class Episode:
     n_substeps: int
     inputs: list[tuple[list[float], list[float]]] = field(default_factory=list)
     """Per env step: ``data.ctrl`` and the x row of ``data.xfrc_applied`` (N) it applied."""
-    final_qpos: np.ndarray | None = None
+    final_state: np.ndarray | None = None
 
 
 def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, float]:
@@ -63,29 +63,36 @@ def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, floa
     return tuple(float(g) for g in gains)  # type: ignore[return-value]
 
 
-def _snapshot(env: Any) -> Episode:
-    """The env's model (a copy: a reset writes a new cart into it) and state, after a reset."""
+def _state(env: Any) -> np.ndarray:
+    """The env's MuJoCo integration state (:data:`_STATE`)."""
     physics = env.unwrapped.physics
     state = np.empty(mujoco.mj_stateSize(physics.model, _STATE))
     mujoco.mj_getState(physics.model, physics.data, state, _STATE)
-    return Episode(copy.deepcopy(physics.model), state, physics.n_substeps)
+    return state
 
 
-def env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, list[Episode], Any]:
+def _snapshot(env: Any) -> Episode:
+    """The env's model (a copy: a reset writes a new cart into it) and state, after a reset."""
+    physics = env.unwrapped.physics
+    return Episode(copy.deepcopy(physics.model), _state(env), physics.n_substeps)
+
+
+def env_rate(
+    env_id: str, steps: int, seed: int = 0, *, record: bool = False
+) -> tuple[float, Any, list[Episode]]:
     """Env steps per second of ``gym.make(env_id)`` under the balancing feedback; also the
-    episodes it ran (for :func:`bare_rate`) and the env.
+    env and, with ``record``, the episodes it ran, as :func:`bare_rate` replays them.
 
-    After each step the loop keeps the controls the step applied (two list appends per
-    step, charged to the env's rate); the copies of the model at a reset are not timed.
+    A recording run's rate is not the env's (its lists of controls wake Python's garbage
+    collector): :func:`run` records one run and times another without recording, which the
+    env's determinism makes the same episodes.
     """
     env = gym.make(env_id)
     f1, f2, f3, f4 = _feedback_gains(env.unwrapped.nominal_params)
     obs, _ = env.reset(seed=seed)
-    episodes = [_snapshot(env)]
+    episodes = [_snapshot(env)] if record else []
     data = env.unwrapped.physics.data
-    ctrl, xfrc, inputs = data.ctrl, data.xfrc_applied, episodes[-1].inputs
     action = np.zeros(1, dtype=np.float32)
-    untimed = 0.0
     start = time.perf_counter()
     for _ in range(steps):
         # Plain floats, not the controller class: its NumPy calls would blur the env's rate.
@@ -97,25 +104,29 @@ def env_rate(env_id: str, steps: int, seed: int = 0) -> tuple[float, list[Episod
             + f4 * (o[WHEEL_RATE] - o[REF_WHEEL_RATE])
         )
         obs, _, terminated, truncated, _ = env.step(action)
-        inputs.append((ctrl.tolist(), xfrc[:, 0].tolist()))
+        if record:
+            episodes[-1].inputs.append((data.ctrl.tolist(), data.xfrc_applied[:, 0].tolist()))
         if terminated or truncated:
-            episodes[-1].final_qpos = data.qpos.copy()
+            if record:
+                episodes[-1].final_state = _state(env)
             obs, _ = env.reset()
-            t0 = time.perf_counter()
-            episodes.append(_snapshot(env))
             data = env.unwrapped.physics.data
-            ctrl, xfrc, inputs = data.ctrl, data.xfrc_applied, episodes[-1].inputs
-            untimed += time.perf_counter() - t0
-    elapsed = time.perf_counter() - start - untimed
-    episodes[-1].final_qpos = data.qpos.copy()
-    return steps / elapsed, episodes, env
+            if record:
+                episodes.append(_snapshot(env))
+    elapsed = time.perf_counter() - start
+    if record:
+        episodes[-1].final_state = _state(env)
+    return steps / elapsed, env, episodes
 
 
 def bare_rate(episodes: list[Episode]) -> tuple[float, bool]:
     """Loops per second of the MuJoCo calls of the env's steps, replayed on its own episodes:
     per step the motor torque, the pulses where they change, then ``mj_step2``, ``mj_step``
     with the other ``n_substeps - 1`` and ``mj_step1``; also whether every replayed episode
-    ended in the env's state bit for bit (the same physics, contact for contact)."""
+    ended in the env's integration state bit for bit (the same physics, contact for
+    contact). An episode with a physics error does not: MuJoCo has zeroed the inputs by the
+    time they are recorded.
+    """
     elapsed, loops, identical = 0.0, 0, True
     for episode in episodes:
         model, n = episode.model, episode.n_substeps
@@ -140,7 +151,9 @@ def bare_rate(episodes: list[Episode]) -> tuple[float, bool]:
             mujoco.mj_step1(model, data)
         elapsed += time.perf_counter() - start
         loops += len(plan)
-        identical = identical and bool(np.array_equal(data.qpos, episode.final_qpos))
+        end = np.empty_like(episode.state)
+        mujoco.mj_getState(model, data, end, _STATE)
+        identical = identical and bool(np.array_equal(end, episode.final_state))
     return loops / elapsed, identical
 
 
@@ -204,11 +217,18 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
     paired: list[float] = []
     for env_id in env_ids:
         env_rates, bare_rates, ratios = [], [], []
-        identical = True
         for _ in range(repeats):
-            env_sps, episodes, env = env_rate(env_id, steps)
-            bare, same = bare_rate(episodes)
-            identical = identical and same
+            # Recorded first, so that the timed env and bare loops run back to back.
+            _, recorder, episodes = env_rate(env_id, steps, record=True)
+            recorder.close()
+            env_sps, env, _ = env_rate(env_id, steps)
+            bare, identical = bare_rate(episodes)
+            if not (identical and np.array_equal(_state(env), episodes[-1].final_state)):
+                raise RuntimeError(
+                    f"the bare loop's replay of {env_id} left the env's episodes: its rate "
+                    "would not be the same physics' (an input the replay misses, or a "
+                    "physics error in an episode)"
+                )
             env_rates.append(env_sps)
             bare_rates.append(bare)
             ratios.append(env_sps / bare)
@@ -224,7 +244,6 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
             "bare_mj_step_loops_per_s": round(float(np.median(bare_rates)), 1),
             "ratio_env_to_bare": round(float(np.median(ratios)), 3),
             "ratio_range": [round(min(ratios), 3), round(max(ratios), 3)],
-            "bare_replay_identical": identical,
             "substeps_per_env_step": physics.n_substeps,
             "physics_timestep_s": physics.model.opt.timestep,
         }
