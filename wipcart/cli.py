@@ -245,7 +245,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="parameter override")
     p.set_defaults(func=_cmd_model)
 
-    p = _command(sub, "bench", "throughput: env steps/s vs a bare mj_step loop (JSON)")
+    p = _command(sub, "bench", "throughput: env steps/s vs a bare replay of its episodes (JSON)")
     p.add_argument("--steps", type=int, default=20000, help="steps per measurement")
     p.add_argument("--repeats", type=int, default=3, help="measurements per id (medians)")
     p.set_defaults(func=_cmd_bench)

@@ -201,12 +201,13 @@ def reference_rate(steps: int, env_id: str = REFERENCE_ID) -> float | None:
 def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3) -> dict[str, Any]:
     """Measure every env id; returns the JSON-ready report printed by ``wipcart bench``.
 
-    Each id is measured ``repeats`` times, the env and the bare loop alternating,
-    and the medians are reported: a shared VM's load drifts over seconds, and
-    alternating lets both loops see the same drift. For the same reason the
-    reference env (:data:`REFERENCE_ID`) is measured in each repeat of
-    :data:`PAIRED_ID`, right after it, and their ratio is the median of the per-repeat
-    ratios (one measurement of the reference varied by 20 % between idle runs).
+    Each id is measured ``repeats`` times, the env and the bare loop alternating (each
+    repeat records its episodes first, untimed), and the medians are reported: a shared
+    VM's load drifts over seconds, and alternating lets both loops see the same drift.
+    For the same reason the reference env (:data:`REFERENCE_ID`) is measured in each
+    repeat of :data:`PAIRED_ID`, right after it, and their ratio is the median of the
+    per-repeat ratios (one measurement of the reference varied by 20 % between idle runs).
+    Raises ``RuntimeError`` if a replay leaves the env's episodes (see :func:`bare_rate`).
     """
     if steps < 100:
         raise UsageError(f"--steps must be >= 100 for a meaningful rate, got {steps}")
