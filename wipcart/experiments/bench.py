@@ -63,18 +63,18 @@ def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, floa
     return tuple(float(g) for g in gains)  # type: ignore[return-value]
 
 
-def _state(env: Any) -> np.ndarray:
-    """The env's MuJoCo integration state (:data:`_STATE`)."""
-    physics = env.unwrapped.physics
-    state = np.empty(mujoco.mj_stateSize(physics.model, _STATE))
-    mujoco.mj_getState(physics.model, physics.data, state, _STATE)
+def _state(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+    """MuJoCo's integration state (:data:`_STATE`) of ``data``."""
+    state = np.empty(mujoco.mj_stateSize(model, _STATE))
+    mujoco.mj_getState(model, data, state, _STATE)
     return state
 
 
 def _snapshot(env: Any) -> Episode:
     """The env's model (a copy: a reset writes a new cart into it) and state, after a reset."""
     physics = env.unwrapped.physics
-    return Episode(copy.deepcopy(physics.model), _state(env), physics.n_substeps)
+    model = physics.model
+    return Episode(copy.deepcopy(model), _state(model, physics.data), physics.n_substeps)
 
 
 def env_rate(
@@ -90,8 +90,8 @@ def env_rate(
     env = gym.make(env_id)
     f1, f2, f3, f4 = _feedback_gains(env.unwrapped.nominal_params)
     obs, _ = env.reset(seed=seed)
+    physics = env.unwrapped.physics
     episodes = [_snapshot(env)] if record else []
-    data = env.unwrapped.physics.data
     action = np.zeros(1, dtype=np.float32)
     start = time.perf_counter()
     for _ in range(steps):
@@ -105,17 +105,18 @@ def env_rate(
         )
         obs, _, terminated, truncated, _ = env.step(action)
         if record:
-            episodes[-1].inputs.append((data.ctrl.tolist(), data.xfrc_applied[:, 0].tolist()))
+            inputs = (physics.data.ctrl.tolist(), physics.data.xfrc_applied[:, 0].tolist())
+            episodes[-1].inputs.append(inputs)
         if terminated or truncated:
             if record:
-                episodes[-1].final_state = _state(env)
+                episodes[-1].final_state = _state(physics.model, physics.data)
             obs, _ = env.reset()
-            data = env.unwrapped.physics.data
             if record:
+                physics = env.unwrapped.physics  # a reset may build a new one
                 episodes.append(_snapshot(env))
     elapsed = time.perf_counter() - start
     if record:
-        episodes[-1].final_state = _state(env)
+        episodes[-1].final_state = _state(physics.model, physics.data)
     return steps / elapsed, env, episodes
 
 
@@ -151,9 +152,7 @@ def bare_rate(episodes: list[Episode]) -> tuple[float, bool]:
             mujoco.mj_step1(model, data)
         elapsed += time.perf_counter() - start
         loops += len(plan)
-        end = np.empty_like(episode.state)
-        mujoco.mj_getState(model, data, end, _STATE)
-        identical = identical and bool(np.array_equal(end, episode.final_state))
+        identical = identical and bool(np.array_equal(_state(model, data), episode.final_state))
     return loops / elapsed, identical
 
 
@@ -224,7 +223,9 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
             recorder.close()
             env_sps, env, _ = env_rate(env_id, steps)
             bare, identical = bare_rate(episodes)
-            if not (identical and np.array_equal(_state(env), episodes[-1].final_state)):
+            physics = env.unwrapped.physics
+            ended = _state(physics.model, physics.data)
+            if not (identical and np.array_equal(ended, episodes[-1].final_state)):
                 raise RuntimeError(
                     f"the bare loop's replay of {env_id} left the env's episodes: its rate "
                     "would not be the same physics' (an input the replay misses, or a "
@@ -233,7 +234,6 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
             env_rates.append(env_sps)
             bare_rates.append(bare)
             ratios.append(env_sps / bare)
-            physics = env.unwrapped.physics
             env.close()
             if env_id == PAIRED_ID:
                 reference = reference_rate(steps)
