@@ -41,22 +41,41 @@ def test_the_bare_loop_replays_the_env_episodes_bit_for_bit_pulses_and_resets_in
     assert episodes[0].model.body_mass.tolist() != episodes[1].model.body_mass.tolist()
     pulses = [(c[1:], f) for e in episodes for c, f in e.inputs]
     assert any(any(c) for c, _ in pulses) and any(any(f) for _, f in pulses)
-    assert bench.bare_rate(episodes)[1] is True
+    assert all(bench.replay(e)[1] for e in episodes)
     # The check can fail: without one step's cart push the replay ends elsewhere, and so
     # does a replay from a start one nanoradian off in pitch.
     episode = next(e for e in episodes if any(any(f) for _, f in e.inputs))
     k = next(i for i, (_, f) in enumerate(episode.inputs) if any(f))
     controls, forces = episode.inputs[k]
     episode.inputs[k] = (controls, [0.0] * len(forces))
-    assert bench.bare_rate([episode])[1] is False
+    assert bench.replay(episode)[1] is False
     episode.inputs[k] = (controls, forces)
-    assert bench.bare_rate([episode])[1] is True
+    assert bench.replay(episode)[1] is True
     episode.state[1 + env.unwrapped.physics.pitch_qposadr] += 1e-9  # state: time, qpos, ...
-    assert bench.bare_rate([episode])[1] is False
+    assert bench.replay(episode)[1] is False
+
+
+def test_the_loops_alternate_every_episode_on_the_recorded_episodes(monkeypatch):
+    env_id, steps = "wipcart/PushCartBump-v1", 1700  # two episodes, the second cut short
+    _, recorder, episodes = bench.env_rate(env_id, steps, record=True)
+    recorder.close()
+    ended = []
+    bench.env_rate(env_id, steps, between=ended.append)[1].close()
+    assert ended == list(range(len(episodes) - 1)) and len(episodes) == 2
+    replayed, reference_steps = [], []
+    monkeypatch.setattr(bench, "replay", lambda e: replayed.append(e) or (0.5, True))
+    _, bare, reference, identical, env = bench.alternating_rates(
+        env_id, steps, episodes, lambda n: reference_steps.append(n) or 0.25
+    )
+    env.close()
+    assert [id(e) for e in replayed] == [id(e) for e in episodes]
+    assert reference_steps == [len(e.inputs) for e in episodes] and sum(reference_steps) == steps
+    # The rates are the replays' and the reference's own seconds, not the env's.
+    assert (bare, reference, identical) == (steps / 1.0, steps / 0.5, True)
 
 
 def test_a_replay_that_leaves_the_env_episodes_is_refused(monkeypatch):
-    monkeypatch.setattr(bench, "bare_rate", lambda episodes: (1000.0, False))
+    monkeypatch.setattr(bench, "replay", lambda episode: (1e-3, False))
     with pytest.raises(RuntimeError, match="replay of wipcart/ObserverTest-v1 left the env"):
         bench.run(steps=100, env_ids=("wipcart/ObserverTest-v1",), repeats=1)
 

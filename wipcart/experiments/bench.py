@@ -1,8 +1,9 @@
 """Throughput benchmark: env steps per second against a bare ``mj_step`` loop on the same episodes.
 
 The env runs a state-feedback law written in plain Python floats, so that the robot
-stays up and the episodes are the scenes the env is for. The bare loop then replays
-those episodes: from each reset's state, on a copy of that episode's model, it applies
+stays up and the episodes are the scenes the env is for. The bare loop replays each
+episode as soon as the env has ended it (the two loops alternate, see :func:`run`): from
+its reset's state, on a copy of that episode's model, it applies
 the controls each step applied and makes exactly the MuJoCo calls of an env step
 (:meth:`wipcart.envs.physics.Physics.step`: ``mj_step2``, ``mj_step`` with the remaining
 substeps, ``mj_step1`` for the returned state), and ends every episode in the env's state
@@ -16,6 +17,7 @@ from __future__ import annotations
 import copy
 import platform
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -78,14 +80,21 @@ def _snapshot(env: Any) -> Episode:
 
 
 def env_rate(
-    env_id: str, steps: int, seed: int = 0, *, record: bool = False
+    env_id: str,
+    steps: int,
+    seed: int = 0,
+    *,
+    record: bool = False,
+    between: Callable[[int], None] | None = None,
 ) -> tuple[float, Any, list[Episode]]:
     """Env steps per second of ``gym.make(env_id)`` under the balancing feedback; also the
-    env and, with ``record``, the episodes it ran, as :func:`bare_rate` replays them.
+    env and, with ``record``, the episodes it ran, as :func:`replay` replays them.
 
-    A recording run's rate is not the env's (its lists of controls wake Python's garbage
-    collector): :func:`run` records one run and times another without recording, which the
-    env's determinism makes the same episodes.
+    ``between(i)``, if given, is called when episode ``i`` has ended (and the env has reset
+    to the next), off the clock: :func:`run` replays episode ``i`` there, so that the two
+    loops alternate every episode. A recording run's rate is not the env's (its lists of
+    controls wake Python's garbage collector): :func:`run` records one run and times
+    another without recording, which the env's determinism makes the same episodes.
     """
     env = gym.make(env_id)
     f1, f2, f3, f4 = _feedback_gains(env.unwrapped.nominal_params)
@@ -93,6 +102,8 @@ def env_rate(
     physics = env.unwrapped.physics
     episodes = [_snapshot(env)] if record else []
     action = np.zeros(1, dtype=np.float32)
+    ended = 0
+    paused = 0.0  # seconds spent in ``between``
     start = time.perf_counter()
     for _ in range(steps):
         # Plain floats, not the controller class: its NumPy calls would blur the env's rate.
@@ -114,46 +125,47 @@ def env_rate(
             if record:
                 physics = env.unwrapped.physics  # a reset may build a new one
                 episodes.append(_snapshot(env))
-    elapsed = time.perf_counter() - start
+            if between is not None:
+                pause = time.perf_counter()
+                between(ended)
+                paused += time.perf_counter() - pause
+            ended += 1
+    elapsed = time.perf_counter() - start - paused
     if record:
         episodes[-1].final_state = _state(physics.model, physics.data)
     return steps / elapsed, env, episodes
 
 
-def bare_rate(episodes: list[Episode]) -> tuple[float, bool]:
-    """Loops per second of the MuJoCo calls of the env's steps, replayed on its own episodes:
-    per step the motor torque, the pulses where they change, then ``mj_step2``, ``mj_step``
-    with the other ``n_substeps - 1`` and ``mj_step1``; also whether every replayed episode
+def replay(episode: Episode) -> tuple[float, bool]:
+    """Seconds taken by the MuJoCo calls of the env's steps, replayed on one of its
+    episodes: per step the motor torque, the pulses where they change, then ``mj_step2``,
+    ``mj_step`` with the other ``n_substeps - 1`` and ``mj_step1``; also whether the replay
     ended in the env's integration state bit for bit (the same physics, contact for
     contact). An episode with a physics error does not: MuJoCo has zeroed the inputs by the
     time they are recorded.
     """
-    elapsed, loops, identical = 0.0, 0, True
-    for episode in episodes:
-        model, n = episode.model, episode.n_substeps
-        data = mujoco.MjData(model)
-        mujoco.mj_setState(model, data, episode.state, _STATE)
-        mujoco.mj_forward(model, data)  # mj_step2 starts from the stages mj_step1 computes
-        ctrl, xfrc = data.ctrl, data.xfrc_applied
-        plan, last = [], None
-        for controls, forces in episode.inputs:
-            pulses = (controls[1:], forces)
-            plan.append((controls[0], None if pulses == last else pulses))
-            last = pulses
-        start = time.perf_counter()
-        for torque, pulses in plan:
-            if pulses is not None:
-                ctrl[1:] = pulses[0]
-                xfrc[:, 0] = pulses[1]
-            ctrl[0] = torque
-            mujoco.mj_step2(model, data)
-            if n > 1:
-                mujoco.mj_step(model, data, n - 1)
-            mujoco.mj_step1(model, data)
-        elapsed += time.perf_counter() - start
-        loops += len(plan)
-        identical = identical and bool(np.array_equal(_state(model, data), episode.final_state))
-    return loops / elapsed, identical
+    model, n = episode.model, episode.n_substeps
+    data = mujoco.MjData(model)
+    mujoco.mj_setState(model, data, episode.state, _STATE)
+    mujoco.mj_forward(model, data)  # mj_step2 starts from the stages mj_step1 computes
+    ctrl, xfrc = data.ctrl, data.xfrc_applied
+    plan, last = [], None
+    for controls, forces in episode.inputs:
+        pulses = (controls[1:], forces)
+        plan.append((controls[0], None if pulses == last else pulses))
+        last = pulses
+    start = time.perf_counter()
+    for torque, pulses in plan:
+        if pulses is not None:
+            ctrl[1:] = pulses[0]
+            xfrc[:, 0] = pulses[1]
+        ctrl[0] = torque
+        mujoco.mj_step2(model, data)
+        if n > 1:
+            mujoco.mj_step(model, data, n - 1)
+        mujoco.mj_step1(model, data)
+    elapsed = time.perf_counter() - start
+    return elapsed, bool(np.array_equal(_state(model, data), episode.final_state))
 
 
 def controller_cost(env_id: str, name: str, steps: int, seed: int = 0) -> dict[str, float]:
@@ -180,8 +192,9 @@ def controller_cost(env_id: str, name: str, steps: int, seed: int = 0) -> dict[s
     }
 
 
-def reference_rate(steps: int, env_id: str = REFERENCE_ID) -> float | None:
-    """Steps per second of a familiar Gymnasium MuJoCo env with random actions (None if absent)."""
+def reference_loop(env_id: str = REFERENCE_ID) -> Callable[[int], float] | None:
+    """A familiar Gymnasium MuJoCo env under fixed random actions, as a function that steps
+    it ``n`` more times and returns the seconds taken (None if the env is absent)."""
     try:
         env = gym.make(env_id)
     except Exception:
@@ -189,24 +202,68 @@ def reference_rate(steps: int, env_id: str = REFERENCE_ID) -> float | None:
     env.reset(seed=0)
     env.action_space.seed(0)
     actions = [env.action_space.sample() for _ in range(1000)]
-    start = time.perf_counter()
-    for i in range(steps):
-        _, _, terminated, truncated, _ = env.step(actions[i % 1000])
-        if terminated or truncated:
-            env.reset()
-    return steps / (time.perf_counter() - start)
+    done = 0
+
+    def advance(n: int) -> float:
+        nonlocal done
+        start = time.perf_counter()
+        for i in range(done, done + n):
+            _, _, terminated, truncated, _ = env.step(actions[i % 1000])
+            if terminated or truncated:
+                env.reset()
+        done += n
+        return time.perf_counter() - start
+
+    return advance
+
+
+def reference_rate(steps: int, env_id: str = REFERENCE_ID) -> float | None:
+    """Steps per second of :func:`reference_loop` over ``steps`` (None if the env is absent)."""
+    advance = reference_loop(env_id)
+    return None if advance is None else steps / advance(steps)
+
+
+def alternating_rates(
+    env_id: str,
+    steps: int,
+    episodes: list[Episode],
+    reference: Callable[[int], float] | None = None,
+) -> tuple[float, float, float | None, bool, Any]:
+    """The env's steps per second on the recorded ``episodes`` (a run of ``steps``), with
+    each episode's :func:`replay` run as the env ends it and, given a :func:`reference_loop`,
+    that many steps of the reference env after it, both off the env's clock.
+
+    Returns the env's rate, the bare loops' rate, the reference's rate (None without one),
+    whether every replay ended in the env's state, and the env.
+    """
+    bare_s = reference_s = 0.0
+    identical = True
+
+    def alternate(i: int) -> None:
+        nonlocal bare_s, reference_s, identical
+        elapsed, same = replay(episodes[i])
+        bare_s, identical = bare_s + elapsed, identical and same
+        if reference is not None:
+            reference_s += reference(len(episodes[i].inputs))
+
+    env_sps, env, _ = env_rate(env_id, steps, between=alternate)
+    alternate(len(episodes) - 1)  # the episode the step budget ended in
+    reference_sps = steps / reference_s if reference is not None else None
+    return env_sps, steps / bare_s, reference_sps, identical, env
 
 
 def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3) -> dict[str, Any]:
     """Measure every env id; returns the JSON-ready report printed by ``wipcart bench``.
 
-    Each id is measured ``repeats`` times, the env and the bare loop alternating (each
-    repeat records its episodes first, untimed), and the medians are reported: a shared
-    VM's load drifts over seconds, and alternating lets both loops see the same drift.
-    For the same reason the reference env (:data:`REFERENCE_ID`) is measured in each
-    repeat of :data:`PAIRED_ID`, right after it, and their ratio is the median of the
-    per-repeat ratios (one measurement of the reference varied by 20 % between idle runs).
-    Raises ``RuntimeError`` if a replay leaves the env's episodes (see :func:`bare_rate`).
+    Each id is measured ``repeats`` times (each repeat records its episodes first,
+    untimed), and the medians are reported. Within a repeat the env loop and the bare loop
+    alternate every episode: when the env ends an episode, that episode's replay runs (and
+    for :data:`PAIRED_ID` the reference env, :data:`REFERENCE_ID`, as many steps), off the
+    env's clock. A shared VM's load drifts over seconds; alternating every 0.1 s or so lets
+    all loops see the same drift (timing the loops one after the other, 20 000 steps each,
+    scattered PushCartRamp's ratio over 0.66-0.88 in five repeats where alternating gave
+    0.69-0.74). Raises ``RuntimeError`` if a replay leaves the env's episodes (see
+    :func:`replay`).
     """
     if steps < 100:
         raise UsageError(f"--steps must be >= 100 for a meaningful rate, got {steps}")
@@ -218,11 +275,13 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
     for env_id in env_ids:
         env_rates, bare_rates, ratios = [], [], []
         for _ in range(repeats):
-            # Recorded first, so that the timed env and bare loops run back to back.
+            # Recorded first, so that the timed run can replay each episode as it ends.
             _, recorder, episodes = env_rate(env_id, steps, record=True)
             recorder.close()
-            env_sps, env, _ = env_rate(env_id, steps)
-            bare, identical = bare_rate(episodes)
+            reference = reference_loop() if env_id == PAIRED_ID else None
+            env_sps, bare, reference_sps, identical, env = alternating_rates(
+                env_id, steps, episodes, reference
+            )
             physics = env.unwrapped.physics
             ended = _state(physics.model, physics.data)
             if not (identical and np.array_equal(ended, episodes[-1].final_state)):
@@ -235,11 +294,9 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
             bare_rates.append(bare)
             ratios.append(env_sps / bare)
             env.close()
-            if env_id == PAIRED_ID:
-                reference = reference_rate(steps)
-                if reference is not None:
-                    reference_rates.append(reference)
-                    paired.append(env_sps / reference)
+            if reference_sps is not None:
+                reference_rates.append(reference_sps)
+                paired.append(env_sps / reference_sps)
         envs[env_id] = {
             "env_steps_per_s": round(float(np.median(env_rates)), 1),
             "bare_mj_step_loops_per_s": round(float(np.median(bare_rates)), 1),
