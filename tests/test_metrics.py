@@ -194,6 +194,22 @@ def test_the_detection_and_aftermath_windows_include_their_last_period():
         assert (m["collisions_detected"], m["false_alarms"]) == (detected, false_alarms), late_s
 
 
+def test_the_detection_window_includes_the_first_period_when_the_clock_reads_early():
+    # The env's clock adds up substeps: a bump starting at 3.68 s can meet its first control
+    # period at 3.6799999999998 s. An alarm then detects it; one a period earlier is false.
+    n = 500
+    for row, detected, false_alarms in ((368, 1, 0), (367, 0, 1)):
+        alarm = np.zeros(n, dtype=bool)
+        alarm[row] = True
+        trace = _trace([0.0] * n, ctrl_detector_alarm=alarm)
+        trace["ctrl_time_s"][368] = 3.68 - 2e-13
+        trace.bump_schedule = [
+            {"start_s": 3.68, "duration_s": 0.1, "force_n": 100.0, "target": "robot"}
+        ]
+        m = episode_metrics(trace)
+        assert (m["collisions_detected"], m["false_alarms"]) == (detected, false_alarms), row
+
+
 def _constant(value):
     return lambda obs: np.full(1, value, dtype=np.float32)
 

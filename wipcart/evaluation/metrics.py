@@ -48,8 +48,10 @@ FAILURE_ERROR_M = 2.0 * max(abs(s.goal_m) for s in SCENARIOS.values())
 # alarms up to AFTERMATH_WINDOW_S belong to the bump and are not counted as false.
 DETECT_WINDOW_S = 0.3
 AFTERMATH_WINDOW_S = 1.0
-# Both windows are closed: an alarm on their last control period counts, though the sum of
-# a bump's end and the window can round below it (5.1 + 0.3 < 5.4 in floats).
+# Both windows are closed: an alarm on their first or last control period counts, though
+# the env's clock, a sum of substeps, can read a bump's first period a hair before its start
+# (3.6799999999998 s for 3.68 s), and the sum of a bump's end and the window can round below
+# its last (5.1 + 0.3 < 5.4 in floats).
 _WINDOW_TOLERANCE_S = 1e-9
 
 # Every per-episode metric and its type, in the order of episodes.csv's columns.
@@ -108,7 +110,7 @@ def match_alarms(
         if t0 >= end_s:
             continue  # the episode ended first
         after = alarm_times_s - (t0 + bump["duration_s"])
-        started = alarm_times_s >= t0
+        started = alarm_times_s >= t0 - _WINDOW_TOLERANCE_S
         detecting = started & (after <= DETECT_WINDOW_S + _WINDOW_TOLERANCE_S)
         met.append((bump, np.nonzero(detecting)[0]))
         used[started & (after <= AFTERMATH_WINDOW_S + _WINDOW_TOLERANCE_S)] = True
