@@ -758,6 +758,9 @@ def test_the_fade_gives_the_base_the_motor_near_saturation():
     composer = ResidualComposer(Saturated(), 1.0, True, fade_above=0.6)
     composer.observe(np.zeros(len(OBSERVATION_NAMES), dtype=np.float32))
     assert composer.compose(np.array([0.9]))[0] == -1.0
+    for bad in (np.nan, np.inf):  # not clipped into a full-torque command
+        with pytest.raises(FloatingPointError, match="non-finite action"):
+            composer.compose(np.array([bad]))
     with pytest.raises(ValueError, match=r"fade_above must be a fraction of the torque limit"):
         ResidualWrapper(gym.make("wipcart/PushCartRamp-v1"), "lqr_dob_ff", fade_above=1.5)
 

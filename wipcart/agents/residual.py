@@ -276,6 +276,13 @@ class ResidualComposer:
     def compose(self, action: np.ndarray) -> np.ndarray:
         """The env action for the learned ``action`` after the last :meth:`observe`."""
         a = float(np.asarray(action, dtype=np.float64).reshape(-1)[0])
+        if not math.isfinite(a):
+            # Clipping would turn NaN into full reverse torque without a word; the env
+            # refuses non-finite actions, and so does the composer.
+            raise FloatingPointError(
+                f"the learned policy returned a non-finite action {a!r}: its weights have "
+                "probably diverged; retrain it (e.g. with a lower learning rate)"
+            )
         if self.hold_zero and self.base.hold.active:
             a = 0.0
         if self.fade_above is not None:
