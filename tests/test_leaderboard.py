@@ -11,7 +11,7 @@ import pytest
 
 from wipcart.core.errors import UsageError
 from wipcart.experiments import aggregate as agg
-from wipcart.experiments.leaderboard import write_leaderboard
+from wipcart.experiments.leaderboard import leaderboard_markdown, write_leaderboard
 
 A, B = "wipcart/PullCart-v1", "wipcart/PushCartRamp-v1"
 CFG = {
@@ -212,3 +212,18 @@ def test_a_rebuild_leaves_no_figure_it_did_not_draw(tmp_path):
     written = write_leaderboard(root)
     assert not stale.exists()
     assert sorted(p.name for p in stale.parent.glob("*.png")) == sorted(written["figures"])
+
+
+def test_the_cross_scenario_table_ranks_by_the_mean_which_a_failure_cannot_hide_from():
+    # The committed learned feedforward on PullCart's ood split: 12 % of its episodes failed,
+    # which the IQM trims away (best IQM of the three) and the mean does not (the worst).
+    path = Path(__file__).parents[1] / "docs/sweeps/pullcart_feedforward/leaderboard.json"
+    board = json.loads(path.read_text())
+    aggregate = board["splits"]["ood"]["aggregate"]
+    by_iqm = sorted(aggregate, key=lambda name: aggregate[name]["normalized_iqm"])
+    by_mean = sorted(aggregate, key=lambda name: aggregate[name]["normalized_mean"])
+    assert by_iqm[0] == by_mean[-1] == "residual_tuned_ff"
+    ood = leaderboard_markdown(board).split("## Split `ood`")[1]
+    table = ood.split("### Across scenarios")[1].split("## Figures")[0]
+    rows = [line.split(" | ")[0].lstrip("| ") for line in table.splitlines()[6:] if line]
+    assert rows == by_mean

@@ -371,17 +371,18 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
                 "",
                 f"### Across scenarios: normalised score (RMS / `{ref}`'s RMS), lower is better",
                 "",
-                "The IQM pools every scenario's episodes and leaves out the best and worst "
-                "quarter of the pool, so failures in up to a quarter of it, even all of one "
-                "scenario's, can leave it unchanged: read it beside the failure rate and the "
-                "safety events (means over the scenarios' episodes).",
+                "Ranked by the mean, which counts a failed episode's completed error in "
+                "full. The IQM pools every scenario's episodes and leaves out the best and "
+                "worst quarter of the pool, so failures in up to a quarter of it, even all of "
+                "one scenario's, can leave it unchanged: read it beside the failure rate and "
+                "the safety events (means over the scenarios' episodes).",
                 "",
                 "| controller | scenarios | IQM [95 % CI] | mean [95 % CI] | failure rate | "
                 "safety events / ep |",
                 "|---|---|---|---|---|---|",
             ]
             for name, a in sorted(
-                part["aggregate"].items(), key=lambda kv: kv[1]["normalized_iqm"]
+                part["aggregate"].items(), key=lambda kv: kv[1]["normalized_mean"]
             ):
                 rows = [part["scenarios"][env_id][name] for env_id in a["scenarios"]]
                 lines.append(
