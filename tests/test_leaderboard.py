@@ -227,3 +227,13 @@ def test_the_cross_scenario_table_ranks_by_the_mean_which_a_failure_cannot_hide_
     table = ood.split("### Across scenarios")[1].split("## Figures")[0]
     rows = [line.split(" | ")[0].lstrip("| ") for line in table.splitlines()[6:] if line]
     assert rows == by_mean
+
+
+def test_a_learned_row_missing_a_failed_seed_says_how_many_it_has():
+    path = Path(__file__).parents[1] / "docs/sweeps/pullcart_feedforward/leaderboard.json"
+    board = json.loads(path.read_text())
+    assert "| residual_tuned_ff | 5 |" in leaderboard_markdown(board)
+    row = board["splits"]["test"]["scenarios"]["wipcart/PullCart-v1"]["residual_tuned_ff"]
+    row["seeds"], row["training_seeds"] = 4, row["training_seeds"][1:]
+    row["seed_mean_rms_m"].pop("0")
+    assert "| residual_tuned_ff | 4 of 5 |" in leaderboard_markdown(board)
