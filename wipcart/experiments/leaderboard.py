@@ -338,10 +338,9 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
             ]
             for name, s in ranked:
                 seeds = ", ".join(f"{k}: {_f(v)}" for k, v in s["seed_mean_rms_m"].items())
-                count = s["seeds"]
-                if s["training_seeds"] and len(s["training_seeds"]) < len(st["seeds"]):
-                    # A seed whose job failed is missing from the row: say so in the row.
-                    count = f"{count} of {len(st['seeds'])}"
+                # A seed whose job failed is missing from the row: the row says so.
+                short = s["training_seeds"] and len(s["training_seeds"]) < len(st["seeds"])
+                count = f"{s['seeds']} of {len(st['seeds'])}" if short else s["seeds"]
                 lines.append(
                     f"| {name} | {count} | {_ci(s['mean_rms_m'], s['mean_rms_ci_m'])} | "
                     f"{_ci(s['iqm_rms_m'], s['iqm_rms_ci_m'])} | {seeds} | "
