@@ -234,7 +234,7 @@ def alternating_rates(
     that many steps of the reference env after it, both off the env's clock.
 
     Returns the env's rate, the bare loops' rate, the reference's rate (None without one),
-    whether every replay ended in the env's state, and the env.
+    whether every replay and the timed run itself ended in the recorded states, and the env.
     """
     bare_s = reference_s = 0.0
     identical = True
@@ -248,6 +248,9 @@ def alternating_rates(
 
     env_sps, env, _ = env_rate(env_id, steps, between=alternate)
     alternate(len(episodes) - 1)  # the episode the step budget ended in
+    physics = env.unwrapped.physics
+    ended = _state(physics.model, physics.data)
+    identical = identical and bool(np.array_equal(ended, episodes[-1].final_state))
     reference_sps = steps / reference_s if reference is not None else None
     return env_sps, steps / bare_s, reference_sps, identical, env
 
@@ -282,9 +285,7 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
             env_sps, bare, reference_sps, identical, env = alternating_rates(
                 env_id, steps, episodes, reference
             )
-            physics = env.unwrapped.physics
-            ended = _state(physics.model, physics.data)
-            if not (identical and np.array_equal(ended, episodes[-1].final_state)):
+            if not identical:
                 raise RuntimeError(
                     f"the bare loop's replay of {env_id} left the env's episodes: its rate "
                     "would not be the same physics' (an input the replay misses, or a "
@@ -293,6 +294,7 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
             env_rates.append(env_sps)
             bare_rates.append(bare)
             ratios.append(env_sps / bare)
+            physics = env.unwrapped.physics
             env.close()
             if reference_sps is not None:
                 reference_rates.append(reference_sps)
