@@ -236,6 +236,8 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "hyperparams.learning_rate=abc"], "hyperparams.learning_rate must be a number"),
         (["--set", "hyperparams.batch_size=-1"], "batch_size must be a whole number >= 1, got -1"),
         (["--set", "hyperparams=[1"], "not a YAML value"),
+        (["--set", "env_kwargs={action_delay_steps:1}"], "colon: {action_delay_steps: 1}"),
+        (["--algo", "ars", "--set", "n_delta=8"], "e.g. --set hyperparams.n_delta=..."),
         (["--set", "hyperparams=3"], "hyperparams must be a mapping"),
         (["--timesteps", "100"], "less than one PPO rollout"),
         (["--algo", "sac", "--timesteps", "50"], "ends within the warm-up"),

@@ -132,6 +132,11 @@ def test_bad_options_of_the_constructor():
         gym.make("wipcart/ObserverTest-v1", sensor_noise_std={"cart_x": 0.1})
     with pytest.raises(ValueError, match=r"sensor_noise_std\['pitch_rad'\] must be a finite std"):
         gym.make("wipcart/ObserverTest-v1", sensor_noise_std={"pitch_rad": -0.1})
+    with pytest.raises(ValueError, match=r"sensor_bias_std\['pitch_rad'\] must be a finite std"):
+        gym.make("wipcart/ObserverTest-v1", sensor_bias_std={"pitch_rad": "0.1"})
+    for one_for_all in (0.1, [0.1, 0.1, 0.1, 0.1]):
+        with pytest.raises(ValueError, match="sensor_noise_std must map sensor names to stds"):
+            gym.make("wipcart/ObserverTest-v1", sensor_noise_std=one_for_all)
     with pytest.raises(ValueError, match="tracking_weight must be a finite number >= 0"):
         gym.make("wipcart/ObserverTest-v1", tracking_weight=-1.0)
     with pytest.raises(ValueError, match="healthy_reward must be finite"):

@@ -145,6 +145,8 @@ def test_resume_refuses_a_directory_with_other_settings(bump_run, capsys):
         (["--split", "test", "--env-arg", "params={cart_mass_kg: 5}"], "split 'test' draws"),
         (["--env-arg", "split=ood"], "--env-arg may not set 'split': use --split"),
         (["--env-arg", "render_mode=human"], "--env-arg may not set 'render_mode'"),
+        (["--env-arg", "sensor_noise_std=0.1"], "sensor_noise_std must map sensor names"),
+        (["--env-arg", "sensor_noise_std={pitch_rad:0.002}"], "{pitch_rad: 0.002}"),
     ],
 )
 def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):

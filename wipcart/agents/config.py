@@ -24,6 +24,7 @@ from wipcart.core.checks import (
     fade_fraction,
     parse_assignments,
     preview_horizons,
+    yaml_value,
 )
 
 CONFIG_KEYS = frozenset(
@@ -84,15 +85,13 @@ def load_config(
             node = node.setdefault(part, {})
             if not isinstance(node, dict):
                 raise TrainConfigError(f"--set {key}: {part!r} is not a section of the config")
-        try:
-            node[parts[-1]] = yaml.safe_load(raw)
-        except yaml.YAMLError as err:
-            problem = str(err).splitlines()[0]
-            raise TrainConfigError(f"--set {key}={raw}: not a YAML value ({problem})") from None
+        node[parts[-1]] = yaml_value(raw, f"--set {key}", TrainConfigError)
     unknown = sorted(set(cfg) - CONFIG_KEYS)
     if unknown:
         raise TrainConfigError(
-            f"unknown config key(s) {unknown} in {source}; valid ones are {sorted(CONFIG_KEYS)}"
+            f"unknown config key(s) {unknown} in {source}; valid ones are {sorted(CONFIG_KEYS)} "
+            f"(the algorithm's own arguments go under hyperparams, e.g. --set "
+            f"hyperparams.{unknown[0]}=...)"
         )
     for key in ("n_envs", "n_timesteps", "checkpoint_freq", "eval_freq", "eval_episodes"):
         if not isinstance(cfg.get(key), int) or cfg[key] < 1:

@@ -53,17 +53,34 @@ def parse_assignments(pairs: Sequence[str] | None, option: str) -> dict[str, str
     return out
 
 
-def parse_yaml_values(pairs: Sequence[str] | None, option: str) -> dict[str, Any]:
-    """``KEY=VALUE`` pairs with YAML values; :class:`UsageError` naming ``option`` for bad YAML."""
+def yaml_value(text: str, label: str, error: type[UsageError] = UsageError) -> Any:
+    """The YAML value of ``text`` (from the command line); ``error`` naming ``label`` if it is
+    not YAML, or if a mapping reads ``{key:value}``, which YAML takes for one key without a
+    value (a space must follow the colon)."""
     import yaml
 
-    out: dict[str, Any] = {}
-    for key, value in parse_assignments(pairs, option).items():
-        try:
-            out[key] = yaml.safe_load(value)
-        except yaml.YAMLError:
-            raise UsageError(f"{option} {key}: {value!r} is not a YAML value") from None
-    return out
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as err:
+        problem = str(err).splitlines()[0]
+        raise error(f"{label}: {text!r} is not a YAML value ({problem})") from None
+    if isinstance(value, dict):
+        for key, item in value.items():
+            if item is None and isinstance(key, str) and ":" in key:
+                name, _, rest = key.partition(":")
+                raise error(
+                    f"{label}: {text!r} reads as the key {key!r} with no value; YAML needs a "
+                    f"space after the colon: {{{name}: {rest}}}"
+                )
+    return value
+
+
+def parse_yaml_values(pairs: Sequence[str] | None, option: str) -> dict[str, Any]:
+    """``KEY=VALUE`` pairs with YAML values (:func:`yaml_value`)."""
+    return {
+        key: yaml_value(value, f"{option} {key}")
+        for key, value in parse_assignments(pairs, option).items()
+    }
 
 
 def parse_float_values(pairs: Sequence[str] | None, option: str) -> dict[str, float]:

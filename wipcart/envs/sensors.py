@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections import deque
 from collections.abc import Mapping
 
@@ -14,10 +15,17 @@ from wipcart.core.observation import N_STATE, SENSOR_NAMES
 
 def sensor_vector(values: Mapping[str, float] | None, what: str) -> np.ndarray:
     """Standard deviations per sensor (each in its sensor's unit) as a vector in sensor order."""
+    if values is not None and not isinstance(values, Mapping):
+        # One number for all four would mix rad and rad/s: each sensor is named.
+        raise ValueError(
+            f"{what} must map sensor names to stds, e.g. {{{SENSOR_NAMES[0]!r}: 0.002}} "
+            f"(sensors: {list(SENSOR_NAMES)}), got {values!r}"
+        )
     vec = np.zeros(N_STATE)
     for name, std in (values or {}).items():
         check_choice(name, SENSOR_NAMES, f"sensor in {what}")
-        if is_bool(std) or not (math.isfinite(std) and std >= 0):
+        real = isinstance(std, numbers.Real) and not is_bool(std)
+        if not (real and math.isfinite(std) and std >= 0):
             raise ValueError(
                 f"{what}[{name!r}] must be a finite std >= 0 in the sensor's unit, got {std!r}"
             )
