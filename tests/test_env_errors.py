@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import gymnasium as gym
 import mujoco
 import numpy as np
@@ -173,6 +175,32 @@ def test_randomize_must_be_a_bool(randomize):
 def test_a_bool_is_no_number_for_a_numeric_setting(kwargs, message):
     with pytest.raises(ValueError, match=message):
         gym.make("wipcart/ObserverTest-v1", **kwargs)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        # float() would read "3" as 3.0; math.isfinite would raise a TypeError naming nothing.
+        ({"params": {"grip_reach_m": "0.3"}}, "parameter grip_reach_m must be a number in m"),
+        ({"params": 3}, "params must map parameter names to values"),
+        ({"tracking_weight": "0.1"}, "tracking_weight must be a finite number >= 0, got '0.1'"),
+        ({"tracking_cap_m": None}, "tracking_cap_m must be a finite number >= 0, got None"),
+        ({"healthy_reward": "1"}, "healthy_reward must be finite"),
+        ({"fall_pitch_rad": "0.5"}, "tilt_margin_rad <= fall_pitch_rad"),
+        ({"action_delay_steps": [1]}, "action_delay_steps must be a whole number"),
+        ({"action_delay_steps": float("nan")}, "action_delay_steps must be a whole number"),
+    ],
+)
+def test_a_string_or_container_is_no_number_either(kwargs, message):
+    with pytest.raises(ValueError, match=re.escape(message)):
+        gym.make("wipcart/ObserverTest-v1", randomize=False, **kwargs)
+
+
+def test_pinned_parameters_must_be_a_mapping_of_numbers(env):
+    with pytest.raises(ValueError, match=r"options\['params'\] must map parameter names"):
+        env.reset(seed=0, options={"params": [("cart_mass_kg", 3.0)]})
+    with pytest.raises(ValueError, match="pinned parameter cart_mass_kg must be a number in kg"):
+        env.reset(seed=0, options={"params": {"cart_mass_kg": "3"}})
 
 
 def test_a_bool_is_no_number_for_a_pinned_parameter(env):

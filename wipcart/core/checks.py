@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import numbers
 from collections.abc import Iterable, Sequence
 from typing import Any, TypeVar
 
@@ -21,9 +22,15 @@ def is_bool(value: object) -> bool:
     return isinstance(value, (bool, np.bool_))
 
 
+def is_number(value: object) -> bool:
+    """Whether ``value`` is a real number and not a bool (nor a string, which ``float`` would
+    read)."""
+    return isinstance(value, numbers.Real) and not is_bool(value)
+
+
 def check_non_negative(name: str, value: float) -> None:
     """Refuse a setting ``name`` that is not a finite number >= 0 (a bool is no number)."""
-    if is_bool(value) or not (math.isfinite(value) and value >= 0):
+    if not is_number(value) or not (math.isfinite(value) and value >= 0):
         raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
 
 

@@ -221,6 +221,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             )
         self.scenario = scenarios.get(scenario)
         self.split = params_mod.check_split(split)
+        params_mod.check_mapping(params, "params")
         if render_mode is not None:
             check_choice(render_mode, self.metadata["render_modes"], "render_mode")
         check_non_negative("reset_noise_scale", reset_noise_scale)
@@ -281,7 +282,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         for key in sorted(set(options) - set(_RESET_OPTIONS)):
             check_choice(key, _RESET_OPTIONS, "reset option")
         split = options.get("split", self.split)
-        pinned = options.get("params")
+        pinned = params_mod.check_mapping(options.get("params"), "options['params']")
         rng = self.np_random
         keys = self._drawable()
         params_mod.check_overrides(self._overrides, split, keys, pinned)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from wipcart.core.checks import check_choice, is_bool
+from wipcart.core.checks import check_choice, is_number
 
 
 @dataclasses.dataclass(frozen=True)
@@ -169,12 +169,23 @@ def check_overrides(
         )
 
 
+def check_mapping(values: Any, what: str) -> Mapping[str, float] | None:
+    """Return parameter overrides ``values`` if they are None or a mapping, else raise
+    ``ValueError``."""
+    if values is not None and not isinstance(values, Mapping):
+        raise ValueError(
+            f"{what} must map parameter names to values, e.g. {{'ramp_slope_deg': 5.0}}, "
+            f"got {values!r}"
+        )
+    return values
+
+
 def _floats(values: Mapping[str, float], what: str) -> dict[str, float]:
     """``values`` as floats, refused (``ValueError``) if a key is not a parameter or a value
-    is a bool."""
+    is not a number (a bool or a string is none)."""
     check_keys(values, what)
     for key, value in values.items():
-        if is_bool(value):
+        if not is_number(value):
             raise ValueError(
                 f"{what} {key} must be a number in {PARAM_SPECS[key].unit}, got {value!r}"
             )

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import math
-import numbers
 from collections import deque
 from collections.abc import Mapping
 
 import numpy as np
 
-from wipcart.core.checks import check_choice, is_bool
+from wipcart.core.checks import check_choice, is_number
 from wipcart.core.observation import N_STATE, SENSOR_NAMES
 
 
@@ -24,8 +23,7 @@ def sensor_vector(values: Mapping[str, float] | None, what: str) -> np.ndarray:
     vec = np.zeros(N_STATE)
     for name, std in (values or {}).items():
         check_choice(name, SENSOR_NAMES, f"sensor in {what}")
-        real = isinstance(std, numbers.Real) and not is_bool(std)
-        if not (real and math.isfinite(std) and std >= 0):
+        if not (is_number(std) and math.isfinite(std) and std >= 0):
             raise ValueError(
                 f"{what}[{name!r}] must be a finite std >= 0 in the sensor's unit, got {std!r}"
             )
@@ -122,7 +120,8 @@ class ActionDelay:
     """A queue that makes each action act ``steps`` control periods after it was given."""
 
     def __init__(self, steps: int) -> None:
-        if is_bool(steps) or int(steps) != steps or steps < 0:
+        whole = is_number(steps) and math.isfinite(steps) and int(steps) == steps
+        if not whole or steps < 0:
             raise ValueError(
                 f"action_delay_steps must be a whole number of control steps >= 0, got {steps!r}"
             )

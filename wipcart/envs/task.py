@@ -14,7 +14,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from wipcart.core.checks import check_non_negative, is_bool
+from wipcart.core.checks import check_non_negative, is_number
 from wipcart.envs import scenarios
 from wipcart.envs.disturbances import ForcePulse
 
@@ -55,8 +55,9 @@ class Reward:
         for name in ("tracking_weight", "tracking_cap_m", "effort_weight", "tilt_weight"):
             check_non_negative(name, getattr(self, name))
         check_non_negative("fall_penalty", self.fall_penalty)
-        # Any sign is a reward design; only a bool (True counts as 1) or NaN/inf is a mistake.
-        if is_bool(self.healthy_reward) or not math.isfinite(self.healthy_reward):
+        # Any sign is a reward design; only a non-number (a bool, True counting as 1) or NaN/inf
+        # is a mistake.
+        if not is_number(self.healthy_reward) or not math.isfinite(self.healthy_reward):
             raise ValueError(
                 f"healthy_reward must be finite (a number of any sign), got {self.healthy_reward!r}"
             )
@@ -95,8 +96,8 @@ class Task:
     def __init__(
         self, scenario: scenarios.Scenario, fall_pitch_rad: float, tilt_margin_rad: float
     ) -> None:
-        bools = is_bool(fall_pitch_rad) or is_bool(tilt_margin_rad)
-        if bools or not (
+        numbers = is_number(fall_pitch_rad) and is_number(tilt_margin_rad)
+        if not numbers or not (
             0 < fall_pitch_rad < math.pi / 2 and 0 < tilt_margin_rad <= fall_pitch_rad
         ):
             raise ValueError(
