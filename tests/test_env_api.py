@@ -6,6 +6,7 @@ import itertools
 import warnings
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
@@ -204,6 +205,19 @@ def test_render_shows_the_scene():
     frame = env.render()
     assert frame.shape == (90, 160, 3) and frame.dtype == np.uint8
     assert frame.std() > 10  # not a blank image
+    env.close()
+
+
+def test_a_missing_gl_backend_names_the_setting_to_change(monkeypatch):
+    def no_context(*args, **kwargs):
+        raise AttributeError("'NoneType' object has no attribute 'eglQueryString'")
+
+    monkeypatch.setenv("MUJOCO_GL", "osmesa")
+    monkeypatch.setattr(mujoco, "Renderer", no_context)
+    env = gym.make("wipcart/ObserverTest-v1", render_mode="rgb_array")
+    env.reset(seed=0)
+    with pytest.raises(RuntimeError, match=r"MUJOCO_GL='osmesa'.*set MUJOCO_GL=egl"):
+        env.render()
     env.close()
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numbers
+import os
 
 import mujoco
 import numpy as np
@@ -36,7 +37,16 @@ class SceneRenderer:
             frame = model.vis.global_
             frame.offwidth = max(frame.offwidth, self.width)
             frame.offheight = max(frame.offheight, self.height)
-            self._renderer = mujoco.Renderer(model, self.height, self.width)
+            try:
+                self._renderer = mujoco.Renderer(model, self.height, self.width)
+            except Exception as err:
+                # PyOpenGL's and MuJoCo's own errors name a C function, not the setting to fix.
+                backend = os.environ.get("MUJOCO_GL")
+                raise RuntimeError(
+                    f"cannot open an OpenGL context for rendering with MUJOCO_GL={backend!r} "
+                    f"({type(err).__name__}: {err}); set MUJOCO_GL=egl on a headless machine "
+                    "(osmesa needs libosmesa installed; glfw needs a display)"
+                ) from err
             self._model = model
         self._renderer.update_scene(physics.data, camera="side")
         scene = self._renderer.scene
