@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from wipcart.agents.algorithms import TrainConfigError
-from wipcart.agents.policies import LearnedPolicy
+from wipcart.agents.config import load_config
+from wipcart.agents.policies import LearnedPolicy, PolicyLoadError, read_manifest
 from wipcart.agents.residual import (
     SIGNAL_NAMES,
     ResidualComposer,
@@ -328,6 +329,36 @@ def test_a_resume_with_another_seed_or_config_is_refused(trained, capsys, change
     assert main([*_tiny_ppo(out, 900, 200, 150, "--resume"), *change]) == 2
     assert message in capsys.readouterr().err  # the manifest would describe another run
     assert (out / "manifest.json").read_text() == before
+
+
+def test_a_broken_checkpoint_or_manifest_is_refused_by_name(trained, tmp_path, capsys):
+    import shutil
+
+    out = tmp_path / "ppo"
+    shutil.copytree(trained["ppo"], out)
+    latest = max((out / "checkpoints").glob("model_*_steps.zip"), key=lambda p: p.stat().st_mtime)
+    latest.write_bytes(b"\xbd not a zip")
+    assert main(_tiny_ppo(out, 900, 200, 150, "--resume")) == 2
+    assert f"--resume: cannot load checkpoint {latest.name}" in capsys.readouterr().err
+    (out / "manifest.json").write_text("[1, 2]")
+    assert main(_tiny_ppo(out, 900, 200, 150, "--resume")) == 2
+    assert "is not a run's manifest" in capsys.readouterr().err
+    # A model whose manifest is not text, or names a scale that is no number.
+    (out / "manifest.json").write_bytes(b"\xbd\xff")
+    with pytest.raises(PolicyLoadError, match="is not valid JSON"):
+        read_manifest(out / "model.zip")
+    manifest = json.loads((trained["ppo"] / "manifest.json").read_text())
+    (out / "manifest.json").write_text(json.dumps({**manifest, "residual_scale": "big"}))
+    with pytest.raises(PolicyLoadError, match=r"manifest\.json: "):
+        LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PushCartRamp-v1"))
+
+
+def test_a_config_whose_sections_are_not_mappings_is_refused(tmp_path):
+    for text in ("default: 3\n", "default: {}\nwipcart/PushCartRamp-v1: [1]\n", "\xbd"):
+        path = tmp_path / "c.yaml"
+        path.write_bytes(text.encode("latin-1"))
+        with pytest.raises(TrainConfigError, match=r"c\.yaml"):
+            load_config("ppo", "wipcart/PushCartRamp-v1", str(path))
 
 
 def test_a_run_recorded_with_sb3s_injected_use_sde_still_resumes(trained, tmp_path, capsys):

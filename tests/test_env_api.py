@@ -216,7 +216,7 @@ def test_a_missing_gl_backend_names_the_setting_to_change(monkeypatch):
     monkeypatch.setattr(mujoco, "Renderer", no_context)
     env = gym.make("wipcart/ObserverTest-v1", render_mode="rgb_array")
     env.reset(seed=0)
-    with pytest.raises(RuntimeError, match=r"MUJOCO_GL='osmesa'.*set MUJOCO_GL=egl"):
+    with pytest.raises(RuntimeError, match=r"MUJOCO_GL='osmesa'.*needs MUJOCO_GL=egl"):
         env.render()
     env.close()
 

@@ -174,6 +174,39 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
     assert not out.exists()
 
 
+@pytest.mark.parametrize(
+    ("name", "content", "message"),
+    [
+        ("benchmark.json", b"\xbd\xff", "not a wipcart benchmark's"),
+        ("benchmark.json", b"[1, 2]", "benchmark.json holds list"),
+        ("episodes.csv", b"a,b\n1,2\n", "not a wipcart benchmark's (KeyError"),
+        ("benchmark.json/", b"", "not a wipcart benchmark's (IsADirectoryError"),
+    ],
+)
+def test_an_out_folder_of_other_files_is_refused_untouched(
+    tmp_path, capsys, name, content, message
+):
+    out = tmp_path / "other"
+    out.mkdir()
+    if name.endswith("/"):
+        (out / name).mkdir()
+    else:
+        (out / name).write_bytes(content)
+    before = sorted(p.name for p in out.iterdir())
+    args = ["benchmark", "--env", "wipcart/ObserverTest-v1", "--controllers", "lqr"]
+    assert main([*args, "--episodes", "1", "--out", str(out), "--no-progress"]) == 2
+    assert message in capsys.readouterr().err
+    assert sorted(p.name for p in out.iterdir()) == before
+
+
+@pytest.mark.parametrize("out", ["a_file", "a_file/below"])
+def test_an_out_that_cannot_be_a_folder_exits_2(tmp_path, capsys, out):
+    (tmp_path / "a_file").write_text("x")
+    args = ["benchmark", "--env", "wipcart/ObserverTest-v1", "--controllers", "lqr"]
+    assert main([*args, "--episodes", "1", "--out", str(tmp_path / out), "--no-progress"]) == 2
+    assert "a_file" in capsys.readouterr().err
+
+
 def test_unreadable_model_file_exits_2(tmp_path, capsys):
     run = tmp_path / "broken"
     run.mkdir()

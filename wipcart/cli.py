@@ -378,7 +378,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
         return int(args.func(args))
-    except UsageError as err:
+    except (UsageError, OSError) as err:  # OSError: a path given is a file, or not writable
         print(f"wipcart {args.command}: error: {err}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as err:

@@ -75,17 +75,23 @@ def load_checkpoint(
     """The model of checkpoint ``latest`` with its statistics (and replay buffer) on ``venv``."""
     from stable_baselines3.common.vec_env import VecNormalize  # as in save_checkpoint
 
-    model = algo_cls.load(latest, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
-    if cfg["normalize"]:
-        stats = _part(latest.parent, "vecnormalize", steps)
-        if not stats.exists():
-            raise TrainConfigError(f"--resume: {stats} is missing beside {latest.name}")
-        model.set_env(VecNormalize.load(str(stats), venv.venv))
-    if off_policy:
-        buffer = _part(latest.parent, "replay_buffer", steps)
-        if not buffer.exists():
-            raise TrainConfigError(f"--resume: {buffer} is missing beside {latest.name}")
-        model.load_replay_buffer(buffer)
+    stats = _part(latest.parent, "vecnormalize", steps)
+    buffer = _part(latest.parent, "replay_buffer", steps)
+    for part, needed in ((stats, cfg["normalize"]), (buffer, off_policy)):
+        if needed and not part.exists():
+            raise TrainConfigError(f"--resume: {part} is missing beside {latest.name}")
+    try:
+        model = algo_cls.load(latest, env=venv, device="cpu", tensorboard_log=str(out / "tb"))
+        if cfg["normalize"]:
+            model.set_env(VecNormalize.load(str(stats), venv.venv))
+        if off_policy:
+            model.load_replay_buffer(buffer)
+    except Exception as err:  # a truncated or foreign file: SB3 and pickle raise anything
+        raise TrainConfigError(
+            f"--resume: cannot load checkpoint {latest.name} ({type(err).__name__}: {err}); "
+            "delete its files in checkpoints/ to resume from the one before, or choose another "
+            "--out"
+        ) from err
     return model
 
 
@@ -97,7 +103,12 @@ def check_same_run(
     path = out / "manifest.json"
     if not path.exists():
         raise TrainConfigError(f"--resume: {path} is missing; cannot tell what run this is")
-    old = json.loads(path.read_text())
+    try:
+        old = json.loads(path.read_text())
+    except ValueError as err:  # not JSON, or not even text
+        old = err
+    if not isinstance(old, dict):
+        raise TrainConfigError(f"--resume: {path} is not a run's manifest ({old!r})")
     new = {"env_id": env_id, "algo": algo, "base": base or "none", "seed": seed}
     diff = {k: (old.get(k), v) for k, v in new.items() if old.get(k) != v}
     saved = old.get("config", {})

@@ -73,10 +73,14 @@ def load_config(
         else:
             text = Path(path).read_text()
         data = yaml.safe_load(text) or {}
-    except (OSError, yaml.YAMLError) as err:
+    except (OSError, ValueError, yaml.YAMLError) as err:  # ValueError: not even text
         raise TrainConfigError(f"cannot read config {source}: {err}") from err
-    if not isinstance(data, dict) or "default" not in data:
-        raise TrainConfigError(f"{source} must be a mapping with a 'default' section")
+    sections = [data.get("default"), data.get(env_id, {})] if isinstance(data, dict) else []
+    if not sections or not all(isinstance(x, dict) for x in sections):
+        raise TrainConfigError(
+            f"{source} must be a mapping with a 'default' section, and it and a section per "
+            "env id must be mappings of config keys"
+        )
     cfg = _merge(data["default"], data.get(env_id, {}))
     for key, raw in parse_assignments(overrides, "--set").items():
         node = cfg

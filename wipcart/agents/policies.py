@@ -139,7 +139,8 @@ class LearnedPolicy:
                 manifest.get("residual_inputs", "all"),
                 manifest.get("fade_above"),
             )
-        except ValueError as err:  # a hand-edited manifest: say which file, not a traceback
+            action_repeat = int(manifest.get("action_repeat", 1))
+        except (ValueError, TypeError) as err:  # a hand-edited manifest: which file, no traceback
             raise PolicyLoadError(f"{model_path.parent / 'manifest.json'}: {err}") from err
         mean = var = None
         clip, eps = 10.0, 1e-8
@@ -149,10 +150,13 @@ class LearnedPolicy:
                 raise PolicyLoadError(
                     f"{model_path}: manifest says normalised but {stats} is missing"
                 )
-            with open(stats, "rb") as fh:
-                vn = pickle.load(fh)
-            mean, var = vn.obs_rms.mean, vn.obs_rms.var
-            clip, eps = vn.clip_obs, vn.epsilon
+            try:
+                with open(stats, "rb") as fh:
+                    vn = pickle.load(fh)
+                mean, var = vn.obs_rms.mean, vn.obs_rms.var
+                clip, eps = vn.clip_obs, vn.epsilon
+            except Exception as err:  # truncated or foreign, as for the model
+                raise PolicyLoadError(f"cannot read normalisation {stats}: {err}") from err
         expected = composer.observation_space(env.observation_space).shape
         if model.observation_space.shape != expected:
             raise PolicyLoadError(
@@ -171,7 +175,7 @@ class LearnedPolicy:
             clip,
             eps,
             name=name,
-            action_repeat=int(manifest.get("action_repeat", 1)),
+            action_repeat=action_repeat,
         )
 
 
@@ -189,8 +193,10 @@ def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
         )
     try:
         manifest = json.loads(manifest_path.read_text())
-    except json.JSONDecodeError as err:
+    except ValueError as err:  # not JSON, or not even text
         raise PolicyLoadError(f"{manifest_path} is not valid JSON: {err}") from err
+    if not isinstance(manifest, dict):
+        raise PolicyLoadError(f"{manifest_path} must hold a JSON object, got {manifest!r}")
     missing = {"algo", "base", "residual_scale", "include_signals", "env_id"} - set(manifest)
     if missing:
         raise PolicyLoadError(

@@ -43,9 +43,10 @@ class SceneRenderer:
                 # PyOpenGL's and MuJoCo's own errors name a C function, not the setting to fix.
                 backend = os.environ.get("MUJOCO_GL")
                 raise RuntimeError(
-                    f"cannot open an OpenGL context for rendering with MUJOCO_GL={backend!r} "
-                    f"({type(err).__name__}: {err}); set MUJOCO_GL=egl on a headless machine "
-                    "(osmesa needs libosmesa installed; glfw needs a display)"
+                    f"cannot render a {self.width} x {self.height} frame with MUJOCO_GL="
+                    f"{backend!r} ({type(err).__name__}: {err}): a headless machine needs "
+                    "MUJOCO_GL=egl (osmesa needs libosmesa installed, glfw a display), and the "
+                    "frame must fit the GL driver's largest framebuffer (often 16384 a side)"
                 ) from err
             self._model = model
         self._renderer.update_scene(physics.data, camera="side")

@@ -104,8 +104,19 @@ def benchmark(
         "fingerprints": fps,
     }
     settings_path = out / "benchmark.json"
-    if settings_path.exists():
-        old = json.loads(settings_path.read_text())
+    csv_path = out / "episodes.csv"
+    try:  # read before anything is written: a foreign or broken folder is refused untouched
+        old = json.loads(settings_path.read_text()) if settings_path.exists() else None
+        rows = read_csv(csv_path)
+        done = {(r["controller"], r["env_id"], int(r["episode"])) for r in rows}
+        if old is not None and not isinstance(old, dict):
+            raise ValueError(f"benchmark.json holds {type(old).__name__}, not an object")
+    except (ValueError, TypeError, KeyError, IsADirectoryError) as err:
+        raise BenchmarkError(
+            f"{out} holds files that are not a wipcart benchmark's ({type(err).__name__}: "
+            f"{err}); choose another --out, or delete it to recompute"
+        ) from err
+    if old is not None:
         keys = ("env_ids", "split", "seed", "env_kwargs", "wipcart_version")
         if {k: old.get(k) for k in keys} != {k: settings[k] for k in keys}:
             raise BenchmarkError(
@@ -128,9 +139,6 @@ def benchmark(
     (out / "traces").mkdir(exist_ok=True)
     write_text_atomic(settings_path, json.dumps(settings, indent=2))
 
-    csv_path = out / "episodes.csv"
-    rows = read_csv(csv_path)
-    done = {(r["controller"], r["env_id"], int(r["episode"])) for r in rows}
     tasks = [
         # Episode 0 of each controller keeps its trace, as an example trajectory.
         (spec, fps[name], env_id, env_kwargs, i, episode_seed(seed, env_id, i), split, i == 0)
