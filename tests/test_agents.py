@@ -22,6 +22,7 @@ from wipcart.agents.residual import (
 from wipcart.agents.wrapper import ResidualWrapper
 from wipcart.baselines import make
 from wipcart.cli import main
+from wipcart.core.checks import parse_yaml_values
 from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import rollout
@@ -351,6 +352,23 @@ def test_a_broken_checkpoint_or_manifest_is_refused_by_name(trained, tmp_path, c
     (out / "manifest.json").write_text(json.dumps({**manifest, "residual_scale": "big"}))
     with pytest.raises(PolicyLoadError, match=r"manifest\.json: "):
         LearnedPolicy.load(out / "model.zip", gym.make("wipcart/PushCartRamp-v1"))
+
+
+def test_training_into_a_benchmark_folder_is_refused_untouched(tmp_path, capsys):
+    out = tmp_path / "bench"
+    out.mkdir()
+    (out / "benchmark.json").write_text("{}")
+    assert main(_tiny_ppo(out, 300, 200, 150)) == 2
+    assert "holds benchmark.json (a benchmark or a sweep)" in capsys.readouterr().err
+    assert [p.name for p in out.iterdir()] == ["benchmark.json"]
+
+
+def test_a_number_with_an_exponent_is_a_number_on_the_command_line():
+    # YAML 1.1 reads 1e-3 (no dot) as text; a user writing it means a number.
+    cfg = load_config("ppo", "wipcart/PushCartRamp-v1", overrides=["hyperparams.ent_coef=1e-3"])
+    assert cfg["hyperparams"]["ent_coef"] == 0.001
+    pairs = parse_yaml_values(["params={cart_mass_kg: 1e1}", "tag=1e"], "--env-arg")
+    assert pairs == {"params": {"cart_mass_kg": 10.0}, "tag": "1e"}
 
 
 def test_a_config_whose_sections_are_not_mappings_is_refused(tmp_path):

@@ -140,6 +140,7 @@ def test_resume_refuses_a_directory_with_other_settings(bump_run, capsys):
         (["--env", "wipcart/Flying-v1"], "unknown env id 'wipcart/Flying-v1'"),
         (["--episodes", "0"], "--episodes must be >= 1"),
         (["--controllers", "lqr,lqr"], "controller names must be unique"),
+        (["--env", "wipcart/PullCart-v1,wipcart/PullCart-v1"], "env ids must be unique"),
         # Refused at reset only, on the split the benchmark runs.
         (["--split", "ood", "--env-arg", "params={ramp_slope_deg: 5}"], "split 'ood' draws"),
         (["--split", "test", "--env-arg", "params={cart_mass_kg: 5}"], "split 'test' draws"),
@@ -181,6 +182,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
         ("benchmark.json", b"[1, 2]", "benchmark.json holds list"),
         ("episodes.csv", b"a,b\n1,2\n", "not a wipcart benchmark's (KeyError"),
         ("benchmark.json/", b"", "not a wipcart benchmark's (IsADirectoryError"),
+        ("manifest.json", b"{}", "holds manifest.json (a training run or a sweep)"),
     ],
 )
 def test_an_out_folder_of_other_files_is_refused_untouched(

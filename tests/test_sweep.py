@@ -567,6 +567,9 @@ def test_bad_options_and_addresses_are_refused_before_any_job_starts(tmp_path, m
         run_sweep(cfg, str(out), num_cpus=0)
     with pytest.raises(UsageError, match="cannot read sweep config"):
         run_sweep(str(tmp_path / "nope.yaml"), str(out))
+    (tmp_path / "bytes.yaml").write_bytes(b"\xbd\xff")
+    with pytest.raises(UsageError, match="cannot read sweep config"):
+        run_sweep(str(tmp_path / "bytes.yaml"), str(out))
     assert not out.exists()
     out.write_text("")
     with pytest.raises(UsageError, match="is a file; choose a directory"):

@@ -7,8 +7,7 @@ evaluation of controllers), ``evaluate`` (one controller, optional video),
 ``snapshot`` (a PNG of a scene), ``train`` (learned residual or pure RL
 policies), ``sweep`` (a grid of trainings and benchmarks on Ray), ``leaderboard``
 (its tables across seeds), ``ship`` (a sweep's median seed as a shipped
-policy). Errors in the user's input exit with code 2 and
-a message that says how to fix it.
+policy). Errors in the user's input exit with code 2 and a message that says how to fix it.
 """
 
 from __future__ import annotations
@@ -379,7 +378,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return int(args.func(args))
     except (UsageError, OSError) as err:  # OSError: a path given is a file, or not writable
-        print(f"wipcart {args.command}: error: {err}", file=sys.stderr)
+        fix = " (check the paths given: each --out a folder it can make)" * isinstance(err, OSError)
+        print(f"wipcart {args.command}: error: {err}{fix}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as err:
         extra = EXTRA_OF_MODULE.get((err.name or "").split(".")[0])

@@ -166,6 +166,11 @@ def train(
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise TrainConfigError(f"--out {out} is a file; choose a directory")
+    other = [n for n in ("benchmark.json", "sweep.json") if (out / n).exists()]
+    if other:
+        raise TrainConfigError(
+            f"{out} holds {other[0]} (a benchmark or a sweep); choose another --out"
+        )
     ckpt_dir = out / "checkpoints"
     latest = latest_checkpoint(ckpt_dir)
     if resume:

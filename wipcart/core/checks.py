@@ -4,8 +4,10 @@ residual's preview look-aheads (its training config and its saved manifest)."""
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 import numbers
+import re
 from collections.abc import Iterable, Sequence
 from typing import Any, TypeVar
 
@@ -60,14 +62,28 @@ def parse_assignments(pairs: Sequence[str] | None, option: str) -> dict[str, str
     return out
 
 
+@functools.cache
+def _command_line_loader() -> type:
+    """PyYAML's safe loader, reading ``1e-3`` as a number: YAML 1.1 takes a float without a
+    dot for text, which no one means on a command line."""
+    import yaml
+
+    class Loader(yaml.SafeLoader):
+        pass
+
+    exponent = re.compile(r"^[-+]?(?:[0-9]+\.?[0-9]*|\.[0-9]+)[eE][-+]?[0-9]+$")
+    Loader.add_implicit_resolver("tag:yaml.org,2002:float", exponent, list("-+.0123456789"))
+    return Loader
+
+
 def yaml_value(text: str, label: str, error: type[UsageError] = UsageError) -> Any:
-    """The YAML value of ``text`` (from the command line); ``error`` naming ``label`` if it is
-    not YAML, or if a mapping reads ``{key:value}``, which YAML takes for one key without a
-    value (a space must follow the colon)."""
+    """The YAML value of ``text`` (from the command line; ``1e-3`` is a number); ``error``
+    naming ``label`` if it is not YAML, or if a mapping reads ``{key:value}``, which YAML
+    takes for one key without a value (a space must follow the colon)."""
     import yaml
 
     try:
-        value = yaml.safe_load(text)
+        value = yaml.load(text, Loader=_command_line_loader())  # a SafeLoader: no objects
     except yaml.YAMLError as err:
         problem = str(err).splitlines()[0]
         raise error(f"{label}: {text!r} is not a YAML value ({problem})") from None

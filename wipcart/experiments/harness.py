@@ -105,6 +105,11 @@ def benchmark(
     }
     settings_path = out / "benchmark.json"
     csv_path = out / "episodes.csv"
+    other = [n for n in ("manifest.json", "sweep.json") if (out / n).exists()]
+    if other:
+        raise BenchmarkError(
+            f"{out} holds {other[0]} (a training run or a sweep); choose another --out"
+        )
     try:  # read before anything is written: a foreign or broken folder is refused untouched
         old = json.loads(settings_path.read_text()) if settings_path.exists() else None
         rows = read_csv(csv_path)

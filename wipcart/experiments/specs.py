@@ -177,6 +177,8 @@ def validate(
     names = [controller_name(c) for c in controllers]
     if len(set(names)) != len(names):
         raise BenchmarkError(f"controller names must be unique, got {names}")
+    if len(set(env_ids)) != len(env_ids):
+        raise BenchmarkError(f"env ids must be unique (each would run twice), got {env_ids}")
     for env_id in env_ids:
         check_env_id(env_id, BenchmarkError)
         try:

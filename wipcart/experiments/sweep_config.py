@@ -71,7 +71,7 @@ def load_sweep(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
-    except (OSError, yaml.YAMLError) as err:
+    except (OSError, ValueError, yaml.YAMLError) as err:  # ValueError: not even text
         raise SweepError(f"cannot read sweep config {path}: {err}") from err
     if not isinstance(data, dict):
         raise SweepError(f"{path} must be a YAML mapping with keys {list(TOP_KEYS)}")
