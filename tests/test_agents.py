@@ -359,7 +359,7 @@ def test_training_into_a_benchmark_folder_is_refused_untouched(tmp_path, capsys)
     out.mkdir()
     (out / "benchmark.json").write_text("{}")
     assert main(_tiny_ppo(out, 300, 200, 150)) == 2
-    assert "holds benchmark.json (a benchmark or a sweep)" in capsys.readouterr().err
+    assert "holds benchmark.json (a benchmark); choose another --out" in capsys.readouterr().err
     assert [p.name for p in out.iterdir()] == ["benchmark.json"]
 
 

@@ -182,7 +182,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
         ("benchmark.json", b"[1, 2]", "benchmark.json holds list"),
         ("episodes.csv", b"a,b\n1,2\n", "not a wipcart benchmark's (KeyError"),
         ("benchmark.json/", b"", "not a wipcart benchmark's (IsADirectoryError"),
-        ("manifest.json", b"{}", "holds manifest.json (a training run or a sweep)"),
+        ("manifest.json", b"{}", "holds manifest.json (a training run); choose another --out"),
     ],
 )
 def test_an_out_folder_of_other_files_is_refused_untouched(

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from wipcart.agents.algorithms import TrainConfigError
-from wipcart.core.files import write_atomic, write_text_atomic
+from wipcart.core.files import read_json_object, write_atomic, write_text_atomic
 
 # A checkpoint at n steps is its model, model_<n>_steps.zip (written last: the checkpoint
 # counts once it exists), and model_<part>_<n>_steps.pkl for each of _PARTS it has (SB3's
@@ -104,11 +104,9 @@ def check_same_run(
     if not path.exists():
         raise TrainConfigError(f"--resume: {path} is missing; cannot tell what run this is")
     try:
-        old = json.loads(path.read_text())
-    except ValueError as err:  # not JSON, or not even text
-        old = err
-    if not isinstance(old, dict):
-        raise TrainConfigError(f"--resume: {path} is not a run's manifest ({old!r})")
+        old = read_json_object(path)
+    except ValueError as err:
+        raise TrainConfigError(f"--resume: {path} is not a run's manifest ({err})") from err
     new = {"env_id": env_id, "algo": algo, "base": base or "none", "seed": seed}
     diff = {k: (old.get(k), v) for k, v in new.items() if old.get(k) != v}
     saved = old.get("config", {})

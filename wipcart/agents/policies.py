@@ -9,7 +9,6 @@ controller for an env; it never updates the statistics.
 
 from __future__ import annotations
 
-import json
 import pickle
 import warnings
 from pathlib import Path
@@ -21,6 +20,7 @@ from wipcart.agents.algorithms import TrainConfigError, algo_class
 from wipcart.agents.residual import LEGACY_SIGNALS, ResidualComposer, make_composer
 from wipcart.core.checks import check_choice
 from wipcart.core.errors import UsageError
+from wipcart.core.files import read_json_object
 
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
 # Controller names of the shipped policies and their directory in pretrained/<Scenario>/.
@@ -192,11 +192,9 @@ def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
             "baseline and residual scale (train with `wipcart train` to get one)"
         )
     try:
-        manifest = json.loads(manifest_path.read_text())
-    except ValueError as err:  # not JSON, or not even text
+        manifest = read_json_object(manifest_path)
+    except ValueError as err:
         raise PolicyLoadError(f"{manifest_path} is not valid JSON: {err}") from err
-    if not isinstance(manifest, dict):
-        raise PolicyLoadError(f"{manifest_path} must hold a JSON object, got {manifest!r}")
     missing = {"algo", "base", "residual_scale", "include_signals", "env_id"} - set(manifest)
     if missing:
         raise PolicyLoadError(

@@ -53,7 +53,7 @@ from wipcart.agents.warm_start import CriticWarmup, zero_last_actor_layer
 from wipcart.agents.wrapper import ResidualWrapper
 from wipcart.baselines import VARIANTS
 from wipcart.core.checks import check_choice
-from wipcart.core.files import write_atomic, write_text_atomic
+from wipcart.core.files import check_out_kind, write_atomic, write_text_atomic
 from wipcart.envs.scenarios import check_env_id
 
 
@@ -166,11 +166,7 @@ def train(
     out = Path(out_dir)
     if out.exists() and not out.is_dir():
         raise TrainConfigError(f"--out {out} is a file; choose a directory")
-    other = [n for n in ("benchmark.json", "sweep.json") if (out / n).exists()]
-    if other:
-        raise TrainConfigError(
-            f"{out} holds {other[0]} (a benchmark or a sweep); choose another --out"
-        )
+    check_out_kind(out, "manifest.json", TrainConfigError)
     ckpt_dir = out / "checkpoints"
     latest = latest_checkpoint(ckpt_dir)
     if resume:

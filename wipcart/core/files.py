@@ -1,4 +1,5 @@
-"""Writing result files so that an interrupt never leaves half of one, and JSON of numpy values."""
+"""Writing result files so that an interrupt never leaves half of one, JSON of numpy values,
+and reading back what the commands wrote."""
 
 from __future__ import annotations
 
@@ -52,4 +53,28 @@ def _finite(value: Any) -> Any:
         return _finite(value.tolist())
     if isinstance(value, (float, np.floating)):
         return float(value) if np.isfinite(value) else None
+    return value
+
+
+# The file that marks each kind of output folder, and what it is.
+RUN_MARKERS = {
+    "benchmark.json": "a benchmark",
+    "manifest.json": "a training run",
+    "sweep.json": "a sweep",
+}
+
+
+def check_out_kind(out: Path, marker: str, error: type[Exception]) -> None:
+    """Refuse (``error``) an ``--out`` that holds another kind of run than ``marker``'s."""
+    for name, kind in RUN_MARKERS.items():
+        if name != marker and (out / name).exists():
+            raise error(f"{out} holds {name} ({kind}); choose another --out")
+
+
+def read_json_object(path: Path) -> dict[str, Any]:
+    """The JSON object in ``path``; ValueError if it is not JSON (or not text) or holds
+    another value."""
+    value = json.loads(Path(path).read_text())
+    if not isinstance(value, dict):
+        raise ValueError(f"{Path(path).name} holds {type(value).__name__}, not a JSON object")
     return value

@@ -24,7 +24,13 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from wipcart.core.files import json_text, write_atomic, write_text_atomic
+from wipcart.core.files import (
+    check_out_kind,
+    json_text,
+    read_json_object,
+    write_atomic,
+    write_text_atomic,
+)
 from wipcart.core.version import __version__
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import EXAMPLE_TRACE_COLUMNS, episode_seed, rollout
@@ -105,17 +111,11 @@ def benchmark(
     }
     settings_path = out / "benchmark.json"
     csv_path = out / "episodes.csv"
-    other = [n for n in ("manifest.json", "sweep.json") if (out / n).exists()]
-    if other:
-        raise BenchmarkError(
-            f"{out} holds {other[0]} (a training run or a sweep); choose another --out"
-        )
+    check_out_kind(out, settings_path.name, BenchmarkError)
     try:  # read before anything is written: a foreign or broken folder is refused untouched
-        old = json.loads(settings_path.read_text()) if settings_path.exists() else None
+        old = read_json_object(settings_path) if settings_path.exists() else None
         rows = read_csv(csv_path)
         done = {(r["controller"], r["env_id"], int(r["episode"])) for r in rows}
-        if old is not None and not isinstance(old, dict):
-            raise ValueError(f"benchmark.json holds {type(old).__name__}, not an object")
     except (ValueError, TypeError, KeyError, IsADirectoryError) as err:
         raise BenchmarkError(
             f"{out} holds files that are not a wipcart benchmark's ({type(err).__name__}: "
