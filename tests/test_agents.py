@@ -585,6 +585,24 @@ def test_a_seed_trains_the_same_policy_twice(tmp_path, algo):
     assert not all(torch.equal(first[k], other[k]) for k in other)
 
 
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("default:\n  hyperparams: {learning_rate: 0.001}\n", "lacks ['n_envs', 'n_timesteps'"),
+        ("default:\n  hyperparams: [1\n", "expected ',' or ']', but got '<stream end>' (line 3"),
+    ],
+)
+def test_a_config_file_lacking_keys_or_not_yaml_is_named_in_one_line(
+    tmp_path, capsys, text, message
+):
+    config = tmp_path / "mine.yaml"
+    config.write_text(text)
+    out = tmp_path / "run"
+    assert main(["train", "--config", str(config), "--out", str(out), "--no-progress"]) == 2
+    err = capsys.readouterr().err
+    assert message in err and len(err.strip().splitlines()) == 1 and not out.exists()
+
+
 def _train(tmp_path, algo, *sets, timesteps="600", n_envs="1", seed=0):
     out = tmp_path / algo
     args = ["train", "--env", "wipcart/PullCart-v1", "--algo", algo, "--timesteps", timesteps]

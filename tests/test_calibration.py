@@ -46,6 +46,30 @@ def test_identify_prints_the_shipped_entry(capsys):
     np.testing.assert_allclose(entry["D_handforce"], shipped["D_handforce"], rtol=1e-9)
 
 
+@pytest.mark.parametrize(
+    ("param", "message"),
+    [
+        # The calibration's q_theta would lie outside its search bracket.
+        ("body_mass_kg=1e6", "no q_theta in [1e-3, 1e4] gives this robot"),
+        # A reflected rotor inertia of 1e19 kg m^2 leaves the mass matrix no precision.
+        ("gear_ratio=1e12", "the body-wheel mass matrix is singular to working precision"),
+    ],
+)
+def test_a_robot_the_papers_design_cannot_take_is_refused_by_every_command(
+    tmp_path, capsys, param, message
+):
+    assert main(["identify", "--param", param]) == 2
+    assert message in capsys.readouterr().err
+    argv = ["tune", "--env", "wipcart/RampTraverse-v1", "--param", param, "--trials", "1"]
+    assert main(argv) == 2
+    assert message in capsys.readouterr().err
+    key, value = param.split("=")
+    bench = ["benchmark", "--env", "wipcart/RampTraverse-v1", "--controllers", "lqr_dob_ff"]
+    bench += ["--out", str(tmp_path / "b"), "--env-arg", f"params={{{key}: {value}}}"]
+    assert main(bench) == 2
+    assert f"lqr_dob_ff: {message}" in capsys.readouterr().err and not (tmp_path / "b").exists()
+
+
 def test_the_factory_identifies_d_for_a_robot_without_shipped_data():
     env = gym.make("wipcart/RampTraverse-v1", params={"body_mass_kg": 36.0})
     c = controller("lqr_dob_ff", env)
@@ -95,6 +119,23 @@ def test_the_command_line_defaults_are_the_searchs(capsys):
     assert f"Optuna trials (default: {tune.TRIALS})" in text
     assert f"train episodes per trial (default: {tune.TUNING_EPISODES})" in text
     assert f"settings are checked (default: {tune.VALIDATION_EPISODES})" in text
+
+
+def test_tune_refuses_an_unusable_out_before_the_search_and_writes_the_log_there(
+    tmp_path, capsys, monkeypatch
+):
+    def no_search(*args, **kwargs):
+        raise AssertionError("the search ran before --out was checked")
+
+    monkeypatch.setattr(tune, "search", no_search)
+    (tmp_path / "file").write_text("")
+    argv = ["tune", "--env", "wipcart/PullCart-v1", "--out", str(tmp_path / "file" / "log")]
+    assert main(argv) == 2
+    assert "check the paths given" in capsys.readouterr().err
+    result = {"entry": {"env_id": "wipcart/PullCart-v1"}, "trials_csv": "trial,rms_m\n0,0.1\n"}
+    monkeypatch.setattr(tune, "search", lambda *args, **kwargs: result)
+    assert main([*argv[:-1], str(tmp_path / "logs")]) == 0
+    assert (tmp_path / "logs" / "trials_PullCart-v1.csv").read_text() == result["trials_csv"]
 
 
 def test_a_search_for_a_robot_without_shipped_data_identifies_its_reference(capsys):

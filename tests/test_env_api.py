@@ -180,6 +180,14 @@ def test_sensor_noise_bias_and_action_delay():
     delayed.reset(seed=0)
     torques = [delayed.step(np.array([0.5], dtype=np.float32))[4]["torque_nm"] for _ in range(4)]
     assert torques == [0.0, 0.0, 0.0, pytest.approx(15.0)]
+    delayed.reset(seed=0)  # a new episode starts with the delay's zeros again, in order after
+    actions = [0.1, 0.2, 0.3, 0.4, 0.5]
+    torques = [delayed.step(np.array([a], dtype=np.float32))[4]["torque_nm"] for a in actions]
+    assert torques == [0.0, 0.0, 0.0, pytest.approx(3.0), pytest.approx(6.0)]
+    # Longer than any episode: nothing ever acts, and the reset allocates no 1e12 zeros.
+    never = gym.make("wipcart/ObserverTest-v1", randomize=False, action_delay_steps=10**12)
+    never.reset(seed=0)
+    assert all(never.step(np.ones(1, dtype=np.float32))[4]["torque_nm"] == 0 for _ in range(5))
 
 
 def test_reset_noise_tilts_the_start_within_its_scale():

@@ -166,7 +166,7 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
     ]
     merged = base.copy()
     for flag, value in zip(args[::2], args[1::2], strict=True):
-        if flag in merged:
+        if flag in base:  # replaced; other flags (--env-arg) add up
             merged[merged.index(flag) + 1] = value
         else:
             merged += [flag, value]
@@ -324,6 +324,33 @@ def test_evaluate_refuses_a_video_format_it_cannot_write(tmp_path, capsys):
     assert not video.exists()
 
 
+@pytest.mark.parametrize("command", ["reproduce", "benchmark", "train"])
+def test_an_empty_out_is_refused_not_read_as_the_working_directory(
+    tmp_path, capsys, monkeypatch, command
+):
+    monkeypatch.chdir(tmp_path)
+    assert main([command, "--out", ""]) == 2
+    assert "--out is empty; name a folder or file" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_an_unwritable_video_path_is_refused_before_the_episode(tmp_path, capsys, monkeypatch):
+    from wipcart.experiments import evaluate
+
+    def no_episode(*args, **kwargs):
+        raise AssertionError("an episode ran before the video path was checked")
+
+    monkeypatch.setattr(evaluate, "_rollout_with_frames", no_episode)
+    monkeypatch.setattr(evaluate, "rollout", no_episode)
+    args = ["evaluate", "--env", "wipcart/ObserverTest-v1", "--controller", "lqr", "--video"]
+    (tmp_path / "a.mp4").mkdir()
+    assert main([*args, str(tmp_path / "a.mp4")]) == 2
+    assert "a.mp4 is a folder; name a file in it" in capsys.readouterr().err
+    (tmp_path / "file").write_text("")
+    assert main([*args, str(tmp_path / "file" / "b.mp4")]) == 2
+    assert "check the paths given" in capsys.readouterr().err
+
+
 def _still(env):
     return lambda obs: np.zeros(1, dtype=np.float32)
 
@@ -371,7 +398,7 @@ def test_evaluate_prints_strict_json(capsys):
     assert result["episodes"][0]["detection_latency_mean_s"] is None  # no detector: no latency
 
 
-def test_snapshot_outside_the_episode_is_refused(tmp_path, capsys):
+def test_snapshot_outside_the_episode_or_wider_than_gl_allows_is_refused(tmp_path, capsys):
     args = ["snapshot", "--env", "wipcart/PullCart-v1", "--out", str(tmp_path / "a.png")]
     assert main([*args, "--time", "30"]) == 2
     assert "--time must lie within the episode, 0 to 14 s" in capsys.readouterr().err
@@ -381,6 +408,11 @@ def test_snapshot_outside_the_episode_is_refused(tmp_path, capsys):
     assert main([*args[:-1], str(text)]) == 2  # refused before it renders
     assert "--out must end in .png, .jpg or .jpeg" in capsys.readouterr().err
     assert not text.exists()
+    # Wider than any GL driver's framebuffer: MuJoCo's FatalError becomes one line, exit 2.
+    assert main([*args, "--width", "100000"]) == 2
+    err = capsys.readouterr().err
+    assert "cannot render a 100000 x 360 frame" in err and "Traceback" not in err
+    assert not (tmp_path / "a.png").exists()
 
 
 def test_a_frame_larger_than_the_models_offscreen_buffer_renders(tmp_path):

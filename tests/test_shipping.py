@@ -72,6 +72,33 @@ def test_bad_ship_requests_say_what_to_pass(tmp_path, capsys):
     assert "holds no sweep" in capsys.readouterr().err
 
 
+@pytest.mark.parametrize(
+    ("text", "why"),
+    [("{not json", "JSONDecodeError"), ("[1]", "holds list"), ('{"config": 3}', "not a mapping")],
+)
+def test_a_damaged_sweep_json_is_one_line_exit_2_for_ship_leaderboard_and_sweep(
+    tmp_path, capsys, text, why
+):
+    root = _sweep(tmp_path / "sweep")
+    (root / "sweep.json").write_text(text)
+    assert main(["ship", str(root), "--method", "res", "--name", "residual"]) == 2
+    err = capsys.readouterr().err
+    assert "sweep.json is damaged" in err and why in err and "Traceback" not in err
+    assert main(["leaderboard", str(root)]) == 2
+    assert "sweep.json is damaged" in capsys.readouterr().err
+    config = tmp_path / "grid.yaml"  # a valid grid, resumed into the damaged folder
+    config.write_text(json.dumps({k: v for k, v in CFG.items() if k not in ("methods", "seeds")}))
+    assert main(["sweep", str(config), "--out", str(root), "--num-cpus", "1"]) == 2
+    assert "sweep.json is damaged" in capsys.readouterr().err
+
+
+def test_a_damaged_manifest_of_a_finished_seed_says_to_retrain_it(tmp_path):
+    root = _sweep(tmp_path / "sweep")
+    (root / "jobs" / "PullCart-v1__res__seed2" / "train" / "res" / "manifest.json").write_text("{")
+    with pytest.raises(UsageError, match=r"seed2/train/res/manifest.json is damaged .* retrain"):
+        shipping.ship(root, "res", "residual", dest=tmp_path / "pretrained")
+
+
 def test_ship_refuses_an_unfinished_sweep_too_few_seeds_and_a_run_without_its_model(tmp_path):
     root = _sweep(tmp_path / "sweep")
     dest = tmp_path / "pretrained"

@@ -84,12 +84,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> int:
     from wipcart.experiments import evaluate
 
     result = evaluate.evaluate(
-        env_id=args.env,
-        controller=args.controller,
-        episodes=args.episodes,
-        split=args.split,
-        seed=args.seed,
-        video=args.video,
+        args.env, args.controller, args.episodes, args.split, args.seed, args.video
     )
     print(json_text(result))
     return 0
@@ -133,6 +128,7 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from wipcart.calibration import tune
 
     counts = {n: getattr(args, n) for n in ("trials", "episodes", "validation_episodes")}
+    log = tune.trial_log(args.env, Path(args.out)) if args.out else None
     result = tune.search(
         args.env,
         seed=args.seed,
@@ -142,8 +138,8 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     )
     if args.write:
         tune.write_entry(result["entry"])
-    if args.out:
-        print(f"wrote {tune.save(result, Path(args.out))}", file=sys.stderr)
+    if log:
+        print(f"wrote {tune.save(result, log)}", file=sys.stderr)
     print(json_text(result["entry"]))
     return 0
 
@@ -182,11 +178,11 @@ def _cmd_identify(args: argparse.Namespace) -> int:
     from wipcart.calibration import identify
     from wipcart.envs import params
 
-    try:
+    try:  # a robot the baseline's design cannot take says why, too
         p = params.nominal(parse_float_values(args.param, "--param"))
+        entry = {**identify.identify(p), "command": " ".join(["wipcart", *args.argv])}
     except ValueError as err:
         raise UsageError(str(err)) from err
-    entry = {**identify.identify(p), "command": " ".join(["wipcart", *args.argv])}
     if args.write:
         identify.write_entry(entry)
     print(json_text(entry))
@@ -376,6 +372,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
+        if getattr(args, "out", None) == "":  # Path("") is the working directory
+            raise UsageError("--out is empty; name a folder or file, e.g. --out results")
         return int(args.func(args))
     except (UsageError, OSError) as err:  # OSError: a path given is a file, or not writable
         fix = " (check the paths given: each --out a folder it can make)" * isinstance(err, OSError)

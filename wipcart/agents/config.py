@@ -22,6 +22,7 @@ from wipcart.agents.wrapper import check_detector_penalty
 from wipcart.core.checks import (
     check_choice,
     fade_fraction,
+    one_line,
     parse_assignments,
     preview_horizons,
     yaml_value,
@@ -74,7 +75,7 @@ def load_config(
             text = Path(path).read_text()
         data = yaml.safe_load(text) or {}
     except (OSError, ValueError, yaml.YAMLError) as err:  # ValueError: not even text
-        raise TrainConfigError(f"cannot read config {source}: {err}") from err
+        raise TrainConfigError(f"cannot read config {source}: {one_line(err)}") from err
     sections = [data.get("default"), data.get(env_id, {})] if isinstance(data, dict) else []
     if not sections or not all(isinstance(x, dict) for x in sections):
         raise TrainConfigError(
@@ -97,7 +98,15 @@ def load_config(
             f"(the algorithm's own arguments go under hyperparams, e.g. --set "
             f"hyperparams.{unknown[0]}=...)"
         )
-    for key in ("n_envs", "n_timesteps", "checkpoint_freq", "eval_freq", "eval_episodes"):
+    required = ("n_envs", "n_timesteps", "checkpoint_freq", "eval_freq", "eval_episodes")
+    missing = [key for key in required if key not in cfg]
+    if missing:
+        raise TrainConfigError(
+            f"{source} lacks {missing}: a --config file replaces the shipped one, so it needs "
+            f"them too; start from a copy of wipcart/agents/configs/{algo}.yaml, or change a "
+            "shipped value with --set"
+        )
+    for key in required:
         if not isinstance(cfg.get(key), int) or cfg[key] < 1:
             raise TrainConfigError(
                 f"config {key} must be a whole number >= 1, got {cfg.get(key)!r}"

@@ -79,6 +79,12 @@ class LinearModel:
         m12 = m_g * r_w * l_g - rotor
         m22 = (m_g + m_w) * r_w**2 + params["wheel_inertia_kgm2"] + rotor
         mass = np.array([[m11, m12], [m12, m22]])
+        if not np.linalg.cond(mass) < 1e12:  # NaN too
+            raise ValueError(
+                f"the body-wheel mass matrix is singular to working precision for these "
+                f"parameters (reflected rotor inertia {rotor:.3g} kg m^2, body {m11:.3g}, "
+                f"wheel {m22:.3g}); choose physical values"
+            )
         minv = np.linalg.inv(mass)
         gl = gravity_torque_nm_per_rad(params)
         stiffness = np.array([[gl, 0.0], [0.0, 0.0]])

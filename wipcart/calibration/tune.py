@@ -117,13 +117,14 @@ def search(
             f"{trials}, {episodes}, {workers}, {validation_episodes}"
         )
     overrides = dict(params or {})
-    try:
+    try:  # a robot the paper's design cannot take fails here, not in a worker
         env = gym.make(env_id, params=overrides)
+        p, dt = dict(env.unwrapped.nominal_params), env.unwrapped.dt
+        env.close()
+        model = LinearModel.from_params(p)
+        paper_q = calibrated_weights(model).tolist()
     except ValueError as err:
         raise UsageError(str(err)) from err
-    p, dt = dict(env.unwrapped.nominal_params), env.unwrapped.dt
-    env.close()
-    model = LinearModel.from_params(p)
     seeds = [episode_seed(TUNING_SEED, env_id, i) for i in range(episodes)]
     check_seeds = [episode_seed(VALIDATION_SEED, env_id, i) for i in range(validation_episodes)]
     start = time.perf_counter()
@@ -164,7 +165,6 @@ def search(
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(seed=seed)
     study = optuna.create_study(direction="minimize", sampler=sampler)
-    paper_q = calibrated_weights(model).tolist()
     starts = ((paper_q, False), (paper_q, True), (STIFF_Q, False), (STIFF_Q, True))
     for q, ff in starts:
         study.enqueue_trial(
@@ -308,10 +308,15 @@ def write_entry(entry: dict[str, Any]) -> None:
     )
 
 
-def save(result: dict[str, Any], out_dir: Path) -> Path:
-    """The trial log ``trials_<Scenario>.csv`` in ``out_dir``."""
+def trial_log(env_id: str, out_dir: Path) -> Path:
+    """Where the trial log of ``env_id`` goes (``out_dir/trials_PullCart-v1.csv`` for
+    PullCart). The folder is made now, so that a bad ``--out`` fails before the search."""
+    name = check_env_id(env_id, UsageError).split("/")[1]
     out_dir.mkdir(parents=True, exist_ok=True)
-    name = result["entry"]["env_id"].split("/")[1]
-    path = out_dir / f"trials_{name}.csv"
+    return out_dir / f"trials_{name}.csv"
+
+
+def save(result: dict[str, Any], path: Path) -> Path:
+    """Write ``search``'s trial log to ``path`` (see :func:`trial_log`); return ``path``."""
     write_text_atomic(path, result["trials_csv"])
     return path

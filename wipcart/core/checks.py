@@ -52,7 +52,9 @@ def check_choice(
 
 def parse_assignments(pairs: Sequence[str] | None, option: str) -> dict[str, str]:
     """``{"key": "value"}`` from ``["key=value", ...]``; :class:`UsageError` naming ``option``
-    if an item has no ``=``. Values stay text: each caller converts them (float, YAML)."""
+    if an item has no ``=``. A key given twice takes its last value, as a repeated option
+    does in argparse (so a wrapper can append overrides to defaults). Values stay text:
+    each caller converts them (float, YAML)."""
     out: dict[str, Any] = {}
     for pair in pairs or ():
         key, sep, value = pair.partition("=")
@@ -76,6 +78,14 @@ def _command_line_loader() -> type:
     return Loader
 
 
+def one_line(err: Exception) -> str:
+    """``err`` in one line: PyYAML's message spans several, with the text and a caret."""
+    mark = getattr(err, "problem_mark", None)
+    if getattr(err, "problem", None) and mark is not None:
+        return f"{err.problem} (line {mark.line + 1}, column {mark.column + 1})"
+    return " ".join(str(err).split())
+
+
 def yaml_value(text: str, label: str, error: type[UsageError] = UsageError) -> Any:
     """The YAML value of ``text`` (from the command line; ``1e-3`` is a number); ``error``
     naming ``label`` if it is not YAML, or if a mapping reads ``{key:value}``, which YAML
@@ -85,8 +95,7 @@ def yaml_value(text: str, label: str, error: type[UsageError] = UsageError) -> A
     try:
         value = yaml.load(text, Loader=_command_line_loader())  # a SafeLoader: no objects
     except yaml.YAMLError as err:
-        problem = str(err).splitlines()[0]
-        raise error(f"{label}: {text!r} is not a YAML value ({problem})") from None
+        raise error(f"{label}: {text!r} is not a YAML value ({one_line(err)})") from None
     if isinstance(value, dict):
         for key, item in value.items():
             if item is None and isinstance(key, str) and ":" in key:

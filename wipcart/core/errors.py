@@ -9,6 +9,14 @@ class UsageError(ValueError):
     """
 
 
+class RenderError(RuntimeError, UsageError):
+    """A frame that cannot be rendered (no GL context, or larger than the driver's buffer).
+
+    A ``RuntimeError`` to the env's users, as other Gymnasium envs raise; to ``wipcart`` it is
+    bad input (``MUJOCO_GL``, ``--width``): one line, exit code 2.
+    """
+
+
 # Third-party modules of the optional extras, and the extra that brings each.
 EXTRA_OF_MODULE = {
     "torch": "train",

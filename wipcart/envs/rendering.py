@@ -8,6 +8,7 @@ import os
 import mujoco
 import numpy as np
 
+from wipcart.core.errors import RenderError
 from wipcart.envs.physics import Physics
 
 ARROW_M_PER_N = 0.005  # drawn length of a force arrow (0.5 m per 100 N)
@@ -42,7 +43,7 @@ class SceneRenderer:
             except Exception as err:
                 # PyOpenGL's and MuJoCo's own errors name a C function, not the setting to fix.
                 backend = os.environ.get("MUJOCO_GL")
-                raise RuntimeError(
+                raise RenderError(
                     f"cannot render a {self.width} x {self.height} frame with MUJOCO_GL="
                     f"{backend!r} ({type(err).__name__}: {err}): a headless machine needs "
                     "MUJOCO_GL=egl (osmesa needs libosmesa installed, glfw a display), and the "

@@ -127,13 +127,19 @@ class ActionDelay:
             )
         self.steps = int(steps)
         self._queue: deque[tuple[float, bool]] = deque()
+        self._zeros = 0
 
     def reset(self) -> None:
-        """Start the episode with ``steps`` zero actions in flight."""
-        self._queue = deque([(0.0, False)] * self.steps)
+        """Start the episode with ``steps`` zero actions in flight. They are counted, not
+        queued: a delay longer than the episode (no action ever acts) costs no memory."""
+        self._queue.clear()
+        self._zeros = self.steps
 
     def push(self, action: float, clipped: bool) -> tuple[float, bool]:
         """Queue ``action`` (with its clipping flag); return the one that acts now (with no
         delay, ``action`` itself: the queue is empty)."""
         self._queue.append((action, clipped))
+        if self._zeros:
+            self._zeros -= 1
+            return 0.0, False
         return self._queue.popleft()

@@ -34,8 +34,8 @@ def evaluate(
 ) -> dict[str, Any]:
     """Metrics of ``controller`` on benchmark episodes; optionally a video of the first."""
     validate([env_id], [controller], episodes, 1, split)
-    if video is not None and Path(video).suffix.lower() not in (".mp4", ".gif"):
-        raise BenchmarkError(f"--video must end in .mp4 or .gif, got {video!r}")
+    if video is not None:
+        _check_output_file(video, (".mp4", ".gif"), "--video")
     env = (
         # 272, not 270: video codecs want heights divisible by 16 (no resize, no warning).
         gym.make(env_id, render_mode="rgb_array", render_width=480, render_height=272)
@@ -82,8 +82,7 @@ def snapshot(
     import imageio.v2 as imageio
 
     validate([env_id], [controller], 1, 1, "test")
-    if Path(out).suffix.lower() not in (".png", ".jpg", ".jpeg"):
-        raise BenchmarkError(f"--out must end in .png, .jpg or .jpeg, got {out!r}")
+    _check_output_file(out, (".png", ".jpg", ".jpeg"), "--out")
     length_s = by_env_id(env_id).episode_s
     if not 0.0 <= time_s <= length_s:
         raise BenchmarkError(
@@ -100,10 +99,21 @@ def snapshot(
         obs, _, terminated, truncated, _ = env.step(policy(obs))
         if terminated or truncated:
             break
-    Path(out).parent.mkdir(parents=True, exist_ok=True)
     imageio.imwrite(out, env.render())
     env.close()
     return out
+
+
+def _check_output_file(path: str, suffixes: tuple[str, ...], flag: str) -> None:
+    """Refuse, before any episode runs, a file that could not be written after it."""
+    if Path(path).suffix.lower() not in suffixes:
+        names = f"{', '.join(suffixes[:-1])} or {suffixes[-1]}"
+        raise BenchmarkError(f"{flag} must end in {names}, got {path!r}")
+    if Path(path).is_dir():
+        raise BenchmarkError(
+            f"{flag} {path} is a folder; name a file in it, e.g. {path}/a{suffixes[0]}"
+        )
+    Path(path).parent.mkdir(parents=True, exist_ok=True)  # OSError now if it cannot be made
 
 
 def _rollout_with_frames(
@@ -135,7 +145,6 @@ def _rollout_with_frames(
 def _write_video(path: str, frames: list[np.ndarray], fps: int) -> None:
     import imageio.v2 as imageio
 
-    Path(path).parent.mkdir(parents=True, exist_ok=True)
     if path.lower().endswith(".gif"):
         imageio.mimsave(path, frames[::2], duration=2.0 / fps, loop=0)
     else:

@@ -26,7 +26,7 @@ from wipcart.experiments import aggregate as agg
 from wipcart.experiments.results import read_csv
 from wipcart.experiments.stats import iqm, probability_of_improvement
 from wipcart.experiments.summary import REFERENCE_CONTROLLER
-from wipcart.experiments.sweep_config import plan_jobs, read_done
+from wipcart.experiments.sweep_config import plan_jobs, read_done, stored_config
 
 N_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
@@ -118,7 +118,7 @@ def read_settings(root: Path) -> dict[str, Any]:
         raise UsageError(
             f"{root} holds no sweep (no sweep.json); pass the --out directory of `wipcart sweep`"
         )
-    return json.loads(settings.read_text())["config"]
+    return stored_config(root)
 
 
 def _collect(root: Path) -> tuple[dict[str, Any], dict[str, list[str]], dict[tuple, dict]]:

@@ -15,7 +15,6 @@ sweep, every seed's score and the one chosen.
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 from typing import Any
@@ -23,7 +22,7 @@ from typing import Any
 from wipcart.agents.policies import PRETRAINED, PRETRAINED_DIR, scenario_dir
 from wipcart.core.checks import check_choice
 from wipcart.core.errors import UsageError
-from wipcart.core.files import json_text, write_text_atomic
+from wipcart.core.files import json_text, read_json_object, write_text_atomic
 from wipcart.experiments.leaderboard import read_settings
 from wipcart.experiments.sweep_config import plan_jobs, read_done
 
@@ -52,7 +51,7 @@ def seed_scores(sweep_dir: str | Path, method: str) -> dict[str, list[dict[str, 
         if done is None or done.get("status") != "ok":
             continue
         run = root / "jobs" / job["job_id"] / "train" / method
-        manifest = json.loads((run / "manifest.json").read_text())
+        manifest = _manifest(run)
         kept = manifest.get("selected", {})
         score = kept.get("rms_tracking_error_m", manifest["final_eval"]["rms_tracking_error_m"])
         out.setdefault(job["env_id"], []).append(
@@ -64,6 +63,15 @@ def seed_scores(sweep_dir: str | Path, method: str) -> dict[str, list[dict[str, 
             f"re-run the sweep to finish them first: the median of some seeds is another seed"
         )
     return out
+
+
+def _manifest(run: Path) -> dict[str, Any]:
+    try:
+        return read_json_object(run / "manifest.json")
+    except (OSError, ValueError) as err:
+        raise UsageError(
+            f"{run}/manifest.json is damaged ({err!r}); re-run the sweep to retrain that job"
+        ) from err
 
 
 def median_seed(scores: list[dict[str, Any]]) -> dict[str, Any]:
@@ -94,7 +102,7 @@ def ship(sweep_dir: str | Path, method: str, name: str, dest: Path = PRETRAINED_
             )
         chosen = chosen_runs[env_id] = median_seed(scores)
         run = Path(chosen["run"])
-        manifest = json.loads((run / "manifest.json").read_text())
+        manifest = _manifest(run)
         needed = [*REQUIRED_FILES, *(["vecnormalize.pkl"] if manifest.get("normalize") else [])]
         missing = [f for f in needed if not (run / f).exists()]
         if missing:

@@ -11,7 +11,6 @@ constructor can judge (an unknown hyperparameter name) fails its job at once.
 
 from __future__ import annotations
 
-import copy
 import json
 import os
 import re
@@ -29,9 +28,9 @@ from wipcart.agents.checkpoints import CHECKPOINT_FILE, CHECKPOINT_MODEL
 from wipcart.agents.config import check_combination, load_config
 from wipcart.agents.policies import PRETRAINED
 from wipcart.baselines import VARIANTS
-from wipcart.core.checks import check_choice
+from wipcart.core.checks import check_choice, one_line
 from wipcart.core.errors import UsageError
-from wipcart.core.files import json_text, write_atomic, write_text_atomic
+from wipcart.core.files import json_text, read_json_object, write_atomic, write_text_atomic
 from wipcart.envs.params import check_split
 from wipcart.envs.scenarios import check_env_id
 
@@ -72,7 +71,7 @@ def load_sweep(path: str | Path) -> dict[str, Any]:
     try:
         data = yaml.safe_load(path.read_text())
     except (OSError, ValueError, yaml.YAMLError) as err:  # ValueError: not even text
-        raise SweepError(f"cannot read sweep config {path}: {err}") from err
+        raise SweepError(f"cannot read sweep config {path}: {one_line(err)}") from err
     if not isinstance(data, dict):
         raise SweepError(f"{path} must be a YAML mapping with keys {list(TOP_KEYS)}")
     _known_keys(data, TOP_KEYS, "sweep config key")
@@ -117,10 +116,8 @@ def same_sweep(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     training YAML does not count: its text does)."""
 
     def strip(cfg: dict[str, Any]) -> dict[str, Any]:
-        out = copy.deepcopy(cfg)
-        for m in out.get("methods", []):
-            m.pop("config", None)
-        return out
+        methods = [{k: v for k, v in m.items() if k != "config"} for m in cfg.get("methods", [])]
+        return {**cfg, "methods": methods}
 
     a, b = strip(old), strip(new)
     return sorted(k for k in set(a) | set(b) if a.get(k) != b.get(k))
@@ -213,16 +210,15 @@ def _method(entry: Any, index: int, root: Path) -> dict[str, Any]:
             text = file.read_text()
         except OSError as err:
             raise SweepError(f"{where}: cannot read training config {file}: {err}") from err
+    counts = {  # optional: the training config's own when absent
+        k: None if entry.get(k) is None else _int(entry[k], f"{where}.{k}", 1)
+        for k in ("timesteps", "n_envs")
+    }
     return {
         "name": name,
         "algo": check_choice(entry["algo"], ALGOS, f"algo of {where}", SweepError),
         "base": check_choice(base, ["none", *sorted(VARIANTS)], f"base of {where}", SweepError),
-        "timesteps": None
-        if entry.get("timesteps") is None
-        else _int(entry["timesteps"], f"{where}.timesteps", 1),
-        "n_envs": None
-        if entry.get("n_envs") is None
-        else _int(entry["n_envs"], f"{where}.n_envs", 1),
+        **counts,
         "config": None if config is None else str(config),
         "config_text": text,
         "set": list(sets),
@@ -292,20 +288,25 @@ def check_connection(address: str | None, num_cpus: int | None) -> str | None:
 def check_out_dir(out: Path, cfg: dict[str, Any]) -> None:
     if out.exists() and not out.is_dir():
         raise SweepError(f"--out {out} is a file; choose a directory")
-    settings = out / "sweep.json"
-    if settings.exists():
-        try:
-            old = json.loads(settings.read_text())["config"]
-        except (ValueError, KeyError) as err:
-            raise SweepError(f"{settings} is unreadable ({err}); choose another --out") from err
-        diff = same_sweep(old, cfg)
-        if diff:
+    if (out / "sweep.json").exists():
+        if diff := same_sweep(old := stored_config(out), cfg):
             raise SweepError(
                 f"{out} holds sweep {old.get('name')!r} with other settings ({', '.join(diff)} "
                 "differ); choose another --out, or restore that config to resume it"
             )
     elif out.exists() and any(out.iterdir()):
         raise SweepError(f"{out} is not empty and holds no sweep; choose a new or empty --out")
+
+
+def stored_config(out: Path) -> dict[str, Any]:
+    """The normalised config in ``out/sweep.json``; SweepError if that file is damaged."""
+    try:
+        cfg = read_json_object(out / "sweep.json")["config"]
+        if not isinstance(cfg, dict):
+            raise ValueError("its config is not a mapping")
+    except (OSError, ValueError, KeyError) as err:
+        raise SweepError(f"{out}/sweep.json is damaged ({err!r}); choose another folder") from err
+    return cfg
 
 
 def write_settings(out: Path, cfg: dict[str, Any], config_path: Path) -> None:
