@@ -242,6 +242,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--algo", "ars", "--set", "n_delta=8"], "e.g. --set hyperparams.n_delta=..."),
         (["--set", "hyperparams=3"], "hyperparams must be a mapping"),
         (["--timesteps", "100"], "less than one PPO rollout"),
+        (["--timesteps", "-5"], "--timesteps and --n-envs must be >= 1, got -5 and 8"),
         (["--algo", "sac", "--timesteps", "50"], "ends within the warm-up"),
         (["--set", "eval_freq=0"], "config eval_freq must be a whole number >= 1, got 0"),
         (["--set", "residual_scale=abc"], "config residual_scale must be a number > 0.0"),
@@ -252,6 +253,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--set", "hyperparams.learning_rate=-1"], "hyperparams.learning_rate must be a number"),
         (["--set", "env_kwargs.split=test"], "env_kwargs may not set 'split'"),
         (["--set", "env_kwargs.fall_pitch_rad=0.01"], "bad env_kwargs"),
+        (["--set", "env_kwargs.params={body_mass_kg: 1e6}"], "--base lqr_dob_ff: no q_theta in"),
         (["--resume"], "--resume: no checkpoint in"),
         # SB3 and sb3-contrib take these unchecked: a traceback, or ARS never ends (n_delta 0).
         (["--algo", "ars", "--set", "hyperparams.n_delta=0"], "n_delta must be a whole number"),

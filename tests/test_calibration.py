@@ -85,9 +85,12 @@ def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(tmp_pat
     # One best trial is validated, plus every feasible starting setting (here all three
     # trials are starting settings: the paper's with and without feedforward, STIFF_Q).
     monkeypatch.setattr(tune, "VALIDATED", 1)
+    logs = tmp_path / "logs"
     result = tune.search(
-        "wipcart/PullCart-v1", trials=3, episodes=2, workers=1, validation_episodes=3
+        "wipcart/PullCart-v1", trials=3, episodes=2, workers=1, validation_episodes=3, log_dir=logs
     )
+    assert result["trial_log"] == str(logs / "trials_PullCart-v1.csv")
+    assert (logs / "trials_PullCart-v1.csv").read_text() == result["trials_csv"]
     entry = result["entry"]
     search = entry["search"]
     assert search["trials"] == 3 and search["feasible_trials"] >= 1
@@ -121,21 +124,21 @@ def test_the_command_line_defaults_are_the_searchs(capsys):
     assert f"settings are checked (default: {tune.VALIDATION_EPISODES})" in text
 
 
-def test_tune_refuses_an_unusable_out_before_the_search_and_writes_the_log_there(
+def test_tune_refuses_an_unusable_out_before_any_episode_and_makes_none_when_refused(
     tmp_path, capsys, monkeypatch
 ):
-    def no_search(*args, **kwargs):
-        raise AssertionError("the search ran before --out was checked")
+    pytest.importorskip("optuna")
 
-    monkeypatch.setattr(tune, "search", no_search)
+    def no_episode(*args, **kwargs):
+        raise AssertionError("an episode ran before --out was checked")
+
+    monkeypatch.setattr(tune, "_episode", no_episode)
     (tmp_path / "file").write_text("")
-    argv = ["tune", "--env", "wipcart/PullCart-v1", "--out", str(tmp_path / "file" / "log")]
-    assert main(argv) == 2
+    argv = ["tune", "--env", "wipcart/PullCart-v1", "--workers", "1", "--out"]
+    assert main([*argv, str(tmp_path / "file" / "log")]) == 2
     assert "check the paths given" in capsys.readouterr().err
-    result = {"entry": {"env_id": "wipcart/PullCart-v1"}, "trials_csv": "trial,rms_m\n0,0.1\n"}
-    monkeypatch.setattr(tune, "search", lambda *args, **kwargs: result)
-    assert main([*argv[:-1], str(tmp_path / "logs")]) == 0
-    assert (tmp_path / "logs" / "trials_PullCart-v1.csv").read_text() == result["trials_csv"]
+    assert main([*argv, str(tmp_path / "never"), "--trials", "0"]) == 2  # refused input
+    assert "need trials" in capsys.readouterr().err and not (tmp_path / "never").exists()
 
 
 def test_a_search_for_a_robot_without_shipped_data_identifies_its_reference(capsys):

@@ -404,6 +404,8 @@ def test_snapshot_outside_the_episode_or_wider_than_gl_allows_is_refused(tmp_pat
     assert "--time must lie within the episode, 0 to 14 s" in capsys.readouterr().err
     assert main([*args, "--time", "-1"]) == 2
     assert not (tmp_path / "a.png").exists()
+    new = ["snapshot", "--env", "wipcart/PullCart-v1", "--out", str(tmp_path / "new" / "a.png")]
+    assert main([*new, "--time", "30"]) == 2 and not (tmp_path / "new").exists()
     text = tmp_path / "a.txt"
     assert main([*args[:-1], str(text)]) == 2  # refused before it renders
     assert "--out must end in .png, .jpg or .jpeg" in capsys.readouterr().err

@@ -92,10 +92,17 @@ def test_a_damaged_sweep_json_is_one_line_exit_2_for_ship_leaderboard_and_sweep(
     assert "sweep.json is damaged" in capsys.readouterr().err
 
 
-def test_a_damaged_manifest_of_a_finished_seed_says_to_retrain_it(tmp_path):
+def test_a_damaged_manifest_of_a_finished_seed_says_how_to_retrain_it(tmp_path):
     root = _sweep(tmp_path / "sweep")
-    (root / "jobs" / "PullCart-v1__res__seed2" / "train" / "res" / "manifest.json").write_text("{")
-    with pytest.raises(UsageError, match=r"seed2/train/res/manifest.json is damaged .* retrain"):
+    job = root / "jobs" / "PullCart-v1__res__seed2"
+    # A job whose done.json exists is never run again: the fix deletes the job's folder.
+    fix = f"; delete {job} and run the sweep again to retrain that job"
+    (job / "train" / "res" / "manifest.json").write_text("{")
+    with pytest.raises(UsageError, match=r"seed2/train/res/manifest.json is damaged .*") as err:
+        shipping.ship(root, "res", "residual", dest=tmp_path / "pretrained")
+    assert str(err.value).endswith(fix)
+    (job / "train" / "res" / "manifest.json").write_text('{"selected": {}}')
+    with pytest.raises(UsageError, match=r"manifest.json has no score \(KeyError\('final_eval"):
         shipping.ship(root, "res", "residual", dest=tmp_path / "pretrained")
 
 
@@ -107,7 +114,7 @@ def test_ship_refuses_an_unfinished_sweep_too_few_seeds_and_a_run_without_its_mo
     (shipped / "vecnormalize.pkl").write_bytes(b"an older policy's statistics")
     job = root / "jobs" / "PullCart-v1__res__seed0"
     (job / "train" / "res" / "model.zip").unlink()  # seed 0 is A's median
-    with pytest.raises(UsageError, match=r"lacks \['model.zip'\]; re-run the sweep"):
+    with pytest.raises(UsageError, match=r"lacks \['model.zip'\]; delete .*seed0 and run the"):
         shipping.ship(root, "res", "residual", dest=dest)
     assert not (shipped / "model.zip").exists()  # nothing shipped from a refused sweep
     (job / "train" / "res" / "model.zip").write_bytes(f"model {A} 0".encode())

@@ -538,6 +538,13 @@ def test_the_command_line_exits_2_on_a_bad_grid_and_an_empty_sweep_folder(tmp_pa
     assert "no sweep.json" in capsys.readouterr().err
 
 
+def test_a_methods_training_config_is_named_as_the_sweep_yaml_names_it(tmp_path):
+    (tmp_path / "part.yaml").write_text("default:\n  hyperparams: {}\n")
+    cfg = _config(tmp_path / "bad.yaml", methods=[{**BASE["methods"][0], "config": "part.yaml"}])
+    with pytest.raises(UsageError, match=r"residual_ppo on .*: part.yaml lacks \['n_envs'"):
+        run_sweep(cfg, str(tmp_path / "out"), num_cpus=1, progress=False)
+
+
 @pytest.mark.parametrize(("change", "message"), BAD, ids=[m for _, m in BAD])
 def test_a_bad_grid_is_refused_before_any_job_starts(tmp_path, change, message):
     cfg = _config(tmp_path / "bad.yaml", **change)

@@ -128,18 +128,18 @@ def _cmd_tune(args: argparse.Namespace) -> int:
     from wipcart.calibration import tune
 
     counts = {n: getattr(args, n) for n in ("trials", "episodes", "validation_episodes")}
-    log = tune.trial_log(args.env, Path(args.out)) if args.out else None
     result = tune.search(
         args.env,
         seed=args.seed,
         workers=args.workers,
         params=parse_float_values(args.param, "--param"),
         **{n: v for n, v in counts.items() if not isinstance(v, _TuneDefault)},  # else its own
+        log_dir=Path(args.out) if args.out else None,
     )
     if args.write:
         tune.write_entry(result["entry"])
-    if log:
-        print(f"wrote {tune.save(result, log)}", file=sys.stderr)
+    if args.out:
+        print(f"wrote {result['trial_log']}", file=sys.stderr)
     print(json_text(result["entry"]))
     return 0
 

@@ -62,16 +62,21 @@ CONFIG_KEYS = frozenset(
 
 
 def load_config(
-    algo: str, env_id: str, path: str | None = None, overrides: Sequence[str] | None = None
+    algo: str,
+    env_id: str,
+    path: str | None = None,
+    overrides: Sequence[str] | None = None,
+    text: str | None = None,
 ) -> dict[str, Any]:
     """The merged config for ``env_id``: file's ``default``, then its ``env_id`` section, then
-    ``overrides`` (``dotted.key=YAML value``)."""
+    ``overrides`` (``dotted.key=YAML value``). ``text``, if given, is the content of ``path``
+    already read (a sweep's driver sends it to its workers); messages still name ``path``."""
     check_choice(algo, ALGOS, "algo", TrainConfigError)
     source = f"shipped configs/{algo}.yaml" if path is None else path
     try:
-        if path is None:
+        if text is None and path is None:
             text = resources.files("wipcart.agents").joinpath(f"configs/{algo}.yaml").read_text()
-        else:
+        elif text is None:
             text = Path(path).read_text()
         data = yaml.safe_load(text) or {}
     except (OSError, ValueError, yaml.YAMLError) as err:  # ValueError: not even text
@@ -102,9 +107,9 @@ def load_config(
     missing = [key for key in required if key not in cfg]
     if missing:
         raise TrainConfigError(
-            f"{source} lacks {missing}: a --config file replaces the shipped one, so it needs "
+            f"{source} lacks {missing}: a config file replaces the shipped one, so it needs "
             f"them too; start from a copy of wipcart/agents/configs/{algo}.yaml, or change a "
-            "shipped value with --set"
+            "shipped value with --set (a sweep method's `set`)"
         )
     for key in required:
         if not isinstance(cfg.get(key), int) or cfg[key] < 1:

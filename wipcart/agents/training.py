@@ -159,7 +159,9 @@ def train(
     if timesteps is not None:
         cfg["n_timesteps"] = timesteps
     if cfg["n_timesteps"] < 1 or cfg["n_envs"] < 1:
-        raise TrainConfigError("timesteps and n_envs must be >= 1")
+        raise TrainConfigError(
+            f"--timesteps and --n-envs must be >= 1, got {cfg['n_timesteps']} and {cfg['n_envs']}"
+        )
     check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
     check_budget(algo, cfg)
     check_combination(algo, base, cfg)
@@ -193,7 +195,10 @@ def train(
     steps_done = checkpoint_steps(latest) if resume else 0
     algo_cls = algo_class(algo)
     if not resume:  # a bad hyperparameter fails here, before any file is written
-        dry = make_training_env(env_id, algo, base, cfg, seed, None)
+        try:
+            dry = make_training_env(env_id, algo, base, cfg, seed, None)
+        except ValueError as err:  # a robot the base's design cannot take
+            raise TrainConfigError(f"--base {base}: {err}") from err
         _new_model(algo, algo_cls, dry, cfg, seed, None).env.close()
     out.mkdir(parents=True, exist_ok=True)
     (out / "monitor").mkdir(exist_ok=True)

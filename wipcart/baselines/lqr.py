@@ -100,14 +100,15 @@ def calibrated_weights(model: LinearModel) -> np.ndarray:
         gains = lqr_gains(model, q)
         return static_wheel_error_m(model, gains, CALIBRATION_SLOPE_DEG) - CALIBRATION_ERROR_M
 
-    try:
-        log_q = brentq(error, math.log(1e-3), math.log(1e4), xtol=1e-10)
-    except ValueError as err:  # "f(a) and f(b) must have different signs"
+    bracket = (math.log(1e-3), math.log(1e4))
+    if error(bracket[0]) * error(bracket[1]) > 0:  # brentq would say only "different signs"
         raise ValueError(
             f"no q_theta in [1e-3, 1e4] gives this robot the calibration's "
             f"{CALIBRATION_ERROR_M} m error on a {CALIBRATION_SLOPE_DEG:g} deg slope: its "
-            "parameters lie outside what the paper's weights cover; pass q_diag yourself"
-        ) from err
+            "parameters lie outside what the paper's weights cover (from Python, lqr_gains "
+            "takes its own q_diag)"
+        )
+    log_q = brentq(error, *bracket, xtol=1e-10)
     return np.array([PITCH_WEIGHT, math.exp(log_q), PITCH_RATE_WEIGHT, WHEEL_RATE_WEIGHT])
 
 

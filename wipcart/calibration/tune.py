@@ -100,11 +100,15 @@ def search(
     workers: int = 2,
     params: Mapping[str, float] | None = None,
     validation_episodes: int = VALIDATION_EPISODES,
+    log_dir: Path | None = None,
 ) -> dict[str, Any]:
     """Run the search for ``env_id``; return the data entry and the trial log (see module doc).
 
     ``params`` override the env's nominal parameters (``gym.make(env_id, params=...)``), for
-    another robot.
+    another robot. With ``log_dir`` the trial log is also written to
+    ``log_dir/trials_<env>.csv`` (e.g. ``trials_PullCart-v1.csv``, replacing an earlier one;
+    its path is returned as ``trial_log``); the folder is made once the inputs are checked,
+    before the search, so that a ``log_dir`` that cannot be one fails in seconds.
     """
     try:
         import optuna
@@ -125,6 +129,8 @@ def search(
         paper_q = calibrated_weights(model).tolist()
     except ValueError as err:
         raise UsageError(str(err)) from err
+    if log_dir is not None:
+        Path(log_dir).mkdir(parents=True, exist_ok=True)
     seeds = [episode_seed(TUNING_SEED, env_id, i) for i in range(episodes)]
     check_seeds = [episode_seed(VALIDATION_SEED, env_id, i) for i in range(validation_episodes)]
     start = time.perf_counter()
@@ -226,7 +232,11 @@ def search(
             "best_ignoring_constraints": _trial_summary(unconstrained),
         },
     }
-    return {"entry": entry, "trials_csv": _trials_csv(complete)}
+    result = {"entry": entry, "trials_csv": _trials_csv(complete)}
+    if log_dir is not None:
+        result["trial_log"] = str(Path(log_dir) / f"trials_{env_id.split('/')[1]}.csv")
+        write_text_atomic(Path(result["trial_log"]), result["trials_csv"])
+    return result
 
 
 def _settings(trial: Any) -> dict[str, Any]:
@@ -306,17 +316,3 @@ def write_entry(entry: dict[str, Any]) -> None:
         key=("robot", "env_id"),
         sort_by="env_id",
     )
-
-
-def trial_log(env_id: str, out_dir: Path) -> Path:
-    """Where the trial log of ``env_id`` goes (``out_dir/trials_PullCart-v1.csv`` for
-    PullCart). The folder is made now, so that a bad ``--out`` fails before the search."""
-    name = check_env_id(env_id, UsageError).split("/")[1]
-    out_dir.mkdir(parents=True, exist_ok=True)
-    return out_dir / f"trials_{name}.csv"
-
-
-def save(result: dict[str, Any], path: Path) -> Path:
-    """Write ``search``'s trial log to ``path`` (see :func:`trial_log`); return ``path``."""
-    write_text_atomic(path, result["trials_csv"])
-    return path

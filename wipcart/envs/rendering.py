@@ -8,6 +8,7 @@ import os
 import mujoco
 import numpy as np
 
+from wipcart.core.checks import one_line
 from wipcart.core.errors import RenderError
 from wipcart.envs.physics import Physics
 
@@ -45,9 +46,9 @@ class SceneRenderer:
                 backend = os.environ.get("MUJOCO_GL")
                 raise RenderError(
                     f"cannot render a {self.width} x {self.height} frame with MUJOCO_GL="
-                    f"{backend!r} ({type(err).__name__}: {err}): a headless machine needs "
-                    "MUJOCO_GL=egl (osmesa needs libosmesa installed, glfw a display), and the "
-                    "frame must fit the GL driver's largest framebuffer (often 16384 a side)"
+                    f"{backend!r} ({type(err).__name__}: {one_line(err)}): a headless machine "
+                    "needs MUJOCO_GL=egl (osmesa needs libosmesa installed, glfw a display), and "
+                    "the frame must fit the GL driver's largest framebuffer (often 16384 a side)"
                 ) from err
             self._model = model
         self._renderer.update_scene(physics.data, camera="side")

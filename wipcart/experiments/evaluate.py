@@ -82,12 +82,12 @@ def snapshot(
     import imageio.v2 as imageio
 
     validate([env_id], [controller], 1, 1, "test")
-    _check_output_file(out, (".png", ".jpg", ".jpeg"), "--out")
     length_s = by_env_id(env_id).episode_s
     if not 0.0 <= time_s <= length_s:
         raise BenchmarkError(
             f"--time must lie within the episode, 0 to {length_s:g} s; got {time_s}"
         )
+    _check_output_file(out, (".png", ".jpg", ".jpeg"), "--out")  # makes its folder: last
     env = gym.make(
         env_id, randomize=False, render_mode="rgb_array", render_width=width, render_height=height
     )

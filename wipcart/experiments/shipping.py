@@ -51,11 +51,8 @@ def seed_scores(sweep_dir: str | Path, method: str) -> dict[str, list[dict[str, 
         if done is None or done.get("status") != "ok":
             continue
         run = root / "jobs" / job["job_id"] / "train" / method
-        manifest = _manifest(run)
-        kept = manifest.get("selected", {})
-        score = kept.get("rms_tracking_error_m", manifest["final_eval"]["rms_tracking_error_m"])
         out.setdefault(job["env_id"], []).append(
-            {"seed": job["seed"], "score_m": float(score), "run": str(run)}
+            {"seed": job["seed"], "score_m": _kept_score(run), "run": str(run)}
         )
     if pending:
         raise UsageError(
@@ -65,13 +62,28 @@ def seed_scores(sweep_dir: str | Path, method: str) -> dict[str, list[dict[str, 
     return out
 
 
+def _retrain(run: Path) -> str:
+    """How to retrain the job of ``run``: a job whose done.json exists is never run again."""
+    return f"delete {run.parents[1]} and run the sweep again to retrain that job"
+
+
 def _manifest(run: Path) -> dict[str, Any]:
     try:
         return read_json_object(run / "manifest.json")
     except (OSError, ValueError) as err:
-        raise UsageError(
-            f"{run}/manifest.json is damaged ({err!r}); re-run the sweep to retrain that job"
-        ) from err
+        raise UsageError(f"{run}/manifest.json is damaged ({err!r}); {_retrain(run)}") from err
+
+
+def _kept_score(run: Path) -> float:
+    """The RMS error (m) of the policy the run kept, on its learning-curve episodes."""
+    manifest = _manifest(run)
+    try:
+        kept = manifest.get("selected") or {}
+        return float(
+            kept.get("rms_tracking_error_m", manifest["final_eval"]["rms_tracking_error_m"])
+        )
+    except (AttributeError, KeyError, TypeError, ValueError) as err:
+        raise UsageError(f"{run}/manifest.json has no score ({err!r}); {_retrain(run)}") from err
 
 
 def median_seed(scores: list[dict[str, Any]]) -> dict[str, Any]:
@@ -106,7 +118,7 @@ def ship(sweep_dir: str | Path, method: str, name: str, dest: Path = PRETRAINED_
         needed = [*REQUIRED_FILES, *(["vecnormalize.pkl"] if manifest.get("normalize") else [])]
         missing = [f for f in needed if not (run / f).exists()]
         if missing:
-            raise UsageError(f"{run} lacks {missing}; re-run the sweep to retrain that job")
+            raise UsageError(f"{run} lacks {missing}; {_retrain(run)}")
     records = []
     for env_id, scores in per_env:
         chosen = chosen_runs[env_id]

@@ -133,15 +133,18 @@ def build_policy(spec: ControllerSpec, env: Any) -> Any:
     if isinstance(spec, tuple):
         return spec[1](env)
     spec = split_label(spec)[1]
-    try:
-        if spec in VARIANTS:  # a robot the baseline's design cannot take: ValueError
+    if spec in VARIANTS:
+        try:
             return controller(spec, env)
+        except ValueError as err:  # a robot the baseline's design cannot take
+            raise BenchmarkError(f"{spec}: {err}") from err
+    try:
         if spec in PRETRAINED:
             return LearnedPolicy.load(pretrained_path(env.spec.id, spec), env)
         if spec.endswith(".zip") or Path(spec).is_dir() or os.sep in spec:
             return LearnedPolicy.load(spec, env)
-    except (PolicyLoadError, ValueError) as err:
-        raise BenchmarkError(f"{spec}: {err}") from err
+    except PolicyLoadError as err:
+        raise BenchmarkError(str(err)) from err
     except ImportError as err:
         raise BenchmarkError(
             f"loading {spec} needs the training extra: {install_hint('train')} ({err})"

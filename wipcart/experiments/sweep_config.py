@@ -16,7 +16,6 @@ import os
 import re
 import shutil
 import socket
-import tempfile
 import time
 from pathlib import Path
 from typing import Any
@@ -230,12 +229,9 @@ def _check_training(method: dict[str, Any], env_id: str) -> None:
     from wipcart.agents.training import check_budget, check_env_kwargs  # train's own checks
 
     try:
-        with tempfile.TemporaryDirectory() as tmp:
-            path = None
-            if method["config_text"] is not None:  # the text the worker will get, not the file
-                path = Path(tmp) / "config.yaml"
-                path.write_text(method["config_text"])
-            cfg = load_config(method["algo"], env_id, path and str(path), method["set"])
+        # The text the worker will get, not the file, under the name the user wrote.
+        text = method["config_text"]
+        cfg = load_config(method["algo"], env_id, method["config"], method["set"], text)
         if method["n_envs"] is not None:
             cfg["n_envs"] = method["n_envs"]
         if method["timesteps"] is not None:
@@ -305,7 +301,10 @@ def stored_config(out: Path) -> dict[str, Any]:
         if not isinstance(cfg, dict):
             raise ValueError("its config is not a mapping")
     except (OSError, ValueError, KeyError) as err:
-        raise SweepError(f"{out}/sweep.json is damaged ({err!r}); choose another folder") from err
+        raise SweepError(
+            f"{out}/sweep.json is damaged ({err!r}); without it the folder's jobs cannot be "
+            "read: run the sweep again into a new --out"
+        ) from err
     return cfg
 
 
