@@ -234,8 +234,9 @@ def search(
     }
     result = {"entry": entry, "trials_csv": _trials_csv(complete)}
     if log_dir is not None:
-        result["trial_log"] = str(Path(log_dir) / f"trials_{env_id.split('/')[1]}.csv")
-        write_text_atomic(Path(result["trial_log"]), result["trials_csv"])
+        log = Path(log_dir) / f"trials_{env_id.split('/')[1]}.csv"
+        write_text_atomic(log, result["trials_csv"])
+        result["trial_log"] = str(log)
     return result
 
 

@@ -96,8 +96,8 @@ class Task:
     def __init__(
         self, scenario: scenarios.Scenario, fall_pitch_rad: float, tilt_margin_rad: float
     ) -> None:
-        numbers = is_number(fall_pitch_rad) and is_number(tilt_margin_rad)
-        if not numbers or not (
+        given = is_number(fall_pitch_rad) and is_number(tilt_margin_rad)
+        if not given or not (
             0 < fall_pitch_rad < math.pi / 2 and 0 < tilt_margin_rad <= fall_pitch_rad
         ):
             raise ValueError(

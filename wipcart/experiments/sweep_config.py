@@ -321,10 +321,10 @@ def write_settings(out: Path, cfg: dict[str, Any], config_path: Path) -> None:
 def read_done(out: Path, job_id: str) -> dict[str, Any] | None:
     """The job's ``done.json``; None if it is missing or unreadable (the job runs again)."""
     try:
-        record = json.loads((out / "jobs" / job_id / DONE).read_text())
+        record = read_json_object(out / "jobs" / job_id / DONE)
     except (OSError, ValueError):
         return None
-    return record if isinstance(record, dict) and "status" in record else None
+    return record if "status" in record else None
 
 
 class JobStore:
