@@ -415,6 +415,14 @@ def test_snapshot_outside_the_episode_or_wider_than_gl_allows_is_refused(tmp_pat
     err = capsys.readouterr().err
     assert "cannot render a 100000 x 360 frame" in err and "Traceback" not in err
     assert not (tmp_path / "a.png").exists()
+    # The folders made for --out are removed when the render fails; one that held a file stays.
+    deep = tmp_path / "made" / "here" / "a.png"
+    assert main([*new[:-1], str(deep), "--width", "100000"]) == 2
+    assert not (tmp_path / "made").exists()
+    (tmp_path / "made").mkdir()
+    (tmp_path / "made" / "keep.txt").write_text("mine")
+    assert main([*new[:-1], str(deep), "--width", "100000"]) == 2
+    assert sorted(p.name for p in (tmp_path / "made").iterdir()) == ["keep.txt"]
 
 
 def test_a_frame_larger_than_the_models_offscreen_buffer_renders(tmp_path):

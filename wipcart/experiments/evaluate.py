@@ -4,6 +4,8 @@ evaluate``), and a picture of a scene (``wipcart snapshot``)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager, nullcontext
 from pathlib import Path
 from typing import Any
 
@@ -34,26 +36,25 @@ def evaluate(
 ) -> dict[str, Any]:
     """Metrics of ``controller`` on benchmark episodes; optionally a video of the first."""
     validate([env_id], [controller], episodes, 1, split)
-    if video is not None:
-        _check_output_file(video, (".mp4", ".gif"), "--video")
-    env = (
-        # 272, not 270: video codecs want heights divisible by 16 (no resize, no warning).
-        gym.make(env_id, render_mode="rgb_array", render_width=480, render_height=272)
-        if video
-        else gym.make(env_id)
-    )
-    policy = build_policy(controller, env)
-    results = []
-    for i in range(episodes):
-        s = episode_seed(seed, env_id, i)
-        frames: list[np.ndarray] = []
-        if video is not None and i == 0:
-            trace = _rollout_with_frames(env, policy, s, split, frames)
-            _write_video(video, frames, fps=env.metadata["render_fps"] // VIDEO_FRAME_EVERY)
-        else:
-            trace = rollout(env, policy, seed=s, options={"split": split})
-        results.append({"episode": i, "seed": s, **episode_metrics(trace)})
-    env.close()
+    with nullcontext() if video is None else _output_file(video, (".mp4", ".gif"), "--video"):
+        env = (
+            # 272, not 270: video codecs want heights divisible by 16 (no resize, no warning).
+            gym.make(env_id, render_mode="rgb_array", render_width=480, render_height=272)
+            if video
+            else gym.make(env_id)
+        )
+        policy = build_policy(controller, env)
+        results = []
+        for i in range(episodes):
+            s = episode_seed(seed, env_id, i)
+            frames: list[np.ndarray] = []
+            if video is not None and i == 0:
+                trace = _rollout_with_frames(env, policy, s, split, frames)
+                _write_video(video, frames, fps=env.metadata["render_fps"] // VIDEO_FRAME_EVERY)
+            else:
+                trace = rollout(env, policy, seed=s, options={"split": split})
+            results.append({"episode": i, "seed": s, **episode_metrics(trace)})
+        env.close()
     means = {
         k: float(np.mean([r[k] for r in results]))
         for k in METRIC_COLUMNS
@@ -87,25 +88,32 @@ def snapshot(
         raise BenchmarkError(
             f"--time must lie within the episode, 0 to {length_s:g} s; got {time_s}"
         )
-    _check_output_file(out, (".png", ".jpg", ".jpeg"), "--out")  # makes its folder: last
-    env = gym.make(
-        env_id, randomize=False, render_mode="rgb_array", render_width=width, render_height=height
-    )
-    policy = build_policy(controller, env)
-    obs, _ = env.reset(seed=seed)
-    if hasattr(policy, "reset"):
-        policy.reset()
-    while env.unwrapped.physics.time_s < time_s - 1e-9:
-        obs, _, terminated, truncated, _ = env.step(policy(obs))
-        if terminated or truncated:
-            break
-    imageio.imwrite(out, env.render())
-    env.close()
+    with _output_file(out, (".png", ".jpg", ".jpeg"), "--out"):  # makes its folder: last
+        env = gym.make(
+            env_id,
+            randomize=False,
+            render_mode="rgb_array",
+            render_width=width,
+            render_height=height,
+        )
+        policy = build_policy(controller, env)
+        obs, _ = env.reset(seed=seed)
+        if hasattr(policy, "reset"):
+            policy.reset()
+        while env.unwrapped.physics.time_s < time_s - 1e-9:
+            obs, _, terminated, truncated, _ = env.step(policy(obs))
+            if terminated or truncated:
+                break
+        imageio.imwrite(out, env.render())
+        env.close()
     return out
 
 
-def _check_output_file(path: str, suffixes: tuple[str, ...], flag: str) -> None:
-    """Refuse, before any episode runs, a file that could not be written after it."""
+@contextmanager
+def _output_file(path: str, suffixes: tuple[str, ...], flag: str) -> Iterator[None]:
+    """Refuse, before any episode runs, a file that could not be written after it; make its
+    folder now, and remove the folders made here if the run then fails (a failed render
+    would otherwise leave them empty)."""
     if Path(path).suffix.lower() not in suffixes:
         names = f"{', '.join(suffixes[:-1])} or {suffixes[-1]}"
         raise BenchmarkError(f"{flag} must end in {names}, got {path!r}")
@@ -113,7 +121,17 @@ def _check_output_file(path: str, suffixes: tuple[str, ...], flag: str) -> None:
         raise BenchmarkError(
             f"{flag} {path} is a folder; name a file in it, e.g. {path}/a{suffixes[0]}"
         )
-    Path(path).parent.mkdir(parents=True, exist_ok=True)  # OSError now if it cannot be made
+    parent = Path(path).parent
+    made = [d for d in (parent, *parent.parents) if not d.exists()]  # deepest first
+    parent.mkdir(parents=True, exist_ok=True)  # OSError now if it cannot be made
+    try:
+        yield
+    except BaseException:
+        for folder in made:
+            if any(folder.iterdir()):
+                break
+            folder.rmdir()
+        raise
 
 
 def _rollout_with_frames(
