@@ -376,7 +376,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise UsageError("--out is empty; name a folder or file, e.g. --out results")
         return int(args.func(args))
     except (UsageError, OSError) as err:  # OSError: a path given is a file, or not writable
-        fix = " (check the paths given: each --out a folder it can make)" * isinstance(err, OSError)
+        hint = " (check the paths given: each --out a folder it can make)"
+        fix = hint if isinstance(err, OSError) else ""
         print(f"wipcart {args.command}: error: {err}{fix}", file=sys.stderr)
         return 2
     except ModuleNotFoundError as err:

@@ -285,7 +285,8 @@ def check_out_dir(out: Path, cfg: dict[str, Any]) -> None:
     if out.exists() and not out.is_dir():
         raise SweepError(f"--out {out} is a file; choose a directory")
     if (out / "sweep.json").exists():
-        if diff := same_sweep(old := stored_config(out), cfg):
+        old = stored_config(out)
+        if diff := same_sweep(old, cfg):
             raise SweepError(
                 f"{out} holds sweep {old.get('name')!r} with other settings ({', '.join(diff)} "
                 "differ); choose another --out, or restore that config to resume it"
