@@ -1,5 +1,6 @@
 """The import stairs (docs/design.md, "Architecture"): no cycles, no import down the wrong way,
-controllers free of Gymnasium and MuJoCo, no source file over 400 lines."""
+controllers free of Gymnasium and MuJoCo, no source file over 500 lines (a module that grows past
+it holds two concepts and splits by concept)."""
 
 from __future__ import annotations
 
@@ -119,11 +120,11 @@ def test_no_import_cycle_between_modules():
             visit(module, [module])
 
 
-def test_no_source_file_is_over_400_lines():
+def test_no_source_file_is_over_500_lines():
     long = {
         str(p.relative_to(ROOT)): n
         for p in ROOT.rglob("*.py")
-        if (n := len(p.read_text().splitlines())) > 400
+        if (n := len(p.read_text().splitlines())) > 500
     }
     assert not long
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import json
 import os
+import secrets
 import shutil
 import signal
 import socket
@@ -322,15 +323,33 @@ def test_a_job_that_raises_is_reported_and_the_others_finish(tmp_path):
     assert (_done(out, job)["attempts"], _done(out, CLASSICAL_JOB)["attempts"]) == (2, 1)
 
 
+def _token_file(folder: str, name: str) -> Path:
+    """A Ray authentication token as `ray get-auth-token --generate` makes one (64 hex digits),
+    readable by its owner only."""
+    path = Path(folder) / name
+    path.write_text(secrets.token_hex(32))
+    path.chmod(0o600)
+    return path
+
+
+def _env_with_token(token: Path) -> dict[str, str]:
+    # RAY_AUTH_TOKEN would take precedence over the file; a cluster test must use the file.
+    env = {k: v for k, v in os.environ.items() if k not in ("RAY_ADDRESS", "RAY_AUTH_TOKEN")}
+    return {**env, "RAY_AUTH_TOKEN_PATH": str(token)}
+
+
 @pytest.fixture
 def ray_cluster():
-    """A one-node cluster from `ray start --head` in its own session, stopped by process id.
+    """A one-node cluster from `ray start --head` in its own session, stopped by process id,
+    under token authentication (Ray's default from 2.61): yields the address and the file of
+    the token that the head was started with, as docs/sweeps.md tells a user to.
 
     Not `ray stop --force`: that kills every Ray process on the machine, other users' too.
     """
     port = _free_port()
     # Short: Ray's unix socket paths under the temp dir must stay below 108 characters.
     temp = tempfile.mkdtemp(prefix="rc", dir="/tmp")
+    token = _token_file(temp, "auth_token")
     ray_cli = Path(sys.executable).with_name("ray")
     ports = [f"--ray-client-server-port={_free_port()}"]
     ports += [f"--dashboard-agent-listen-port={_free_port()}"]
@@ -338,7 +357,11 @@ def ray_cluster():
     cmd += ["--include-dashboard=false", f"--temp-dir={temp}", *ports, "--block"]
     log = Path(temp) / "start.log"
     proc = subprocess.Popen(
-        cmd, stdout=log.open("w"), stderr=subprocess.STDOUT, start_new_session=True
+        cmd,
+        env=_env_with_token(token),
+        stdout=log.open("w"),
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
     )
     try:
         deadline = time.monotonic() + 60
@@ -350,10 +373,8 @@ def ray_cluster():
                 assert proc.poll() is None, log.read_text()
                 assert time.monotonic() < deadline, log.read_text()
                 time.sleep(0.2)
-        yield f"127.0.0.1:{port}"
+        yield f"127.0.0.1:{port}", token
     finally:
-        if ray.is_initialized():
-            ray.shutdown()
         proc.send_signal(signal.SIGTERM)  # --block stops the node's processes on SIGTERM
         try:
             proc.wait(timeout=20)
@@ -363,17 +384,34 @@ def ray_cluster():
         shutil.rmtree(temp, ignore_errors=True)
 
 
-def test_a_sweep_runs_on_a_cluster_given_its_address(ray_cluster, tmp_path):
+def _sweep_cli(cfg: str, out: Path, address: str, token: Path) -> subprocess.CompletedProcess:
+    """`wipcart sweep` as a user on a node of the cluster types it, in a process of its own
+    (Ray keeps the first token it reads for the life of a process)."""
+    cmd = [sys.executable, "-m", "wipcart", "sweep", cfg, "--out", str(out), "--address", address]
+    return subprocess.run(
+        cmd, env=_env_with_token(token), capture_output=True, text=True, timeout=300
+    )
+
+
+def test_a_sweep_runs_on_a_cluster_given_its_address_and_token(ray_cluster, tmp_path):
+    address, token = ray_cluster
     method = {**BASE["methods"][0], "timesteps": 256}
     cfg = _config(tmp_path / "c.yaml", seeds=[0], splits=["test"], episodes=2, methods=[method])
     out = tmp_path / "out"
-    result = run_sweep(cfg, str(out), address=ray_cluster, progress=False)
-    assert (result["ok"], result["failed"]) == (2, [])
-    assert not ray.is_initialized()  # run_sweep disconnects; the cluster stays up
-    table = result["leaderboard"]["splits"]["test"]["scenarios"][ENV]
+    done = _sweep_cli(cfg, out, address, token)
+    assert done.returncode == 0, done.stderr
+    job = "PullCart-v1__residual_ppo__seed0"
+    assert [_done(out, j)["status"] for j in (job, CLASSICAL_JOB)] == ["ok", "ok"]
+    table = _board(out)["splits"]["test"]["scenarios"][ENV]
     assert table["residual_ppo"]["training_seeds"] == [0]
-    assert (out / "jobs" / "PullCart-v1__residual_ppo__seed0" / "train" / "residual_ppo" /
-            "model.zip").exists()  # fmt: skip
+    assert (out / "jobs" / job / "train" / "residual_ppo" / "model.zip").exists()
+    # A driver with another token is refused in one line that names the fix, before any job.
+    other = _sweep_cli(cfg, tmp_path / "other", address, _token_file(str(tmp_path), "wrong"))
+    assert other.returncode == 2
+    ours = [line for line in other.stderr.splitlines() if line.startswith("wipcart")]
+    assert len(ours) == 1, other.stderr  # above it, Ray's own log line of the refusal
+    assert "authentication token" in ours[0] and "RAY_AUTH_TOKEN_PATH" in ours[0]
+    assert not (tmp_path / "other" / "jobs").exists()
 
 
 SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"

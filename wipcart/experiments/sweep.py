@@ -142,11 +142,23 @@ def _connect(ray: Any, address: str | None, num_cpus: int | None) -> bool:
         else:
             ray.init(address=address, **quiet)
     except (ConnectionError, RuntimeError, ValueError) as err:
-        raise SweepError(
-            f"cannot connect to Ray at {address or 'a new local instance'}: {err}; this machine "
-            "must be a node of the cluster (`ray start --address=HEAD:6379`)"
-        ) from err
+        raise SweepError(_connect_failure(ray, address, err)) from err
     return True
+
+
+def _connect_failure(ray: Any, address: str | None, err: Exception) -> str:
+    where = address or "a new local instance"
+    # Ray >= 2.52; its own message is a paragraph, and the fix for a sweep is one step.
+    if isinstance(err, getattr(ray.exceptions, "AuthenticationError", ())):
+        return (
+            f"Ray at {where} refused this machine's authentication token: copy the token the "
+            "cluster was started with (`ray get-auth-token` on the head) into ~/.ray/auth_token "
+            "or a file RAY_AUTH_TOKEN_PATH names, as on every node (docs/sweeps.md, On a cluster)"
+        )
+    return (
+        f"cannot connect to Ray at {where}: {err}; this machine must be a node of the cluster "
+        "(`ray start --address=HEAD:6379`)"
+    )
 
 
 def _last_line(text: str | None) -> str:
