@@ -23,7 +23,8 @@ def _tracked() -> set[str]:
 
 
 @pytest.mark.parametrize(
-    "doc", ["README.md", "docs/design.md", "docs/experiments.md", "examples/README.md"]
+    "doc",
+    ["README.md", "docs/design.md", "docs/experiments.md", "docs/physics.md", "examples/README.md"],
 )
 def test_every_relative_link_and_image_is_tracked_by_git(doc):
     tracked = _tracked()

@@ -431,3 +431,19 @@ def test_a_frame_larger_than_the_models_offscreen_buffer_renders(tmp_path):
     assert env.render().shape == (360, 1600, 3)  # the model's buffer is 1280 x 720
     with pytest.raises(ValueError, match="render_height must be a whole number of pixels"):
         gym.make("wipcart/PullCart-v1", render_mode="rgb_array", render_height=0)
+
+
+def test_a_row_written_before_a_parameter_existed_reads_back_with_its_default(tmp_path):
+    """A benchmark folder extended after grip_slip_time_s was added: the old rows lack its
+    column (written empty), which reads as the default they were run with."""
+    from wipcart.evaluation.metrics import METRIC_COLUMNS
+    from wipcart.experiments.results import read_csv, write_csv
+
+    old = {"controller": "a", "env_id": "e", "episode": 0, "seed": 1, "param_cart_mass_kg": 9.0}
+    old.update(dict.fromkeys(METRIC_COLUMNS, 1))
+    new = {**old, "controller": "b", "param_grip_slip_time_s": 0.03}
+    path = tmp_path / "episodes.csv"
+    write_csv(path, [old, new], ["a", "b"])
+    rows = {r["controller"]: r for r in read_csv(path)}
+    assert rows["a"]["param_grip_slip_time_s"] == 0.0
+    assert rows["b"]["param_grip_slip_time_s"] == 0.03

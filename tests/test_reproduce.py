@@ -91,6 +91,8 @@ def test_cart_ramp_breakaway_and_overshoot(report):
     assert 1.0 < brk["time_s"] < 6.0
     # The paper's Fig. 13-14: the grip force peaks at breakaway, then drops by about the
     # nominal cart's static-to-kinetic gap (12 to 7 N) as the cart starts to slide ...
+    # (on -v1 and MuJoCo 4.1.0 only: the drop is an artefact of 4.1's implicitfast at 2 ms,
+    # converged physics drops by 1.4 N, docs/physics.md)
     cart = nominal()
     static, kinetic = cart["cart_static_friction_n"], cart["cart_kinetic_friction_n"]
     assert brk["grip_peak_n"] >= static  # it had to overcome static friction

@@ -405,6 +405,21 @@ def test_a_sweep_runs_on_a_cluster_given_its_address_and_token(ray_cluster, tmp_
     table = _board(out)["splits"]["test"]["scenarios"][ENV]
     assert table["residual_ppo"]["training_seeds"] == [0]
     assert (out / "jobs" / job / "train" / "residual_ppo" / "model.zip").exists()
+    # Resumed from Python with one job to redo: it runs on the cluster, then disconnects.
+    (out / "jobs" / CLASSICAL_JOB / DONE).unlink()
+    again = (
+        "import ray; from wipcart.experiments.sweep import run_sweep; "
+        f"r = run_sweep({cfg!r}, {str(out)!r}, address={address!r}, progress=False); "
+        "assert (r['ok'], r['skipped']) == (2, 1), r; assert not ray.is_initialized()"
+    )
+    resumed = subprocess.run(
+        [sys.executable, "-c", again],
+        env=_env_with_token(token),
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert resumed.returncode == 0, resumed.stderr
     # A driver with another token is refused in one line that names the fix, before any job.
     other = _sweep_cli(cfg, tmp_path / "other", address, _token_file(str(tmp_path), "wrong"))
     assert other.returncode == 2

@@ -20,6 +20,7 @@ def releases(path: Path) -> dict[str, str]:
 
 def main(lock: str, other: str) -> None:
     old, new = releases(Path(lock)), releases(Path(other))
+    new.pop("pip", None)  # the installer itself: the lock does not pin it
     moved = sorted(name for name in old.keys() | new.keys() if old.get(name) != new.get(name))
     print(f"{len(moved)} of {len(old.keys() | new.keys())} packages differ from {lock}:")
     for name in moved:
@@ -27,4 +28,7 @@ def main(lock: str, other: str) -> None:
 
 
 if __name__ == "__main__":
+    if len(sys.argv) != 3:
+        print("usage: python tools/compare_releases.py LOCK FREEZE", file=sys.stderr)
+        sys.exit(2)
     main(*sys.argv[1:3])

@@ -16,8 +16,12 @@ python3 -m venv "$venv"
 . "$venv/bin/activate"
 python -m pip install --quiet --upgrade pip
 torch_pin=$(grep -E '^torch==' constraints.txt)
-python -m pip install --quiet --upgrade --upgrade-strategy eager "$torch_pin" -e ".[all,dev]"
-python -m pip freeze --exclude-editable > "$venv/newest.txt"
+# The CPU build's page, as tools/lock.sh finds it (pip's own find-links setting wins).
+find_links="${TORCH_FIND_LINKS:-${PIP_FIND_LINKS:-https://download.pytorch.org/whl/cpu/torch/}}"
+python -m pip install --quiet --upgrade --upgrade-strategy eager --find-links "$find_links" \
+    "$torch_pin" -e ".[all,dev]"
+# --all: setuptools and pip too, as the lock lists them.
+python -m pip freeze --all --exclude-editable > "$venv/newest.txt"
 python tools/compare_releases.py constraints.txt "$venv/newest.txt"
 export MUJOCO_GL="${MUJOCO_GL:-egl}"
 python -m pytest -n 2 "$@"

@@ -7,7 +7,8 @@ evaluation of controllers), ``evaluate`` (one controller, optional video),
 ``snapshot`` (a PNG of a scene), ``train`` (learned residual or pure RL
 policies), ``sweep`` (a grid of trainings and benchmarks on Ray), ``leaderboard``
 (its tables across seeds), ``ship`` (a sweep's median seed as a shipped
-policy). Errors in the user's input exit with code 2 and a message that says how to fix it.
+policy), ``physics-check`` (the physics convergence study). Errors in the user's input
+exit with code 2 and a message that says how to fix it.
 """
 
 from __future__ import annotations
@@ -77,6 +78,44 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
         env_kwargs=parse_yaml_values(args.env_arg, "--env-arg"),
     )
     print(summary["markdown"])
+    return 0
+
+
+def _physics_chore(args: argparse.Namespace, out: Path) -> bool:
+    """The single-purpose options of ``physics-check``; True if one of them was given."""
+    from wipcart.experiments import physics_check, physics_runs
+
+    if args.rates:
+        paths = physics_runs.measure_rates(out)
+        if not paths:
+            raise UsageError(f"no run of the installed MuJoCo under {out} to time")
+        print(f"measured {len(paths)} runs under {out}", file=sys.stderr)
+    elif args.digests:
+        Path(args.digests).write_text(json_text(physics_runs.digests()))
+        print(f"wrote {args.digests}", file=sys.stderr)
+    elif args.grip_event:
+        print(f"wrote {out / physics_check.grip_figure(out)}", file=sys.stderr)
+    else:
+        return False
+    return True
+
+
+def _cmd_physics_check(args: argparse.Namespace) -> int:
+    from wipcart.experiments import physics_check, physics_runs, specs
+
+    out = Path(args.out)
+    if _physics_chore(args, out):
+        return 0
+    controllers = _split_list(args.controllers)
+    env_ids = [env_id for env_id, _ in physics_runs.EPISODE_SET]
+    specs.validate(env_ids, controllers, 1, args.workers, physics_runs.SPLIT)
+    settings = _split_list(args.setting) if args.setting else list(physics_runs.SETTINGS)
+    bases = _split_list(args.physics)
+    reference = args.reference or physics_check.REFERENCE_RELEASE
+    text = physics_check.check(
+        out, bases, settings, controllers, args.workers, reference, args.episode_set
+    )
+    print(text)
     return 0
 
 
@@ -272,6 +311,50 @@ def build_parser() -> argparse.ArgumentParser:
         "'sensor_noise_std={pitch_rad: 0.002}'",
     )
     p.set_defaults(func=_cmd_benchmark)
+
+    p = _command(
+        sub, "physics-check", "the convergence study: headline figures per physics setting"
+    )
+    p.add_argument(
+        "--physics", default="v1,euler", help="comma-separated physics the settings perturb"
+    )
+    p.add_argument(
+        "--setting", default=None, help="comma-separated settings (default: all, docs/physics.md)"
+    )
+    p.add_argument(
+        "--controllers",
+        default="lqr_dob_ff,lqr_dob_ff_tuned,residual_pretrained,residual_tuned_pretrained",
+        help="comma-separated controller specs (see benchmark)",
+    )
+    p.add_argument(
+        "--episode-set",
+        default="canonical",
+        choices=["canonical", "bump1000"],
+        help="canonical: 400 PushCartBump + 100 PullCart + 100 PushCartRamp test episodes; "
+        "bump1000: 1000 PushCartBump test episodes",
+    )
+    p.add_argument("--out", default="docs/physics", help="folder of the runs and the tables")
+    p.add_argument("--workers", type=int, default=2, help="worker processes")
+    p.add_argument(
+        "--reference",
+        default=None,
+        help="MuJoCo release whose default setting is the reference (default: the release "
+        "constraints.in pins)",
+    )
+    p.add_argument(
+        "--digests", default=None, metavar="JSON", help="only write the drift guard's digests"
+    )
+    p.add_argument(
+        "--grip-event",
+        action="store_true",
+        help="only record and draw the grip force of docs/physics.md's figure (10 s)",
+    )
+    p.add_argument(
+        "--rates",
+        action="store_true",
+        help="only measure again the steps/s of the installed release's runs, one at a time",
+    )
+    p.set_defaults(func=_cmd_physics_check)
 
     p = _command(sub, "evaluate", "evaluate one controller; optional video")
     p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")

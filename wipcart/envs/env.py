@@ -103,13 +103,31 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
 
     ## Episode End
     Terminated on a failure: a fall (``|psi| > fall_pitch_rad``), a lost cart
-    (``|grip force| > grip_force_limit_n``), or a physics blow-up (MuJoCo's warning of a bad
+    (``|grip force| > grip_force_limit_n`` at ``ceil(grip_slip_time_s / dt)`` consecutive
+    control samples, at least one; ``-v1``: ``grip_slip_time_s`` = 0, one sample), or a
+    physics blow-up (MuJoCo's warning of a bad
     position, velocity, acceleration or control, e.g. a pulse over 1e10 N;
     ``info["physics_error"]`` is True, observation and info describe the last good state
     and its time, ``info["tau_d"]`` is NaN). Truncated by the registration's ``max_episode_steps``
     (scenario length / 10 ms) and, for any control period, by the env itself when the
     scenario's length is reached (with a period under 10 ms also pass ``max_episode_steps``
     to ``gym.make``, or the registered limit cuts the episode short).
+
+    ## Safety Events
+    Flags of ``info["safety"]``, each judged on the state a step returns:
+
+    - ``fall``: ``|psi| > fall_pitch_rad`` (rad, 0.7 = 40 deg): the body is down; ends the
+      episode.
+    - ``tilt_margin``: ``|psi| > tilt_margin_rad`` (rad, 0.35 = 20 deg, half the fall's):
+      balance kept, but with little margin left; each entry is a safety event.
+    - ``torque_saturation``: ``|a| >= 1`` (the action, before clipping): the motor at its
+      torque limit, the controller without authority left; scored as a fraction of steps.
+    - ``cart_lost``: ``|grip force| > grip_force_limit_n`` (N) at ``ceil(grip_slip_time_s
+      / dt)`` consecutive control samples, at least one: the hand lets go; ends the
+      episode. One sample (``grip_slip_time_s`` = 0, ``-v1``) also counts the grip
+      damper's spike of a few ms when a cart wheel strikes the ground (docs/physics.md).
+    - ``physics_error``: MuJoCo's warning of a bad state or control; ends the episode.
+    - ``bump_onset``: a bump starts this step (a marker, not an event of the controller).
 
     ## Randomisation
     ``reset(seed=...)`` draws the episode's parameters from the split's ranges
@@ -179,6 +197,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
       lost); a blow-up's step reports the last good state's time, reference and tracking
       error (not MuJoCo's reset clock), a pulse over 1e10 N is a physics error (MuJoCo had
       zeroed every control and the episode ran on), and the reset info has ``cost``.
+      Added under the same id: ``grip_slip_time_s`` (default 0, one sample, as before).
     - v0: initial release.
     """
 
@@ -294,6 +313,10 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._r_w = p["wheel_radius_m"]
         self._tau_max = physics.torque_limit_nm
         self._grip_limit = p["grip_force_limit_n"]
+        # A slip time of t s needs ceil(t / dt) consecutive samples beyond the limit (one at
+        # 0); the 1e-9 keeps float ratios such as 0.07 / 0.01 = 7.000000000000001 at 7.
+        self._grip_samples = max(1, math.ceil(p["grip_slip_time_s"] / self.dt - 1e-9))
+        self._samples_over_limit = 0
         self.task.new_episode(rng, p, self.dt, self.episode_steps)
         self.sensors.new_episode(rng)
         if self.reset_noise_scale:
@@ -344,7 +367,11 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
                 self.np_random, readings[:4], ref, self._r_w, self._obs_high
             )
         psi = readings[0]
-        cart_lost = abs(readings[4]) > self._grip_limit
+        if abs(readings[4]) > self._grip_limit:
+            self._samples_over_limit += 1
+        else:
+            self._samples_over_limit = 0
+        cart_lost = self._samples_over_limit >= self._grip_samples
         events, terminated, costly = self.task.events(psi, a, clipped, k, cart_lost, physics_error)
         terms, reward = self.reward.terms(info["tracking_error"], a, psi, terminated)
         info["safety"] = events

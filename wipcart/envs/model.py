@@ -60,6 +60,7 @@ from wipcart.envs.params import PARAM_SPECS
 NON_MODEL_KEYS = frozenset(
     {
         "grip_force_limit_n",
+        "grip_slip_time_s",
         "test_force_n",
         "test_force_height_m",
         "test_force_start_s",

@@ -91,6 +91,13 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         300.0, "N s/m", "arm damping along hand -> handle", low_inclusive=True
     ),
     "grip_force_limit_n": ParamSpec(250.0, "N", "grip force beyond which the hand loses the cart"),
+    "grip_slip_time_s": ParamSpec(
+        0.0,
+        "s",
+        "how long the grip force must stay beyond the limit for the hand to lose the cart "
+        "(0: one control sample beyond it)",
+        low_inclusive=True,
+    ),
     # --- ObserverTest's known force (Fig. 5): horizontal, on the body axis ---
     "test_force_n": ParamSpec(20.0, "N", "known horizontal force, +x forward", low=-math.inf),
     "test_force_height_m": ParamSpec(0.6, "m", "height of the known force above the axle"),

@@ -148,6 +148,12 @@ class Physics:
         """
         return self.readings()[6:8]
 
+    def grip_parts_n(self) -> tuple[float, float]:
+        """The grip force's two parts (N, + push): the arms' spring ``-k (L - L0)`` and their
+        damper ``-c dL/dt``; their sum is the grip force of :meth:`readings`."""
+        spring = -self._grip_k * (self._ten_length.item(0) - self._grip_l0)
+        return spring, -self._grip_c * self._ten_velocity.item(0)
+
     def readings(self) -> tuple[float, ...]:
         """Everything a step reports, read in one pass: ``(psi, theta_w, psi_dot,
         theta_w_dot, grip force N, slope rad, d_psi N m, d_theta N m, cart x m, cart
@@ -164,8 +170,8 @@ class Physics:
         d_psi = fx * height * math.cos(psi) if fx else 0.0
         grip = cart_x = cart_v = 0.0
         if self.with_cart:
-            grip = -self._grip_k * (self._ten_length.item(0) - self._grip_l0)
-            grip -= self._grip_c * self._ten_velocity.item(0)
+            spring, damper = self.grip_parts_n()
+            grip = spring + damper
             hx, _, hz = self._hand_xpos.tolist()
             cx, _, cz = self._handle_xpos.tolist()
             dx, dz = cx - hx, cz - hz

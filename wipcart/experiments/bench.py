@@ -65,7 +65,7 @@ def _feedback_gains(params: dict[str, float]) -> tuple[float, float, float, floa
     return tuple(float(g) for g in gains)  # type: ignore[return-value]
 
 
-def _state(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
+def integration_state(model: mujoco.MjModel, data: mujoco.MjData) -> np.ndarray:
     """MuJoCo's integration state (:data:`_STATE`) of ``data``."""
     state = np.empty(mujoco.mj_stateSize(model, _STATE))
     mujoco.mj_getState(model, data, state, _STATE)
@@ -76,11 +76,11 @@ def _snapshot(env: Any) -> Episode:
     """The env's model (a copy: a reset writes a new cart into it) and state, after a reset."""
     physics = env.unwrapped.physics
     model = physics.model
-    return Episode(copy.deepcopy(model), _state(model, physics.data), physics.n_substeps)
+    return Episode(copy.deepcopy(model), integration_state(model, physics.data), physics.n_substeps)
 
 
 def env_rate(
-    env_id: str,
+    env_id: str | gym.Env,
     steps: int,
     seed: int = 0,
     *,
@@ -95,8 +95,10 @@ def env_rate(
     loops alternate every episode. A recording run's rate is not the env's (its lists of
     controls wake Python's garbage collector): :func:`run` records one run and times
     another without recording, which the env's determinism makes the same episodes.
+    ``env_id`` may also be a made env, timed as it is (the convergence study times its
+    physics settings so).
     """
-    env = gym.make(env_id)
+    env = gym.make(env_id) if isinstance(env_id, str) else env_id
     f1, f2, f3, f4 = _feedback_gains(env.unwrapped.nominal_params)
     obs, _ = env.reset(seed=seed)
     physics = env.unwrapped.physics
@@ -120,7 +122,7 @@ def env_rate(
             episodes[-1].inputs.append(inputs)
         if terminated or truncated:
             if record:
-                episodes[-1].final_state = _state(physics.model, physics.data)
+                episodes[-1].final_state = integration_state(physics.model, physics.data)
             obs, _ = env.reset()
             if record:
                 physics = env.unwrapped.physics  # a reset may build a new one
@@ -132,7 +134,7 @@ def env_rate(
             ended += 1
     elapsed = time.perf_counter() - start - paused
     if record:
-        episodes[-1].final_state = _state(physics.model, physics.data)
+        episodes[-1].final_state = integration_state(physics.model, physics.data)
     return steps / elapsed, env, episodes
 
 
@@ -165,7 +167,7 @@ def replay(episode: Episode) -> tuple[float, bool]:
             mujoco.mj_step(model, data, n - 1)
         mujoco.mj_step1(model, data)
     elapsed = time.perf_counter() - start
-    return elapsed, bool(np.array_equal(_state(model, data), episode.final_state))
+    return elapsed, bool(np.array_equal(integration_state(model, data), episode.final_state))
 
 
 def controller_cost(env_id: str, name: str, steps: int, seed: int = 0) -> dict[str, float]:
@@ -249,7 +251,7 @@ def alternating_rates(
     env_sps, env, _ = env_rate(env_id, steps, between=alternate)
     alternate(len(episodes) - 1)  # the episode the step budget ended in
     physics = env.unwrapped.physics
-    ended = _state(physics.model, physics.data)
+    ended = integration_state(physics.model, physics.data)
     identical = identical and bool(np.array_equal(ended, episodes[-1].final_state))
     reference_sps = steps / reference_s if reference is not None else None
     return env_sps, steps / bare_s, reference_sps, identical, env

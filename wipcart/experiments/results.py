@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from wipcart.core.files import write_text_atomic
+from wipcart.envs.params import PARAM_SPECS
 from wipcart.evaluation.metrics import METRIC_COLUMNS, METRIC_TYPES
 
 ID_COLUMNS = ("controller", "env_id", "episode", "seed")
@@ -65,5 +66,8 @@ def read_csv(path: Path) -> list[dict[str, Any]]:
         for k, v in r.items():
             if k in TEXT_COLUMNS:
                 continue
+            if v == "" and k.startswith("param_"):
+                # A parameter added after the row was written had its default then.
+                v = PARAM_SPECS[k.removeprefix("param_")].default
             r[k] = int(v) if k in INT_COLUMNS else float(v)
     return rows
