@@ -25,7 +25,7 @@ import numpy as np
 from wipcart.baselines import make
 from wipcart.core.files import json_text, write_text_atomic
 from wipcart.envs import model as scene
-from wipcart.evaluation.rollout import episode_seed
+from wipcart.evaluation.rollout import Trace, episode_seed, rollout
 from wipcart.experiments import bench
 from wipcart.experiments.plots import plt, save_figure
 
@@ -71,45 +71,40 @@ def record_path(out: Path) -> Path:
     return out / f"mujoco-{mujoco.__version__}" / f"grip_episode{EPISODE}.json"
 
 
-def _play(record: bool) -> tuple[dict[str, Any], _Recorder | None, dict[str, float], np.ndarray]:
-    """Play the episode, with the env's step replaced by a recorder's if ``record``; the
-    last step's info, the recorder, the episode's parameters and the final MuJoCo state."""
+def _play(record: bool) -> tuple[Trace, _Recorder | None, np.ndarray]:
+    """Play the episode, with the env's step replaced by a recorder's if ``record``; its
+    trace, the recorder and the final MuJoCo state."""
     env = gym.make(ENV_ID, split="test")
-    controller = make("lqr_dob_ff", env)
-    obs, info = env.reset(seed=episode_seed(0, ENV_ID, EPISODE))
-    params = info["params"]
-    physics = env.unwrapped.physics
     recorder = None
     if record:
-        recorder = _Recorder(physics)
-        physics.step = recorder.step
-    done = False
-    while not done:
-        obs, _, terminated, truncated, info = env.step(controller(obs))
-        done = terminated or truncated
-    return info, recorder, params, bench.integration_state(physics.model, physics.data)
+        recorder = _Recorder(env.unwrapped.physics)
+        env.unwrapped.physics.step = recorder.step
+    trace = rollout(env, make("lqr_dob_ff", env), seed=episode_seed(0, ENV_ID, EPISODE))
+    physics = env.unwrapped.physics
+    return trace, recorder, bench.integration_state(physics.model, physics.data)
 
 
 def record(out: Path) -> Path:
     """Play the episode on the installed MuJoCo; write its physics-step window as JSON."""
-    info, recorder, params, final = _play(record=True)
-    _, _, _, plain = _play(record=False)
+    trace, recorder, final = _play(record=True)
+    _, _, plain = _play(record=False)
     if not np.array_equal(final, plain):
         raise RuntimeError("the physics-step record left the env's trajectory; not written")
     state = np.asarray(recorder.rows)
     t = state[:, 0]
     # Around the sample that lost the cart; if none did, around the largest grip force.
-    peak = len(t) - 1 if info["safety"]["cart_lost"] else np.argmax(np.abs(state[:, 1:3].sum(1)))
+    lost = bool(trace["cart_lost"][-1])
+    peak = len(t) - 1 if lost else np.argmax(np.abs(state[:, 1:3].sum(1)))
     keep = np.abs(t - t[peak]) <= WINDOW_S
     result = {
         "mujoco": mujoco.__version__,
         "env_id": ENV_ID,
         "episode": EPISODE,
-        "end_time_s": float(info["time_s"]),
-        "cart_lost": bool(info["safety"]["cart_lost"]),
-        "control_period_s": params["control_period_s"],
-        "physics_timestep_s": params["physics_timestep_s"],
-        "grip_force_limit_n": params["grip_force_limit_n"],
+        "end_time_s": float(trace["time_s"][-1]),
+        "cart_lost": lost,
+        "control_period_s": trace.params["control_period_s"],
+        "physics_timestep_s": trace.params["physics_timestep_s"],
+        "grip_force_limit_n": trace.params["grip_force_limit_n"],
         "columns": ["time_s", "spring_n", "damper_n", "cart_wheel_normal_n"],
         "rows": state[keep].tolist(),
     }

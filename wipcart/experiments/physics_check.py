@@ -13,8 +13,6 @@ at p <= :data:`P_THRESHOLD`, and the rows rank the same by RMS.
 
 from __future__ import annotations
 
-import gzip
-import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,6 +29,7 @@ from wipcart.experiments.physics_runs import (
     EPISODE_SETS,
     GRIP_RULES,
     SETTINGS,
+    read_run,
     run_path,
     run_setting,
     write_run,
@@ -66,7 +65,7 @@ def row_summary(row: Mapping[str, Any], rule: str) -> dict[str, Any]:
 
 def read_runs(out: Path) -> list[dict[str, Any]]:
     """Every recorded run under ``out``, sorted by base, release and setting."""
-    runs = [json.loads(gzip.decompress(p.read_bytes())) for p in out.glob("mujoco-*/*/*.json.gz")]
+    runs = [read_run(p) for p in out.glob("mujoco-*/*/*.json.gz")]
     bases, settings = list(BASES), list(SETTINGS)
     return sorted(
         runs,

@@ -136,6 +136,11 @@ BASES: dict[str, Setting] = {
 }
 
 
+def resolve(base: str, setting_name: str) -> Setting:
+    """The setting named ``setting_name`` on the physics named ``base``."""
+    return SETTINGS[setting_name].on(BASES[base])
+
+
 class SettingEnv(gym.Wrapper):
     """Applies a :class:`Setting` to the env's compiled model after every reset."""
 
@@ -200,7 +205,7 @@ def _play(task: tuple[str, str, str, str, range]) -> list[dict[str, Any]]:
     base, setting_name, spec, env_id, episodes = task
     key = (base, setting_name, spec, env_id)
     if key not in _CACHE:
-        setting = SETTINGS[setting_name].on(BASES[base])
+        setting = resolve(base, setting_name)
         params = {**setting.params, "grip_slip_time_s": _NEVER_S}
         env = SettingEnv(gym.make(env_id, split=SPLIT, params=params), setting)
         # Built at the default physics: every setting plays the same controller.
@@ -221,7 +226,7 @@ def run_setting(
     chunk: int = 25,
 ) -> dict[str, Any]:
     """Play ``episode_set`` under one setting with each controller; the per-episode records."""
-    setting = SETTINGS[setting_name].on(BASES[base])
+    setting = resolve(base, setting_name)
     tasks = [
         (base, setting_name, spec, env_id, range(start, min(start + chunk, episodes)))
         for spec in controllers
@@ -269,9 +274,8 @@ def measure_rates(out: Path) -> list[Path]:
     with other runs); rewrite each run with its new figure."""
     paths = sorted(out.glob(f"mujoco-{mujoco.__version__}/*/*.json.gz"))
     for path in paths:
-        run = json.loads(gzip.decompress(path.read_bytes()))
-        setting = SETTINGS[run["setting"]].on(BASES[run["base"]])
-        run["env_steps_per_s"] = setting_rate(setting)
+        run = read_run(path)
+        run["env_steps_per_s"] = setting_rate(resolve(run["base"], run["setting"]))
         write_run(run, out)
     return paths
 
@@ -279,6 +283,11 @@ def measure_rates(out: Path) -> list[Path]:
 def run_path(out: Path, release: str, base: str, setting_name: str) -> Path:
     """Where the run of ``setting_name`` on ``base`` with MuJoCo ``release`` is written."""
     return out / f"mujoco-{release}" / base / f"{setting_name}.json.gz"
+
+
+def read_run(path: Path) -> dict[str, Any]:
+    """A run as :func:`write_run` wrote it."""
+    return json.loads(gzip.decompress(Path(path).read_bytes()))
 
 
 def write_run(result: Mapping[str, Any], out: Path) -> Path:
