@@ -31,16 +31,22 @@ def test_checkers_pass_without_warnings(env_id):
         warnings.simplefilter("always")
         check_env(gym.make(env_id, render_mode="rgb_array").unwrapped, skip_render_check=False)
         sb3_check_env(gym.make(env_id).unwrapped, warn=True)
-    assert [str(w.message) for w in caught] == []
+    messages = [str(w.message) for w in caught]
+    if env_id.endswith("-v1"):
+        # Gymnasium's own word for an id with a newer version, once per make; nothing else.
+        assert all("out of date" in m and "`v2`" in m for m in messages) and len(messages) == 2
+    else:
+        assert messages == []
 
 
 def test_both_make_forms_work_and_register_time_limits():
     env = gym.make("wipcart:wipcart/PushCartRamp-v1")
     assert env.spec.max_episode_steps == 1600
-    for scenario in SCENARIOS.values():
-        spec = gym.spec(scenario.env_id)
+    for scenario, version in itertools.product(SCENARIOS.values(), (1, 2)):
+        spec = gym.spec(scenario.env_id(version))
         period_s = P.PARAM_SPECS["control_period_s"].default
         assert spec.max_episode_steps == round(scenario.episode_s / period_s)
+        assert spec.kwargs == {"scenario": scenario.name, "version": version}
 
 
 def test_spaces_and_names_derive_from_the_model():

@@ -178,7 +178,13 @@ def test_the_drift_guard_episodes_end_as_the_committed_digests_say():
             continue
         for key, value in figures.items():
             new = now[episode][key]
-            tolerance = 1e-6 if key in pr.DIGEST_FLOATS else 0.0
+            # -v2's converters round every reading to a count, so the last bits in which
+            # two releases differ (Euler: 1e-9 of an RMS between MuJoCo 4.1.0 and 4.2.0)
+            # can flip a count and move a figure by 1e-5; a change of the physics moves
+            # them by percents (4.2.0's implicitfast: 1-20 % on -v1). -v1 senses the true
+            # state and keeps the tighter guard.
+            rel = 1e-6 if "-v1 " in episode else 1e-4
+            tolerance = rel if key in pr.DIGEST_FLOATS else 0.0
             same = new == pytest.approx(value, rel=tolerance, abs=0.0)
             if not same:
                 moved.append(f"{episode}: {key} {value} -> {new}")

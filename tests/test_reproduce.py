@@ -70,8 +70,8 @@ def test_ramp_errors(report):
 def test_the_gap_to_the_paper_is_measured_on_the_same_episodes(report):
     s, gap = report[1]["summary"], report[1]["gap"]
     # The nominal case is the table's own episode: the same number, to the bit.
-    assert gap["nominal"]["wipcart/RampTraverse-v1"] == s["ramp_error_ff_m"]
-    assert gap["nominal"]["wipcart/PushCartRamp-v1"] == s["cart_ramp_steady_error_m"]
+    assert gap["nominal"]["wipcart/RampTraverse-v2"] == s["ramp_error_ff_m"]
+    assert gap["nominal"]["wipcart/PushCartRamp-v2"] == s["cart_ramp_steady_error_m"]
     # A D off in scale under- or over-compensates the slope: a larger error either way.
     for case in ("D scaled x 0.8", "D scaled x 1.25"):
         for env_id, nominal_error in gap["nominal"].items():
@@ -89,14 +89,15 @@ def test_cart_ramp_breakaway_and_overshoot(report):
     r = report[1]
     brk = r["cart_ramp"]["breakaway"]["lqr_dob_ff"]
     assert 1.0 < brk["time_s"] < 6.0
-    # The paper's Fig. 13-14: the grip force peaks at breakaway, then drops by about the
-    # nominal cart's static-to-kinetic gap (12 to 7 N) as the cart starts to slide ...
-    # (on -v1 and MuJoCo 4.1.0 only: the drop is an artefact of 4.1's implicitfast at 2 ms,
-    # converged physics drops by 1.4 N, docs/physics.md)
+    # The paper's Fig. 13-14: the grip force peaks at breakaway, where it must overcome the
+    # static friction, then dips as the cart slides, but not below the kinetic friction
+    # that the moving cart still needs (it accelerates). The paper's dip is about the
+    # static-to-kinetic gap (12 to 7 N); converged physics (-v2, Euler) dips by 1.4 N, and
+    # -v1's 6.5 N was an artefact of MuJoCo 4.1's implicitfast at 2 ms (docs/physics.md).
     cart = nominal()
     static, kinetic = cart["cart_static_friction_n"], cart["cart_kinetic_friction_n"]
-    assert brk["grip_peak_n"] >= static  # it had to overcome static friction
-    assert brk["grip_peak_n"] - brk["grip_dip_after_n"] >= 0.5 * (static - kinetic)
+    assert brk["grip_peak_n"] >= static
+    assert kinetic <= brk["grip_dip_after_n"] < brk["grip_peak_n"]
     # ... and the wheel overshoots its reference after it, by centimetres: the hand-force D
     # over-compensates the slope by metres.
     assert 0.0 < brk["max_overshoot_after_m"] < 0.1
@@ -124,3 +125,23 @@ def test_every_variant_has_its_own_plot_style_and_can_be_plotted(tmp_path):
     assert plots.wheel_figure(tmp_path, traces, "all.png", "every variant") == "all.png"
     with pytest.raises(ValueError, match=r"unknown controller variant 'pid'; valid ones are"):
         plots.variant_style("pid")
+
+
+def test_the_report_gives_every_row_s_margins_and_the_rows_under_real_sensing(report):
+    import gymnasium as gym
+
+    from wipcart.baselines import margins
+    from wipcart.calibration.factory import controller
+    from wipcart.experiments.reproduce import COMPARED, MARGIN_DELAYS
+
+    r = report[1]
+    assert set(r["margins"]) == set(COMPARED)
+    env = gym.make("wipcart/RampTraverse-v2", randomize=False, sensor_noise_scale=0)
+    assert r["margins"]["lqr_dob_ff"]["1"] == margins.margins(controller("lqr_dob_ff", env), 1)
+    assert list(r["margins"]["lqr"]) == [str(d) for d in MARGIN_DELAYS]
+    md = (report[0] / "reproduction.md").read_text()
+    assert "## Loop margins" in md and "## With -v2's default sensing" in md
+    # Real sensing changes what the controllers see, so their errors move.
+    sensed = r["sensing"]["rows"]["wipcart/RampTraverse-v2"]["lqr_dob_ff"]["steady_error_m"]
+    assert sensed != r["summary"]["ramp_error_ff_m"]
+    assert set(r["sensing"]["detector"]) == {"ideal", "default (-v2)", "2x noise"}

@@ -139,3 +139,19 @@ def test_ship_refuses_an_unfinished_sweep_too_few_seeds_and_a_run_without_its_mo
     (job / "done.json").unlink()  # a job not finished yet
     with pytest.raises(UsageError, match=r"1 job.* have not finished .*PullCart-v1__res__seed0"):
         shipping.ship(root, "res", "residual", dest=dest)
+
+
+def test_each_version_ships_into_its_own_folder():
+    from wipcart.agents.policies import (
+        PRETRAINED_DIR,
+        PolicyLoadError,
+        pretrained_path,
+        scenario_dir,
+    )
+
+    assert scenario_dir("wipcart/PullCart-v1") == PRETRAINED_DIR / "PullCart"
+    assert scenario_dir("wipcart/PullCart-v2") == PRETRAINED_DIR / "PullCart-v2"
+    # -v1's shipped policies are not -v2's: a -v2 policy must be trained and shipped.
+    assert pretrained_path("wipcart/PullCart-v1", "pure_rl_pretrained").is_file()
+    with pytest.raises(PolicyLoadError, match="no pure_rl_pretrained policy is shipped"):
+        pretrained_path("wipcart/PullCart-v2", "pure_rl_pretrained")

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import scipy.stats
 
+from wipcart.experiments import stats
 from wipcart.experiments.stats import (
     bootstrap_ci,
     compare,
@@ -350,3 +351,29 @@ def test_length_mismatch_raises_with_both_lengths():
         probability_of_improvement([1.0], [1.0, 2.0])
     with pytest.raises(ValueError, match=r"len\(candidate\) = 2 and len\(baseline\) = 3"):
         compare([1.0, 2.0], [1.0, 2.0, 3.0])
+
+
+def test_non_inferiority_holds_at_the_margins_and_fails_just_past_them():
+    n = stats.NON_INFERIORITY_EPISODES
+    ref_events = np.zeros(n)
+    ref_failed = np.zeros(n)
+    # Two more failures in 1000 episodes are allowed, three are not.
+    for extra, ok in ((2, True), (3, False)):
+        failed = np.zeros(n)
+        failed[:extra] = 1
+        r = stats.safety_non_inferiority(ref_events, ref_events, failed, ref_failed)
+        assert r["failures"] == extra and r["failures_allowed"] == 2.0
+        assert r["non_inferior"] is ok and r["enough_episodes"]
+    # A constant difference of events has a degenerate bootstrap: the bound is the
+    # difference itself: 0.029 passes the 0.03 margin and 0.031 fails it.
+    for delta, ok in ((0.029, True), (0.031, False)):
+        r = stats.safety_non_inferiority(ref_events + delta, ref_events, ref_failed, ref_failed)
+        assert r["events_upper_bound"] == pytest.approx(delta, abs=1e-12)
+        assert r["non_inferior"] is ok
+
+
+def test_non_inferiority_scales_the_failure_margin_and_says_when_episodes_are_too_few():
+    r = stats.safety_non_inferiority([0.0] * 100, [0.0] * 100, [0] * 100, [0] * 100)
+    assert r["failures_allowed"] == pytest.approx(0.2) and not r["enough_episodes"]
+    with pytest.raises(ValueError, match="same episodes"):
+        stats.safety_non_inferiority([0.0] * 100, [0.0] * 100, [0] * 99, [0] * 99)

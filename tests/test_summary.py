@@ -37,7 +37,11 @@ def test_failures_are_paired_episode_by_episode():
     assert failed == {"only_candidate": 4, "only_baseline": 1, "both": 1, "p_value": 0.375}
     # Only controllers whose failures differ from the reference's are listed.
     assert "`worse` 4 / 1 (p = 0.38)." in md
-    assert "`same`" not in md.split("Failures paired")[1]
+    assert "`same`" not in md.split("Failures paired")[1].split("Safety against")[0]
+    # The safety verdict: the same failures and events are non-inferior, but 6 episodes
+    # cannot decide it.
+    assert "`same` Δ events/ep +0.000 (upper +0.000), failures 2 vs 2" in md
+    assert "non-inferior (indicative: 6 < 1000 episodes)" in md
 
 
 def test_no_failure_line_when_every_controller_fails_on_the_same_episodes():

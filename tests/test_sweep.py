@@ -433,6 +433,7 @@ SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"
 # The configs behind the README's rows: (name, training jobs, classical jobs).
 README_CONFIGS = [
     ("residuals", 30, 12),
+    ("residuals_v2", 15, 9),
     ("pure_rl", 9, 3),
     ("pullcart_long", 5, 2),
     ("bump_hold", 5, 1),

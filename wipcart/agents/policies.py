@@ -205,8 +205,11 @@ def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:
 
 
 def scenario_dir(env_id: str, root: Path = PRETRAINED_DIR) -> Path:
-    """``root/<Scenario>``: where the policies shipped for ``env_id`` (any version) live."""
-    return root / env_id.split("/")[-1].rsplit("-v", 1)[0]
+    """Where the policies shipped for ``env_id`` live: ``root/<Scenario>`` for ``-v0`` and
+    ``-v1``, ``root/<Scenario>-vN`` from ``-v2`` (a policy trained on one version's sensing
+    and physics is another version's only by accident)."""
+    scenario, version = env_id.split("/")[-1].rsplit("-v", 1)
+    return root / (scenario if int(version) <= 1 else f"{scenario}-v{version}")
 
 
 def pretrained_path(env_id: str, name: str) -> Path:

@@ -24,6 +24,13 @@ from wipcart.envs import scenarios, spaces
 from wipcart.envs.geometry import check_scene
 from wipcart.envs.physics import Physics
 from wipcart.envs.rendering import SceneRenderer
+from wipcart.envs.sensing import (
+    ImuEstimator,
+    check_noise_scale,
+    check_sensing_range,
+    draw_sensing,
+    sensing_generator,
+)
 from wipcart.envs.sensors import ActionDelay, Sensors
 from wipcart.envs.task import Reward, Task, no_events
 
@@ -43,11 +50,14 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | id | scene |
     |---|---|
-    | ``wipcart/ObserverTest-v1`` | robot stands; a known horizontal force steps on (Fig. 5) |
-    | ``wipcart/RampTraverse-v1`` | no cart; drive 2.5 m, from flat up a 10 deg ramp |
-    | ``wipcart/PushCartRamp-v1`` | push a randomised cart 2.5 m, up the ramp |
-    | ``wipcart/PullCart-v1`` | pull a randomised cart 2 m backwards on flat ground |
-    | ``wipcart/PushCartBump-v1`` | push a randomised cart 2.5 m on flat ground; random bumps |
+    | ``wipcart/ObserverTest-v2`` | robot stands; a known horizontal force steps on (Fig. 5) |
+    | ``wipcart/RampTraverse-v2`` | no cart; drive 2.5 m, from flat up a 10 deg ramp |
+    | ``wipcart/PushCartRamp-v2`` | push a randomised cart 2.5 m, up the ramp |
+    | ``wipcart/PullCart-v2`` | pull a randomised cart 2 m backwards on flat ground |
+    | ``wipcart/PushCartBump-v2`` | push a randomised cart 2.5 m on flat ground; random bumps |
+
+    Each is also registered as ``-v1``, unchanged, for comparison with numbers published
+    on it (Version History).
 
     ## Action Space
     ``Box(-1, 1, (1,), float32)``: the wheel torque as a fraction of the torque limit
@@ -75,8 +85,36 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     | 7 | ``tracking_error_m`` | m | e = x_ref - x |
     | 8 | ``tracking_error_rate_mps`` | m/s | e_dot |
 
-    Indices 0-3 are the sensors; ``sensor_noise_std`` and ``sensor_bias_std`` perturb them
-    (and hence 7-8) before the policy sees them.
+    Indices 0-3 are what the robot senses (## Sensing): on ``-v2`` its estimates from its
+    IMU and wheel encoder, with ``sensor_noise_scale=0`` (``-v1``'s default) the true
+    state; ``sensor_noise_std`` and ``sensor_bias_std`` perturb them further. 7-8 follow
+    from them and the reference; ``info`` holds the truth.
+
+    ## Sensing
+    ``-v2`` senses as a real wheeled pendulum does, every 10 ms (:mod:`wipcart.envs.sensing`;
+    MPU-6050 figures from its product specification PS-MPU-6000A-00 rev. 3.4):
+
+    - pitch rate: MuJoCo's ``gyro`` on the body axis 0.2 m above the axle; white noise
+      0.005 deg/s/sqrt(Hz) at 100 Hz = 8.7e-4 rad/s per sample (table 6.1); the +-20 deg/s
+      zero-rate offset (table 6.1) removed by a 1 s calibration at rest down to 8.7e-5
+      rad/s; 131 LSB per deg/s, +-250 deg/s (table 6.1).
+    - pitch: complementary filter ``psi = a (psi + gyro dt) + (1 - a) atan2(-acc_x, acc_z)``,
+      ``a = 0.49 / (0.49 + dt)``, with the accelerometer at the same site, read as the mean
+      specific force over the period (from MuJoCo's ``framelinvel`` of the site, as a
+      MEMS part's anti-aliasing filter averages; one physics step's acceleration would
+      carry contact spikes that grow as the step shrinks): 400 micro-g/sqrt(Hz), 2.8 mg for
+      the 10 ms mean, zero-g offset uniform in +-50 mg (x; up to 0.05 rad of pitch) and
+      +-80 mg (z) per episode, 16384 LSB per g, +-2 g (table 6.2). It feels the body's own
+      acceleration:
+      pushing, braking and bumps pull the estimate off (-atan(a / g) under a steady a).
+    - wheel: encoder of 512 lines x 4 on the motor, ``2048 gear_ratio`` counts per wheel
+      turn (7.7e-5 rad at 40:1) relative to the body, plus the pitch; its rate by
+      differencing counts (7.7e-3 rad/s per count) plus the gyro.
+    - one control period of computation delay (``action_delay_steps=1``).
+
+    ``sensor_noise_scale`` scales every noise and offset (2: a poor unit); quantisation, the
+    filter and the encoder stay. 0 is another model, not a noiseless IMU: the true state,
+    without estimator, delay aside (``-v1``'s sensing).
 
     ## Rewards
     Per step::
@@ -135,8 +173,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     force in ObserverTest) and, in PushCartBump, the bump schedule.
     ``options={"split": "train" | "test" | "ood"}`` picks the ranges (``train`` and ``test``
     share theirs: test episodes differ by their seeds), ``options={"params": {...}}``
-    pins any parameter. All draws come from ``self.np_random``: the same seed gives the
-    same trajectory bit for bit.
+    pins any parameter. All draws come from ``self.np_random`` (from ``-v2`` the sensing's
+    from a stream spawned from the reset's seed): the same seed gives the same trajectory
+    bit for bit.
 
     ## Info
     Every step: ``x`` and ``x_ref`` (m), ``tracking_error`` (m), ``pitch_rad`` (the true
@@ -150,7 +189,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
     ``bump_active``, ``external_force_n`` (pulse force on robot + cart), ``time_s``,
     ``physics_error``, ``reward_terms``. At reset only (constant within an episode; copying
     them every step cost more than the rest of the info): ``params`` (every parameter of the
-    episode, units in the keys) and ``bump_schedule`` (list of dicts), beside every key of a
+    episode, units in the keys), ``sensing`` (the episode's ``sensor_noise_scale`` and
+    ``action_delay_steps``) and ``bump_schedule`` (list of dicts), beside every key of a
     step's (as on a step without events). Values describe the state the step returns, but
     ``torque_nm``, ``bump_active``, ``external_force_n`` and the pulses in ``tau_d`` what
     acted during the step (a force from 2 s on shows at 2.01 s). Pulses act on whole control
@@ -174,9 +214,17 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
       pin it per episode instead, or pass ``randomize=False``.
     - ``split`` (``"train"``): default randomisation split; ``randomize`` (True): False
       keeps the nominal parameters every episode.
+    - ``sensor_noise_scale`` (``-v1``: 0, ``-v2``: 1): the sensors' noise and offsets as a
+      multiple of the datasheet's (## Sensing); 0 is the true state.
     - ``sensor_noise_std`` / ``sensor_bias_std`` (dict sensor name -> std, in the sensor's
-      unit): white noise per step / a bias drawn per episode.
-    - ``action_delay_steps`` (0): the action takes effect this many steps later.
+      unit): white noise per step / a bias drawn per episode, on top of the sensing.
+    - ``action_delay_steps`` (``-v1``: 0, ``-v2``: 1): the action takes effect this many
+      steps later.
+    - ``sensing_range`` (None): draw the sensing per episode, for training robust
+      policies: ``{"sensor_noise_scale": (lo, hi), "action_delay_steps": (lo, hi)}``
+      (uniform scale with lo > 0, whole delays), drawn after the episode's parameters and
+      bumps, which therefore do not depend on it.
+    - ``version`` (1 or 2): what the registered id sets; pass the id's instead.
     - ``healthy_reward`` (1.0), ``tracking_weight`` (0.1 /m^2), ``tracking_cap_m`` (3.0 m),
       ``effort_weight`` (0.001), ``tilt_weight`` (0.01 /rad^2), ``fall_penalty`` (10.0).
     - ``fall_pitch_rad`` (0.7), ``tilt_margin_rad`` (0.35): failure and safety thresholds;
@@ -185,6 +233,16 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
       360).
 
     ## Version History
+    - v2: physics that converges and real sensing (docs/physics.md, docs/sensing.md); an
+      id without its version (``wipcart/PushCartRamp``) now makes ``-v2``. MuJoCo's ``Euler``
+      integrator (was ``implicitfast``, whose treatment of the grip tendon's damper MuJoCo
+      4.2 changed, moving every ``-v1`` figure; Euler gives the same episodes on 4.1 and
+      4.2, and halving its timestep changes no headline figure); a lost cart is a grip
+      force beyond the limit for 30 ms (``grip_slip_time_s`` = 0.03, three samples; one
+      sample also counted the damper's spikes of a few ms when a cart wheel strikes the
+      ground); the robot senses through an IMU and an encoder (## Sensing,
+      ``sensor_noise_scale`` = 1) and acts one period late (``action_delay_steps`` = 1).
+      Spaces, reward, scenarios and randomisation as ``-v1``.
     - v1: the cart's static-to-kinetic friction drop acts at every physics step (a
       piecewise-linear Stribeck curve), so the cart's motion no longer depends on the
       control period; pulses on the robot turn with the body within a step; 2 ms physics
@@ -213,7 +271,10 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         randomize: bool = True,
         sensor_noise_std: Mapping[str, float] | None = None,
         sensor_bias_std: Mapping[str, float] | None = None,
-        action_delay_steps: int = 0,
+        sensor_noise_scale: float | None = None,
+        action_delay_steps: int | None = None,
+        sensing_range: Mapping[str, Any] | None = None,
+        version: int = 1,
         healthy_reward: float = 1.0,
         tracking_weight: float = 0.1,
         tracking_cap_m: float = 3.0,
@@ -239,6 +300,12 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
                 "params={...}."
             )
         self.scenario = scenarios.get(scenario)
+        self.version = scenarios.get_version(version)
+        v = self.version
+        self.sensor_noise_scale = check_noise_scale(
+            v.sensor_noise_scale if sensor_noise_scale is None else sensor_noise_scale
+        )
+        self.sensing_range = check_sensing_range(sensing_range)
         self.split = params_mod.check_split(split)
         params_mod.check_mapping(params, "params")
         if render_mode is not None:
@@ -255,10 +322,16 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             fall_penalty,
         )
         self.task = Task(self.scenario, fall_pitch_rad, tilt_margin_rad)
+        if action_delay_steps is None:
+            action_delay_steps = v.action_delay_steps
         self.delay = ActionDelay(action_delay_steps)
+        self._delay_steps = self.delay.steps
+        self._sensing_rng: np.random.Generator | None = None
         self.sensors = Sensors(sensor_noise_std, sensor_bias_std)
 
-        self.nominal_params = params_mod.nominal({**self.scenario.param_defaults, **(params or {})})
+        self.nominal_params = params_mod.nominal(
+            {**self.version.param_defaults, **self.scenario.param_defaults, **(params or {})}
+        )
         self._check_scene(self.nominal_params)
         self.randomize = randomize
         self._overrides = frozenset(params or ())
@@ -284,7 +357,17 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         return self.physics.control_period_s
 
     def _build_physics(self, p: Mapping[str, float]) -> Physics:
-        return Physics(p, with_cart=self.scenario.with_cart, with_ramp=self.scenario.with_ramp)
+        """The physics of ``p`` and, when the robot senses, the estimator on its model."""
+        imu = self.sensor_noise_scale > 0 or "sensor_noise_scale" in self.sensing_range
+        physics = Physics(
+            p,
+            with_cart=self.scenario.with_cart,
+            with_ramp=self.scenario.with_ramp,
+            integrator=self.version.integrator,
+            imu=imu,
+        )
+        self._imu = ImuEstimator.on(physics.model, p) if imu else None
+        return physics
 
     def _drawable(self) -> frozenset[str]:
         return self.scenario.randomized_keys() if self.randomize else frozenset()
@@ -318,20 +401,34 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._grip_samples = max(1, math.ceil(p["grip_slip_time_s"] / self.dt - 1e-9))
         self._samples_over_limit = 0
         self.task.new_episode(rng, p, self.dt, self.episode_steps)
-        self.sensors.new_episode(rng)
+        self._sensing_rng = sensing_rng = sensing_generator(
+            self.version.number, self.np_random, self._sensing_rng, seed
+        )
+        self.sensors.new_episode(sensing_rng)
         if self.reset_noise_scale:
             physics.data.qpos[physics.pitch_qposadr] = rng.uniform(
                 -self.reset_noise_scale, self.reset_noise_scale
             )
+        scale, delay = draw_sensing(
+            sensing_rng, self.sensing_range, self.sensor_noise_scale, self._delay_steps
+        )
+        if delay != self.delay.steps:
+            self.delay = ActionDelay(delay)
         mujoco.mj_forward(physics.model, physics.data)
         self.delay.reset()
         self._step_count = 0
         self._readings = readings = physics.readings()
         self._time_s = physics.data.time
-        info, ref = self._info(readings, self._time_s, 0.0, False, 0.0)
+        info, ref = self.task.step_info(readings, self._time_s, self._r_w, 0.0, False, 0.0)
         info.update(safety=no_events(), physics_error=False, cost=0.0, reward_terms={})
-        self._last_obs = self.sensors.observe(rng, readings[:4], ref, self._r_w, self._obs_high)
+        sensed = readings[:4]
+        if self._imu is not None:
+            sensed = self._imu.new_episode(
+                sensing_rng, physics.data, readings[0], physics.wheel_joint_rad(), scale
+            )
+        self._last_obs = self.sensors.observe(sensing_rng, sensed, ref, self._r_w, self._obs_high)
         info["params"] = dict(p)
+        info["sensing"] = {"sensor_noise_scale": scale, "action_delay_steps": delay}
         info["bump_schedule"] = [dataclasses.asdict(b) for b in self.task.bumps]
         return self._last_obs.copy(), info
 
@@ -358,14 +455,16 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         else:
             readings = self._readings = physics.readings()
             t = self._time_s = physics.data.time
-        info, ref = self._info(readings, t, torque, bump_on, robot_f + cart_f)
+        info, ref = self.task.step_info(readings, t, self._r_w, torque, bump_on, robot_f + cart_f)
         if physics_error:
             obs = self._last_obs.copy()
             info["tau_d"] = np.array((math.nan, math.nan))
         else:
-            obs = self._last_obs = self.sensors.observe(
-                self.np_random, readings[:4], ref, self._r_w, self._obs_high
-            )
+            rng = self._sensing_rng
+            sensed = readings[:4]
+            if self._imu is not None:
+                sensed = self._imu.update(rng, physics.data, physics.wheel_joint_rad())
+            obs = self._last_obs = self.sensors.observe(rng, sensed, ref, self._r_w, self._obs_high)
         psi = readings[0]
         if abs(readings[4]) > self._grip_limit:
             self._samples_over_limit += 1
@@ -382,37 +481,6 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         # this is the registered max_episode_steps.
         truncated = not terminated and k + 1 >= self.episode_steps
         return obs, reward, terminated, truncated, info
-
-    def _info(
-        self,
-        readings: tuple[float, ...],
-        t: float,
-        torque_nm: float,
-        bump_on: bool,
-        external_force_n: float,
-    ) -> tuple[dict[str, Any], tuple[float, float, float]]:
-        """Ground truth of this step from the physics' readings at time ``t`` (s), and the
-        reference then; tracking terms use the true state, not the sensors."""
-        psi, theta, _, _, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
-        ref = self.task.reference(t)
-        x = self._r_w * theta
-        info = {
-            "x": x,
-            "x_ref": ref[0],
-            "tracking_error": ref[0] - x,
-            "pitch_rad": psi,
-            "tau_d": np.array((d_psi, d_theta)),
-            "torque_nm": torque_nm,
-            "grip_force_n": grip,
-            "cart_x_m": cart_x,
-            "cart_velocity_mps": cart_v,
-            "axle_x_m": axle_x,
-            "slope_rad": slope,
-            "bump_active": bump_on,
-            "external_force_n": external_force_n,
-            "time_s": t,
-        }
-        return info, ref
 
     def render(self) -> np.ndarray | None:
         """An RGB frame (H x W x 3, uint8) from the side camera that follows the robot."""

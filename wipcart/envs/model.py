@@ -34,6 +34,13 @@ Scene (sagittal plane, x forward/uphill, z up, pitch about +y)
 - Pulses on the robot (bumps, the known test force) are horizontal world-frame
   forces at a point of the body axis, applied by two site actuators
   (:data:`PULSE_SITES`); pulses on the cart act at its centre of mass.
+- ``imu`` (``-v2``'s sensing): a site on the body axis with MuJoCo's ``gyro`` and the
+  site's ``framelinvel`` (:mod:`wipcart.envs.sensing`).
+
+The integrator is ``implicitfast`` for ``-v1`` and ``Euler`` from ``-v2``: MuJoCo 4.2
+changed how implicitfast integrates the grip tendon's damper, which joins two kinematic
+trees, and with it every ``-v1`` figure; Euler gives the same episodes on 4.1 and 4.2 and
+converges at 2 ms (docs/physics.md).
 """
 
 from __future__ import annotations
@@ -45,6 +52,7 @@ from collections.abc import Mapping
 import mujoco
 
 from wipcart.core.quantities import reflected_rotor_inertia_kgm2
+from wipcart.envs import sensing
 from wipcart.envs.geometry import (
     CART_COG_HEIGHT_M,
     CART_HANDLE_TO_AXLE_M,
@@ -101,8 +109,20 @@ def _f(*values: float) -> str:
     return " ".join(f"{v:.9g}" for v in values)
 
 
-def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool = True) -> str:
-    """Return the MJCF text of the scene for ``params`` (see the module docstring)."""
+def scene_xml(
+    params: Mapping[str, float],
+    *,
+    with_cart: bool,
+    with_ramp: bool = True,
+    integrator: str = "implicitfast",
+    imu: bool = False,
+) -> str:
+    """Return the MJCF text of the scene for ``params`` (see the module docstring).
+
+    ``integrator`` is MuJoCo's (``-v1``: ``"implicitfast"``, ``-v2``: ``"Euler"``);
+    ``imu`` adds the IMU's site and its sensors (:mod:`wipcart.envs.sensing`), which only
+    a model that senses needs.
+    """
     p = params
     r_w = p["wheel_radius_m"]
     h = p["grip_height_m"]
@@ -182,9 +202,10 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
     </spatial>
   </tendon>"""
 
+    imu_site, imu_sensors = _imu_xml() if imu else ("", "")
     return f"""<mujoco model="wipcart">
   <compiler angle="radian" inertiafromgeom="false" autolimits="true"/>
-  <option timestep="{p["physics_timestep_s"]:.9g}" integrator="implicitfast" cone="elliptic"
+  <option timestep="{p["physics_timestep_s"]:.9g}" integrator="{integrator}" cone="elliptic"
           impratio="10" noslip_iterations="3"/>
   <visual>
     <global offwidth="1280" offheight="720"/>
@@ -231,7 +252,7 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
       <site name="{HAND_NAME}" pos="{_f(0, 0, h)}" size="0.03" rgba="0.9 0.2 0.2 1"/>
       <site name="{PULSE_SITES[0]}" pos="0 0 0" size="0.001" rgba="0 0 0 0"/>
       <site name="{PULSE_SITES[1]}" pos="{_f(0, 0, PULSE_SPAN_M)}" size="0.001" rgba="0 0 0 0"/>
-      <site name="com" pos="{_f(0, 0, l_g)}" size="0.02" rgba="1 1 0 1"/>
+      <site name="com" pos="{_f(0, 0, l_g)}" size="0.02" rgba="1 1 0 1"/>{imu_site}
       <body name="wheel" pos="0 0 0">
         <joint name="wheel" type="hinge" axis="0 1 0" armature="{armature:.9g}"
                damping="{p["wheel_damping_nms"]:.9g}"/>
@@ -247,9 +268,25 @@ def scene_xml(params: Mapping[str, float], *, with_cart: bool, with_ramp: bool =
     <motor name="wheel_motor" joint="wheel" gear="1" ctrlrange="{_f(-tau_max, tau_max)}"/>{drops}
     <general name="{PULSE_SITES[0]}" site="{PULSE_SITES[0]}" refsite="{WORLD_SITE}" gear="1 0 0 0 0 0"/>
     <general name="{PULSE_SITES[1]}" site="{PULSE_SITES[1]}" refsite="{WORLD_SITE}" gear="1 0 0 0 0 0"/>
-  </actuator>
+  </actuator>{imu_sensors}
 </mujoco>
 """
+
+
+def _imu_xml(datasheet: sensing.ImuDatasheet = sensing.MPU6050) -> tuple[str, str]:
+    """The IMU's site on the body and its sensors: the gyro, its white noise per sample as
+    ``noise`` (metadata to MuJoCo) and its full scale as ``cutoff`` (MuJoCo clips the
+    reading there, as the chip does), and the site's velocity, from which
+    :class:`~wipcart.envs.sensing.ImuEstimator` forms the accelerometer's reading."""
+    d = datasheet
+    site = f"""
+      <site name="{sensing.IMU_SITE}" pos="{_f(0, 0, sensing.IMU_HEIGHT_M)}" size="0.02" rgba="0.2 0.8 0.2 1"/>"""
+    sensors = f"""
+  <sensor>
+    <gyro name="{sensing.GYRO_SENSOR}" site="{sensing.IMU_SITE}" noise="{d.gyro_noise_radps:.9g}" cutoff="{d.gyro_range_radps:.9g}"/>
+    <framelinvel name="{sensing.VELOCITY_SENSOR}" objtype="site" objname="{sensing.IMU_SITE}"/>
+  </sensor>"""
+    return site, sensors
 
 
 def cart_fields(params: Mapping[str, float]) -> dict[str, float]:
@@ -314,13 +351,19 @@ def set_cart(model: mujoco.MjModel, params: Mapping[str, float], data: mujoco.Mj
 
 
 def build_model(
-    params: Mapping[str, float], *, with_cart: bool, with_ramp: bool = True
+    params: Mapping[str, float],
+    *,
+    with_cart: bool,
+    with_ramp: bool = True,
+    integrator: str = "implicitfast",
+    imu: bool = False,
 ) -> mujoco.MjModel:
     """Compile the scene for ``params`` (see :func:`scene_xml`), the cart set afterwards."""
     reference = {**params, **{k: PARAM_SPECS[k].default for k in CART_KEYS}}
-    model = mujoco.MjModel.from_xml_string(
-        scene_xml(reference, with_cart=with_cart, with_ramp=with_ramp)
+    xml = scene_xml(
+        reference, with_cart=with_cart, with_ramp=with_ramp, integrator=integrator, imu=imu
     )
+    model = mujoco.MjModel.from_xml_string(xml)
     if with_cart:
         set_cart(model, params, mujoco.MjData(model))
     return model

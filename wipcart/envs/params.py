@@ -95,7 +95,7 @@ PARAM_SPECS: dict[str, ParamSpec] = {
         0.0,
         "s",
         "how long the grip force must stay beyond the limit for the hand to lose the cart "
-        "(0: one control sample beyond it)",
+        "(0: one control sample beyond it; the -v2 ids default to 0.03)",
         low_inclusive=True,
     ),
     # --- ObserverTest's known force (Fig. 5): horizontal, on the body axis ---

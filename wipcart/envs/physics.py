@@ -40,12 +40,27 @@ class Physics:
         Whether the scene has the cart and the grip.
     with_ramp : bool
         Whether the ground has the ramp (``ramp_slope_deg`` > 0 is also needed).
+    integrator : str
+        MuJoCo's integrator (``-v1``: ``"implicitfast"``, ``-v2``: ``"Euler"``).
+    imu : bool
+        Whether the model carries the IMU's gyro and accelerometer
+        (:mod:`wipcart.envs.sensing`).
     """
 
-    def __init__(self, params: Mapping[str, float], *, with_cart: bool, with_ramp: bool) -> None:
+    def __init__(
+        self,
+        params: Mapping[str, float],
+        *,
+        with_cart: bool,
+        with_ramp: bool,
+        integrator: str = "implicitfast",
+        imu: bool = False,
+    ) -> None:
         self.with_cart = with_cart
         self.with_ramp = with_ramp
-        self.model = scene.build_model(params, with_cart=with_cart, with_ramp=with_ramp)
+        self.model = scene.build_model(
+            params, with_cart=with_cart, with_ramp=with_ramp, integrator=integrator, imu=imu
+        )
         self.data = mujoco.MjData(self.model)
         m = self.model
         # Python ints: a list indexed with them is the cheapest read of a state entry.
@@ -127,6 +142,11 @@ class Physics:
         psi = float(q[self.pitch_qposadr])
         dpsi = float(v[self._vp])
         return psi, psi + float(q[self._qw]), dpsi, dpsi + float(v[self._vw])
+
+    def wheel_joint_rad(self) -> float:
+        """The wheel's angle relative to the body (rad): what an encoder on the motor turns
+        through (``theta_w - psi``)."""
+        return self._qpos.item(self._qw)
 
     def is_finite(self) -> bool:
         """False once MuJoCo met a NaN/inf or huge position, velocity, acceleration or control.

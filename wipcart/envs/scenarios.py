@@ -22,7 +22,7 @@ class Scenario:
     Attributes
     ----------
     name : str
-        Short name, also the registered id without ``wipcart/`` and ``-v1``.
+        Short name of the scenario (``push_cart_ramp``); the ids are ``wipcart/<Name>-vN``.
     with_cart : bool
         The robot grips a cart (push for a positive goal, pull for a negative one).
     with_ramp : bool
@@ -53,10 +53,9 @@ class Scenario:
     bumps: BumpConfig | None = None
     test_force: bool = False
 
-    @property
-    def env_id(self) -> str:
-        """The registered Gymnasium id."""
-        return f"wipcart/{_ID_NAMES[self.name]}-v1"
+    def env_id(self, version: int) -> str:
+        """The registered Gymnasium id of this scenario at ``version`` (1 or 2)."""
+        return f"wipcart/{_ID_NAMES[self.name]}-v{version}"
 
     def randomized_keys(self) -> frozenset[str]:
         """Parameter keys that this scenario's randomisation may change."""
@@ -73,6 +72,60 @@ class Scenario:
         if self.test_force:
             keys.add("test_force_n")
         return frozenset(keys)
+
+
+@dataclasses.dataclass(frozen=True)
+class Version:
+    """What an id's version fixes beside its scenario (the env's Version History).
+
+    Attributes
+    ----------
+    number : int
+        The ``N`` of ``-vN``.
+    integrator : str
+        MuJoCo's integrator, written into the model file.
+    param_defaults : mapping
+        Nominal parameters that differ from :data:`~wipcart.envs.params.PARAM_SPECS`'
+        defaults (the scenario's own and the user's win over them).
+    sensor_noise_scale : float
+        Default ``sensor_noise_scale``: 0 is the true state, 1 the modelled sensors
+        (:mod:`wipcart.envs.sensing`).
+    action_delay_steps : int
+        Default ``action_delay_steps`` (control periods of computation delay).
+    """
+
+    number: int
+    integrator: str
+    param_defaults: Mapping[str, float]
+    sensor_noise_scale: float
+    action_delay_steps: int
+
+
+VERSIONS: dict[int, Version] = {
+    1: Version(
+        number=1,
+        integrator="implicitfast",
+        param_defaults={},
+        sensor_noise_scale=0.0,
+        action_delay_steps=0,
+    ),
+    # Converged physics (docs/physics.md): Euler, and a lost cart is a grip force beyond
+    # the limit for 30 ms (three samples), not a damper spike of a few ms; real sensing.
+    2: Version(
+        number=2,
+        integrator="Euler",
+        param_defaults={"grip_slip_time_s": 0.03},
+        sensor_noise_scale=1.0,
+        action_delay_steps=1,
+    ),
+}
+
+
+def get_version(number: int) -> Version:
+    """The :class:`Version` numbered ``number``; the error lists the versions."""
+    if isinstance(number, bool):  # True == 1 would pass the lookup
+        raise ValueError(f"unknown version {number!r}; valid ones are {sorted(VERSIONS)}")
+    return VERSIONS[check_choice(number, sorted(VERSIONS), "version")]
 
 
 def min_jerk(
@@ -158,7 +211,7 @@ _ID_NAMES = {
 }
 
 
-ENV_IDS: tuple[str, ...] = tuple(s.env_id for s in SCENARIOS.values())
+ENV_IDS: tuple[str, ...] = tuple(s.env_id(v) for v in sorted(VERSIONS) for s in SCENARIOS.values())
 ENTRY_POINT = "wipcart.envs.env:WipCartEnv"
 
 
@@ -175,7 +228,13 @@ def check_env_id(env_id: str, error: type[Exception] = ValueError) -> str:
 def by_env_id(env_id: str, error: type[Exception] = ValueError) -> Scenario:
     """The scenario registered as ``env_id``."""
     check_env_id(env_id, error)
-    return next(s for s in SCENARIOS.values() if s.env_id == env_id)
+    return next(s for s in SCENARIOS.values() for v in VERSIONS if s.env_id(v) == env_id)
+
+
+def version_of(env_id: str, error: type[Exception] = ValueError) -> Version:
+    """The :class:`Version` of the registered ``env_id``."""
+    check_env_id(env_id, error)
+    return VERSIONS[int(env_id.rsplit("-v", 1)[1])]
 
 
 def default_max_episode_steps(
@@ -192,14 +251,17 @@ def default_max_episode_steps(
 
 
 def register_envs() -> None:
-    """Register every scenario with Gymnasium as ``wipcart/<Scenario>-v1`` (idempotent)."""
+    """Register every scenario with Gymnasium as ``wipcart/<Scenario>-vN`` for each
+    version (idempotent)."""
     import gymnasium as gym
 
-    for scenario in SCENARIOS.values():
-        if scenario.env_id not in gym.registry:
-            gym.register(
-                id=scenario.env_id,
-                entry_point=ENTRY_POINT,
-                max_episode_steps=default_max_episode_steps(scenario),
-                kwargs={"scenario": scenario.name},
-            )
+    for version in sorted(VERSIONS):
+        for scenario in SCENARIOS.values():
+            env_id = scenario.env_id(version)
+            if env_id not in gym.registry:
+                gym.register(
+                    id=env_id,
+                    entry_point=ENTRY_POINT,
+                    max_episode_steps=default_max_episode_steps(scenario),
+                    kwargs={"scenario": scenario.name, "version": version},
+                )

@@ -11,6 +11,7 @@ import dataclasses
 import itertools
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -116,6 +117,38 @@ class Task:
         """Reference wheel displacement (m), velocity (m/s) and acceleration (m/s^2) at ``t_s``."""
         s = self.scenario
         return scenarios.min_jerk(t_s, s.move_start_s, s.move_duration_s, s.goal_m)
+
+    def step_info(
+        self,
+        readings: tuple[float, ...],
+        t: float,
+        wheel_radius_m: float,
+        torque_nm: float,
+        bump_on: bool,
+        external_force_n: float,
+    ) -> tuple[dict[str, Any], tuple[float, float, float]]:
+        """Ground truth of a step from the physics' readings at time ``t`` (s), and the
+        reference then; tracking terms use the true state, not the sensors."""
+        psi, theta, _, _, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
+        ref = self.reference(t)
+        x = wheel_radius_m * theta
+        info = {
+            "x": x,
+            "x_ref": ref[0],
+            "tracking_error": ref[0] - x,
+            "pitch_rad": psi,
+            "tau_d": np.array((d_psi, d_theta)),
+            "torque_nm": torque_nm,
+            "grip_force_n": grip,
+            "cart_x_m": cart_x,
+            "cart_velocity_mps": cart_v,
+            "axle_x_m": axle_x,
+            "slope_rad": slope,
+            "bump_active": bump_on,
+            "external_force_n": external_force_n,
+            "time_s": t,
+        }
+        return info, ref
 
     def new_episode(
         self, rng: np.random.Generator, params: Mapping[str, float], dt: float, steps: int

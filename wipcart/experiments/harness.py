@@ -85,12 +85,14 @@ def benchmark(
     seed: int = 0,
     progress: bool = True,
     env_kwargs: Mapping[str, Any] | None = None,
+    figures: bool = True,
 ) -> dict[str, Any]:
     """Run (or resume) the paired benchmark; write the result files; return the summary.
 
-    ``env_kwargs`` go to every ``gym.make`` (e.g. ``sensor_noise_std``,
+    ``env_kwargs`` go to every ``gym.make`` (e.g. ``sensor_noise_scale``,
     ``action_delay_steps`` for a robustness test); the controllers are built for the
-    env's nominal robot, so they do not know of them.
+    env's nominal robot, so they do not know of them. ``figures=False`` skips the
+    distribution and example-episode figures (a robustness grid draws its own).
     """
     env_ids = list(env_ids)
     controllers = list(controllers)
@@ -159,7 +161,7 @@ def benchmark(
     write_text_atomic(out / "summary.json", json_text(summary))
     summary["markdown"] = summary_markdown(summary)
     write_text_atomic(out / "summary.md", summary["markdown"])
-    summary["figures"] = plots.benchmark_figures(out, wanted, names, env_ids)
+    summary["figures"] = plots.benchmark_figures(out, wanted, names, env_ids) if figures else []
     return summary
 
 

@@ -15,7 +15,7 @@ of its trace where that rule would have ended it (:func:`cut_trace`). Up to that
 trajectory is the one an env with that rule plays (the rule only ends episodes), so the
 metrics of the cut trace are that env's, exactly.
 
-The drift guard's digests (:func:`digests`) are a few ``-v1`` episodes' figures, which
+The drift guard's digests (:func:`digests`) are a few ``-v1`` and ``-v2`` episodes' figures, which
 ``tests/test_physics_check.py`` compares with the committed ones.
 """
 
@@ -308,12 +308,17 @@ def columns(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     return out
 
 
-# The drift guard's episodes (tests/test_physics_check.py): a few of each cart id, under
-# the paper's controller; PushCartBump's episode 242 loses the cart on MuJoCo 4.1.0.
+# The drift guard's episodes (tests/test_physics_check.py): a few of each cart id of both
+# versions, under the paper's controller; PushCartBump-v1's episode 242 loses the cart on
+# MuJoCo 4.1.0 (a damper spike, docs/physics.md).
 DIGEST_EPISODES: dict[str, tuple[int, ...]] = {
-    "wipcart/PushCartBump-v1": (0, 1, 2, 3, 242),
-    "wipcart/PullCart-v1": (0, 1),
-    "wipcart/PushCartRamp-v1": (0, 1),
+    f"wipcart/{name}-v{version}": episodes
+    for version in (1, 2)
+    for name, episodes in (
+        ("PushCartBump", (0, 1, 2, 3, 242)),
+        ("PullCart", (0, 1)),
+        ("PushCartRamp", (0, 1)),
+    )
 }
 DIGEST_CONTROLLER = "lqr_dob_ff"
 # Compared to a relative tolerance (floats) and exactly (counts).

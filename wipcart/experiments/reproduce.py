@@ -20,6 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from wipcart.baselines import margins
 from wipcart.baselines.controllers import OBSERVER_SETTLING_S
 from wipcart.baselines.identification import compensating_direction, equivalent_pitch_row
 from wipcart.baselines.lqr import (
@@ -48,7 +49,16 @@ COMPARED = (
     "lqr_dob_ff_2dof",
 )
 DETECTOR_EPISODES = 30
-BUMP_FREE_IDS = ("wipcart/RampTraverse-v1", "wipcart/PushCartRamp-v1", "wipcart/PullCart-v1")
+BUMP_FREE_IDS = ("wipcart/RampTraverse-v2", "wipcart/PushCartRamp-v2", "wipcart/PullCart-v2")
+# The paper's experiments run with ideal sensing (the true state, no delay), as the paper
+# reports them; the report also shows the rows and the detector under -v2's default sensing.
+IDEAL: dict[str, Any] = {"sensor_noise_scale": 0.0, "action_delay_steps": 0}
+SENSING_CASES: dict[str, dict[str, Any]] = {
+    "ideal": IDEAL,
+    "default (-v2)": {},
+    "2x noise": {"sensor_noise_scale": 2.0},
+}
+MARGIN_DELAYS = (0, 1, 3)
 # Effects a real robot has and the nominal simulation does not, tried on the two steady
 # errors smaller than the paper's: the robustness table's sensor noise (README), a delay,
 # an IMU pitch bias, and a D whose scale is off (each noisy case over GAP_SEEDS).
@@ -86,8 +96,8 @@ def settling_time_s(t: np.ndarray, y: np.ndarray, target: float, start_s: float)
     return math.inf if last == len(t) - 1 else float(t[last + 1] - start_s)
 
 
-def _nominal(env_id: str) -> Any:
-    return gym.make(env_id, randomize=False)
+def _nominal(env_id: str, sensing: dict[str, Any] = IDEAL) -> Any:
+    return gym.make(env_id, randomize=False, **sensing)
 
 
 def observer_experiment() -> dict[str, Any]:
@@ -100,7 +110,7 @@ def observer_experiment() -> dict[str, Any]:
     needs, :mod:`wipcart.baselines.identification`), computed from the true generalised
     disturbance; the moment ``F h`` about the axle is reported beside it.
     """
-    env = _nominal("wipcart/ObserverTest-v1")
+    env = _nominal("wipcart/ObserverTest-v2")
     p = env.unwrapped.nominal_params
     paper = controller("lqr_dob_ff", env)
     trace = rollout(env, paper, seed=0)
@@ -144,9 +154,10 @@ def observer_experiment() -> dict[str, Any]:
     }
 
 
-def compare_experiment(env_id: str) -> dict[str, Any]:
-    """Run every compared controller on the nominal episode of ``env_id``."""
-    env = _nominal(env_id)
+def compare_experiment(env_id: str, sensing: dict[str, Any] = IDEAL) -> dict[str, Any]:
+    """Run every compared controller on the nominal episode of ``env_id`` (ideal sensing
+    unless ``sensing`` gives the env's sensing keywords)."""
+    env = _nominal(env_id, sensing)
     rows = {}
     traces = {}
     for name in COMPARED:
@@ -201,36 +212,41 @@ def breakaway(trace: Trace) -> dict[str, float]:
     }
 
 
-def detector_experiment(episodes: int = DETECTOR_EPISODES) -> dict[str, Any]:
+def detector_experiment(
+    episodes: int = DETECTOR_EPISODES,
+    sensing: dict[str, Any] = IDEAL,
+    names: tuple[str, ...] = ("lqr_dob_ff", "lqr_dob_ff_exact"),
+) -> dict[str, Any]:
     """Bumps caught, latency and false alarms of the collision detector.
 
     Measured on the benchmark's test episodes (``episode_seed(0, env_id, i)``, test split),
     not on the train-split seeds 0-29 its threshold was chosen on
     (:data:`wipcart.baselines.detector.DEFAULT_THRESHOLD_NM`). Bumps: PushCartBump under
     the paper's controller. False alarms: bump-free episodes of RampTraverse,
-    PushCartRamp and PullCart under the paper's controller and the exact variant.
+    PushCartRamp and PullCart under ``names`` (the paper's controller and the exact
+    variant). ``sensing``: the env's sensing keywords (ideal by default).
     """
 
     def episodes_of(env_id: str) -> list[int]:
         return [episode_seed(0, env_id, i) for i in range(episodes)]
 
     test = {"split": "test"}
-    env = gym.make("wipcart/PushCartBump-v1")
+    env = gym.make("wipcart/PushCartBump-v2", **sensing)
     paper = controller("lqr_dob_ff", env)
     threshold = paper.detector.threshold_nm
     bumps: list[dict[str, Any]] = []
     unmatched = 0
-    for seed in episodes_of("wipcart/PushCartBump-v1"):
+    for seed in episodes_of("wipcart/PushCartBump-v2"):
         records, false_alarms = match_bumps(rollout(env, paper, seed=seed, options=test))
         bumps.extend(records)
         unmatched += false_alarms
     quiet: dict[str, dict[str, int]] = {}
     peak: dict[str, float] = {}
-    for name in ("lqr_dob_ff", "lqr_dob_ff_exact"):
+    for name in names:
         quiet[name] = {}
         peak[name] = 0.0
         for env_id in BUMP_FREE_IDS:
-            e = gym.make(env_id)
+            e = gym.make(env_id, **sensing)
             c = controller(name, e)
             alarms = 0
             for seed in episodes_of(env_id):
@@ -262,10 +278,53 @@ def detector_experiment(episodes: int = DETECTOR_EPISODES) -> dict[str, Any]:
     }
 
 
+def sensing_rows() -> dict[str, dict[str, dict[str, Any]]]:
+    """The two ramp experiments' rows again under -v2's default sensing: env id ->
+    controller -> steady and RMS error (m) and whether it fell."""
+    out = {}
+    for env_id in ("wipcart/RampTraverse-v2", "wipcart/PushCartRamp-v2"):
+        rows = compare_experiment(env_id, SENSING_CASES["default (-v2)"])["rows"]
+        keys = ("steady_error_m", "rms_error_m", "fell")
+        out[env_id] = {name: {k: row[k] for k in keys} for name, row in rows.items()}
+    return out
+
+
+def detector_sensing(ideal: dict[str, Any]) -> dict[str, dict[str, float]]:
+    """The detector of the paper's controller under each of :data:`SENSING_CASES` (the
+    ideal case is ``ideal``, :func:`detector_experiment`'s result): detection rate,
+    latency (s), false alarms in the bump-free episodes and alarms away from any bump."""
+    out = {}
+    for case, sensing in SENSING_CASES.items():
+        d = (
+            ideal
+            if sensing is IDEAL
+            else detector_experiment(sensing=sensing, names=("lqr_dob_ff",))
+        )
+        out[case] = {
+            "detection_rate": d["detection_rate"],
+            "latency_median_s": d["latency_median_s"],
+            "latency_max_s": d["latency_max_s"],
+            "alarms_not_near_a_bump": d["alarms_not_near_a_bump"],
+            "false_alarms_bump_free": sum(d["false_alarms_bump_free"]["lqr_dob_ff"].values()),
+            "peak_statistic_bump_free_nm": d["peak_statistic_bump_free_nm"]["lqr_dob_ff"],
+        }
+    return out
+
+
+def loop_margins() -> dict[str, dict[str, dict[str, Any]]]:
+    """Gain and phase margins (:func:`wipcart.baselines.margins.margins`) of every compared
+    row on the nominal robot, at each of :data:`MARGIN_DELAYS` periods of delay."""
+    env = _nominal("wipcart/RampTraverse-v2")
+    return {
+        name: {str(d): margins.margins(controller(name, env), d) for d in MARGIN_DELAYS}
+        for name in COMPARED
+    }
+
+
 def calibration() -> dict[str, Any]:
     """The LQR weight rule, the gains and the disturbance directions, with the shipped
     identification experiments (``wipcart identify``)."""
-    env = _nominal("wipcart/RampTraverse-v1")
+    env = _nominal("wipcart/RampTraverse-v2")
     p = env.unwrapped.nominal_params
     c = controller("lqr_dob_ff", env)
     d_closed = compensating_direction(c.model, c.gains).ravel()
@@ -308,8 +367,8 @@ def gap_experiment() -> dict[str, dict[str, float]]:
         kwargs = dict(kwargs)
         scale = kwargs.pop("d_scale", 1.0)
         rows[case] = {}
-        for env_id in ("wipcart/RampTraverse-v1", "wipcart/PushCartRamp-v1"):
-            env = gym.make(env_id, randomize=False, **kwargs)
+        for env_id in ("wipcart/RampTraverse-v2", "wipcart/PushCartRamp-v2"):
+            env = gym.make(env_id, randomize=False, **{**IDEAL, **kwargs})
             d = controller("lqr_dob_ff", env).disturbance_direction
             c = controller("lqr_dob_ff", env, disturbance_direction=scale * d)
             errors = [
@@ -326,12 +385,13 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     obs = observer_experiment()
-    ramp = compare_experiment("wipcart/RampTraverse-v1")
-    cart = compare_experiment("wipcart/PushCartRamp-v1")
+    ramp = compare_experiment("wipcart/RampTraverse-v2")
+    cart = compare_experiment("wipcart/PushCartRamp-v2")
     cart_break = {
         name: breakaway(cart["_traces"][name]) for name in ("lqr_dob_ff", "lqr_dob_ff_handforce")
     }
     det = detector_experiment()
+    det_sensing = detector_sensing(det)
     gap = gap_experiment()
     cal = calibration()
     steady = {f"ramp_error_{k}_m": v["steady_error_m"] for k, v in ramp["rows"].items()}
@@ -363,6 +423,8 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         "cart_ramp": {**_public(cart), "breakaway": cart_break},
         "detector": _public(det),
         "gap": gap,
+        "sensing": {"rows": sensing_rows(), "detector": det_sensing},
+        "margins": loop_margins(),
         "gap_seeds": GAP_SEEDS,
         "calibration": cal,
         "figures": figures,

@@ -398,3 +398,82 @@ def paired_failures(candidate: ArrayLike, baseline: ArrayLike) -> dict[str, floa
     tail = sum(math.comb(b + c, i) for i in range(min(b, c) + 1)) / 2 ** (b + c)  # ints: exact
     both = int(np.sum(x * y))
     return {"only_candidate": b, "only_baseline": c, "both": both, "p_value": min(1.0, 2 * tail)}
+
+
+# Safety as non-inferiority (docs/design.md): at most this many more safety events per
+# episode (the paired bootstrap's 95 % upper bound) and this many more failures per 1000
+# episodes than the reference; judged on 1000 paired episodes.
+SAFETY_EVENTS_MARGIN = 0.03
+FAILURES_MARGIN_PER_1000 = 2
+NON_INFERIORITY_EPISODES = 1000
+
+
+def safety_non_inferiority(
+    candidate_events: ArrayLike,
+    reference_events: ArrayLike,
+    candidate_failed: ArrayLike,
+    reference_failed: ArrayLike,
+    *,
+    n_resamples: int = 2000,
+    seed: int = 0,
+) -> dict[str, float | bool]:
+    """Whether a candidate is as safe as the reference, within margins, on paired episodes.
+
+    Non-inferior means both: the upper end of the paired bootstrap 95 % interval of
+    ``mean(candidate_events - reference_events)`` (the two-sided interval's, i.e. a
+    one-sided 97.5 % bound) is at most :data:`SAFETY_EVENTS_MARGIN`, and the candidate's
+    failures are at most the reference's plus :data:`FAILURES_MARGIN_PER_1000` per 1000
+    episodes (2 on 1000). "No more events" on 100 episodes decides nothing; this bounds the
+    size of a difference instead.
+
+    Parameters
+    ----------
+    candidate_events, reference_events : array_like
+        Safety events per episode, paired by index.
+    candidate_failed, reference_failed : array_like
+        0/1 per episode (1 = failed), paired by index.
+    n_resamples, seed
+        Bootstrap settings, as in :func:`bootstrap_ci`.
+
+    Returns
+    -------
+    dict
+        ``events_difference`` (mean), ``events_upper_bound``, ``events_margin``,
+        ``failures`` and ``reference_failures`` (counts), ``failures_allowed`` (the
+        reference's plus the margin for this many episodes), ``episodes``,
+        ``non_inferior`` (bool) and ``enough_episodes`` (at least
+        :data:`NON_INFERIORITY_EPISODES`).
+
+    Raises
+    ------
+    ValueError
+        As :func:`paired_bootstrap_ci` and :func:`paired_failures` for the inputs.
+
+    Examples
+    --------
+    >>> r = safety_non_inferiority([0, 1] * 500, [0, 1] * 500, [0] * 1000, [0] * 1000)
+    >>> r["events_upper_bound"], r["failures_allowed"], r["non_inferior"]
+    (0.0, 2.0, True)
+    """
+    x, y = _as_pair(candidate_events, reference_events, "candidate_events", "reference_events")
+    failed = paired_failures(candidate_failed, reference_failed)
+    if len(np.asarray(candidate_failed)) != x.size:
+        raise ValueError(
+            f"the failures ({len(np.asarray(candidate_failed))}) and the events ({x.size}) "
+            "must describe the same episodes"
+        )
+    _, upper = paired_bootstrap_ci(x, y, n_resamples=n_resamples, seed=seed)
+    n_fail = failed["only_candidate"] + failed["both"]
+    n_ref = failed["only_baseline"] + failed["both"]
+    allowed = n_ref + FAILURES_MARGIN_PER_1000 * x.size / 1000
+    return {
+        "events_difference": float(np.mean(x - y)),
+        "events_upper_bound": upper,
+        "events_margin": SAFETY_EVENTS_MARGIN,
+        "failures": n_fail,
+        "reference_failures": n_ref,
+        "failures_allowed": allowed,
+        "episodes": int(x.size),
+        "non_inferior": bool(upper <= SAFETY_EVENTS_MARGIN and n_fail <= allowed),
+        "enough_episodes": bool(x.size >= NON_INFERIORITY_EPISODES),
+    }

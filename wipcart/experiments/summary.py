@@ -63,6 +63,12 @@ def benchmark_summary(
             env_res["comparisons"][n]["failed"] = stats.paired_failures(
                 [int(r["failed"]) for r in rs], [int(r["failed"]) for r in ref_rows]
             )
+            env_res["comparisons"][n]["safety"] = stats.safety_non_inferiority(
+                [float(r["safety_events"]) for r in rs],
+                [float(r["safety_events"]) for r in ref_rows],
+                [int(r["failed"]) for r in rs],
+                [int(r["failed"]) for r in ref_rows],
+            )
         result["envs"][env_id] = env_res
     return result
 
@@ -124,7 +130,36 @@ def summary_markdown(summary: dict[str, Any]) -> str:
                 f"Failures paired against `{ref}` (episodes failed only by the controller / "
                 "only by the reference; exact two-sided McNemar p): " + "; ".join(paired) + ".",
             ]
+        lines += _safety_lines(env_res["comparisons"], ref)
     return "\n".join(lines) + "\n"
+
+
+def _safety_lines(comparisons: dict[str, Any], ref: str) -> list[str]:
+    """The safety verdict per controller: non-inferior to ``ref`` or not, and whether the
+    episodes are enough to decide (:func:`~wipcart.experiments.stats.safety_non_inferiority`)."""
+    verdicts = []
+    for name, cmp_ in comparisons.items():
+        if "safety" not in cmp_:  # a summary written before the criterion
+            continue
+        v = cmp_["safety"]
+        verdict = "non-inferior" if v["non_inferior"] else "not shown non-inferior"
+        if not v["enough_episodes"]:
+            verdict += f" (indicative: {v['episodes']} < {stats.NON_INFERIORITY_EPISODES} episodes)"
+        verdicts.append(
+            f"`{name}` Δ events/ep {v['events_difference']:+.3f} "
+            f"(upper {v['events_upper_bound']:+.3f}), "
+            f"failures {v['failures']} vs {v['reference_failures']} "
+            f"(allowed {v['failures_allowed']:g}): {verdict}"
+        )
+    if not verdicts:
+        return []
+    return [
+        "",
+        f"Safety against `{ref}` (non-inferior: 95 % paired bootstrap upper bound of Δ safety "
+        f"events per episode <= +{stats.SAFETY_EVENTS_MARGIN:g} and failures <= the "
+        f"reference's + {stats.FAILURES_MARGIN_PER_1000} per 1000 episodes, decided on "
+        f"{stats.NON_INFERIORITY_EPISODES} paired episodes): " + "; ".join(verdicts) + ".",
+    ]
 
 
 def _ci(s: dict[str, float]) -> str:

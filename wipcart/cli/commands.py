@@ -1,0 +1,271 @@
+"""The handlers of the ``wipcart`` subcommands: each reads its parsed arguments, calls the
+package and prints the result (:mod:`wipcart.cli` parses and reports errors)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import Any
+
+from wipcart.core.checks import parse_float_values, parse_yaml_values
+from wipcart.core.errors import UsageError
+from wipcart.core.files import json_text
+from wipcart.envs.scenarios import ENV_IDS
+
+
+def cmd_envs(args: argparse.Namespace) -> int:
+    for env_id in ENV_IDS:
+        print(env_id)
+    return 0
+
+
+def cmd_model(args: argparse.Namespace) -> int:
+    from wipcart.envs import model, params, scenarios
+
+    scenario = scenarios.by_env_id(args.env, UsageError)
+    version = scenarios.version_of(args.env)
+    given = parse_float_values(args.param, "--param")
+    try:
+        p = params.nominal({**version.param_defaults, **scenario.param_defaults, **given})
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    xml = model.scene_xml(
+        p,
+        with_cart=scenario.with_cart,
+        with_ramp=scenario.with_ramp,
+        integrator=version.integrator,
+        imu=version.sensor_noise_scale > 0,
+    )
+    print(xml)
+    return 0
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from wipcart.experiments import bench
+
+    report = bench.run(steps=args.steps, repeats=args.repeats)
+    print(json_text(report))
+    return 0
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    from wipcart.experiments import reproduce
+
+    result = reproduce.run(args.out)
+    print(json_text(result["summary"]))
+    print(f"wrote {args.out}/reproduction.json, reproduction.md and figures", file=sys.stderr)
+    return 0
+
+
+def cmd_benchmark(args: argparse.Namespace) -> int:
+    from wipcart.experiments import harness
+
+    summary = harness.benchmark(
+        env_ids=_split_list(args.env),
+        controllers=_split_list(args.controllers),
+        env_kwargs=parse_yaml_values(args.env_arg, "--env-arg"),
+        **_episode_set(args),
+    )
+    print(summary["markdown"])
+    return 0
+
+
+def cmd_robustness(args: argparse.Namespace) -> int:
+    from wipcart.experiments import robustness
+
+    grid = robustness.run(
+        _split_list(args.env),
+        _split_list(args.controllers),
+        noise_scales=[_number(v, "--noise-scales", float) for v in _split_list(args.noise_scales)],
+        delays=[_number(v, "--delays", int) for v in _split_list(args.delays)],
+        **_episode_set(args),
+    )
+    print(robustness.markdown(grid))
+    return 0
+
+
+def _episode_set(args: argparse.Namespace) -> dict[str, Any]:
+    """The paired episode set's keywords of ``benchmark`` and ``robustness``."""
+    return {
+        "episodes": args.episodes,
+        "split": args.split,
+        "out_dir": args.out,
+        "workers": args.workers,
+        "seed": args.seed,
+        "progress": not args.no_progress,
+    }
+
+
+def _number(text: str, option: str, kind: type) -> Any:
+    try:
+        return kind(text)
+    except ValueError as err:
+        raise UsageError(f"{option} takes numbers ({kind.__name__}), got {text!r}") from err
+
+
+def _physics_chore(args: argparse.Namespace, out: Path) -> bool:
+    """The single-purpose options of ``physics-check``; True if one of them was given."""
+    from wipcart.experiments import physics_check, physics_runs
+
+    if args.rates:
+        paths = physics_runs.measure_rates(out)
+        if not paths:
+            raise UsageError(f"no run of the installed MuJoCo under {out} to time")
+        print(f"measured {len(paths)} runs under {out}", file=sys.stderr)
+    elif args.digests:
+        Path(args.digests).write_text(json_text(physics_runs.digests()))
+        print(f"wrote {args.digests}", file=sys.stderr)
+    elif args.grip_event:
+        print(f"wrote {out / physics_check.grip_figure(out)}", file=sys.stderr)
+    else:
+        return False
+    return True
+
+
+def cmd_physics_check(args: argparse.Namespace) -> int:
+    from wipcart.experiments import physics_check, physics_runs, specs
+
+    out = Path(args.out)
+    if _physics_chore(args, out):
+        return 0
+    controllers = _split_list(args.controllers)
+    env_ids = [env_id for env_id, _ in physics_runs.EPISODE_SET]
+    specs.validate(env_ids, controllers, 1, args.workers, physics_runs.SPLIT)
+    settings = _split_list(args.setting) if args.setting else list(physics_runs.SETTINGS)
+    bases = _split_list(args.physics)
+    reference = args.reference or physics_check.REFERENCE_RELEASE
+    text = physics_check.check(
+        out, bases, settings, controllers, args.workers, reference, args.episode_set
+    )
+    print(text)
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from wipcart.experiments import evaluate
+
+    result = evaluate.evaluate(
+        args.env, args.controller, args.episodes, args.split, args.seed, args.video
+    )
+    print(json_text(result))
+    return 0
+
+
+def cmd_snapshot(args: argparse.Namespace) -> int:
+    from wipcart.experiments import evaluate
+
+    print(
+        evaluate.snapshot(
+            args.env, args.out, args.controller, args.time, width=args.width, height=args.height
+        )
+    )
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from wipcart.agents import training
+    from wipcart.experiments import plots
+
+    result = training.train(
+        env_id=args.env,
+        algo=args.algo,
+        base=args.base,
+        timesteps=args.timesteps,
+        seed=args.seed,
+        out_dir=args.out,
+        config=args.config,
+        overrides=args.set,
+        resume=args.resume,
+        n_envs=args.n_envs,
+        progress=not args.no_progress,
+        command=" ".join(["wipcart", *args.argv]),
+    )
+    plots.plot_learning_curve(Path(result["out"]))
+    print(json_text(result))
+    return 0
+
+
+def cmd_tune(args: argparse.Namespace) -> int:
+    from wipcart.calibration import tune
+
+    counts = {n: getattr(args, n) for n in ("trials", "episodes", "validation_episodes")}
+    result = tune.search(
+        args.env,
+        seed=args.seed,
+        workers=args.workers,
+        params=parse_float_values(args.param, "--param"),
+        **{n: v for n, v in counts.items() if not isinstance(v, TuneDefault)},  # else its own
+        log_dir=Path(args.out) if args.out else None,
+    )
+    if args.write:
+        tune.write_entry(result["entry"])
+    if args.out:
+        print(f"wrote {result['trial_log']}", file=sys.stderr)
+    print(json_text(result["entry"]))
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from wipcart.experiments import sweep
+
+    result = sweep.run_sweep(
+        args.config,
+        args.out,
+        address=args.address,
+        num_cpus=args.num_cpus,
+        progress=not args.no_progress,
+    )
+    print(json_text({k: v for k, v in result.items() if k != "leaderboard"}))
+    print(f"leaderboard: {Path(args.out) / 'leaderboard' / 'leaderboard.md'}", file=sys.stderr)
+    return 1 if result.get("failed") else 0
+
+
+def cmd_leaderboard(args: argparse.Namespace) -> int:
+    from wipcart.experiments import leaderboard
+
+    leaderboard.write_leaderboard(args.dir)
+    print((Path(args.dir) / "leaderboard" / "leaderboard.md").read_text())
+    return 0
+
+
+def cmd_ship(args: argparse.Namespace) -> int:
+    from wipcart.experiments import shipping
+
+    print(json_text(shipping.ship(args.dir, args.method, args.name)))
+    return 0
+
+
+def cmd_identify(args: argparse.Namespace) -> int:
+    from wipcart.calibration import identify
+    from wipcart.envs import params
+
+    try:  # a robot the baseline's design cannot take says why, too
+        p = params.nominal(parse_float_values(args.param, "--param"))
+        entry = {**identify.identify(p), "command": " ".join(["wipcart", *args.argv])}
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+    if args.write:
+        identify.write_entry(entry)
+    print(json_text(entry))
+    return 0
+
+
+def _split_list(text: str) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    if not items:
+        raise UsageError(f"expected a comma-separated list, got {text!r}")
+    return items
+
+
+class TuneDefault:
+    """The :mod:`wipcart.calibration.tune` constant ``name`` as a default of ``wipcart tune``,
+    imported only when ``--help`` shows it: every command would pay that import (seconds)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __str__(self) -> str:
+        from wipcart.calibration import tune
+
+        return str(getattr(tune, self.name))
