@@ -178,3 +178,37 @@ def test_store_replaces_the_entry_with_the_same_key_and_the_next_lookup_sees_it(
     calibrated.store(path, other_env, "about v2", key=("robot", "env_id"), sort_by="env_id")
     assert [e["env_id"] for e in calibrated.entries(path)] == ["a", "b", "c"]
     calibrated.entries.cache_clear()
+
+
+def test_on_v2_robustness_is_a_constraint_of_the_search(monkeypatch):
+    pytest.importorskip("optuna")
+    from wipcart.baselines import margins
+    from wipcart.calibration.factory import controller as make_controller
+
+    monkeypatch.setattr(tune, "VALIDATED", 1)
+    seen = []
+    real = tune._sensing_constraints
+
+    def spy(trial, hard, run):
+        values = real(trial, hard, run)
+        seen.append((trial, values))
+        return values
+
+    monkeypatch.setattr(tune, "_sensing_constraints", spy)
+    result = tune.search(
+        "wipcart/PullCart-v2", trials=2, episodes=1, workers=1, validation_episodes=1
+    )
+    assert (
+        "gain margin >= 6 dB and phase margin >= 30 deg with 1 period(s)"
+        in result["entry"]["search"]["constraints"]
+    )
+    assert len(seen) == 2  # both trials' loops were robust enough to be run
+    trial, values = seen[0]
+    # The margins constraint is the margins of the trial's controller, with -v2's delay.
+    env = gym.make("wipcart/PullCart-v2")
+    settings = tune._settings(trial)
+    c = make_controller(settings.pop("name"), env, **settings)
+    m = margins.margins(c, 1)
+    assert values[:2] == [6.0 - m["gain_margin_db"], 30.0 - m["phase_margin_deg"]]
+    assert trial.user_attrs["failures_at_2_extra_periods"] == values[2] >= 0
+    assert len(trial.user_attrs["constraints"]) == 8

@@ -13,7 +13,11 @@ from seed 0 and are never seen):
 - constraints: no more failures and no more safety events than ``lqr_dob_ff`` on the
   same episodes, torque saturation on at most 1 % of steps, and a sampled linear loop
   that stays stable for gains scaled by 0.5-2 and for one extra period of delay
-  (:func:`wipcart.baselines.lqr.sampled_loop_margins`);
+  (:func:`wipcart.baselines.lqr.sampled_loop_margins`); from ``-v2`` (real sensing)
+  robustness is a constraint of the search too (:data:`SENSING_CONSTRAINTS`): gain margin
+  >= 6 dB and phase margin >= 30 deg at the plant input of the sampled loop with the id's
+  delay (:func:`wipcart.baselines.margins.margins`), and no failure on the same episodes
+  with 2 extra periods of delay nor at ``sensor_noise_scale=2``;
 - validation: the :data:`VALIDATED` best feasible settings and the feasible starting
   settings are run again on :data:`VALIDATION_EPISODES` other train episodes (seed set
   :data:`VALIDATION_SEED`), and the best that meets the constraints there is chosen
@@ -39,7 +43,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from wipcart.baselines import calibrated
+from wipcart.baselines import calibrated, margins
 from wipcart.baselines.controllers import OBSERVER_SETTLING_S
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import calibrated_weights, lqr_gains, sampled_loop_margins
@@ -47,7 +51,7 @@ from wipcart.calibration.factory import controller as make_controller
 from wipcart.calibration.identify import paper_direction
 from wipcart.core.errors import UsageError, install_hint
 from wipcart.core.files import write_text_atomic
-from wipcart.envs.scenarios import check_env_id
+from wipcart.envs.scenarios import check_env_id, version_of
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import episode_seed, rollout
 
@@ -67,15 +71,22 @@ SPACE = {  # log-uniform ranges of the LQR weights, 1/rad^2 and 1/(rad/s)^2 (R =
 SETTLING_RANGE_S = (0.2, 8.0)
 UNSTABLE_PENALTY_M = 100.0  # objective of a candidate whose sampled loop is not robust
 STIFF_Q = (100.0, 1000.0, 1.0, 10.0)  # a stiffer position loop, a second starting point
+# From -v2: the margins a deployable loop keeps (dB, deg) and the harder sensing on which
+# the tuning episodes must not fail (env keywords, the delay added to the id's own).
+MIN_GAIN_MARGIN_DB = 6.0
+MIN_PHASE_MARGIN_DEG = 30.0
+EXTRA_DELAY_STEPS = 2
+HARD_NOISE_SCALE = 2.0
 
 _ENVS: dict[tuple, Any] = {}
 
 
 def _episode(task: tuple[str, dict[str, float], dict[str, Any], int]) -> dict[str, float]:
     env_id, overrides, settings, seed = task
-    key = (env_id, tuple(sorted(overrides.items())))
+    sensing = settings.pop("sensing", {})
+    key = (env_id, tuple(sorted(overrides.items())), tuple(sorted(sensing.items())))
     if key not in _ENVS:
-        _ENVS[key] = gym.make(env_id, params=overrides)
+        _ENVS[key] = gym.make(env_id, params=overrides, **sensing)
     env = _ENVS[key]
     name = settings.pop("name", "lqr_dob_ff")
     # The factory identifies D for a robot without shipped data (a --param search).
@@ -142,6 +153,7 @@ def search(
         return _totals(results)
 
     reference = run({"name": "lqr_dob_ff"})
+    hard = _hard_sensing(env_id, overrides)
 
     def objective(trial: Any) -> float:
         q = [trial.suggest_float(k, *rng, log=True) for k, rng in SPACE.items()]
@@ -150,22 +162,22 @@ def search(
         margins = sampled_loop_margins(model, lqr_gains(model, q), dt)
         trial.set_user_attr("robust", margins["robust"])
         if not margins["robust"]:  # never run: an unstable loop is not a candidate
-            _constrain(trial, [0.0, 0.0, 0.0, 1.0])
+            _constrain(trial, [0.0, 0.0, 0.0, 1.0] + [0.0] * (0 if hard is None else 4))
             return UNSTABLE_PENALTY_M
         d, _ = paper_direction(p, q)
         trial.set_user_attr("D_identified", d.ravel().tolist())
         totals = run(_settings(trial))
         for key, value in totals.items():
             trial.set_user_attr(key, value)
-        _constrain(
-            trial,
-            [
-                float(totals["failures"] - reference["failures"]),
-                float(totals["safety_events"] - reference["safety_events"]),
-                totals["saturation"] - MAX_SATURATION,
-                0.0,
-            ],
-        )
+        values = [
+            float(totals["failures"] - reference["failures"]),
+            float(totals["safety_events"] - reference["safety_events"]),
+            totals["saturation"] - MAX_SATURATION,
+            0.0,
+        ]
+        if hard is not None:
+            values += _sensing_constraints(trial, hard, run)
+        _constrain(trial, values)
         return totals["rms_m"]
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
@@ -213,7 +225,15 @@ def search(
             "objective": "mean RMS tracking error [m], train split",
             "constraints": "failures and safety events <= lqr_dob_ff's on the same episodes; "
             "torque saturation <= 1 % of steps; stable for gains x0.5-2 and one period of "
-            "delay; the same (but stability) on the validation episodes",
+            "delay; the same (but stability) on the validation episodes"
+            + (
+                ""
+                if hard is None
+                else f"; gain margin >= {MIN_GAIN_MARGIN_DB:g} dB and phase margin >= "
+                f"{MIN_PHASE_MARGIN_DEG:g} deg with {hard['delay_steps']} period(s) of delay; "
+                f"no failure with {EXTRA_DELAY_STEPS} extra periods of delay nor at "
+                f"sensor_noise_scale={HARD_NOISE_SCALE:g}"
+            ),
             "episodes": episodes,
             "episode_seeds": f"episode_seed({TUNING_SEED}, env_id, i), i < {episodes}",
             "trials": trials,
@@ -238,6 +258,51 @@ def search(
         write_text_atomic(log, result["trials_csv"])
         result["trial_log"] = str(log)
     return result
+
+
+def _hard_sensing(env_id: str, overrides: dict[str, float]) -> dict[str, Any] | None:
+    """For a ``-v2`` id (real sensing): the id's delay, its env for the margins' controller,
+    and the two harder sensings of :data:`SENSING_CONSTRAINTS`; None for ``-v1``."""
+    if version_of(env_id).number < 2:
+        return None
+    env = gym.make(env_id, params=overrides)
+    delay = env.unwrapped.delay.steps
+    return {
+        "env": env,
+        "delay_steps": delay,
+        "sensings": (
+            {"action_delay_steps": delay + EXTRA_DELAY_STEPS},
+            {"sensor_noise_scale": HARD_NOISE_SCALE},
+        ),
+    }
+
+
+SENSING_CONSTRAINTS = (
+    "gain_margin_below_6_db",
+    "phase_margin_below_30_deg",
+    "failures_at_2_extra_periods",
+    "failures_at_2x_noise",
+)
+
+
+def _sensing_constraints(trial: Any, hard: dict[str, Any], run: Any) -> list[float]:
+    """The trial's values of :data:`SENSING_CONSTRAINTS` (feasible when <= 0): its loop's
+    margins with the id's delay, and its failures on the tuning episodes under each harder
+    sensing; recorded as the trial's attributes."""
+    settings = _settings(trial)
+    name = settings.pop("name")
+    m = margins.margins(make_controller(name, hard["env"], **settings), hard["delay_steps"])
+    trial.set_user_attr("gain_margin_db", m["gain_margin_db"])
+    trial.set_user_attr("phase_margin_deg", m["phase_margin_deg"])
+    values = [
+        MIN_GAIN_MARGIN_DB - m["gain_margin_db"],
+        MIN_PHASE_MARGIN_DEG - m["phase_margin_deg"],
+    ]
+    for sensing, key in zip(hard["sensings"], SENSING_CONSTRAINTS[2:], strict=True):
+        failures = run({**_settings(trial), "sensing": sensing})["failures"]
+        trial.set_user_attr(key, failures)
+        values.append(float(failures))
+    return values
 
 
 def _settings(trial: Any) -> dict[str, Any]:
@@ -283,7 +348,7 @@ CONSTRAINTS = ("failures", "extra_safety_events", "saturation_over_1_percent", "
 
 def _constrain(trial: Any, values: list[float]) -> None:
     """Feasible when every value is <= 0 (Optuna's convention; TPE models them)."""
-    for key, value in zip(CONSTRAINTS, values, strict=True):
+    for key, value in zip(CONSTRAINTS + SENSING_CONSTRAINTS, values, strict=False):
         trial.set_constraint(key, value)
     trial.set_user_attr("constraints", values)
 

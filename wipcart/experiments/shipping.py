@@ -95,7 +95,8 @@ def median_seed(scores: list[dict[str, Any]]) -> dict[str, Any]:
 
 
 def ship(sweep_dir: str | Path, method: str, name: str, dest: Path = PRETRAINED_DIR) -> list[dict]:
-    """Copy each env's median-seed run of ``method`` to ``dest/<Scenario>/<name>/``.
+    """Copy each env's median-seed run of ``method`` to ``dest/<Scenario>/<name>/``
+    (``<Scenario>-vN`` from ``-v2``, :func:`~wipcart.agents.policies.scenario_dir`).
 
     ``name`` is a directory of :data:`wipcart.agents.policies.PRETRAINED` (``residual``,
     ``residual_tuned``, ``pure_rl``, ...). Returns one record per env (also ``shipped.json``).
