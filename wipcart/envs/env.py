@@ -366,7 +366,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             integrator=self.version.integrator,
             imu=imu,
         )
-        self._imu = ImuEstimator.on(physics.model, p) if imu else None
+        self._imu = ImuEstimator.on(physics) if imu else None
         return physics
 
     def _drawable(self) -> frozenset[str]:

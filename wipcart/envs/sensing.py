@@ -193,11 +193,12 @@ class ImuEstimator:
         self._velocity = (0.0, 0.0, 0.0)
 
     @classmethod
-    def on(cls, model: mujoco.MjModel, params: Mapping[str, float]) -> ImuEstimator:
-        """The estimator of the robot of ``params`` on its compiled ``model`` (sampled at
-        the control period, its encoder through ``gear_ratio``)."""
-        period_s = model.opt.timestep * round(params["control_period_s"] / model.opt.timestep)
-        return cls(model, dt=period_s, gear_ratio=params["gear_ratio"])
+    def on(cls, physics: Any) -> ImuEstimator:
+        """The estimator on a :class:`~wipcart.envs.physics.Physics` with the IMU: sampled at
+        its control period, its encoder through the robot's ``gear_ratio``."""
+        return cls(
+            physics.model, dt=physics.control_period_s, gear_ratio=physics.params["gear_ratio"]
+        )
 
     def new_episode(
         self,
