@@ -237,3 +237,43 @@ def test_a_learned_row_missing_a_failed_seed_says_how_many_it_has():
     row["seeds"], row["training_seeds"] = 4, row["training_seeds"][1:]
     row["seed_mean_rms_m"].pop("0")
     assert "| residual_tuned_ff | 4 of 5 |" in leaderboard_markdown(board)
+
+
+def test_the_stress_benchmark_gives_each_test_row_its_failure_rate(tmp_path):
+    # Stress episodes for A's reference (1 of 4 failed) and m (seed 0: 0 of 4, seed 1: 3 of 4):
+    # pooled over seeds x episodes, 3 / 8. Rows without stress episodes get no rate.
+    root = _write_sweep(tmp_path)
+    cfg = {**CFG, "stress": {"sensor_noise_scale": 2, "action_delay_steps": 3}}
+    (root / "sweep.json").write_text(json.dumps({"config": cfg}))
+    failed = {
+        (A, "lqr_dob_ff", None): [0, 1, 0, 0],
+        (A, "m", 0): [0] * 4,
+        (A, "m", 1): [1, 1, 0, 1],
+    }
+    for (env, ctrl, seed), flags in failed.items():
+        job = root / "jobs" / _job_id(env, ctrl, seed)
+        (job / "bench" / "stress").mkdir()
+        with open(job / "bench" / "stress" / "episodes.csv", "w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["controller", "env_id", "episode", "seed", "rms_tracking_error_m",
+                        "failed", "safety_events", "collisions_missed", "false_alarms",
+                        "energy_n2m2s"])  # fmt: skip
+            for i, f in enumerate(flags):
+                w.writerow([ctrl, env, i, 100 + i, 9.0, f, 0, 0, 0, 1.0])
+        done = json.loads((job / "done.json").read_text())
+        done["episodes"]["stress"] = "bench/stress/episodes.csv"
+        (job / "done.json").write_text(json.dumps(done))
+    b = write_leaderboard(root)
+    rows = b["splits"]["test"]["scenarios"]
+    assert rows[A]["lqr_dob_ff"]["stress_failure_rate"] == 0.25
+    assert rows[A]["m"]["stress_failure_rate"] == 0.375
+    assert "stress_failure_rate" not in rows[A]["lqr"] and "stress_failure_rate" not in rows[B]["m"]
+    assert rows[A]["m"]["failure_rate"] == 0.125  # the test split's own, unchanged
+    md = (root / "leaderboard" / "leaderboard.md").read_text()
+    a_table = md.split(f"### {A}")[1].split("###")[0]
+    assert "| failure rate under noise x2, delay 3 periods |" in a_table
+    table = a_table.split("\n\n")[1].splitlines()
+    assert {line.count("|") for line in table} == {12}  # one more column on every line
+    last = {line.split(" | ")[0]: line.split(" | ")[-1] for line in table[2:]}
+    assert last == {"| lqr": "n/a |", "| m": "0.375 |", "| lqr_dob_ff": "0.250 |"}
+    assert "failure rate under" not in md.split(f"### {B}")[1]

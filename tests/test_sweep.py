@@ -208,6 +208,31 @@ def test_tiny_sweep_writes_a_leaderboard_with_both_seeds(tiny_sweep, monkeypatch
     assert all(len(_events(out, j, "attempt")) == 1 for j in [*SEED_JOBS, CLASSICAL_JOB])
 
 
+def test_a_stress_benchmark_reruns_the_test_episodes_under_its_env_kwargs(tmp_path):
+    # PullCart-v1 has no delay by default: a stress of zero delay gives back the test
+    # episodes to the last digit; a stress of 30 periods (0.3 s) makes the reference fall.
+    rows = {}
+    for delay in (0, 30):
+        cfg = _config(
+            tmp_path / f"stress{delay}.yaml",
+            splits=["test"],
+            methods=None,
+            seeds=None,
+            stress={"action_delay_steps": delay},
+        )
+        out = tmp_path / f"out{delay}"
+        board = run_sweep(cfg, str(out), num_cpus=1, progress=False)["leaderboard"]
+        job = out / "jobs" / CLASSICAL_JOB / "bench"
+        rows[delay] = [read_csv(job / split / "episodes.csv") for split in ("test", "stress")]
+        row = board["splits"]["test"]["scenarios"][ENV]["lqr_dob_ff"]
+        assert row["stress_failure_rate"] == np.mean([r["failed"] for r in rows[delay][1]])
+    (test, stress), (test30, _) = (
+        [[r["rms_tracking_error_m"] for r in split] for split in rows[d]] for d in (0, 30)
+    )
+    assert stress == test == test30
+    assert all(r["failed"] for r in rows[30][1])
+
+
 def test_a_killed_sweep_finishes_on_rerun_without_training_a_job_twice(tiny_sweep, tmp_path):
     cfg, reference_out, _ = tiny_sweep
     out, log = tmp_path / "out", tmp_path / "driver.log"
@@ -433,7 +458,8 @@ SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"
 # The configs behind the README's rows: (name, training jobs, classical jobs).
 README_CONFIGS = [
     ("residuals", 30, 12),
-    ("residuals_v2", 15, 9),
+    ("residuals_v2", 30, 12),
+    ("pure_rl_v2", 15, 3),
     ("pure_rl", 9, 3),
     ("pullcart_long", 5, 2),
     ("bump_hold", 5, 1),
@@ -575,6 +601,9 @@ BAD = [
     ({"methods": [{**BASE["methods"][0], "set": ["env_kwargs.split=test"]}]}, "may not set"),
     ({"methods": [{**BASE["methods"][0], "set": ["env_kwargs.foo=1"]}]}, "bad env_kwargs"),
     ({"methods": [{**BASE["methods"][0], "set": ["common_episodes=true"]}]}, "for ARS with"),
+    ({"stress": [2]}, "`stress` is a mapping of env kwargs"),
+    ({"stress": {"split": "train"}}, "`stress` may not set 'split'"),
+    ({"stress": {"sensor_noise_scale": -1}}, "`stress` on wipcart/PullCart-v1"),
     (
         {"methods": [{**BASE["methods"][0], "base": None, "set": ["residual_inputs=reference"]}]},
         "needs a base controller",

@@ -26,7 +26,7 @@ from wipcart.experiments import aggregate as agg
 from wipcart.experiments.results import read_csv
 from wipcart.experiments.stats import iqm, probability_of_improvement
 from wipcart.experiments.summary import REFERENCE_CONTROLLER
-from wipcart.experiments.sweep_config import plan_jobs, read_done, stored_config
+from wipcart.experiments.sweep_config import STRESS, plan_jobs, read_done, stored_config
 
 N_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
@@ -82,6 +82,8 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
         "jobs": jobs,
         "splits": {},
     }
+    if cfg.get("stress"):  # older sweeps have none: their tables stay as they were
+        board["settings"]["stress"] = cfg["stress"]
     for split in cfg["splits"]:
         scen = {}
         for env_id in cfg["envs"]:
@@ -91,6 +93,8 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
                     c: _stats(m, found.get(ref), found.get(bases.get(c)), bases.get(c))
                     for c, m in found.items()
                 }
+            if split == "test":
+                _add_stress(scen.get(env_id, {}), groups, env_id)
         aggregates = _aggregates(groups, split, ref)
         aggregates = {c: aggregates[c] for c in order if c in aggregates}
         board["splits"][split] = {"scenarios": scen, "aggregate": aggregates}
@@ -210,6 +214,14 @@ def _stats(
     return out
 
 
+def _add_stress(rows: dict[str, dict[str, Any]], groups: dict[tuple, dict], env_id: str) -> None:
+    """The test split's rows gain the failure rate of the same episodes under `stress`."""
+    for ctrl, row in rows.items():
+        stressed = groups.get((STRESS, env_id, ctrl))
+        if stressed is not None:
+            row["stress_failure_rate"] = float(np.mean(stressed["failed"]))
+
+
 def _versus(
     m: dict[str, Any], other: dict[str, Any], labels: list[str], boot: dict[str, int]
 ) -> dict[str, Any]:
@@ -275,6 +287,12 @@ def _pct(point: float | None, ci: Sequence[float | None] | None = None) -> str:
     return text if ci is None else f"{text} [{100 * ci[0]:+.1f}, {100 * ci[1]:+.1f}]"
 
 
+def _stress_label(kwargs: dict[str, Any]) -> str:
+    """``{sensor_noise_scale: 2, action_delay_steps: 3}`` -> its column's words."""
+    words = {"sensor_noise_scale": "noise x{}", "action_delay_steps": "delay {} periods"}
+    return ", ".join(words.get(k, k + " {}").format(v) for k, v in kwargs.items())
+
+
 def _ids(job_ids: list[str]) -> str:
     return f" ({', '.join(job_ids)})" if job_ids else ""
 
@@ -327,14 +345,16 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
         lines += ["", f"## Split `{split}`"]
         for env_id, ctrls in part["scenarios"].items():
             ranked = sorted(ctrls.items(), key=lambda kv: kv[1]["mean_rms_m"])
+            stressed = any("stress_failure_rate" in s for s in ctrls.values())
             lines += [
                 "",
                 f"### {env_id}",
                 "",
                 "| controller | seeds | mean RMS (m) [95 % CI] | IQM RMS (m) [95 % CI] | "
                 "per-seed mean (m) | failure rate | CVaR 90 % (m) | safety events / ep | "
-                "missed bumps / false alarms per ep | energy (N² m² s) |",
-                "|---|---|---|---|---|---|---|---|---|---|",
+                "missed bumps / false alarms per ep | energy (N² m² s) |"
+                + (f" failure rate under {_stress_label(st['stress'])} |" if stressed else ""),
+                "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if stressed else ""),
             ]
             for name, s in ranked:
                 seeds = ", ".join(f"{k}: {_f(v)}" for k, v in s["seed_mean_rms_m"].items())
@@ -348,6 +368,7 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
                     f"{_f(s['safety_events_per_episode'], 2)} | "
                     f"{_f(s['missed_bumps_per_episode'], 2)} / "
                     f"{_f(s['false_alarms_per_episode'], 2)} | {_f(s['energy_n2m2s'], 1)} |"
+                    + (f" {_f(s.get('stress_failure_rate'))} |" if stressed else "")
                 )
             vs = [(n, s) for n, s in ranked if "vs_reference" in s]
             if vs:

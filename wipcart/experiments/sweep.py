@@ -34,6 +34,7 @@ from wipcart.core.errors import install_hint
 from wipcart.experiments.leaderboard import write_leaderboard
 from wipcart.experiments.sweep_config import (
     CHECKPOINT_MODEL,
+    STRESS,
     JobStore,
     SweepError,
     check_connection,
@@ -281,6 +282,24 @@ def _execute(job: dict[str, Any], work: Path, syncer: _Syncer, command: str) -> 
         syncer.sync()
         syncer.log({"event": "benchmarked", "split": split})
         result["episodes"][split] = f"bench/{split}/episodes.csv"
+    if job.get("stress"):
+        # The same test episodes again, under the config's harder sensing (the leaderboard's
+        # failure column); the controllers still think the robot is the nominal one.
+        benchmark(
+            env_ids=[job["env_id"]],
+            controllers=[spec],
+            episodes=job["episodes"],
+            split="test",
+            out_dir=work / "bench" / STRESS,
+            workers=1,
+            seed=job["benchmark_seed"],
+            progress=False,
+            env_kwargs=job["stress"],
+            figures=False,
+        )
+        syncer.sync()
+        syncer.log({"event": "benchmarked", "split": STRESS})
+        result["episodes"][STRESS] = f"bench/{STRESS}/episodes.csv"
     return result
 
 

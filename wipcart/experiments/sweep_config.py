@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import yaml
 
 from wipcart.agents.algorithms import ALGOS
@@ -33,11 +34,22 @@ from wipcart.core.files import json_text, read_json_object, write_atomic, write_
 from wipcart.envs.params import check_split
 from wipcart.envs.scenarios import check_env_id
 
-TOP_KEYS = ("name", "envs", "seeds", "episodes", "splits", "benchmark_seed", "classical", "methods")
+TOP_KEYS = (
+    "name",
+    "envs",
+    "seeds",
+    "episodes",
+    "splits",
+    "benchmark_seed",
+    "classical",
+    "methods",
+    "stress",
+)
 METHOD_KEYS = ("name", "algo", "base", "timesteps", "n_envs", "config", "set")
 # A method's name labels its controller and names its training directory (the harness labels
 # a model by that directory): it has to be a plain file name.
 LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+STRESS = "stress"  # the job's benchmark under the config's `stress` kwargs, beside its splits
 DONE = "done.json"  # written last: a job is finished exactly when it exists
 JOB_LOG = "log.jsonl"  # one line per attempt, training session, split and end; never shipped
 CONNECT_TIMEOUT_S = 3.0
@@ -93,6 +105,7 @@ def load_sweep(path: str | Path) -> dict[str, Any]:
         "benchmark_seed": _int(data.get("benchmark_seed", 0), "benchmark_seed", minimum=0),
         "classical": classical,
         "methods": methods,
+        "stress": _stress(data.get("stress"), envs),
     }
     for key in ("envs", "seeds", "splits", "classical"):
         _unique(cfg[key], key)
@@ -138,7 +151,7 @@ def plan_jobs(cfg: dict[str, Any]) -> list[dict[str, Any]]:
         controller), ``episodes``, ``splits``, ``benchmark_seed`` and, for training,
         ``method`` (the method's entry of the config).
     """
-    common = {k: cfg[k] for k in ("episodes", "splits", "benchmark_seed")}
+    common = {k: cfg.get(k) for k in ("episodes", "splits", "benchmark_seed", "stress")}
     envs = cfg["envs"]
     grid = [(e, m["name"], seed, m) for e in envs for m in cfg["methods"] for seed in cfg["seeds"]]
     grid += [(e, name, None, None) for e in envs for name in cfg["classical"]]
@@ -186,6 +199,28 @@ def _unique(values: list[Any], key: str) -> None:
     dups = sorted({str(v) for v in values if values.count(v) > 1})
     if dups:
         raise SweepError(f"{key} must be unique, but {dups} appear more than once; drop repeats")
+
+
+def _stress(value: Any, envs: list[str]) -> dict[str, Any] | None:
+    """The env kwargs of the stress benchmark (None: no stress column), checked as
+    ``gym.make`` and a reset of every env of the sweep check them."""
+    if value is None:
+        return None
+    if not isinstance(value, dict) or not value:
+        raise SweepError(
+            "`stress` is a mapping of env kwargs, e.g. "
+            f"stress: {{sensor_noise_scale: 2, action_delay_steps: 3}}, got {value!r}"
+        )
+    if "split" in value:
+        raise SweepError("`stress` may not set 'split': the stress benchmark runs on 'test'")
+    for env_id in envs:
+        try:
+            env = gym.make(env_id, split="test", **value)
+            env.reset(seed=0)
+            env.close()
+        except (TypeError, ValueError) as err:
+            raise SweepError(f"`stress` on {env_id}: {one_line(err)}") from err
+    return dict(value)
 
 
 def _method(entry: Any, index: int, root: Path) -> dict[str, Any]:
