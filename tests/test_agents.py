@@ -510,14 +510,14 @@ def test_evaluation_adapter_decides_exactly_as_the_training_wrapper(preview_s):
     # Two episodes of 2 s each: the preview (the move starts at 1 s) enters the scripted
     # model's decisions, and each episode restarts its clock.
     inner = _Recorder(gym.make("wipcart/PushCartRamp-v1"))
-    wrapper = ResidualWrapper(inner, "lqr_dob_ff", 0.4, action_repeat=5, preview_s=preview_s)
+    wrapper = ResidualWrapper(inner, "lqr_dob_ff", scale=0.4, action_repeat=5, preview_s=preview_s)
     model = _Scripted(wrapper.observation_space)
     for seed in (5, 6):
         view, _ = wrapper.reset(seed=seed)
         for _ in range(40):
             view, *_ = wrapper.step(model.predict(view)[0])
     env = _Recorder(gym.make("wipcart/PushCartRamp-v1"))
-    composer = ResidualWrapper(env, "lqr_dob_ff", 0.4, preview_s=preview_s).composer
+    composer = ResidualWrapper(env, "lqr_dob_ff", scale=0.4, preview_s=preview_s).composer
     policy = LearnedPolicy(model, composer, action_repeat=5)
     for seed in (5, 6):
         obs, _ = env.reset(seed=seed)
@@ -713,8 +713,8 @@ def test_zero_init_actor_makes_step_zero_the_base_controller(tmp_path):
     from wipcart.agents.training import _new_model, _warm_start, make_training_env
 
     cfg = load_config("ppo", "wipcart/PullCart-v1", None, ["n_envs=1", "zero_init_actor=true"])
-    venv = make_training_env("wipcart/PullCart-v1", "ppo", "lqr_dob_ff", cfg, 0, None)
-    model = _new_model("ppo", algo_class("ppo"), venv, cfg, 0, None)
+    venv = make_training_env("wipcart/PullCart-v1", "ppo", "lqr_dob_ff", cfg, 0)
+    model = _new_model("ppo", algo_class("ppo"), venv, cfg, seed=0, tb=None)
     _warm_start(model, "ppo", cfg, fresh=True)
     obs = venv.reset()
     for _ in range(20):
@@ -731,8 +731,8 @@ def test_critic_warmup_freezes_the_actor_and_then_lets_it_learn():
 
     sets = ["n_envs=1", "hyperparams.n_steps=64", "hyperparams.batch_size=64"]
     cfg = load_config("ppo", "wipcart/PullCart-v1", None, sets)
-    venv = make_training_env("wipcart/PullCart-v1", "ppo", "lqr_dob_ff", cfg, 0, None)
-    model = _new_model("ppo", algo_class("ppo"), venv, cfg, 0, None)
+    venv = make_training_env("wipcart/PullCart-v1", "ppo", "lqr_dob_ff", cfg, 0)
+    model = _new_model("ppo", algo_class("ppo"), venv, cfg, seed=0, tb=None)
 
     def snapshot():
         actor = [p.detach().clone() for p in _actor_parameters(model)]
@@ -756,8 +756,8 @@ def test_off_policy_warm_up_acts_with_a_small_residual_not_random_torque():
 
     sets = ["warmup_noise_std=0.05", "hyperparams.learning_starts=200"]
     cfg = load_config("sac", "wipcart/PullCart-v1", None, sets)
-    venv = make_training_env("wipcart/PullCart-v1", "sac", "lqr_dob_ff", cfg, 0, None)
-    model = _new_model("sac", algo_class("sac"), venv, cfg, 0, None)
+    venv = make_training_env("wipcart/PullCart-v1", "sac", "lqr_dob_ff", cfg, 0)
+    model = _new_model("sac", algo_class("sac"), venv, cfg, seed=0, tb=None)
     _warm_start(model, "sac", cfg, fresh=True)
     model.learn(150)  # all inside learning_starts
     actions = model.replay_buffer.actions[: model.replay_buffer.pos].ravel()
@@ -826,7 +826,7 @@ def test_the_fade_gives_the_base_the_motor_near_saturation():
         def __call__(self, obs):
             return np.array([-1.0])
 
-    composer = ResidualComposer(Saturated(), 1.0, True, fade_above=0.6)
+    composer = ResidualComposer(Saturated(), 1.0, include_signals=True, fade_above=0.6)
     composer.observe(np.zeros(len(OBSERVATION_NAMES), dtype=np.float32))
     assert composer.compose(np.array([0.9]))[0] == -1.0
     for bad in (np.nan, np.inf):  # not clipped into a full-torque command

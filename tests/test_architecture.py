@@ -1,6 +1,7 @@
 """The import stairs (docs/design.md, "Architecture"): no cycles, no import down the wrong way,
 controllers free of Gymnasium and MuJoCo, no source file over 500 lines (a module that grows past
-it holds two concepts and splits by concept)."""
+it holds two concepts and splits by concept) and no function body over 60 (ruff's C901, PLR0915
+and PLR0917 limit branches, statements and positional parameters; this limits length)."""
 
 from __future__ import annotations
 
@@ -126,6 +127,29 @@ def test_no_source_file_is_over_500_lines():
         for p in ROOT.rglob("*.py")
         if (n := len(p.read_text().splitlines())) > 500
     }
+    assert not long
+
+
+# The MJCF template: one f-string of the scene, an XML element per line.
+LONG_BODIES_ALLOWED = {("wipcart/envs/model.py", "scene_xml")}
+
+
+def test_no_function_body_is_over_60_lines():
+    long = {}
+    for p in ROOT.rglob("*.py"):
+        for node in ast.walk(ast.parse(p.read_text())):
+            if not isinstance(node, ast.FunctionDef | ast.AsyncFunctionDef):
+                continue
+            body = node.body
+            if ast.get_docstring(node) is not None:  # the docstring is the manual, not code
+                body = body[1:]
+            where = (str(p.relative_to(ROOT.parent)), node.name)
+            if (
+                body
+                and node.end_lineno - body[0].lineno + 1 > 60
+                and where not in LONG_BODIES_ALLOWED
+            ):
+                long[where] = node.end_lineno - body[0].lineno + 1
     assert not long
 
 

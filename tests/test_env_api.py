@@ -321,7 +321,9 @@ def test_the_events_flags_are_those_of_the_failure_and_cost_events():
     for psi, action, clipped, k, cart_lost, physics_error in itertools.product(
         (0.0, 0.5, -0.5, 0.8, -0.8), (0.3, 1.0, -1.0), (False, True), (2, 3), *[(False, True)] * 2
     ):
-        events, failed, costly = task.events(psi, action, clipped, k, cart_lost, physics_error)
+        events, failed, costly = task.events(
+            psi, action, clipped=clipped, k=k, cart_lost=cart_lost, physics_error=physics_error
+        )
         assert tuple(events) == SAFETY_EVENTS
         assert events == {  # each event by its documented definition
             "fall": abs(psi) > 0.7,

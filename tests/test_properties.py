@@ -92,7 +92,9 @@ nan_steps = st.one_of(st.none(), st.integers(0, 2000))
     sequence=actions,
     nan_step=nan_steps,
 )
-def test_documented_input_runs_to_its_end(env_id, params, pinned, split, seed, sequence, nan_step):
+def test_documented_input_runs_to_its_end(
+    env_id, params, pinned, *, split, seed, sequence, nan_step
+):
     # Never refused: a ValueError here fails the test.
     env = gym.make(env_id, params=params)
     obs, info = env.reset(seed=seed, options={"split": split, "params": pinned})

@@ -132,12 +132,18 @@ def test_the_report_gives_every_row_s_margins_and_the_rows_under_real_sensing(re
 
     from wipcart.baselines import margins
     from wipcart.calibration.factory import controller
-    from wipcart.experiments.reproduce import COMPARED, MARGIN_DELAYS
+    from wipcart.experiments.reproduce import COMPARED, MARGIN_DELAYS, TUNED_IDS
 
     r = report[1]
-    assert set(r["margins"]) == set(COMPARED)
+    tuned = [f"lqr_dob_ff_tuned ({i.split('/')[1]})" for i in TUNED_IDS]
+    assert set(r["margins"]) == {*COMPARED, *tuned}
     env = gym.make("wipcart/RampTraverse-v2", randomize=False, sensor_noise_scale=0)
     assert r["margins"]["lqr_dob_ff"]["1"] == margins.margins(controller("lqr_dob_ff", env), 1)
+    # The tuner's own constraint, read back: every shipped -v2 tuned row keeps 6 dB / 30 deg
+    # with the id's one period of delay.
+    for name in tuned:
+        assert r["margins"][name]["1"]["gain_margin_db"] >= 6.0, name
+        assert r["margins"][name]["1"]["phase_margin_deg"] >= 30.0, name
     assert list(r["margins"]["lqr"]) == [str(d) for d in MARGIN_DELAYS]
     md = (report[0] / "reproduction.md").read_text()
     assert "## Loop margins" in md and "## With -v2's default sensing" in md

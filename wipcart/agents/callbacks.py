@@ -38,6 +38,7 @@ class TrainingCallback(BaseCallback):
         env_id: str,
         base: str | None,
         cfg: dict[str, Any],
+        *,
         off_policy: bool,
         on_checkpoint: Callable[[Path], None] | None = None,
     ) -> None:
@@ -53,7 +54,7 @@ class TrainingCallback(BaseCallback):
             base,
             cfg["residual_scale"],
             cfg["include_signals"],
-            cfg.get("hold_zero", False),
+            hold_zero=cfg.get("hold_zero", False),
             preview_s=cfg.get("preview_s"),
             inputs=cfg.get("residual_inputs", "all"),
             fade_above=cfg.get("fade_above"),
@@ -108,13 +109,13 @@ class TrainingCallback(BaseCallback):
     def evaluate(self, model: Any) -> dict[str, float]:
         """Deterministic episodes on fixed train-split seeds; appends a row to ``eval.csv``."""
         venv = model.get_env()
-        stats = (
-            (venv.obs_rms.mean, venv.obs_rms.var)
-            if isinstance(venv, VecNormalize)
-            else (None, None)
-        )
+        normalized = isinstance(venv, VecNormalize)
         policy = LearnedPolicy(
-            model, self.composer, *stats, action_repeat=int(self.cfg.get("action_repeat", 1))
+            model,
+            self.composer,
+            obs_mean=venv.obs_rms.mean if normalized else None,
+            obs_var=venv.obs_rms.var if normalized else None,
+            action_repeat=int(self.cfg.get("action_repeat", 1)),
         )
         rms, lengths, failures = [], [], 0
         for i in range(self.cfg["eval_episodes"]):

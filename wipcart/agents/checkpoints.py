@@ -69,6 +69,7 @@ def load_checkpoint(
     steps: int,
     venv: Any,
     cfg: dict[str, Any],
+    *,
     out: Path,
     off_policy: bool,
 ) -> Any:
@@ -96,7 +97,7 @@ def load_checkpoint(
 
 
 def check_same_run(
-    out: Path, env_id: str, algo: str, base: str | None, seed: int, cfg: dict[str, Any]
+    out: Path, env_id: str, algo: str, base: str | None, *, seed: int, cfg: dict[str, Any]
 ) -> None:
     """Refuse to resume ``out`` with another env, algo, base, seed or config (but the budget,
     ``n_timesteps``) than the run it holds: its manifest would describe another run."""

@@ -73,14 +73,7 @@ def load_config(
     already read (a sweep's driver sends it to its workers); messages still name ``path``."""
     check_choice(algo, ALGOS, "algo", TrainConfigError)
     source = f"shipped configs/{algo}.yaml" if path is None else path
-    try:
-        if text is None and path is None:
-            text = resources.files("wipcart.agents").joinpath(f"configs/{algo}.yaml").read_text()
-        elif text is None:
-            text = Path(path).read_text()
-        data = yaml.safe_load(text) or {}
-    except (OSError, ValueError, yaml.YAMLError) as err:  # ValueError: not even text
-        raise TrainConfigError(f"cannot read config {source}: {one_line(err)}") from err
+    data = _read_config(algo, path, text, source)
     sections = [data.get("default"), data.get(env_id, {})] if isinstance(data, dict) else []
     if not sections or not all(isinstance(x, dict) for x in sections):
         raise TrainConfigError(
@@ -88,6 +81,26 @@ def load_config(
             "env id must be mappings of config keys"
         )
     cfg = _merge(data["default"], data.get(env_id, {}))
+    _apply_overrides(cfg, overrides)
+    _check_keys(cfg, algo, source)
+    _check_values(cfg)
+    return cfg
+
+
+def _read_config(algo: str, path: str | None, text: str | None, source: str) -> Any:
+    """The YAML of ``text``, else of ``path``, else of the shipped config of ``algo``."""
+    try:
+        if text is None and path is None:
+            text = resources.files("wipcart.agents").joinpath(f"configs/{algo}.yaml").read_text()
+        elif text is None:
+            text = Path(path).read_text()
+        return yaml.safe_load(text) or {}
+    except (OSError, ValueError, yaml.YAMLError) as err:  # ValueError: not even text
+        raise TrainConfigError(f"cannot read config {source}: {one_line(err)}") from err
+
+
+def _apply_overrides(cfg: dict[str, Any], overrides: Sequence[str] | None) -> None:
+    """``--set dotted.key=VALUE`` into ``cfg``, creating sections on the way."""
     for key, raw in parse_assignments(overrides, "--set").items():
         node = cfg
         parts = key.split(".")
@@ -96,6 +109,10 @@ def load_config(
             if not isinstance(node, dict):
                 raise TrainConfigError(f"--set {key}: {part!r} is not a section of the config")
         node[parts[-1]] = yaml_value(raw, f"--set {key}", TrainConfigError)
+
+
+def _check_keys(cfg: dict[str, Any], algo: str, source: str) -> None:
+    """Unknown keys, missing counts and sections that are not mappings."""
     unknown = sorted(set(cfg) - CONFIG_KEYS)
     if unknown:
         raise TrainConfigError(
@@ -119,8 +136,6 @@ def load_config(
     for key in ("hyperparams", "policy_kwargs", "env_kwargs"):
         if cfg.get(key) is not None and not isinstance(cfg[key], dict):
             raise TrainConfigError(f"config {key} must be a mapping, got {cfg[key]!r}")
-    _check_values(cfg)
-    return cfg
 
 
 def check_combination(algo: str, base: str | None, cfg: dict[str, Any]) -> None:
@@ -209,27 +224,37 @@ def _check_values(cfg: dict[str, Any]) -> None:
     checks = [(cfg, key, key, bound) for key, bound in _BOUNDS.items()]
     checks += [(hp, key, f"hyperparams.{key}", bound) for key, bound in _HYPER_BOUNDS.items()]
     checks += [(pk, key, f"policy_kwargs.{key}", bound) for key, bound in _POLICY_BOUNDS.items()]
-    for node, key, name, (kind, least, inclusive, most) in checks:
-        value = node.get(key)
-        if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
-            value = node[key] = _number_or_self(value)
-        if value is None or (key == "train_freq" and isinstance(value, list)):
-            continue
-        if kind is int and isinstance(value, float) and value.is_integer():
-            value = node[key] = int(value)  # 1e3 or 1000.0 for a count: SB3 takes it
-        number = isinstance(value, int if kind is int else (int, float)) and not isinstance(
-            value, bool
-        )
-        if not (number and math.isfinite(value)) or not (
-            value >= least if inclusive else value > least
-        ):
-            what = "a whole number" if kind is int else "a number"
-            bound = f">= {least}" if inclusive else f"> {least}"
-            raise TrainConfigError(f"config {name} must be {what} {bound}, got {value!r}")
-        if value > most:
-            raise TrainConfigError(f"config {name} must be <= {most:g}, got {value!r}")
+    for node, key, name, bound in checks:
+        _check_bound(node, key, name, bound)
+    _check_options(cfg, hp)
+
+
+def _check_bound(node: dict[str, Any], key: str, name: str, bound: tuple) -> None:
+    """``node[key]`` (called ``name``) within ``bound`` = (kind, least, inclusive, most);
+    numbers YAML read as strings or counts written as floats are normalised in place."""
+    kind, least, inclusive, most = bound
+    value = node.get(key)
+    if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
+        value = node[key] = _number_or_self(value)
+    if value is None or (key == "train_freq" and isinstance(value, list)):
+        return
+    if kind is int and isinstance(value, float) and value.is_integer():
+        value = node[key] = int(value)  # 1e3 or 1000.0 for a count: SB3 takes it
+    number = isinstance(value, int if kind is int else (int, float)) and not isinstance(value, bool)
+    if not (number and math.isfinite(value)) or not (
+        value >= least if inclusive else value > least
+    ):
+        what = "a whole number" if kind is int else "a number"
+        limit = f">= {least}" if inclusive else f"> {least}"
+        raise TrainConfigError(f"config {name} must be {what} {limit}, got {value!r}")
+    if value > most:
+        raise TrainConfigError(f"config {name} must be <= {most:g}, got {value!r}")
+
+
+def _check_options(cfg: dict[str, Any], hp: dict[str, Any]) -> None:
+    """The residual's options (preview, inputs, fade) and ARS's n_top against n_delta."""
     preview = cfg.get("preview_s")
-    if isinstance(preview, list):  # as above, for each look-ahead
+    if isinstance(preview, list):  # as for the bounds, for each look-ahead
         preview = cfg["preview_s"] = [_number_or_self(t) for t in preview]
     if preview is not None:
         try:

@@ -57,6 +57,7 @@ class LearnedPolicy:
         self,
         model: Any,
         composer: ResidualComposer,
+        *,
         obs_mean: np.ndarray | None = None,
         obs_var: np.ndarray | None = None,
         clip_obs: float = 10.0,
@@ -108,55 +109,9 @@ class LearnedPolicy:
     def load(cls, path: str | Path, env: Any) -> LearnedPolicy:
         """Load ``model.zip`` (or its run directory) with its manifest, for ``env``."""
         model_path, manifest = read_manifest(path)
-        import torch
-
-        # One observation at a time gains nothing from intra-op threads, and OpenMP
-        # threads in the harness's forked workers crawl (seen: 7 % CPU per worker).
-        torch.set_num_threads(1)
-        try:
-            algo = algo_class(manifest["algo"])
-        except TrainConfigError as err:
-            raise PolicyLoadError(f"{model_path}: {err}") from err
-        env_id = env.unwrapped.spec.id if env.unwrapped.spec else None
-        if env_id != manifest["env_id"]:
-            warnings.warn(
-                f"{model_path} was trained on {manifest['env_id']}; evaluating it on {env_id}",
-                stacklevel=2,
-            )
-        try:
-            model = algo.load(model_path, device="cpu")
-        except Exception as err:  # a truncated or foreign zip: say so, not a traceback
-            raise PolicyLoadError(f"cannot read SB3 model {model_path}: {err}") from err
-        try:
-            composer = make_composer(
-                env,
-                manifest["base"],
-                manifest["residual_scale"],
-                manifest["include_signals"],
-                manifest.get("hold_zero", False),
-                tuple(manifest.get("signals", LEGACY_SIGNALS)),
-                manifest.get("preview_s"),
-                manifest.get("residual_inputs", "all"),
-                manifest.get("fade_above"),
-            )
-            action_repeat = int(manifest.get("action_repeat", 1))
-        except (ValueError, TypeError) as err:  # a hand-edited manifest: which file, no traceback
-            raise PolicyLoadError(f"{model_path.parent / 'manifest.json'}: {err}") from err
-        mean = var = None
-        clip, eps = 10.0, 1e-8
-        stats = model_path.parent / "vecnormalize.pkl"
-        if manifest.get("normalize"):
-            if not stats.exists():
-                raise PolicyLoadError(
-                    f"{model_path}: manifest says normalised but {stats} is missing"
-                )
-            try:
-                with open(stats, "rb") as fh:
-                    vn = pickle.load(fh)
-                mean, var = vn.obs_rms.mean, vn.obs_rms.var
-                clip, eps = vn.clip_obs, vn.epsilon
-            except Exception as err:  # truncated or foreign, as for the model
-                raise PolicyLoadError(f"cannot read normalisation {stats}: {err}") from err
+        model = _sb3_model(model_path, manifest, env)
+        composer, action_repeat = _composer(model_path, manifest, env)
+        mean, var, clip, eps = _normalisation(model_path, manifest)
         expected = composer.observation_space(env.observation_space).shape
         if model.observation_space.shape != expected:
             raise PolicyLoadError(
@@ -166,17 +121,75 @@ class LearnedPolicy:
                 f"{manifest.get('preview_s') or []} (residual_inputs "
                 f"{manifest.get('residual_inputs', 'all')!r}) gives {expected}"
             )
-        name = manifest.get("name") or model_path.parent.name
         return cls(
             model,
             composer,
-            mean,
-            var,
-            clip,
-            eps,
-            name=name,
+            obs_mean=mean,
+            obs_var=var,
+            clip_obs=clip,
+            epsilon=eps,
+            name=manifest.get("name") or model_path.parent.name,
             action_repeat=action_repeat,
         )
+
+
+def _sb3_model(model_path: Path, manifest: dict[str, Any], env: Any) -> Any:
+    """The SB3 model of ``model_path``, warning if ``env`` is not the one it trained on."""
+    import torch
+
+    # One observation at a time gains nothing from intra-op threads, and OpenMP
+    # threads in the harness's forked workers crawl (seen: 7 % CPU per worker).
+    torch.set_num_threads(1)
+    try:
+        algo = algo_class(manifest["algo"])
+    except TrainConfigError as err:
+        raise PolicyLoadError(f"{model_path}: {err}") from err
+    env_id = env.unwrapped.spec.id if env.unwrapped.spec else None
+    if env_id != manifest["env_id"]:
+        warnings.warn(
+            f"{model_path} was trained on {manifest['env_id']}; evaluating it on {env_id}",
+            stacklevel=3,
+        )
+    try:
+        return algo.load(model_path, device="cpu")
+    except Exception as err:  # a truncated or foreign zip: say so, not a traceback
+        raise PolicyLoadError(f"cannot read SB3 model {model_path}: {err}") from err
+
+
+def _composer(model_path: Path, manifest: dict[str, Any], env: Any) -> tuple[ResidualComposer, int]:
+    """The residual composition the manifest records, for ``env``, and its action repeat."""
+    try:
+        composer = make_composer(
+            env,
+            manifest["base"],
+            manifest["residual_scale"],
+            manifest["include_signals"],
+            hold_zero=manifest.get("hold_zero", False),
+            signals=tuple(manifest.get("signals", LEGACY_SIGNALS)),
+            preview_s=manifest.get("preview_s"),
+            inputs=manifest.get("residual_inputs", "all"),
+            fade_above=manifest.get("fade_above"),
+        )
+        return composer, int(manifest.get("action_repeat", 1))
+    except (ValueError, TypeError) as err:  # a hand-edited manifest: which file, no traceback
+        raise PolicyLoadError(f"{model_path.parent / 'manifest.json'}: {err}") from err
+
+
+def _normalisation(
+    model_path: Path, manifest: dict[str, Any]
+) -> tuple[np.ndarray | None, np.ndarray | None, float, float]:
+    """VecNormalize's (mean, var, clip_obs, epsilon) saved beside the model, if normalised."""
+    if not manifest.get("normalize"):
+        return None, None, 10.0, 1e-8
+    stats = model_path.parent / "vecnormalize.pkl"
+    if not stats.exists():
+        raise PolicyLoadError(f"{model_path}: manifest says normalised but {stats} is missing")
+    try:
+        with open(stats, "rb") as fh:
+            vn = pickle.load(fh)
+        return vn.obs_rms.mean, vn.obs_rms.var, vn.clip_obs, vn.epsilon
+    except Exception as err:  # truncated or foreign, as for the model
+        raise PolicyLoadError(f"cannot read normalisation {stats}: {err}") from err
 
 
 def read_manifest(path: str | Path) -> tuple[Path, dict[str, Any]]:

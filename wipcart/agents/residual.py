@@ -82,6 +82,7 @@ def residual_settings(
     base: str | None,
     scale: float,
     include_signals: bool,
+    *,
     hold_zero: bool = False,
     preview_s: Sequence[float] | None = None,
     residual_inputs: str = "all",
@@ -193,6 +194,7 @@ class ResidualComposer:
         base: PaperController | None,
         scale: float,
         include_signals: bool,
+        *,
         hold_zero: bool = False,
         signals: tuple[str, ...] = SIGNAL_NAMES,
         preview: ReferencePreview | None = None,
@@ -207,7 +209,7 @@ class ResidualComposer:
             None if base is None else "base",
             scale,
             include_signals,
-            hold_zero,
+            hold_zero=hold_zero,
             residual_inputs=inputs,
             fade_above=fade_above,
         )
@@ -303,6 +305,7 @@ def make_composer(
     base: str | None,
     scale: float,
     include_signals: bool,
+    *,
     hold_zero: bool = False,
     signals: tuple[str, ...] = SIGNAL_NAMES,
     preview_s: Sequence[float] | None = None,
@@ -320,5 +323,12 @@ def make_composer(
         else None
     )
     return ResidualComposer(
-        base_controller, scale, include_signals, hold_zero, signals, preview, inputs, fade_above
+        base_controller,
+        scale,
+        include_signals,
+        hold_zero=hold_zero,
+        signals=signals,
+        preview=preview,
+        inputs=inputs,
+        fade_above=fade_above,
     )

@@ -63,7 +63,8 @@ def make_training_env(
     base: str | None,
     cfg: dict[str, Any],
     seed: int,
-    monitor_dir: Path | None,
+    *,
+    monitor_dir: Path | None = None,
     resume: bool = False,
 ) -> Any:
     """The vectorised (and, if configured, normalised) training env of ``algo``."""
@@ -130,6 +131,7 @@ def hyperparameter(algo: str, cfg: dict[str, Any], name: str) -> Any:
 def train(
     env_id: str,
     algo: str,
+    *,
     base: str | None = "lqr_dob_ff",
     timesteps: int | None = None,
     seed: int = 0,
@@ -153,6 +155,65 @@ def train(
     base = None if base in (None, "none") else base
     if base is not None:
         check_choice(base, ["none", *sorted(VARIANTS)], "--base", TrainConfigError)
+    cfg = _run_config(env_id, algo, base, config, overrides, n_envs=n_envs, timesteps=timesteps)
+    out = Path(out_dir)
+    latest = _check_out(out, cfg, resume=resume, run=(env_id, algo, base, seed))
+    steps_done = checkpoint_steps(latest) if resume else 0
+    algo_cls = algo_class(algo)
+    if not resume:  # a bad hyperparameter fails here, before any file is written
+        try:
+            dry = make_training_env(env_id, algo, base, cfg, seed)
+        except ValueError as err:  # a robot the base's design cannot take
+            raise TrainConfigError(f"--base {base}: {err}") from err
+        _new_model(algo, algo_cls, dry, cfg, seed=seed, tb=None).env.close()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "monitor").mkdir(exist_ok=True)
+    # Small MLPs gain nothing from intra-op threads; one thread leaves the other core to
+    # the envs and makes runs repeatable.
+    torch.set_num_threads(1)
+
+    # A resumed session seeds its envs anew so that it does not replay the run's first episodes.
+    venv = make_training_env(
+        env_id, algo, base, cfg, seed + steps_done, monitor_dir=out / "monitor", resume=resume
+    )
+    off_policy = algo in OFF_POLICY
+    if resume:
+        model = load_checkpoint(
+            algo_cls, latest, steps_done, venv, cfg, out=out, off_policy=off_policy
+        )
+        trim_eval_log(out / "eval.csv", steps_done)
+    else:
+        model = _new_model(algo, algo_cls, venv, cfg, seed=seed, tb=str(out / "tb"))
+    manifest = _manifest(env_id, algo, base, cfg, seed=seed, command=command)
+    write_text_atomic(out / "manifest.json", json.dumps({**manifest, "complete": False}, indent=2))
+
+    _warm_start(model, algo, cfg, fresh=not resume)
+    callback = TrainingCallback(
+        out, env_id, base, cfg, off_policy=off_policy, on_checkpoint=on_checkpoint
+    )
+    wall = _learn(model, callback, cfg, progress=progress, resume=resume)
+    return _finish(
+        model,
+        callback,
+        cfg,
+        out=out,
+        manifest=manifest,
+        wall_s=wall,
+        resumed_from_step=steps_done,
+    )
+
+
+def _run_config(
+    env_id: str,
+    algo: str,
+    base: str | None,
+    config: str | None,
+    overrides: Sequence[str] | None,
+    *,
+    n_envs: int | None,
+    timesteps: int | None,
+) -> dict[str, Any]:
+    """The run's training config with the command line's counts, checked as a whole."""
     cfg = load_config(algo, env_id, config, overrides)
     if n_envs is not None:
         cfg["n_envs"] = n_envs
@@ -165,7 +226,16 @@ def train(
     check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
     check_budget(algo, cfg)
     check_combination(algo, base, cfg)
-    out = Path(out_dir)
+    return cfg
+
+
+def _check_out(
+    out: Path, cfg: dict[str, Any], *, resume: bool, run: tuple[str, str, str | None, int]
+) -> Path | None:
+    """Refuse an ``--out`` that cannot take this run; return its latest checkpoint.
+
+    ``run`` is (env id, algo, base, seed): a resumed run must be the one ``out`` holds.
+    """
     if out.exists() and not out.is_dir():
         raise TrainConfigError(f"--out {out} is a file; choose a directory")
     check_out_kind(out, "manifest.json", TrainConfigError)
@@ -176,7 +246,8 @@ def train(
             raise TrainConfigError(
                 f"--resume: no checkpoint in {ckpt_dir}; drop --resume to start a new run"
             )
-        check_same_run(out, env_id, algo, base, seed, cfg)
+        env_id, algo, base, seed = run
+        check_same_run(out, env_id, algo, base, seed=seed, cfg=cfg)
         done = json.loads((out / "manifest.json").read_text())
         if done.get("complete") and done.get("timesteps", 0) >= cfg["n_timesteps"]:
             raise TrainConfigError(
@@ -192,35 +263,14 @@ def train(
             f"{out} holds a run stopped before its first checkpoint, which cannot resume; "
             "delete it or choose another --out"
         )
-    steps_done = checkpoint_steps(latest) if resume else 0
-    algo_cls = algo_class(algo)
-    if not resume:  # a bad hyperparameter fails here, before any file is written
-        try:
-            dry = make_training_env(env_id, algo, base, cfg, seed, None)
-        except ValueError as err:  # a robot the base's design cannot take
-            raise TrainConfigError(f"--base {base}: {err}") from err
-        _new_model(algo, algo_cls, dry, cfg, seed, None).env.close()
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "monitor").mkdir(exist_ok=True)
-    # Small MLPs gain nothing from intra-op threads; one thread leaves the other core to
-    # the envs and makes runs repeatable.
-    torch.set_num_threads(1)
+    return latest
 
-    # A resumed session seeds its envs anew so that it does not replay the run's first episodes.
-    venv = make_training_env(env_id, algo, base, cfg, seed + steps_done, out / "monitor", resume)
-    off_policy = algo in OFF_POLICY
-    if resume:
-        model = load_checkpoint(algo_cls, latest, steps_done, venv, cfg, out, off_policy)
-        venv = model.get_env()
-        trim_eval_log(out / "eval.csv", steps_done)
-    else:
-        model = _new_model(algo, algo_cls, venv, cfg, seed, str(out / "tb"))
+
+def _learn(
+    model: Any, callback: TrainingCallback, cfg: dict[str, Any], *, progress: bool, resume: bool
+) -> float:
+    """Train to the config's budget; return the session's wall time (s)."""
     remaining = cfg["n_timesteps"] - model.num_timesteps
-    manifest = _manifest(env_id, algo, base, cfg, seed, command)
-    write_text_atomic(out / "manifest.json", json.dumps({**manifest, "complete": False}, indent=2))
-
-    _warm_start(model, algo, cfg, fresh=not resume)
-    callback = TrainingCallback(out, env_id, base, cfg, off_policy, on_checkpoint)
     start = time.perf_counter()
     try:
         if remaining > 0:
@@ -235,12 +285,25 @@ def train(
         # Off-policy learners have trained on every stored step, so the current state is
         # a consistent checkpoint; PPO's half-collected rollout is not, so it resumes from
         # its last rollout-boundary checkpoint.
-        if off_policy:
+        if callback.off_policy:
             callback.save_checkpoint(model)
         raise
     finally:
         callback.close()
-    wall = time.perf_counter() - start
+    return time.perf_counter() - start
+
+
+def _finish(
+    model: Any,
+    callback: TrainingCallback,
+    cfg: dict[str, Any],
+    *,
+    out: Path,
+    manifest: dict[str, Any],
+    wall_s: float,
+    resumed_from_step: int,
+) -> dict[str, Any]:
+    """Write the final checkpoint, the model, its statistics and the complete manifest."""
     callback.save_checkpoint(model)
     write_atomic(out / "model.zip", model.save)
     if cfg["normalize"]:
@@ -252,23 +315,23 @@ def train(
         selected=selected,
         timesteps=int(model.num_timesteps),
         env_steps_approx=int(model.num_timesteps) * int(cfg.get("action_repeat", 1)),
-        resumed_from_step=steps_done,
-        wall_time_s_this_session=round(wall, 1),
+        resumed_from_step=resumed_from_step,
+        wall_time_s_this_session=round(wall_s, 1),
         final_eval=final,
     )
     write_text_atomic(out / "manifest.json", json.dumps(manifest, indent=2))
-    venv.close()
+    model.get_env().close()
     return {
         "out": str(out),
         "timesteps": int(model.num_timesteps),
-        "wall_time_s": round(wall, 1),
+        "wall_time_s": round(wall_s, 1),
         "final_eval": final,  # the last update's policy
         "selected": selected,  # the one in model.zip
     }
 
 
 def _new_model(
-    algo: str, algo_cls: Any, venv: Any, cfg: dict[str, Any], seed: int, tb: str | None
+    algo: str, algo_cls: Any, venv: Any, cfg: dict[str, Any], *, seed: int, tb: str | None
 ) -> Any:
     kwargs = dict(cfg["hyperparams"])
     if algo == "td3":
@@ -344,7 +407,7 @@ def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
 
 
 def _manifest(
-    env_id: str, algo: str, base: str | None, cfg: dict[str, Any], seed: int, command: str | None
+    env_id: str, algo: str, base: str | None, cfg: dict[str, Any], *, seed: int, command: str | None
 ) -> dict:
     versions = {}
     for pkg in (
@@ -369,10 +432,10 @@ def _manifest(
             base,
             cfg["residual_scale"],
             cfg["include_signals"],
-            cfg.get("hold_zero", False),
-            cfg.get("preview_s"),
-            cfg.get("residual_inputs", "all"),
-            cfg.get("fade_above"),
+            hold_zero=cfg.get("hold_zero", False),
+            preview_s=cfg.get("preview_s"),
+            residual_inputs=cfg.get("residual_inputs", "all"),
+            fade_above=cfg.get("fade_above"),
         ),
         "normalize": bool(cfg["normalize"]),
         "action_repeat": int(cfg.get("action_repeat", 1)),

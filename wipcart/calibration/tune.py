@@ -105,6 +105,7 @@ def _totals(metrics: list[dict[str, float]]) -> dict[str, float]:
 
 def search(
     env_id: str,
+    *,
     trials: int = TRIALS,
     episodes: int = TUNING_EPISODES,
     seed: int = 0,
@@ -125,21 +126,15 @@ def search(
         import optuna
     except ImportError as err:
         raise UsageError(f"wipcart tune needs Optuna: {install_hint('tune')}") from err
-    check_env_id(env_id, UsageError)
-    if min(trials, episodes, workers, validation_episodes) < 1:
-        raise UsageError(
-            "need trials, episodes, workers and validation episodes >= 1, got "
-            f"{trials}, {episodes}, {workers}, {validation_episodes}"
-        )
+    counts = {
+        "trials": trials,
+        "episodes": episodes,
+        "seed": seed,
+        "validation_episodes": validation_episodes,
+    }
+    _check_counts(env_id, workers, counts)
     overrides = dict(params or {})
-    try:  # a robot the paper's design cannot take fails here, not in a worker
-        env = gym.make(env_id, params=overrides)
-        p, dt = dict(env.unwrapped.nominal_params), env.unwrapped.dt
-        env.close()
-        model = LinearModel.from_params(p)
-        paper_q = calibrated_weights(model).tolist()
-    except ValueError as err:
-        raise UsageError(str(err)) from err
+    robot = _robot(env_id, overrides)
     if log_dir is not None:
         Path(log_dir).mkdir(parents=True, exist_ok=True)
     seeds = [episode_seed(TUNING_SEED, env_id, i) for i in range(episodes)]
@@ -154,12 +149,86 @@ def search(
 
     reference = run({"name": "lqr_dob_ff"})
     hard = _hard_sensing(env_id, overrides)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=seed))
+    starts = _enqueue_starts(study, robot["paper_q"])
+    try:
+        study.optimize(_objective(robot, run, reference, hard), n_trials=trials)
+        complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+        done = [t for t in complete if t.user_attrs["robust"]]
+        feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
+        if not feasible:
+            raise UsageError(f"no feasible setting in {trials} trials for {env_id}; raise --trials")
+        best, checked = _validate(feasible, run, check_seeds, starts)
+    finally:
+        if pool:
+            pool.shutdown()
+    outcome = {
+        "feasible_trials": len(feasible),
+        "sampler": f"optuna {optuna.__version__} TPESampler(seed={seed})",
+        "wall_time_s": round(time.perf_counter() - start, 1),
+        "candidates": checked,
+        "best": best,
+        "reference": reference,
+        "unconstrained": min(done, key=lambda t: t.value),
+    }
+    search_record = _search_record(env_id, counts, overrides=overrides, hard=hard, **outcome)
+    result = {
+        "entry": _entry(env_id, robot, best, search_record),
+        "trials_csv": _trials_csv(complete),
+    }
+    if log_dir is not None:
+        log = Path(log_dir) / f"trials_{env_id.split('/')[1]}.csv"
+        write_text_atomic(log, result["trials_csv"])
+        result["trial_log"] = str(log)
+    return result
+
+
+def _robot(env_id: str, overrides: dict[str, float]) -> dict[str, Any]:
+    """The robot the search tunes for: its parameters, control period (s), linear model and
+    the paper's LQR weights; a robot the paper's design cannot take fails here, not in a
+    worker."""
+    try:
+        env = gym.make(env_id, params=overrides)
+        p, dt = dict(env.unwrapped.nominal_params), env.unwrapped.dt
+        env.close()
+        model = LinearModel.from_params(p)
+        return {"params": p, "dt": dt, "model": model, "paper_q": calibrated_weights(model)}
+    except ValueError as err:
+        raise UsageError(str(err)) from err
+
+
+def _enqueue_starts(study: Any, paper_q: np.ndarray) -> int:
+    """Queue the starting settings (the paper's and STIFF_Q, each with and without the
+    reference feedforward); return how many."""
+    starts = (
+        (paper_q.tolist(), False),
+        (paper_q.tolist(), True),
+        (STIFF_Q, False),
+        (STIFF_Q, True),
+    )
+    for q, ff in starts:
+        study.enqueue_trial(
+            {
+                **dict(zip(SPACE, q, strict=True)),
+                "observer_settling_s": OBSERVER_SETTLING_S,
+                "reference_feedforward": ff,
+            }
+        )
+    return len(starts)
+
+
+def _objective(
+    robot: dict[str, Any], run: Any, reference: dict[str, float], hard: dict[str, Any] | None
+) -> Any:
+    """The trial's objective (mean RMS, m) with its constraints set on the trial."""
+    model, p = robot["model"], robot["params"]
 
     def objective(trial: Any) -> float:
         q = [trial.suggest_float(k, *rng, log=True) for k, rng in SPACE.items()]
         trial.suggest_float("observer_settling_s", *SETTLING_RANGE_S, log=True)
         trial.suggest_categorical("reference_feedforward", [False, True])
-        margins = sampled_loop_margins(model, lqr_gains(model, q), dt)
+        margins = sampled_loop_margins(model, lqr_gains(model, q), robot["dt"])
         trial.set_user_attr("robust", margins["robust"])
         if not margins["robust"]:  # never run: an unstable loop is not a candidate
             _constrain(trial, [0.0, 0.0, 0.0, 1.0] + [0.0] * (0 if hard is None else 4))
@@ -180,84 +249,113 @@ def search(
         _constrain(trial, values)
         return totals["rms_m"]
 
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    sampler = optuna.samplers.TPESampler(seed=seed)
-    study = optuna.create_study(direction="minimize", sampler=sampler)
-    starts = ((paper_q, False), (paper_q, True), (STIFF_Q, False), (STIFF_Q, True))
-    for q, ff in starts:
-        study.enqueue_trial(
-            {
-                **dict(zip(SPACE, q, strict=True)),
-                "observer_settling_s": OBSERVER_SETTLING_S,
-                "reference_feedforward": ff,
-            }
+    return objective
+
+
+def _check_counts(env_id: str, workers: int, counts: dict[str, int]) -> None:
+    check_env_id(env_id, UsageError)
+    trials, episodes, validation_episodes = (
+        counts[k] for k in ("trials", "episodes", "validation_episodes")
+    )
+    if min(trials, episodes, workers, validation_episodes) < 1:
+        raise UsageError(
+            "need trials, episodes, workers and validation episodes >= 1, got "
+            f"{trials}, {episodes}, {workers}, {validation_episodes}"
         )
-    try:
-        study.optimize(objective, n_trials=trials)
-        complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
-        done = [t for t in complete if t.user_attrs["robust"]]
-        feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
-        if not feasible:
-            raise UsageError(f"no feasible setting in {trials} trials for {env_id}; raise --trials")
-        best, checked = _validate(feasible, run, check_seeds, len(starts))
-    finally:
-        if pool:
-            pool.shutdown()
-    wall = time.perf_counter() - start
-    unconstrained = min(done, key=lambda t: t.value)
-    entry = {
-        "robot": calibrated.robot_key(p),
+
+
+def _entry(
+    env_id: str, robot: dict[str, Any], best: Any, search_record: dict[str, Any]
+) -> dict[str, Any]:
+    """The data entry of the best trial for ``robot`` (the shipped file's format)."""
+    return {
+        "robot": calibrated.robot_key(robot["params"]),
         "env_id": env_id,
         "q_diag": [best.params[k] for k in SPACE],
         "observer_settling_s": best.params["observer_settling_s"],
         "reference_feedforward": best.params["reference_feedforward"],
         "D_identified": best.user_attrs["D_identified"],
-        "search": {
-            "command": f"wipcart tune --env {env_id} --trials {trials} --episodes {episodes} "
-            f"--seed {seed}"
-            + (
-                f" --validation-episodes {validation_episodes}"
-                if validation_episodes != VALIDATION_EPISODES
-                else ""
-            )
-            + "".join(f" --param {k}={v}" for k, v in sorted(overrides.items()))
-            + " --write",
-            "objective": "mean RMS tracking error [m], train split",
-            "constraints": "failures and safety events <= lqr_dob_ff's on the same episodes; "
-            "torque saturation <= 1 % of steps; stable for gains x0.5-2 and one period of "
-            "delay; the same (but stability) on the validation episodes"
-            + (
-                ""
-                if hard is None
-                else f"; gain margin >= {MIN_GAIN_MARGIN_DB:g} dB and phase margin >= "
-                f"{MIN_PHASE_MARGIN_DEG:g} deg with {hard['delay_steps']} period(s) of delay; "
-                f"no failure with {EXTRA_DELAY_STEPS} extra periods of delay nor at "
-                f"sensor_noise_scale={HARD_NOISE_SCALE:g}"
-            ),
-            "episodes": episodes,
-            "episode_seeds": f"episode_seed({TUNING_SEED}, env_id, i), i < {episodes}",
-            "trials": trials,
-            "feasible_trials": len(feasible),
-            "sampler": f"optuna {optuna.__version__} TPESampler(seed={seed})",
-            "wall_time_s": round(wall, 1),
-            "validation": {
-                "episodes": validation_episodes,
-                "episode_seeds": f"episode_seed({VALIDATION_SEED}, env_id, i), i < "
-                f"{validation_episodes}",
-                "candidates": checked,
-            },
-            "best_trial": best.number,
-            "best": _trial_summary(best),
-            "reference_lqr_dob_ff": reference,
-            "best_ignoring_constraints": _trial_summary(unconstrained),
-        },
+        "search": search_record,
     }
-    result = {"entry": entry, "trials_csv": _trials_csv(complete)}
-    if log_dir is not None:
-        log = Path(log_dir) / f"trials_{env_id.split('/')[1]}.csv"
-        write_text_atomic(log, result["trials_csv"])
-        result["trial_log"] = str(log)
-    return result
+
+
+def _search_record(
+    env_id: str,
+    counts: dict[str, int],
+    *,
+    overrides: dict[str, float],
+    hard: dict[str, Any] | None,
+    feasible_trials: int,
+    sampler: str,
+    wall_time_s: float,
+    candidates: list[dict],
+    best: Any,
+    reference: dict[str, float],
+    unconstrained: Any,
+) -> dict[str, Any]:
+    """The entry's ``search``: how to rerun it, what it minimised under which constraints,
+    and what it found (``best``, ``unconstrained``: optuna trials)."""
+    episodes, validation_episodes = counts["episodes"], counts["validation_episodes"]
+    return {
+        "command": _command(env_id, overrides=overrides, **counts),
+        "objective": "mean RMS tracking error [m], train split",
+        "constraints": _constraints_text(hard),
+        "episodes": episodes,
+        "episode_seeds": f"episode_seed({TUNING_SEED}, env_id, i), i < {episodes}",
+        "trials": counts["trials"],
+        "feasible_trials": feasible_trials,
+        "sampler": sampler,
+        "wall_time_s": wall_time_s,
+        "validation": {
+            "episodes": validation_episodes,
+            "episode_seeds": f"episode_seed({VALIDATION_SEED}, env_id, i), i < "
+            f"{validation_episodes}",
+            "candidates": candidates,
+        },
+        "best_trial": best.number,
+        "best": _trial_summary(best),
+        "reference_lqr_dob_ff": reference,
+        "best_ignoring_constraints": _trial_summary(unconstrained),
+    }
+
+
+def _command(
+    env_id: str,
+    *,
+    trials: int,
+    episodes: int,
+    seed: int,
+    validation_episodes: int,
+    overrides: dict[str, float],
+) -> str:
+    """The ``wipcart tune`` command that reruns this search."""
+    validation = (
+        f" --validation-episodes {validation_episodes}"
+        if validation_episodes != VALIDATION_EPISODES
+        else ""
+    )
+    robot = "".join(f" --param {k}={v}" for k, v in sorted(overrides.items()))
+    return (
+        f"wipcart tune --env {env_id} --trials {trials} --episodes {episodes} --seed {seed}"
+        f"{validation}{robot} --write"
+    )
+
+
+def _constraints_text(hard: dict[str, Any] | None) -> str:
+    """The search's constraints in words, as the entry records them."""
+    text = (
+        "failures and safety events <= lqr_dob_ff's on the same episodes; "
+        "torque saturation <= 1 % of steps; stable for gains x0.5-2 and one period of "
+        "delay; the same (but stability) on the validation episodes"
+    )
+    if hard is None:
+        return text
+    return (
+        f"{text}; gain margin >= {MIN_GAIN_MARGIN_DB:g} dB and phase margin >= "
+        f"{MIN_PHASE_MARGIN_DEG:g} deg with {hard['delay_steps']} period(s) of delay; "
+        f"no failure with {EXTRA_DELAY_STEPS} extra periods of delay nor at "
+        f"sensor_noise_scale={HARD_NOISE_SCALE:g}"
+    )
 
 
 def _hard_sensing(env_id: str, overrides: dict[str, float]) -> dict[str, Any] | None:

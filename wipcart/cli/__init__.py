@@ -71,24 +71,53 @@ def build_parser() -> argparse.ArgumentParser:
     )
     parser.add_argument("--version", action="version", version=f"wipcart {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for add in (
+        _add_envs,
+        _add_model,
+        _add_bench,
+        _add_reproduce,
+        _add_benchmark,
+        _add_robustness,
+        _add_physics_check,
+        _add_evaluate,
+        _add_snapshot,
+        _add_sweep,
+        _add_leaderboard,
+        _add_ship,
+        _add_identify,
+        _add_tune,
+        _add_train,
+    ):
+        add(sub)
+    return parser
 
+
+def _add_envs(sub: Any) -> None:
     p = _command(sub, "envs", "list the registered env ids")
     p.set_defaults(func=c.cmd_envs)
 
+
+def _add_model(sub: Any) -> None:
     p = _command(sub, "model", "print the MJCF of a scenario's scene")
     p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="parameter override")
     p.set_defaults(func=c.cmd_model)
 
+
+def _add_bench(sub: Any) -> None:
     p = _command(sub, "bench", "throughput: env steps/s vs a bare replay of its episodes (JSON)")
     p.add_argument("--steps", type=int, default=20000, help="steps per measurement")
     p.add_argument("--repeats", type=int, default=3, help="measurements per id (medians)")
     p.set_defaults(func=c.cmd_bench)
 
+
+def _add_reproduce(sub: Any) -> None:
     p = _command(sub, "reproduce", "run the paper's experiments; write a report")
     p.add_argument("--out", default="reproduction", help="output directory")
     p.set_defaults(func=c.cmd_reproduce)
 
+
+def _add_benchmark(sub: Any) -> None:
     p = _command(sub, "benchmark", "paired evaluation of controllers on scenarios")
     _paired_episode_options(
         p, "wipcart/PushCartRamp-v1", "lqr,lqr_dob_ff,lqr_dob_ff_exact", "benchmark", 100
@@ -102,6 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=c.cmd_benchmark)
 
+
+def _add_robustness(sub: Any) -> None:
     p = _command(sub, "robustness", "controllers over a grid of sensor noise and delay")
     _paired_episode_options(p, "wipcart/PushCartRamp-v2", "lqr_dob_ff", "robustness", 20)
     p.add_argument(
@@ -110,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--delays", default="0,1,2,3", help="action_delay_steps values, comma-separated")
     p.set_defaults(func=c.cmd_robustness)
 
+
+def _add_physics_check(sub: Any) -> None:
     p = _command(
         sub, "physics-check", "the convergence study: headline figures per physics setting"
     )
@@ -154,6 +187,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=c.cmd_physics_check)
 
+
+def _add_evaluate(sub: Any) -> None:
     p = _command(sub, "evaluate", "evaluate one controller; optional video")
     p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
     p.add_argument("--controller", default="lqr_dob_ff", help="controller spec (see benchmark)")
@@ -163,6 +198,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--video", default=None, help="write the first episode as .mp4 or .gif")
     p.set_defaults(func=c.cmd_evaluate)
 
+
+def _add_snapshot(sub: Any) -> None:
     p = _command(sub, "snapshot", "render a PNG (or JPEG) of the nominal episode at a time")
     p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
     p.add_argument("--out", required=True, help="image file to write: .png, .jpg or .jpeg")
@@ -172,6 +209,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--height", type=positive_number, default=360, help="pixels")
     p.set_defaults(func=c.cmd_snapshot)
 
+
+def _add_sweep(sub: Any) -> None:
     p = _command(
         sub, "sweep", "train and benchmark a YAML grid of jobs on Ray (local or a cluster)"
     )
@@ -184,10 +223,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-progress", action="store_true", help="no progress line")
     p.set_defaults(func=c.cmd_sweep)
 
+
+def _add_leaderboard(sub: Any) -> None:
     p = _command(sub, "leaderboard", "tables and figures of a sweep directory, across seeds")
     p.add_argument("dir", help="a directory written by `wipcart sweep`")
     p.set_defaults(func=c.cmd_leaderboard)
 
+
+def _add_ship(sub: Any) -> None:
     p = _command(sub, "ship", "ship a sweep's median training seed per env as a pretrained policy")
     p.add_argument("dir", help="a directory written by `wipcart sweep`")
     p.add_argument("--method", required=True, help="a learned method of the sweep")
@@ -196,6 +239,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=c.cmd_ship)
 
+
+def _add_identify(sub: Any) -> None:
     p = _command(
         sub, "identify", "identify the disturbance direction D by experiment (the paper's way)"
     )
@@ -205,6 +250,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=c.cmd_identify)
 
+
+def _add_tune(sub: Any) -> None:
     p = _command(
         sub, "tune", "search lqr_dob_ff_tuned's gains, observer and feedforward (train split)"
     )
@@ -225,6 +272,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--write", action="store_true", help="store the result in the shipped data")
     p.set_defaults(func=c.cmd_tune)
 
+
+def _add_train(sub: Any) -> None:
     p = _command(sub, "train", "train an SB3 policy (residual on a baseline, or pure RL)")
     p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
     p.add_argument(
@@ -244,7 +293,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the config's)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=c.cmd_train)
-    return parser
 
 
 def main(argv: Sequence[str] | None = None) -> int:

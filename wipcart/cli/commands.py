@@ -131,12 +131,18 @@ def cmd_physics_check(args: argparse.Namespace) -> int:
         return 0
     controllers = _split_list(args.controllers)
     env_ids = [env_id for env_id, _ in physics_runs.EPISODE_SET]
-    specs.validate(env_ids, controllers, 1, args.workers, physics_runs.SPLIT)
+    specs.validate(env_ids, controllers, episodes=1, workers=args.workers, split=physics_runs.SPLIT)
     settings = _split_list(args.setting) if args.setting else list(physics_runs.SETTINGS)
     bases = _split_list(args.physics)
     reference = args.reference or physics_check.REFERENCE_RELEASE
     text = physics_check.check(
-        out, bases, settings, controllers, args.workers, reference, args.episode_set
+        out,
+        bases,
+        settings,
+        controllers,
+        workers=args.workers,
+        reference_release=reference,
+        episode_set=args.episode_set,
     )
     print(text)
     return 0
@@ -146,7 +152,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from wipcart.experiments import evaluate
 
     result = evaluate.evaluate(
-        args.env, args.controller, args.episodes, args.split, args.seed, args.video
+        args.env,
+        args.controller,
+        episodes=args.episodes,
+        split=args.split,
+        seed=args.seed,
+        video=args.video,
     )
     print(json_text(result))
     return 0
@@ -157,7 +168,12 @@ def cmd_snapshot(args: argparse.Namespace) -> int:
 
     print(
         evaluate.snapshot(
-            args.env, args.out, args.controller, args.time, width=args.width, height=args.height
+            args.env,
+            args.out,
+            controller=args.controller,
+            time_s=args.time,
+            width=args.width,
+            height=args.height,
         )
     )
     return 0

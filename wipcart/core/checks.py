@@ -8,7 +8,7 @@ import functools
 import math
 import numbers
 import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, TypeVar
 
 import numpy as np
@@ -176,3 +176,16 @@ def fade_fraction(value: Any) -> float | None:
             f" got {value!r}"
         )
     return float(value)
+
+
+def refuse_unknown_kwargs(owner: str, unknown: Mapping[str, Any], valid: Iterable[str]) -> None:
+    """TypeError naming the first of the ``unknown`` keyword arguments ``owner`` was given."""
+    if unknown:
+        # Worded as Python's own TypeError: wrappers such as TorchRL's GymEnv match
+        # "unexpected keyword argument 'frameskip'" to drop kwargs the env lacks.
+        first, *rest = sorted(unknown)
+        also = f" (also {rest})" if rest else ""
+        raise TypeError(
+            f"{owner} got an unexpected keyword argument {first!r}{also}; "
+            f"valid ones are {sorted(valid)}. Physical parameters go inside params={{...}}."
+        )

@@ -17,7 +17,7 @@ import gymnasium as gym
 import mujoco
 import numpy as np
 
-from wipcart.core.checks import check_choice, check_non_negative, is_bool
+from wipcart.core.checks import check_choice, check_non_negative, is_bool, refuse_unknown_kwargs
 from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.envs import params as params_mod
 from wipcart.envs import scenarios, spaces
@@ -289,16 +289,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         render_height: int = 360,
         **unknown: Any,
     ) -> None:
-        if unknown:
-            # Worded as Python's own TypeError: wrappers such as TorchRL's GymEnv match
-            # "unexpected keyword argument 'frameskip'" to drop kwargs the env lacks.
-            first, *rest = sorted(unknown)
-            also = f" (also {rest})" if rest else ""
-            raise TypeError(
-                f"WipCartEnv.__init__() got an unexpected keyword argument {first!r}{also}; "
-                f"valid ones are {sorted(_CONSTRUCTOR_KWARGS)}. Physical parameters go inside "
-                "params={...}."
-            )
+        refuse_unknown_kwargs("WipCartEnv.__init__()", unknown, _CONSTRUCTOR_KWARGS)
         self.scenario = scenarios.get(scenario)
         self.version = scenarios.get_version(version)
         v = self.version
@@ -314,12 +305,12 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         if not is_bool(randomize):  # any object would count by its truth value
             raise ValueError(f"randomize must be True or False, got {randomize!r}")
         self.reward = Reward(
-            healthy_reward,
-            tracking_weight,
-            tracking_cap_m,
-            effort_weight,
-            tilt_weight,
-            fall_penalty,
+            healthy_reward=healthy_reward,
+            tracking_weight=tracking_weight,
+            tracking_cap_m=tracking_cap_m,
+            effort_weight=effort_weight,
+            tilt_weight=tilt_weight,
+            fall_penalty=fall_penalty,
         )
         self.task = Task(self.scenario, fall_pitch_rad, tilt_margin_rad)
         if action_delay_steps is None:
@@ -419,7 +410,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         self._step_count = 0
         self._readings = readings = physics.readings()
         self._time_s = physics.data.time
-        info, ref = self.task.step_info(readings, self._time_s, self._r_w, 0.0, False, 0.0)
+        info, ref = self.task.step_info(readings, self._time_s)
         info.update(safety=no_events(), physics_error=False, cost=0.0, reward_terms={})
         sensed = readings[:4]
         if self._imu is not None:
@@ -442,7 +433,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             a, clipped = self.delay.push(a, clipped)
         physics = self.physics
         k = self._step_count
-        robot_f, robot_h, cart_f, bump_on = self.task.pulses(k)
+        robot_f, robot_h, cart_f, _ = self.task.pulses(k)
         physics.set_pulses(robot_f, robot_h, cart_f)
         torque = a * self._tau_max
         physics.step(torque)
@@ -455,7 +446,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         else:
             readings = self._readings = physics.readings()
             t = self._time_s = physics.data.time
-        info, ref = self.task.step_info(readings, t, self._r_w, torque, bump_on, robot_f + cart_f)
+        info, ref = self.task.step_info(readings, t, torque, step=k)
         if physics_error:
             obs = self._last_obs.copy()
             info["tau_d"] = np.array((math.nan, math.nan))
@@ -471,7 +462,9 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         else:
             self._samples_over_limit = 0
         cart_lost = self._samples_over_limit >= self._grip_samples
-        events, terminated, costly = self.task.events(psi, a, clipped, k, cart_lost, physics_error)
+        events, terminated, costly = self.task.events(
+            psi, a, clipped=clipped, k=k, cart_lost=cart_lost, physics_error=physics_error
+        )
         terms, reward = self.reward.terms(info["tracking_error"], a, psi, terminated)
         info["safety"] = events
         info["physics_error"] = physics_error

@@ -122,16 +122,16 @@ class Task:
         self,
         readings: tuple[float, ...],
         t: float,
-        wheel_radius_m: float,
-        torque_nm: float,
-        bump_on: bool,
-        external_force_n: float,
+        torque_nm: float = 0.0,
+        step: int | None = None,
     ) -> tuple[dict[str, Any], tuple[float, float, float]]:
-        """Ground truth of a step from the physics' readings at time ``t`` (s), and the
-        reference then; tracking terms use the true state, not the sensors."""
+        """Ground truth of control step ``step`` (None: a reset, no pulse acts) from the
+        physics' readings at time ``t`` (s) after ``torque_nm`` acted, and the reference then;
+        tracking terms use the true state, not the sensors."""
         psi, theta, _, _, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
+        robot_f, _, cart_f, bump_on = (0.0, 0.0, 0.0, False) if step is None else self.pulses(step)
         ref = self.reference(t)
-        x = wheel_radius_m * theta
+        x = self._wheel_radius_m * theta
         info = {
             "x": x,
             "x_ref": ref[0],
@@ -145,7 +145,7 @@ class Task:
             "axle_x_m": axle_x,
             "slope_rad": slope,
             "bump_active": bump_on,
-            "external_force_n": external_force_n,
+            "external_force_n": robot_f + cart_f,
             "time_s": t,
         }
         return info, ref
@@ -156,6 +156,7 @@ class Task:
         """Draw the bump schedule from ``rng``; tabulate every pulse on its control steps of
         ``dt`` (s), ``steps`` of them."""
         s = self.scenario
+        self._wheel_radius_m = params["wheel_radius_m"]
         self.bumps = s.bumps.sample(rng, s.episode_s) if s.bumps else ()
         self.test_force = (
             ForcePulse(
@@ -205,6 +206,7 @@ class Task:
         self,
         psi_rad: float,
         action: float,
+        *,
         clipped: bool,
         k: int,
         cart_lost: bool,

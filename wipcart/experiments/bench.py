@@ -278,37 +278,7 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
     reference_rates: list[float] = []
     paired: list[float] = []
     for env_id in env_ids:
-        env_rates, bare_rates, ratios = [], [], []
-        for _ in range(repeats):
-            # Recorded first, so that the timed run can replay each episode as it ends.
-            _, recorder, episodes = env_rate(env_id, steps, record=True)
-            recorder.close()
-            reference = reference_loop() if env_id == PAIRED_ID else None
-            env_sps, bare, reference_sps, identical, env = alternating_rates(
-                env_id, steps, episodes, reference
-            )
-            if not identical:
-                raise RuntimeError(
-                    f"the bare loop's replay of {env_id} left the env's episodes: its rate "
-                    "would not be the same physics' (an input the replay misses, or a "
-                    "physics error in an episode)"
-                )
-            env_rates.append(env_sps)
-            bare_rates.append(bare)
-            ratios.append(env_sps / bare)
-            physics = env.unwrapped.physics
-            env.close()
-            if reference_sps is not None:
-                reference_rates.append(reference_sps)
-                paired.append(env_sps / reference_sps)
-        envs[env_id] = {
-            "env_steps_per_s": round(float(np.median(env_rates)), 1),
-            "bare_mj_step_loops_per_s": round(float(np.median(bare_rates)), 1),
-            "ratio_env_to_bare": round(float(np.median(ratios)), 3),
-            "ratio_range": [round(min(ratios), 3), round(max(ratios), 3)],
-            "substeps_per_env_step": physics.n_substeps,
-            "physics_timestep_s": physics.model.opt.timestep,
-        }
+        envs[env_id] = _measure(env_id, steps, repeats, reference_rates, paired)
     if PAIRED_ID not in env_ids:
         reference_rates = [
             r for r in (reference_rate(steps) for _ in range(repeats)) if r is not None
@@ -346,3 +316,41 @@ def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3
         },
     }
     return report
+
+
+def _measure(
+    env_id: str, steps: int, repeats: int, reference_rates: list[float], paired: list[float]
+) -> dict[str, Any]:
+    """``env_id``'s medians over ``repeats``; appends the reference env's rates (and the
+    paired ratios) measured beside :data:`PAIRED_ID` to the two lists."""
+    env_rates, bare_rates, ratios = [], [], []
+    for _ in range(repeats):
+        # Recorded first, so that the timed run can replay each episode as it ends.
+        _, recorder, episodes = env_rate(env_id, steps, record=True)
+        recorder.close()
+        reference = reference_loop() if env_id == PAIRED_ID else None
+        env_sps, bare, reference_sps, identical, env = alternating_rates(
+            env_id, steps, episodes, reference
+        )
+        if not identical:
+            raise RuntimeError(
+                f"the bare loop's replay of {env_id} left the env's episodes: its rate "
+                "would not be the same physics' (an input the replay misses, or a "
+                "physics error in an episode)"
+            )
+        env_rates.append(env_sps)
+        bare_rates.append(bare)
+        ratios.append(env_sps / bare)
+        physics = env.unwrapped.physics
+        env.close()
+        if reference_sps is not None:
+            reference_rates.append(reference_sps)
+            paired.append(env_sps / reference_sps)
+    return {
+        "env_steps_per_s": round(float(np.median(env_rates)), 1),
+        "bare_mj_step_loops_per_s": round(float(np.median(bare_rates)), 1),
+        "ratio_env_to_bare": round(float(np.median(ratios)), 3),
+        "ratio_range": [round(min(ratios), 3), round(max(ratios), 3)],
+        "substeps_per_env_step": physics.n_substeps,
+        "physics_timestep_s": physics.model.opt.timestep,
+    }

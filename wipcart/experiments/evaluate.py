@@ -29,13 +29,14 @@ VIDEO_FRAME_EVERY = 4
 def evaluate(
     env_id: str,
     controller: ControllerSpec,
+    *,
     episodes: int = 1,
     split: str = "test",
     seed: int = 0,
     video: str | None = None,
 ) -> dict[str, Any]:
     """Metrics of ``controller`` on benchmark episodes; optionally a video of the first."""
-    validate([env_id], [controller], episodes, 1, split)
+    validate([env_id], [controller], episodes=episodes, workers=1, split=split)
     with nullcontext() if video is None else _output_file(video, (".mp4", ".gif"), "--video"):
         env = (
             # 272, not 270: video codecs want heights divisible by 16 (no resize, no warning).
@@ -73,6 +74,7 @@ def evaluate(
 def snapshot(
     env_id: str,
     out: str,
+    *,
     controller: ControllerSpec = "lqr_dob_ff",
     time_s: float = 0.0,
     seed: int = 0,
@@ -82,7 +84,7 @@ def snapshot(
     """Render one PNG of the nominal episode (``randomize=False``, ``seed``) at ``time_s``."""
     import imageio.v2 as imageio
 
-    validate([env_id], [controller], 1, 1, "test")
+    validate([env_id], [controller], episodes=1, workers=1, split="test")
     length_s = by_env_id(env_id).episode_s
     if not 0.0 <= time_s <= length_s:
         raise BenchmarkError(

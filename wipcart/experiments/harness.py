@@ -78,6 +78,7 @@ def _run_task(task: tuple) -> dict[str, Any]:
 def benchmark(
     env_ids: Sequence[str],
     controllers: Sequence[ControllerSpec],
+    *,
     episodes: int = 100,
     split: str = "test",
     out_dir: str | os.PathLike[str] = "benchmark",
@@ -97,7 +98,9 @@ def benchmark(
     env_ids = list(env_ids)
     controllers = list(controllers)
     env_kwargs = dict(env_kwargs or {})
-    validate(env_ids, controllers, episodes, workers, split, env_kwargs)
+    validate(
+        env_ids, controllers, episodes=episodes, workers=workers, split=split, env_kwargs=env_kwargs
+    )
     names = [controller_name(c) for c in controllers]
     out = Path(out_dir)
     fps = {n: fingerprint(c, env_ids) for n, c in zip(names, controllers, strict=True)}
@@ -112,36 +115,7 @@ def benchmark(
         "fingerprints": fps,
     }
     settings_path = out / "benchmark.json"
-    csv_path = out / "episodes.csv"
-    check_out_kind(out, settings_path.name, BenchmarkError)
-    try:  # read before anything is written: a foreign or broken folder is refused untouched
-        old = read_json_object(settings_path) if settings_path.exists() else None
-        rows = read_csv(csv_path)
-        done = {(r["controller"], r["env_id"], int(r["episode"])) for r in rows}
-    except (ValueError, TypeError, KeyError, IsADirectoryError) as err:
-        raise BenchmarkError(
-            f"{out} holds files that are not a wipcart benchmark's ({type(err).__name__}: "
-            f"{err}); choose another --out, or delete it to recompute"
-        ) from err
-    if old is not None:
-        keys = ("env_ids", "split", "seed", "env_kwargs", "wipcart_version")
-        if {k: old.get(k) for k in keys} != {k: settings[k] for k in keys}:
-            raise BenchmarkError(
-                f"{out} holds a benchmark with other settings "
-                f"({ {k: old.get(k) for k in keys} }); choose another --out"
-            )
-        changed = [
-            n
-            for n, f in settings["fingerprints"].items()
-            if old.get("fingerprints", {}).get(n, f) != f
-        ]
-        if changed:
-            raise BenchmarkError(
-                f"{out} holds results of another version of {changed} (its spec, model files "
-                "or wipcart's source changed since); choose another --out, delete it to "
-                "recompute, or rename the controller"
-            )
-        settings["fingerprints"] = {**old.get("fingerprints", {}), **fps}
+    rows, done, settings["fingerprints"] = _earlier_results(out, settings)
     out.mkdir(parents=True, exist_ok=True)
     (out / "traces").mkdir(exist_ok=True)
     write_text_atomic(settings_path, json.dumps(settings, indent=2))
@@ -154,7 +128,7 @@ def benchmark(
         for i in range(episodes)
         if (name, env_id, i) not in done
     ]
-    _run(tasks, rows, out, names, workers, progress)
+    _run(tasks, rows, out, names, workers=workers, progress=progress)
     wanted = [r for r in rows if r["controller"] in names and int(r["episode"]) < episodes]
     summary = benchmark_summary(wanted, names, env_ids)
     summary["settings"] = settings
@@ -165,11 +139,47 @@ def benchmark(
     return summary
 
 
+def _earlier_results(
+    out: Path, settings: dict[str, Any]
+) -> tuple[list[dict[str, Any]], set[tuple[str, str, int]], dict[str, str]]:
+    """The rows a run into ``out`` resumes from, the (controller, env id, episode) they hold
+    and the fingerprints to record; BenchmarkError if ``out`` holds something else."""
+    settings_path = out / "benchmark.json"
+    fps = settings["fingerprints"]
+    check_out_kind(out, settings_path.name, BenchmarkError)
+    try:  # read before anything is written: a foreign or broken folder is refused untouched
+        old = read_json_object(settings_path) if settings_path.exists() else None
+        rows = read_csv(out / "episodes.csv")
+        done = {(r["controller"], r["env_id"], int(r["episode"])) for r in rows}
+    except (ValueError, TypeError, KeyError, IsADirectoryError) as err:
+        raise BenchmarkError(
+            f"{out} holds files that are not a wipcart benchmark's ({type(err).__name__}: "
+            f"{err}); choose another --out, or delete it to recompute"
+        ) from err
+    if old is None:
+        return rows, done, fps
+    keys = ("env_ids", "split", "seed", "env_kwargs", "wipcart_version")
+    if {k: old.get(k) for k in keys} != {k: settings[k] for k in keys}:
+        raise BenchmarkError(
+            f"{out} holds a benchmark with other settings "
+            f"({ {k: old.get(k) for k in keys} }); choose another --out"
+        )
+    changed = [n for n, f in fps.items() if old.get("fingerprints", {}).get(n, f) != f]
+    if changed:
+        raise BenchmarkError(
+            f"{out} holds results of another version of {changed} (its spec, model files "
+            "or wipcart's source changed since); choose another --out, delete it to "
+            "recompute, or rename the controller"
+        )
+    return rows, done, {**old.get("fingerprints", {}), **fps}
+
+
 def _run(
     tasks: list,
     rows: list[dict[str, Any]],
     out: Path,
     names: list[str],
+    *,
     workers: int,
     progress: bool,
 ) -> None:

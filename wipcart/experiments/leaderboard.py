@@ -323,9 +323,22 @@ def _versus_base_lines(ranked: list[tuple[str, dict[str, Any]]]) -> list[str]:
 
 def leaderboard_markdown(board: dict[str, Any]) -> str:
     """The leaderboard as markdown tables (rows by mean RMS, best first)."""
-    ref, st, jobs = board["reference"], board["settings"], board["jobs"]
+    lines = _header_lines(board)
+    for split, part in board["splits"].items():
+        lines += ["", f"## Split `{split}`"]
+        for env_id, ctrls in part["scenarios"].items():
+            lines += _scenario_lines(env_id, ctrls, board)
+        if part["aggregate"]:
+            lines += _aggregate_lines(part, board["reference"])
+    lines += ["", "## Figures", ""]
+    lines += [f"![{name}]({name})" for name in board.get("figures", [])]
+    return "\n".join(lines) + "\n"
+
+
+def _header_lines(board: dict[str, Any]) -> list[str]:
+    st, jobs = board["settings"], board["jobs"]
     some = " (a row's seeds: those finished)" if jobs["failed"] or jobs["not_finished"] else ""
-    lines = [
+    return [
         f"# Leaderboard of sweep `{board['sweep']}`",
         "",
         f"Regenerate with `{board['command']}`.",
@@ -341,81 +354,84 @@ def leaderboard_markdown(board: dict[str, Any]) -> str:
         f"{_ids(jobs['failed'])}, {len(jobs['not_finished'])} not finished"
         f"{_ids(jobs['not_finished'])}.",
     ]
-    for split, part in board["splits"].items():
-        lines += ["", f"## Split `{split}`"]
-        for env_id, ctrls in part["scenarios"].items():
-            ranked = sorted(ctrls.items(), key=lambda kv: kv[1]["mean_rms_m"])
-            stressed = any("stress_failure_rate" in s for s in ctrls.values())
-            lines += [
-                "",
-                f"### {env_id}",
-                "",
-                "| controller | seeds | mean RMS (m) [95 % CI] | IQM RMS (m) [95 % CI] | "
-                "per-seed mean (m) | failure rate | CVaR 90 % (m) | safety events / ep | "
-                "missed bumps / false alarms per ep | energy (N² m² s) |"
-                + (f" failure rate under {_stress_label(st['stress'])} |" if stressed else ""),
-                "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if stressed else ""),
-            ]
-            for name, s in ranked:
-                seeds = ", ".join(f"{k}: {_f(v)}" for k, v in s["seed_mean_rms_m"].items())
-                # A seed whose job failed is missing from the row: the row says so.
-                short = s["training_seeds"] and len(s["training_seeds"]) < len(st["seeds"])
-                count = f"{s['seeds']} of {len(st['seeds'])}" if short else s["seeds"]
-                lines.append(
-                    f"| {name} | {count} | {_ci(s['mean_rms_m'], s['mean_rms_ci_m'])} | "
-                    f"{_ci(s['iqm_rms_m'], s['iqm_rms_ci_m'])} | {seeds} | "
-                    f"{_f(s['failure_rate'])} | {_f(s['cvar90_rms_m'])} | "
-                    f"{_f(s['safety_events_per_episode'], 2)} | "
-                    f"{_f(s['missed_bumps_per_episode'], 2)} / "
-                    f"{_f(s['false_alarms_per_episode'], 2)} | {_f(s['energy_n2m2s'], 1)} |"
-                    + (f" {_f(s.get('stress_failure_rate'))} |" if stressed else "")
-                )
-            vs = [(n, s) for n, s in ranked if "vs_reference" in s]
-            if vs:
-                lines += [
-                    "",
-                    f"Paired with `{ref}` on the same episodes: relative improvement "
-                    "1 - mean RMS / reference's per training seed, its mean over seeds "
-                    "[95 % CI, two-way over seeds x paired episodes]; energy ratio; P(better) over "
-                    "paired episodes; "
-                    "normalised score (RMS / reference's RMS, per episode).",
-                    "",
-                    "| controller | improvement [95 % CI] | per seed | energy ratio | "
-                    "P(better) | normalised mean / IQM |",
-                    "|---|---|---|---|---|---|",
-                ]
-                for name, s in vs:
-                    lines.append(
-                        f"| {name} | {_versus_cells(s['vs_reference'])} | "
-                        f"{_f(s['normalized_score_mean'])} / {_f(s['normalized_score_iqm'])} |"
-                    )
-            lines += _versus_base_lines(ranked)
-        if part["aggregate"]:
-            lines += [
-                "",
-                f"### Across scenarios: normalised score (RMS / `{ref}`'s RMS), lower is better",
-                "",
-                "Ranked by the mean, which counts a failed episode's completed error in "
-                "full. The IQM pools every scenario's episodes and leaves out the best and "
-                "worst quarter of the pool, so failures in up to a quarter of it, even all of "
-                "one scenario's, can leave it unchanged: read it beside the failure rate and "
-                "the safety events (means over the scenarios' episodes).",
-                "",
-                "| controller | scenarios | IQM [95 % CI] | mean [95 % CI] | failure rate | "
-                "safety events / ep |",
-                "|---|---|---|---|---|---|",
-            ]
-            for name, a in sorted(
-                part["aggregate"].items(), key=lambda kv: kv[1]["normalized_mean"]
-            ):
-                rows = [part["scenarios"][env_id][name] for env_id in a["scenarios"]]
-                lines.append(
-                    f"| {name} | {len(a['scenarios'])} | "
-                    f"{_ci(a['normalized_iqm'], a['normalized_iqm_ci'])} | "
-                    f"{_ci(a['normalized_mean'], a['normalized_mean_ci'])} | "
-                    f"{_f(float(np.mean([r['failure_rate'] for r in rows])))} | "
-                    f"{_f(float(np.mean([r['safety_events_per_episode'] for r in rows])), 2)} |"
-                )
-    lines += ["", "## Figures", ""]
-    lines += [f"![{name}]({name})" for name in board.get("figures", [])]
-    return "\n".join(lines) + "\n"
+
+
+def _scenario_lines(
+    env_id: str, ctrls: dict[str, dict[str, Any]], board: dict[str, Any]
+) -> list[str]:
+    """One scenario's table, its pairing with the reference and with each method's base."""
+    st, ref = board["settings"], board["reference"]
+    ranked = sorted(ctrls.items(), key=lambda kv: kv[1]["mean_rms_m"])
+    stressed = any("stress_failure_rate" in s for s in ctrls.values())
+    lines = [
+        "",
+        f"### {env_id}",
+        "",
+        "| controller | seeds | mean RMS (m) [95 % CI] | IQM RMS (m) [95 % CI] | "
+        "per-seed mean (m) | failure rate | CVaR 90 % (m) | safety events / ep | "
+        "missed bumps / false alarms per ep | energy (N² m² s) |"
+        + (f" failure rate under {_stress_label(st['stress'])} |" if stressed else ""),
+        "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if stressed else ""),
+    ]
+    for name, s in ranked:
+        seeds = ", ".join(f"{k}: {_f(v)}" for k, v in s["seed_mean_rms_m"].items())
+        # A seed whose job failed is missing from the row: the row says so.
+        short = s["training_seeds"] and len(s["training_seeds"]) < len(st["seeds"])
+        count = f"{s['seeds']} of {len(st['seeds'])}" if short else s["seeds"]
+        lines.append(
+            f"| {name} | {count} | {_ci(s['mean_rms_m'], s['mean_rms_ci_m'])} | "
+            f"{_ci(s['iqm_rms_m'], s['iqm_rms_ci_m'])} | {seeds} | "
+            f"{_f(s['failure_rate'])} | {_f(s['cvar90_rms_m'])} | "
+            f"{_f(s['safety_events_per_episode'], 2)} | "
+            f"{_f(s['missed_bumps_per_episode'], 2)} / "
+            f"{_f(s['false_alarms_per_episode'], 2)} | {_f(s['energy_n2m2s'], 1)} |"
+            + (f" {_f(s.get('stress_failure_rate'))} |" if stressed else "")
+        )
+    vs = [(n, s) for n, s in ranked if "vs_reference" in s]
+    if vs:
+        lines += [
+            "",
+            f"Paired with `{ref}` on the same episodes: relative improvement "
+            "1 - mean RMS / reference's per training seed, its mean over seeds "
+            "[95 % CI, two-way over seeds x paired episodes]; energy ratio; P(better) over "
+            "paired episodes; "
+            "normalised score (RMS / reference's RMS, per episode).",
+            "",
+            "| controller | improvement [95 % CI] | per seed | energy ratio | "
+            "P(better) | normalised mean / IQM |",
+            "|---|---|---|---|---|---|",
+        ]
+        for name, s in vs:
+            lines.append(
+                f"| {name} | {_versus_cells(s['vs_reference'])} | "
+                f"{_f(s['normalized_score_mean'])} / {_f(s['normalized_score_iqm'])} |"
+            )
+    return lines + _versus_base_lines(ranked)
+
+
+def _aggregate_lines(part: dict[str, Any], ref: str) -> list[str]:
+    """The table across scenarios of the normalised score."""
+    lines = [
+        "",
+        f"### Across scenarios: normalised score (RMS / `{ref}`'s RMS), lower is better",
+        "",
+        "Ranked by the mean, which counts a failed episode's completed error in "
+        "full. The IQM pools every scenario's episodes and leaves out the best and "
+        "worst quarter of the pool, so failures in up to a quarter of it, even all of "
+        "one scenario's, can leave it unchanged: read it beside the failure rate and "
+        "the safety events (means over the scenarios' episodes).",
+        "",
+        "| controller | scenarios | IQM [95 % CI] | mean [95 % CI] | failure rate | "
+        "safety events / ep |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, a in sorted(part["aggregate"].items(), key=lambda kv: kv[1]["normalized_mean"]):
+        rows = [part["scenarios"][env_id][name] for env_id in a["scenarios"]]
+        lines.append(
+            f"| {name} | {len(a['scenarios'])} | "
+            f"{_ci(a['normalized_iqm'], a['normalized_iqm_ci'])} | "
+            f"{_ci(a['normalized_mean'], a['normalized_mean_ci'])} | "
+            f"{_f(float(np.mean([r['failure_rate'] for r in rows])))} | "
+            f"{_f(float(np.mean([r['safety_events_per_episode'] for r in rows])), 2)} |"
+        )
+    return lines

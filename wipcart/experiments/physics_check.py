@@ -199,6 +199,7 @@ def check(
     bases: Sequence[str],
     settings: Sequence[str],
     controllers: Sequence[str],
+    *,
     workers: int = 2,
     reference_release: str = REFERENCE_RELEASE,
     episode_set: str = "canonical",
@@ -217,7 +218,9 @@ def check(
     for base in bases:
         for name in settings:
             if not run_path(out, mujoco.__version__, base, name).exists():
-                write_run(run_setting(base, name, controllers, episodes, workers), out)
+                write_run(
+                    run_setting(base, name, controllers, episode_set=episodes, workers=workers), out
+                )
     text = tables_markdown(read_runs(out), reference_release)
     write_text_atomic(out / "convergence.md", text)
     return text

@@ -221,6 +221,7 @@ def run_setting(
     base: str,
     setting_name: str,
     controllers: Sequence[str],
+    *,
     episode_set: Sequence[tuple[str, int]] = EPISODE_SET,
     workers: int = 1,
     chunk: int = 25,

@@ -38,23 +38,22 @@ def _vec(v: list[float]) -> str:
 
 
 def _table(r: dict[str, Any]) -> list[str]:
-    s = r["summary"]
-    paper = r["paper"]
-    obs = r["observer"]
-    ramp = r["ramp"]["rows"]
-    cart = r["cart_ramp"]["rows"]
-    bx = r["cart_ramp"]["breakaway"]["lqr_dob_ff"]
-    cal = r["calibration"]
-    rest = next(e for e in cal["identification_experiments"] if e["slope_deg"] > 0)
-    rest_error = -rest["wheel_offset_rad"] * cal["wheel_radius_m"]
-    slowest = min(-p[0] for p in cal["closed_loop_poles"])
+    """The paper's experiments against the simulation's, one row each."""
+    return [
+        "| experiment | paper | simulation | agrees | note |",
+        "|---|---|---|---|---|",
+        *_observer_rows(r),
+        *_ramp_rows(r),
+    ]
+
+
+def _observer_rows(r: dict[str, Any]) -> list[str]:
+    s, paper, obs = r["summary"], r["paper"], r["observer"]
     settling_s = paper["observer_settling_time_s"]
     obs_ok = s["observer_steady_error_rel"] < 0.05 and _near(
         s["observer_settling_time_s"], settling_s
     )
     return [
-        "| experiment | paper | simulation | agrees | note |",
-        "|---|---|---|---|---|",
         "| observer on a known force (Fig. 6) | estimate approaches the applied value; "
         f"settling ≈ {settling_s:g} s | estimate {obs['estimate_final_nm']:.2f} N m vs the force's "
         f"equivalent pitch torque {obs['equivalent_pitch_torque_nm']:.2f} N m "
@@ -71,6 +70,18 @@ def _table(r: dict[str, Any]) -> list[str]:
             for o in obs["offsets"]
         )
         + f" | {_agree(s['offsets_grow_with_force'])} | LQR only |",
+    ]
+
+
+def _ramp_rows(r: dict[str, Any]) -> list[str]:
+    s, paper, obs = r["summary"], r["paper"], r["observer"]
+    ramp, cart = r["ramp"]["rows"], r["cart_ramp"]["rows"]
+    bx = r["cart_ramp"]["breakaway"]["lqr_dob_ff"]
+    cal = r["calibration"]
+    rest = next(e for e in cal["identification_experiments"] if e["slope_deg"] > 0)
+    rest_error = -rest["wheel_offset_rad"] * cal["wheel_radius_m"]
+    slowest = min(-p[0] for p in cal["closed_loop_poles"])
+    return [
         f"| 10° ramp, no compensator (Fig. 10) | ≈ {paper['ramp_error_no_ff_m']:g} m | "
         f"{_m(s['ramp_error_no_ff_m'])} at the episode's end; {_m(rest_error)} at rest | "
         f"{_agree(_near(s['ramp_error_no_ff_m'], paper['ramp_error_no_ff_m']))}"
@@ -184,11 +195,6 @@ def _identification(r: dict[str, Any]) -> list[str]:
 
 def reproduction_markdown(r: dict[str, Any]) -> str:
     """The ``reproduction.md`` text for a result of :func:`wipcart.experiments.reproduce.run`."""
-    ramp = r["ramp"]["rows"]
-    cart = r["cart_ramp"]["rows"]
-    det = r["detector"]
-    cal = r["calibration"]
-    gains = cal["lqr_gains_f"]
     lines = [
         "# Reproduction of the paper on wipcart",
         "",
@@ -203,6 +209,27 @@ def reproduction_markdown(r: dict[str, Any]) -> str:
         "",
         *_identification(r),
         "",
+        *_calibration(r["calibration"]),
+        "",
+        *_controllers(r),
+        "",
+        *_detector(r["detector"]),
+        "",
+        *_sensing(r),
+        "",
+        *_margins(r),
+        "",
+        "## Figures",
+        "",
+    ]
+    lines += [f"![{f}]({f})" for f in r["figures"]]
+    return "\n".join(lines) + "\n"
+
+
+def _calibration(cal: dict[str, Any]) -> list[str]:
+    """The LQR weights, gains and closed-loop poles."""
+    gains = cal["lqr_gains_f"]
+    return [
         "## Calibration",
         "",
         f"- LQR weights Q = diag({', '.join(f'{q:.4g}' for q in cal['lqr_weights_q'])}), R = 1; "
@@ -212,7 +239,13 @@ def reproduction_markdown(r: dict[str, Any]) -> str:
         "N m s/rad); closed-loop poles "
         + ", ".join(f"{p[0]:.2f}{p[1]:+.2f}j" for p in cal["closed_loop_poles"])
         + " 1/s.",
-        "",
+    ]
+
+
+def _controllers(r: dict[str, Any]) -> list[str]:
+    """Every compared row on the ramp and the cart-on-ramp experiments."""
+    ramp, cart = r["ramp"]["rows"], r["cart_ramp"]["rows"]
+    lines = [
         "## Controllers on the two ramp experiments",
         "",
         "| controller | ramp steady | ramp RMS | cart steady | cart RMS | alarms (ramp/cart) |",
@@ -224,9 +257,13 @@ def reproduction_markdown(r: dict[str, Any]) -> str:
             f"| `{name}` | {_m(row['steady_error_m'])} | {_m(row['rms_error_m'])} | "
             f"{_m(c['steady_error_m'])} | {_m(c['rms_error_m'])} | {row['alarms']}/{c['alarms']} |"
         )
+    return lines
+
+
+def _detector(det: dict[str, Any]) -> list[str]:
+    """The collision detector on bump episodes and on bump-free ones."""
     quiet = det["false_alarms_bump_free"]
-    lines += [
-        "",
+    return [
         "## Sudden-force (collision) detector",
         "",
         f"Threshold {det['threshold_nm']:.0f} N m on the fast two-row estimate's departure from "
@@ -248,16 +285,7 @@ def reproduction_markdown(r: dict[str, Any]) -> str:
         + "; peak statistic "
         + ", ".join(f"`{k}` {v:.1f} N m" for k, v in det["peak_statistic_bump_free_nm"].items())
         + ".",
-        "",
-        *_sensing(r),
-        "",
-        *_margins(r),
-        "",
-        "## Figures",
-        "",
     ]
-    lines += [f"![{f}]({f})" for f in r["figures"]]
-    return "\n".join(lines) + "\n"
 
 
 def _sensing(r: dict[str, Any]) -> list[str]:
@@ -308,7 +336,9 @@ def _margins(r: dict[str, Any]) -> list[str]:
         "(periods of 10 ms), by `wipcart.baselines.margins` (python-control): gain margin = "
         "the smaller of how far the loop gain may rise or fall (dB), phase margin (deg); the "
         "true state is fed back (the IMU's filter is not in this linear loop). The -v2 "
-        "robot runs with one period; the target for a deployable row: >= 6 dB and >= 30 deg.",
+        "robot runs with one period; the target for a deployable row: >= 6 dB and >= 30 deg, "
+        "which the tuned rows (each cart scenario's own, searched by `wipcart tune` with it "
+        "as a constraint) keep.",
         "",
         "| controller | " + " | ".join(f"delay {d}: GM / PM" for d in delays) + " |",
         "|---|" + "---|" * len(delays),

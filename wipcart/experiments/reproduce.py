@@ -59,6 +59,8 @@ SENSING_CASES: dict[str, dict[str, Any]] = {
     "2x noise": {"sensor_noise_scale": 2.0},
 }
 MARGIN_DELAYS = (0, 1, 3)
+# The tuned rows the README ranks (wipcart tune wrote them for these ids' robots).
+TUNED_IDS = ("wipcart/PushCartRamp-v2", "wipcart/PullCart-v2", "wipcart/PushCartBump-v2")
 # Effects a real robot has and the nominal simulation does not, tried on the two steady
 # errors smaller than the paper's: the robustness table's sensor noise (README), a delay,
 # an IMU pitch bias, and a D whose scale is off (each noisy case over GAP_SEEDS).
@@ -313,11 +315,17 @@ def detector_sensing(ideal: dict[str, Any]) -> dict[str, dict[str, float]]:
 
 def loop_margins() -> dict[str, dict[str, dict[str, Any]]]:
     """Gain and phase margins (:func:`wipcart.baselines.margins.margins`) of every compared
-    row on the nominal robot, at each of :data:`MARGIN_DELAYS` periods of delay."""
+    row on the nominal robot, and of each cart scenario's tuned row (``lqr_dob_ff_tuned
+    (<Scenario-v2>)``: its gains are the scenario's own), at each of :data:`MARGIN_DELAYS`
+    periods of delay."""
     env = _nominal("wipcart/RampTraverse-v2")
+    rows = {name: controller(name, env) for name in COMPARED}
+    for env_id in TUNED_IDS:
+        rows[f"lqr_dob_ff_tuned ({env_id.split('/')[1]})"] = controller(
+            "lqr_dob_ff_tuned", _nominal(env_id)
+        )
     return {
-        name: {str(d): margins.margins(controller(name, env), d) for d in MARGIN_DELAYS}
-        for name in COMPARED
+        name: {str(d): margins.margins(c, d) for d in MARGIN_DELAYS} for name, c in rows.items()
     }
 
 

@@ -158,6 +158,7 @@ def build_policy(spec: ControllerSpec, env: Any) -> Any:
 def validate(
     env_ids: Sequence[str],
     controllers: Sequence[ControllerSpec],
+    *,
     episodes: int,
     workers: int,
     split: str,

@@ -105,7 +105,10 @@ def run_sweep(
         write_settings(out, cfg, Path(config_path))
         if todo:
             command = f"wipcart sweep {config_path} --out {out_dir}"
-            records.update(_drive(ray, todo, out, command, progress, len(jobs), records))
+            new = _drive(
+                ray, todo, out, command, progress=progress, total=len(jobs), records=records
+            )
+            records.update(new)
     finally:
         if started:
             ray.shutdown()
@@ -172,6 +175,7 @@ def _drive(
     todo: list[dict[str, Any]],
     out: Path,
     command: str,
+    *,
     progress: bool,
     total: int,
     records: dict[str, dict[str, Any]],
