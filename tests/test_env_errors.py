@@ -240,7 +240,7 @@ def test_episode_steps_need_a_finite_positive_control_period(period_s):
 
 
 def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log to the working directory
+    monkeypatch.chdir(tmp_path)  # where MuJoCo would write its warning log
     e = gym.make("wipcart/PushCartRamp-v1", params={"grip_stiffness_npm": 1e9})
     obs0, _ = e.reset(seed=0)
     obs, reward, terminated, truncated, info = e.step(np.array([1.0], dtype=np.float32))
@@ -248,6 +248,7 @@ def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):
     assert info["physics_error"] and info["safety"]["physics_error"]
     assert np.isfinite(obs).all() and np.array_equal(obs, obs0)
     assert reward == pytest.approx(1.0 - 0.001 - 10.0, abs=1e-4)  # healthy - effort - penalty
+    assert list(tmp_path.iterdir()) == []  # no MUJOCO_LOG.TXT: the warning went to the console
 
 
 @pytest.mark.parametrize(
@@ -256,7 +257,7 @@ def test_physics_blow_up_ends_the_episode_with_a_flag(tmp_path, monkeypatch):
     ids=["bad-state", "bad-control"],
 )
 def test_a_blow_up_reports_the_last_good_state_at_its_time(tmp_path, monkeypatch, force_n):
-    monkeypatch.chdir(tmp_path)  # MuJoCo writes its warning log to the working directory
+    monkeypatch.chdir(tmp_path)  # where MuJoCo would write its warning log
     env = gym.make("wipcart/ObserverTest-v1", params={"test_force_n": force_n}, randomize=False)
     env.reset(seed=0)
     action = np.zeros(1, dtype=np.float32)

@@ -175,6 +175,16 @@ def test_bad_input_exits_2_and_writes_nothing(tmp_path, capsys, args, message):
     assert not out.exists()
 
 
+def test_an_unknown_env_arg_is_told_in_the_envs_words_alone(tmp_path, capsys):
+    # Gymnasium's make re-raises the constructor's TypeError with a sentence of its own
+    # (the kwargs it passed); the message ends at the env's own fix.
+    args = ["benchmark", "--env", "wipcart/PullCart-v2", "--controllers", "lqr", "--episodes"]
+    assert main([*args, "1", "--out", str(tmp_path / "b"), "--env-arg", "frameskip=2"]) == 2
+    err = capsys.readouterr().err
+    assert "unexpected keyword argument 'frameskip'" in err
+    assert err.endswith("Physical parameters go inside params={...}.\n")
+
+
 @pytest.mark.parametrize(
     ("name", "content", "message"),
     [
@@ -207,6 +217,17 @@ def test_an_out_that_cannot_be_a_folder_exits_2(tmp_path, capsys, out):
     args = ["benchmark", "--env", "wipcart/ObserverTest-v1", "--controllers", "lqr"]
     assert main([*args, "--episodes", "1", "--out", str(tmp_path / out), "--no-progress"]) == 2
     assert "a_file" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("command", ["reproduce", "benchmark", "train", "robustness"])
+def test_an_out_that_is_a_file_is_named_as_one_before_any_work(tmp_path, capsys, command):
+    readme = tmp_path / "README.md"
+    readme.write_text("x")
+    assert main([command, "--out", str(readme)]) == 2
+    assert capsys.readouterr().err.endswith(
+        f"--out {readme} is a file; give a folder (e.g. --out results)\n"
+    )
+    assert readme.read_text() == "x"
 
 
 def test_unreadable_model_file_exits_2(tmp_path, capsys):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -151,3 +152,12 @@ def test_the_report_gives_every_row_s_margins_and_the_rows_under_real_sensing(re
     sensed = r["sensing"]["rows"]["wipcart/RampTraverse-v2"]["lqr_dob_ff"]["steady_error_m"]
     assert sensed != r["summary"]["ramp_error_ff_m"]
     assert set(r["sensing"]["detector"]) == {"ideal", "default (-v2)", "2x noise"}
+
+
+def test_the_committed_report_is_what_reproduce_writes_now(report):
+    # No clock or run-dependent field enters the report: rerun into docs/reproduction, the
+    # committed files stay as they are unless a result moves (then regenerate them).
+    out, r = report
+    committed = Path(__file__).parents[1] / "docs" / "reproduction"
+    assert (out / "reproduction.md").read_text() == (committed / "reproduction.md").read_text()
+    assert not {k for k in r if "time" in k}

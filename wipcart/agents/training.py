@@ -52,7 +52,7 @@ from wipcart.agents.residual import residual_settings
 from wipcart.agents.warm_start import CriticWarmup, zero_last_actor_layer
 from wipcart.agents.wrapper import ResidualWrapper
 from wipcart.baselines import VARIANTS
-from wipcart.core.checks import check_choice
+from wipcart.core.checks import check_choice, env_error_text
 from wipcart.core.files import check_out_kind, write_atomic, write_text_atomic
 from wipcart.envs.scenarios import check_env_id
 
@@ -403,7 +403,7 @@ def check_env_kwargs(env_id: str, env_kwargs: dict[str, Any]) -> None:
     try:
         gym.make(env_id, split="train", **env_kwargs).close()
     except (TypeError, ValueError) as err:
-        raise TrainConfigError(f"bad env_kwargs {env_kwargs}: {err}") from err
+        raise TrainConfigError(f"bad env_kwargs {env_kwargs}: {env_error_text(err)}") from err
 
 
 def _manifest(

@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from wipcart.agents.algorithms import ALGOS
@@ -27,6 +28,9 @@ from wipcart.core.checks import positive_number, seed_number
 from wipcart.core.errors import EXTRA_OF_MODULE, UsageError, install_hint
 from wipcart.core.version import __version__
 from wipcart.envs.params import SPLIT_NAMES
+
+# Commands whose --out names a file; every other --out is a folder.
+FILE_OUTPUTS = frozenset({"snapshot"})
 
 
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
@@ -301,8 +305,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     try:
-        if getattr(args, "out", None) == "":  # Path("") is the working directory
+        out = getattr(args, "out", None)
+        if out == "":  # Path("") is the working directory
             raise UsageError("--out is empty; name a folder or file, e.g. --out results")
+        if out and args.command not in FILE_OUTPUTS and Path(out).is_file():
+            raise UsageError(f"--out {out} is a file; give a folder (e.g. --out results)")
         return int(args.func(args))
     except (UsageError, OSError) as err:  # OSError: a path given is a file, or not writable
         hint = " (check the paths given: each --out a folder it can make)"

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -52,9 +53,14 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_reproduce(args: argparse.Namespace) -> int:
     from wipcart.experiments import reproduce
 
+    start = time.perf_counter()
     result = reproduce.run(args.out)
     print(json_text(result["summary"]))
-    print(f"wrote {args.out}/reproduction.json, reproduction.md and figures", file=sys.stderr)
+    elapsed = time.perf_counter() - start
+    print(
+        f"wrote {args.out}/reproduction.json, reproduction.md and figures in {elapsed:.0f} s",
+        file=sys.stderr,
+    )
     return 0
 
 

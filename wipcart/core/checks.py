@@ -189,3 +189,10 @@ def refuse_unknown_kwargs(owner: str, unknown: Mapping[str, Any], valid: Iterabl
             f"{owner} got an unexpected keyword argument {first!r}{also}; "
             f"valid ones are {sorted(valid)}. Physical parameters go inside params={{...}}."
         )
+
+
+def env_error_text(err: Exception) -> str:
+    """``err``'s own message, without the sentence Gymnasium's ``make`` appends when it
+    re-raises an env constructor's TypeError ("... was raised from the environment
+    creator for ID with kwargs (...)")."""
+    return str(err).split(" was raised from the environment creator for ")[0]

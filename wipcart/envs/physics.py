@@ -29,6 +29,16 @@ from wipcart.envs.geometry import GroundProfile
 BAD_STEP_WARNINGS = (int(mujoco.mjtWarning.mjWARN_BADQPOS), int(mujoco.mjtWarning.mjWARN_BADCTRL))
 
 
+def _log_to_console_only() -> None:
+    """MuJoCo's warnings (a blow-up's "Nan, Inf or huge value") go to the console only: by
+    default MuJoCo also appends them to MUJOCO_LOG.TXT in the working folder, where every
+    run would leave one. ``info["physics_error"]`` is the env's own report of a blow-up."""
+    config = mujoco.MjLogConfig.get()
+    if config.logto_file:
+        config.logto_file = False
+        config.set()
+
+
 class Physics:
     """Model and data of one scene built from ``params`` (see :mod:`wipcart.envs.model`).
 
@@ -56,6 +66,7 @@ class Physics:
         integrator: str = "implicitfast",
         imu: bool = False,
     ) -> None:
+        _log_to_console_only()
         self.with_cart = with_cart
         self.with_ramp = with_ramp
         self.model = scene.build_model(

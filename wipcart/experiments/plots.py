@@ -245,22 +245,28 @@ def plot_learning_curve(out: Path) -> Path | None:
     manifest = json.loads((out / "manifest.json").read_text())
     with open(out / "eval.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))
+    save_figure(learning_curve_figure(rows, manifest, out.name), out / "learning_curve.png")
+    return out / "learning_curve.png"
+
+
+def learning_curve_figure(rows: list[dict[str, str]], manifest: dict[str, Any], name: str) -> Any:
+    """The learning curve of ``eval.csv``'s ``rows``: its title fits the figure and the
+    y-axis reads in metres, never as an offset from a value printed apart."""
     steps = [int(r["timesteps"]) * manifest.get("action_repeat", 1) for r in rows]
     rms = [float(r["rms_tracking_error_m"]) for r in rows]
     fig, ax = plt.subplots(figsize=(6, 3.4))
-    ax.plot(steps, rms, "o-", ms=3, label=out.name)
+    ax.plot(steps, rms, "o-", ms=3, label=name)
     # The column "falls" counts every failure (a fall, a lost cart): mark those evaluations.
     failed = [(x, y) for x, y, r in zip(steps, rms, rows, strict=True) if int(r["falls"])]
     if failed:
         ax.plot(*zip(*failed, strict=True), "kx", ms=8)
     episodes = manifest["config"]["eval_episodes"]
-    ax.set(
-        xlabel="env steps",
-        ylabel="RMS tracking error [m]",
-        title=f"learning curve (deterministic, {episodes} fixed train-split episodes; "
-        "x: a failure)",
+    ax.set(xlabel="env steps", ylabel="RMS tracking error [m]")
+    ax.set_title(
+        f"learning curve: deterministic, {episodes} fixed train-split episodes\n(x: a failure)",
+        fontsize=10,
     )
+    ax.ticklabel_format(axis="y", useOffset=False)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
-    save_figure(fig, out / "learning_curve.png")
-    return out / "learning_curve.png"
+    return fig

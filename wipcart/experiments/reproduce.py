@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import math
 import os
-import time
 from pathlib import Path
 from typing import Any
 
@@ -388,8 +387,10 @@ def gap_experiment() -> dict[str, dict[str, float]]:
 
 
 def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
-    """Run all experiments, write ``reproduction.json``, ``reproduction.md`` and figures."""
-    start = time.perf_counter()
+    """Run all experiments, write ``reproduction.json``, ``reproduction.md`` and figures.
+
+    Nothing of the run's clock enters the files: rerun into the committed folder, they
+    change only if a result does."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     obs = observer_experiment()
@@ -422,7 +423,6 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         ),
     }
     figures = plots.reproduction_figures(out, obs, ramp, cart, cart_break)
-    elapsed = time.perf_counter() - start
     result = {
         "summary": summary,
         "paper": PAPER,
@@ -436,7 +436,6 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         "gap_seeds": GAP_SEEDS,
         "calibration": cal,
         "figures": figures,
-        "wall_time_s": elapsed,
         "wipcart_version": __version__,
     }
     write_text_atomic(out / "reproduction.json", json_text(result))

@@ -24,6 +24,7 @@ import gymnasium as gym
 from wipcart.agents.policies import PRETRAINED, LearnedPolicy, PolicyLoadError, pretrained_path
 from wipcart.baselines import VARIANTS
 from wipcart.calibration.factory import controller
+from wipcart.core.checks import env_error_text
 from wipcart.core.errors import UsageError, install_hint
 from wipcart.envs.params import check_split
 from wipcart.envs.scenarios import check_env_id
@@ -189,7 +190,7 @@ def validate(
             env = gym.make(env_id, split=split, **(env_kwargs or {}))
             env.reset(seed=0, options={"split": split})  # what only a reset checks
         except (TypeError, ValueError) as err:
-            raise BenchmarkError(f"--env-arg: {err}") from err
+            raise BenchmarkError(f"--env-arg: {env_error_text(err)}") from err
         for spec in controllers:
             build_policy(spec, env)  # fails here, before any file is written
         env.close()

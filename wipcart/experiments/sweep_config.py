@@ -28,7 +28,7 @@ from wipcart.agents.checkpoints import CHECKPOINT_FILE, CHECKPOINT_MODEL
 from wipcart.agents.config import check_combination, load_config
 from wipcart.agents.policies import PRETRAINED
 from wipcart.baselines import VARIANTS
-from wipcart.core.checks import check_choice, one_line
+from wipcart.core.checks import check_choice, env_error_text, one_line
 from wipcart.core.errors import UsageError
 from wipcart.core.files import json_text, read_json_object, write_atomic, write_text_atomic
 from wipcart.envs.params import check_split
@@ -219,7 +219,7 @@ def _stress(value: Any, envs: list[str]) -> dict[str, Any] | None:
             env.reset(seed=0)
             env.close()
         except (TypeError, ValueError) as err:
-            raise SweepError(f"`stress` on {env_id}: {one_line(err)}") from err
+            raise SweepError(f"`stress` on {env_id}: {env_error_text(err)}") from err
     return dict(value)
 
 
