@@ -30,6 +30,16 @@ PRETRAINED = {
     "pure_rl_pretrained": "pure_rl",  # PPO, no baseline
     "residual_handforce_pretrained": "residual_handforce",  # v0's PPO residual
 }
+# What each shipped policy is, for `wipcart controllers`.
+PRETRAINED_ABOUT = {
+    "residual_pretrained": "shipped ARS residual on lqr_dob_ff, per scenario and env version",
+    "residual_tuned_pretrained": "shipped ARS residual on lqr_dob_ff_tuned, per scenario and "
+    "env version",
+    "pure_rl_pretrained": "shipped PPO policy without a base controller, per scenario and "
+    "env version",
+    "residual_handforce_pretrained": "v0's PPO residual on lqr_dob_ff_handforce "
+    "(PushCartRamp-v1 only)",
+}
 
 
 class PolicyLoadError(UsageError):

@@ -1,14 +1,14 @@
 """The ``wipcart`` command line (also ``python -m wipcart``): the parser and the error
 reporting; :mod:`wipcart.cli.commands` holds each subcommand's handler.
 
-Subcommands: ``envs`` (list ids), ``model`` (print a scene's MJCF), ``bench``
-(throughput), ``reproduce`` (the paper's experiments), ``identify`` (D by
-experiment), ``tune`` (the tuned classical row), ``benchmark`` (paired
-evaluation of controllers), ``robustness`` (controllers over a grid of sensor
-noise and delay), ``evaluate`` (one controller, optional video), ``snapshot``
-(a PNG of a scene), ``train`` (learned residual or pure RL policies), ``sweep``
-(a grid of trainings and benchmarks on Ray), ``leaderboard`` (its tables across
-seeds), ``ship`` (a sweep's median seed as a shipped policy), ``physics-check``
+Subcommands: ``envs`` (list ids), ``controllers`` (list controller names), ``model``
+(print a scene's MJCF), ``bench`` (throughput), ``reproduce`` (the paper's
+experiments), ``identify`` (D by experiment), ``tune`` (the tuned classical row),
+``benchmark`` (paired evaluation of controllers), ``robustness`` (controllers over a
+grid of sensor noise and delay), ``evaluate`` (one controller, optional video),
+``snapshot`` (a PNG of a scene), ``train`` (learned residual or pure RL policies),
+``sweep`` (a grid of trainings and benchmarks on Ray), ``leaderboard`` (its tables
+across seeds), ``ship`` (a sweep's median seed as a shipped policy), ``physics-check``
 (the physics convergence study). Errors in the user's input exit with code 2 and
 a message that says how to fix it.
 """
@@ -77,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in (
         _add_envs,
+        _add_controllers,
         _add_model,
         _add_bench,
         _add_reproduce,
@@ -99,6 +100,11 @@ def build_parser() -> argparse.ArgumentParser:
 def _add_envs(sub: Any) -> None:
     p = _command(sub, "envs", "list the registered env ids")
     p.set_defaults(func=c.cmd_envs)
+
+
+def _add_controllers(sub: Any) -> None:
+    p = _command(sub, "controllers", "list the controllers --controllers accepts, one line each")
+    p.set_defaults(func=c.cmd_controllers)
 
 
 def _add_model(sub: Any) -> None:

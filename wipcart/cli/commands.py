@@ -21,6 +21,32 @@ def cmd_envs(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_controllers(args: argparse.Namespace) -> int:
+    from wipcart.agents.policies import PRETRAINED_ABOUT
+    from wipcart.baselines import VARIANTS
+    from wipcart.experiments import external
+
+    rows = [(name, v.label) for name, v in VARIANTS.items()]
+    rows += list(PRETRAINED_ABOUT.items())
+    rows += [
+        (name, f"registered by {ep.dist.name if ep.dist else 'a package'}: {ep.value}")
+        for name, ep in sorted(external.registered().items())
+    ]
+    rows += [
+        ("path/to/model.zip", "a policy saved by `wipcart train` (or its run folder)"),
+        (
+            "package.module:make",
+            "your own controller: make(env) -> controller (docs/controllers.md)",
+        ),
+        ("path/to/file.py:make", "the same from a file that need not be installed"),
+        ("LABEL=SPEC", "any of the above under the name LABEL in the results"),
+    ]
+    width = max(len(name) for name, _ in rows)
+    for name, about in rows:
+        print(f"{name:<{width}}  {about}")
+    return 0
+
+
 def cmd_model(args: argparse.Namespace) -> int:
     from wipcart.envs import model, params, scenarios
 

@@ -3,8 +3,10 @@ policies they build.
 
 A spec is a string: a baseline name (:data:`wipcart.baselines.VARIANTS`), a
 pretrained name (:data:`wipcart.agents.policies.PRETRAINED`: the shipped
-policy of the env), or the path of a saved model (``model.zip`` or its run
-directory, see :mod:`wipcart.agents.policies`). From Python, a ``(name, factory)``
+policy of the env), the path of a saved model (``model.zip`` or its run
+directory, see :mod:`wipcart.agents.policies`), or a controller of your own
+(``module:make``, ``file.py:make`` or a registered name, :mod:`.external`). From Python,
+a ``(name, factory)``
 pair also works, ``factory(env) -> policy`` with ``policy(obs) -> action`` (and
 optionally ``reset()``); with ``workers > 1`` the factory must be picklable.
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import functools
 import hashlib
+import inspect
 import os
 import pickle
 from collections.abc import Callable, Mapping, Sequence
@@ -28,6 +31,7 @@ from wipcart.core.checks import env_error_text
 from wipcart.core.errors import UsageError, install_hint
 from wipcart.envs.params import check_split
 from wipcart.envs.scenarios import check_env_id
+from wipcart.experiments import external
 
 ControllerSpec = str | tuple[str, Callable[[Any], Any]]
 
@@ -55,6 +59,8 @@ def controller_name(spec: ControllerSpec) -> str:
         return label
     if spec in VARIANTS or spec in PRETRAINED:
         return spec
+    if external.is_import_spec(spec) or spec in external.registered():
+        return external.label(spec)
     p = Path(spec)
     return p.parent.name if p.name == "model.zip" else p.stem if p.suffix == ".zip" else p.name
 
@@ -99,6 +105,11 @@ def _callable_bytes(factory: Callable[[Any], Any]) -> bytes:
     )
     if code is not None:  # the same name with other code is another factory
         parts += [code.co_code, repr(_constants(code)).encode()]
+    else:  # a class: its source stands for its methods' code
+        try:
+            parts.append(inspect.getsource(inner).encode())
+        except (OSError, TypeError):
+            pass
     return b"\0".join(parts)
 
 
@@ -117,7 +128,9 @@ def fingerprint(spec: ControllerSpec, env_ids: Sequence[str]) -> str:
     digest.update(controller_name(spec).encode())
     if isinstance(spec, tuple):
         digest.update(_callable_bytes(spec[1]))
-    elif (spec := split_label(spec)[1]) not in VARIANTS:
+    elif _is_external(spec := split_label(spec)[1]):
+        digest.update(_callable_bytes(external.load_factory(spec)))
+    elif spec not in VARIANTS:
         if spec in PRETRAINED:
             models = [pretrained_path(env_id, spec) for env_id in env_ids]
         else:
@@ -139,6 +152,8 @@ def build_policy(spec: ControllerSpec, env: Any) -> Any:
             return controller(spec, env)
         except ValueError as err:  # a robot the baseline's design cannot take
             raise BenchmarkError(f"{spec}: {err}") from err
+    if _is_external(spec):
+        return external.build(spec, env)
     try:
         if spec in PRETRAINED:
             return LearnedPolicy.load(pretrained_path(env.spec.id, spec), env)
@@ -152,7 +167,16 @@ def build_policy(spec: ControllerSpec, env: Any) -> Any:
         ) from err
     raise BenchmarkError(
         f"unknown controller {spec!r}; use one of {sorted(VARIANTS)}, one of "
-        f"{sorted(PRETRAINED)}, or the path of a model.zip saved by `wipcart train`"
+        f"{sorted(PRETRAINED)}, the path of a model.zip saved by `wipcart train`, or your "
+        "own as module:make or file.py:make (`wipcart controllers` lists them all)"
+    )
+
+
+def _is_external(spec: str) -> bool:
+    return (
+        spec not in VARIANTS
+        and spec not in PRETRAINED
+        and (external.is_import_spec(spec) or spec in external.registered())
     )
 
 
