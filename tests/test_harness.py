@@ -419,6 +419,35 @@ def test_evaluate_prints_strict_json(capsys):
     assert result["episodes"][0]["detection_latency_mean_s"] is None  # no detector: no latency
 
 
+def test_evaluate_plays_the_benchmarks_episodes_with_its_env_args(tmp_path, capsys):
+    # Episode i of `evaluate` is episode i of `benchmark` with the same seed, split and
+    # --env-arg; --out keeps the JSON it prints; one summary line goes to stderr.
+    common = [
+        "--env",
+        "wipcart/PullCart-v2",
+        "--episodes",
+        "2",
+        "--env-arg",
+        "action_delay_steps=3",
+    ]
+    out = tmp_path / "ev"
+    assert main(["evaluate", "--controller", "lqr", *common, "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    result = json.loads(captured.out)
+    assert json.loads((out / "evaluate.json").read_text()) == result
+    assert result["env_kwargs"] == {"action_delay_steps": 3}
+    rms = [e["rms_tracking_error_m"] for e in result["episodes"]]
+    assert captured.err.startswith(
+        f"lqr on wipcart/PullCart-v2 (test split, 2 episodes): mean RMS {np.mean(rms):.3f} m, "
+    )
+    bench = tmp_path / "b"
+    args = ["benchmark", "--controllers", "lqr", *common, "--workers", "1", "--no-progress"]
+    assert main([*args, "--out", str(bench)]) == 0
+    with open(bench / "episodes.csv", newline="") as fh:
+        rows = sorted(csv.DictReader(fh), key=lambda r: int(r["episode"]))
+    assert [float(r["rms_tracking_error_m"]) for r in rows] == rms
+
+
 def test_snapshot_outside_the_episode_or_wider_than_gl_allows_is_refused(tmp_path, capsys):
     args = ["snapshot", "--env", "wipcart/PullCart-v1", "--out", str(tmp_path / "a.png")]
     assert main([*args, "--time", "30"]) == 2

@@ -62,6 +62,16 @@ def _paired_episode_options(
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
+def _env_arg_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--env-arg",
+        action="append",
+        metavar="KEY=VALUE",
+        help="gym.make keyword (YAML value), e.g. action_delay_steps=1 or "
+        "'sensor_noise_std={pitch_rad: 0.002}'",
+    )
+
+
 def _command(sub: Any, name: str, summary: str) -> argparse.ArgumentParser:
     return sub.add_parser(name, help=summary, description=summary, formatter_class=_HelpFormatter)
 
@@ -132,13 +142,7 @@ def _add_benchmark(sub: Any) -> None:
     _paired_episode_options(
         p, "wipcart/PushCartRamp-v1", "lqr,lqr_dob_ff,lqr_dob_ff_exact", "benchmark", 100
     )
-    p.add_argument(
-        "--env-arg",
-        action="append",
-        metavar="KEY=VALUE",
-        help="gym.make keyword (YAML value), e.g. action_delay_steps=1 or "
-        "'sensor_noise_std={pitch_rad: 0.002}'",
-    )
+    _env_arg_option(p)
     p.set_defaults(func=c.cmd_benchmark)
 
 
@@ -206,6 +210,8 @@ def _add_evaluate(sub: Any) -> None:
     p.add_argument("--split", default="test", choices=SPLIT_NAMES, help="randomisation split")
     p.add_argument("--seed", type=seed_number, default=0, help="seed of the episode set")
     p.add_argument("--video", default=None, help="write the first episode as .mp4 or .gif")
+    _env_arg_option(p)
+    p.add_argument("--out", default=None, help="folder for evaluate.json (default: stdout only)")
     p.set_defaults(func=c.cmd_evaluate)
 
 

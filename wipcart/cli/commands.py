@@ -11,7 +11,7 @@ from typing import Any
 
 from wipcart.core.checks import parse_float_values, parse_yaml_values
 from wipcart.core.errors import UsageError
-from wipcart.core.files import json_text
+from wipcart.core.files import json_text, write_text_atomic
 from wipcart.envs.scenarios import ENV_IDS
 
 
@@ -183,6 +183,8 @@ def cmd_physics_check(args: argparse.Namespace) -> int:
 def cmd_evaluate(args: argparse.Namespace) -> int:
     from wipcart.experiments import evaluate
 
+    if args.out:  # made before the episodes: a folder that cannot be one fails in seconds
+        Path(args.out).mkdir(parents=True, exist_ok=True)
     result = evaluate.evaluate(
         args.env,
         args.controller,
@@ -190,8 +192,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         split=args.split,
         seed=args.seed,
         video=args.video,
+        env_kwargs=parse_yaml_values(args.env_arg, "--env-arg"),
     )
-    print(json_text(result))
+    text = json_text(result)
+    print(text)
+    if args.out:
+        write_text_atomic(Path(args.out) / "evaluate.json", text)
+    print(evaluate.summary_line(result), file=sys.stderr)
     return 0
 
 

@@ -34,16 +34,21 @@ def evaluate(
     split: str = "test",
     seed: int = 0,
     video: str | None = None,
+    env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Metrics of ``controller`` on benchmark episodes; optionally a video of the first."""
-    validate([env_id], [controller], episodes=episodes, workers=1, split=split)
+    """Metrics of ``controller`` on benchmark episodes; optionally a video of the first.
+
+    ``env_kwargs`` go to ``gym.make`` as the benchmark's ``--env-arg`` do; the episodes are
+    the benchmark's of the same ``seed`` and split, so episode ``i`` here is its episode
+    ``i`` there."""
+    env_kwargs = dict(env_kwargs or {})
+    validate(
+        [env_id], [controller], episodes=episodes, workers=1, split=split, env_kwargs=env_kwargs
+    )
     with nullcontext() if video is None else _output_file(video, (".mp4", ".gif"), "--video"):
-        env = (
-            # 272, not 270: video codecs want heights divisible by 16 (no resize, no warning).
-            gym.make(env_id, render_mode="rgb_array", render_width=480, render_height=272)
-            if video
-            else gym.make(env_id)
-        )
+        # 272, not 270: video codecs want heights divisible by 16 (no resize, no warning).
+        render = {"render_mode": "rgb_array", "render_width": 480, "render_height": 272}
+        env = gym.make(env_id, **env_kwargs, **(render if video else {}))
         policy = build_policy(controller, env)
         results = []
         for i in range(episodes):
@@ -65,10 +70,25 @@ def evaluate(
         "env_id": env_id,
         "controller": controller_name(controller),
         "split": split,
+        "seed": seed,
+        "env_kwargs": env_kwargs,
         "episodes": results,
         "mean": means,
         "video": video,
     }
+
+
+def summary_line(result: dict[str, Any]) -> str:
+    """One line of what :func:`evaluate` found: mean RMS, failures and safety events."""
+    eps = result["episodes"]
+    rms = float(np.mean([e["rms_tracking_error_m"] for e in eps]))
+    failed = sum(int(e["failed"]) for e in eps)
+    events = float(np.mean([e["safety_events"] for e in eps]))
+    return (
+        f"{result['controller']} on {result['env_id']} ({result['split']} split, "
+        f"{len(eps)} episode{'s' if len(eps) != 1 else ''}): mean RMS {rms:.3f} m, "
+        f"{failed}/{len(eps)} failed, {events:.2f} safety events per episode"
+    )
 
 
 def snapshot(
