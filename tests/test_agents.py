@@ -406,7 +406,7 @@ def test_a_run_stopped_before_its_first_checkpoint_is_not_mixed_with_a_new_one(t
     afile = tmp_path / "afile"
     afile.write_text("")
     assert main(_tiny_ppo(afile, 300, 200, 150)) == 2
-    assert "is a file; choose a directory" in capsys.readouterr().err
+    assert "is a file; give a folder" in capsys.readouterr().err
 
 
 def test_help_shows_the_defaults(capsys):

@@ -1,4 +1,4 @@
-"""Tests of wipcart.experiments.aggregate against hand values and rliable's definitions."""
+"""Tests of wipcart.experiments.stats.seeds against hand values and rliable's definitions."""
 
 from __future__ import annotations
 
@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from wipcart.experiments import stats
-from wipcart.experiments.aggregate import (
+from wipcart.experiments.stats import paired as stats
+from wipcart.experiments.stats.seeds import (
     aggregate_iqm,
     aggregate_mean,
     bootstrap_matrix_ci,

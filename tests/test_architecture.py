@@ -101,6 +101,45 @@ def test_no_import_runs_down_the_stairs_the_wrong_way():
     assert not wrong, "\n".join(sorted(wrong))
 
 
+# Inside wipcart.experiments the rooms have floors too: statistics at the bottom, the
+# benchmark on them, what runs benchmarks (the paper's reproduction, sweeps, throughput)
+# above, none importing another of its floor, and the physics study, which also measures
+# throughput, on top.
+EXPERIMENT_FLOORS = {
+    "stats": 0,
+    "benchmark": 1,
+    "paper": 2,
+    "sweeps": 2,
+    "throughput": 2,
+    "physics": 3,
+}
+
+
+def _room(module: str) -> str | None:
+    parts = module.split(".")
+    return parts[2] if len(parts) > 2 and parts[1] == "experiments" else None
+
+
+def test_every_experiments_module_sits_in_a_room_with_a_floor():
+    rooms = {_room(m) for m in GRAPH if _part(m) == "experiments"}
+    assert rooms - {None} == set(EXPERIMENT_FLOORS)
+    assert [m for m in GRAPH if _part(m) == "experiments" and _room(m) is None] == [
+        "wipcart.experiments"
+    ]  # only the package's map, no module outside a room
+
+
+def test_no_experiments_import_runs_between_rooms_the_wrong_way():
+    wrong = []
+    for module, imported in GRAPH.items():
+        here = _room(module)
+        for target in imported:
+            there = _room(target)
+            if here and there and there != here:
+                if EXPERIMENT_FLOORS[there] >= EXPERIMENT_FLOORS[here]:
+                    wrong.append(f"{module} imports {target}")
+    assert not wrong, "\n".join(sorted(wrong))
+
+
 def test_no_import_cycle_between_modules():
     state: dict[str, int] = {}  # 1 = on the stack, 2 = done
 

@@ -1,4 +1,4 @@
-"""``wipcart bench``: what it reports and the input it refuses (rates are measured, never
+"""``wipcart throughput``: what it reports and the input it refuses (rates are measured, never
 asserted: speed is the benchmark command's job, not a test's)."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import json
 import pytest
 
 from wipcart.cli import main
-from wipcart.experiments import bench
+from wipcart.experiments.throughput import bench
 
 
 def test_report_pairs_each_rate_with_its_bare_loop_and_the_reference():
@@ -96,8 +96,15 @@ def test_reference_is_measured_without_the_paired_env(monkeypatch):
     [(["--steps", "50"], "--steps must be >= 100"), (["--repeats", "0"], "--repeats must be >= 1")],
 )
 def test_bad_input_exits_2(capsys, args, message):
-    assert main(["bench", *args]) == 2
+    assert main(["throughput", *args]) == 2
     captured = capsys.readouterr()
     assert message in captured.err
     with pytest.raises(json.JSONDecodeError):
         json.loads(captured.out or "-")  # nothing measured, nothing printed
+
+
+def test_bench_is_the_old_name_of_throughput_and_says_so(capsys):
+    assert main(["bench", "--steps", "50"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("wipcart bench is deprecated: use `wipcart throughput`\n")
+    assert "--steps must be >= 100" in err  # the same command under its old name

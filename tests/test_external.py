@@ -1,4 +1,4 @@
-"""Controllers of your own (wipcart.experiments.external, docs/controllers.md): found by
+"""Controllers of your own (wipcart.experiments.benchmark.external, docs/controllers.md): found by
 ``module:make``, ``file.py:make`` or an entry point, benchmarked as a shipped row, and a
 malformed one refused with what it lacks."""
 
@@ -14,7 +14,7 @@ import pytest
 from wipcart.agents.policies import PRETRAINED, PRETRAINED_ABOUT
 from wipcart.baselines import VARIANTS
 from wipcart.cli import main
-from wipcart.experiments import external
+from wipcart.experiments.benchmark import external
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_controller.py"
 ENV = "wipcart/PushCartRamp-v2"

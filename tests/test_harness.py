@@ -11,8 +11,8 @@ import pytest
 
 from wipcart.cli import main
 from wipcart.evaluation import rollout
-from wipcart.experiments import harness
-from wipcart.experiments.specs import BenchmarkError
+from wipcart.experiments.benchmark import harness
+from wipcart.experiments.benchmark.specs import BenchmarkError
 
 
 def _bump_args(out, workers, seed=1, controllers="lqr,lqr_dob_ff"):
@@ -356,7 +356,7 @@ def test_an_empty_out_is_refused_not_read_as_the_working_directory(
 
 
 def test_an_unwritable_video_path_is_refused_before_the_episode(tmp_path, capsys, monkeypatch):
-    from wipcart.experiments import evaluate
+    from wipcart.experiments.benchmark import evaluate
 
     def no_episode(*args, **kwargs):
         raise AssertionError("an episode ran before the video path was checked")
@@ -400,7 +400,7 @@ def test_another_factory_under_the_same_name_never_reuses_results(tmp_path):
 
 
 def test_changed_source_never_reuses_results(tmp_path, monkeypatch):
-    from wipcart.experiments import specs
+    from wipcart.experiments.benchmark import specs
 
     kwargs = {"episodes": 1, "workers": 1, "progress": False, "out_dir": tmp_path}
     harness.benchmark(["wipcart/ObserverTest-v1"], ["lqr"], **kwargs)
@@ -487,7 +487,7 @@ def test_a_row_written_before_a_parameter_existed_reads_back_with_its_default(tm
     """A benchmark folder extended after grip_slip_time_s was added: the old rows lack its
     column (written empty), which reads as the default they were run with."""
     from wipcart.evaluation.metrics import METRIC_COLUMNS
-    from wipcart.experiments.results import read_csv, write_csv
+    from wipcart.experiments.benchmark.results import read_csv, write_csv
 
     old = {"controller": "a", "env_id": "e", "episode": 0, "seed": 1, "param_cart_mass_kg": 9.0}
     old.update(dict.fromkeys(METRIC_COLUMNS, 1))

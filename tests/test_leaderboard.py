@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from wipcart.core.errors import UsageError
-from wipcart.experiments import aggregate as agg
-from wipcart.experiments.leaderboard import leaderboard_markdown, write_leaderboard
+from wipcart.experiments.stats import seeds as agg
+from wipcart.experiments.sweeps.leaderboard import leaderboard_markdown, write_leaderboard
 
 A, B = "wipcart/PullCart-v1", "wipcart/PushCartRamp-v1"
 CFG = {

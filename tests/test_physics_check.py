@@ -1,4 +1,4 @@
-"""The convergence study's machinery (wipcart.experiments.physics_check) and the lost-cart
+"""The convergence study's machinery (wipcart.experiments.physics.physics_check) and the lost-cart
 rule's slip time (``grip_slip_time_s``)."""
 
 from __future__ import annotations
@@ -17,8 +17,8 @@ from wipcart.core.errors import UsageError
 from wipcart.envs.params import SPLITS
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import episode_seed, rollout
-from wipcart.experiments import physics_check as pc
-from wipcart.experiments import physics_runs as pr
+from wipcart.experiments.physics import physics_check as pc
+from wipcart.experiments.physics import physics_runs as pr
 
 BUMP = "wipcart/PushCartBump-v1"
 # Loses the cart on one 10 ms sample beyond the limit under lqr_dob_ff (MuJoCo 4.1.0).
@@ -198,7 +198,7 @@ def test_the_drift_guard_episodes_end_as_the_committed_digests_say():
 def test_the_lost_cart_of_episode_242_is_the_grips_damper_under_a_cart_wheels_impact(tmp_path):
     """The cause analysis (docs/physics.md) as a check: the sample that loses the cart is
     the arms' damper, not their spring, jolted by a cart wheel's impact on the ground."""
-    from wipcart.experiments import grip_event
+    from wipcart.experiments.physics import grip_event
 
     record = json.loads(grip_event.record(tmp_path).read_text())
     assert record["cart_lost"]

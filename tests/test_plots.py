@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from wipcart.experiments import plots
+from wipcart.experiments.benchmark import plots
 
 
 def test_the_learning_curve_keeps_its_title_inside_and_its_y_axis_in_metres():

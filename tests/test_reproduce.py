@@ -12,7 +12,7 @@ import pytest
 from wipcart.baselines import VARIANTS
 from wipcart.cli import main
 from wipcart.envs.params import nominal
-from wipcart.experiments import plots
+from wipcart.experiments.benchmark import plots
 
 REQUIRED = (
     "observer_settling_time_s",
@@ -133,7 +133,7 @@ def test_the_report_gives_every_row_s_margins_and_the_rows_under_real_sensing(re
 
     from wipcart.baselines import margins
     from wipcart.calibration.factory import controller
-    from wipcart.experiments.reproduce import COMPARED, MARGIN_DELAYS, TUNED_IDS
+    from wipcart.experiments.paper.reproduce import COMPARED, MARGIN_DELAYS, TUNED_IDS
 
     r = report[1]
     tuned = [f"lqr_dob_ff_tuned ({i.split('/')[1]})" for i in TUNED_IDS]

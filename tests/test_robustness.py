@@ -10,8 +10,8 @@ import pytest
 from wipcart.cli import main
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import episode_seed, rollout
-from wipcart.experiments import robustness
-from wipcart.experiments.specs import build_policy
+from wipcart.experiments.benchmark import robustness
+from wipcart.experiments.benchmark.specs import build_policy
 
 ENV = "wipcart/PullCart-v2"
 

@@ -9,7 +9,7 @@ import pytest
 
 from wipcart.cli import main
 from wipcart.core.errors import UsageError
-from wipcart.experiments import shipping
+from wipcart.experiments.sweeps import shipping
 
 A, B = "wipcart/PullCart-v1", "wipcart/PushCartRamp-v1"
 CFG = {

@@ -1,4 +1,4 @@
-"""Tests of wipcart.experiments.stats against hand-computed values."""
+"""Tests of wipcart.experiments.stats.paired against hand-computed values."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import scipy.stats
 
-from wipcart.experiments import stats
-from wipcart.experiments.stats import (
+from wipcart.experiments.stats import paired as stats
+from wipcart.experiments.stats.paired import (
     bootstrap_ci,
     compare,
     iqm,

@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
-from wipcart.experiments.summary import SUMMARY_METRICS, benchmark_summary, summary_markdown
+from wipcart.experiments.benchmark.summary import (
+    SUMMARY_METRICS,
+    benchmark_summary,
+    summary_markdown,
+)
 
 ENV = "wipcart/PushCartBump-v1"
 

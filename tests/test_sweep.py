@@ -24,9 +24,9 @@ import yaml
 ray = pytest.importorskip("ray")
 
 from wipcart.core.errors import UsageError  # noqa: E402
-from wipcart.experiments.results import read_csv  # noqa: E402
-from wipcart.experiments.sweep import run_sweep  # noqa: E402
-from wipcart.experiments.sweep_config import DONE, JOB_LOG, load_sweep, plan_jobs  # noqa: E402
+from wipcart.experiments.benchmark.results import read_csv  # noqa: E402
+from wipcart.experiments.sweeps.sweep import run_sweep  # noqa: E402
+from wipcart.experiments.sweeps.sweep_config import DONE, JOB_LOG, load_sweep, plan_jobs  # noqa: E402
 
 ENV = "wipcart/PullCart-v1"
 # 2 envs x 64 decisions per rollout; no learning-curve evaluation but the first and the last,
@@ -124,7 +124,7 @@ def _kill_session(proc: subprocess.Popen) -> None:
 
 def _start_driver(cfg: str, out: Path, log: Path) -> subprocess.Popen:
     code = (
-        "from wipcart.experiments.sweep import run_sweep; "
+        "from wipcart.experiments.sweeps.sweep import run_sweep; "
         f"run_sweep({cfg!r}, {str(out)!r}, num_cpus=1, progress=False)"
     )
     env = {k: v for k, v in os.environ.items() if k != "RAY_ADDRESS"}
@@ -433,7 +433,7 @@ def test_a_sweep_runs_on_a_cluster_given_its_address_and_token(ray_cluster, tmp_
     # Resumed from Python with one job to redo: it runs on the cluster, then disconnects.
     (out / "jobs" / CLASSICAL_JOB / DONE).unlink()
     again = (
-        "import ray; from wipcart.experiments.sweep import run_sweep; "
+        "import ray; from wipcart.experiments.sweeps.sweep import run_sweep; "
         f"r = run_sweep({cfg!r}, {str(out)!r}, address={address!r}, progress=False); "
         "assert (r['ok'], r['skipped']) == (2, 1), r; assert not ray.is_initialized()"
     )
@@ -662,7 +662,7 @@ def test_bad_options_and_addresses_are_refused_before_any_job_starts(tmp_path, m
         run_sweep(str(tmp_path / "bytes.yaml"), str(out))
     assert not out.exists()
     out.write_text("")
-    with pytest.raises(UsageError, match="is a file; choose a directory"):
+    with pytest.raises(UsageError, match="is a file; give a folder"):
         run_sweep(cfg, str(out), num_cpus=1)
 
 

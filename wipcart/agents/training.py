@@ -237,7 +237,7 @@ def _check_out(
     ``run`` is (env id, algo, base, seed): a resumed run must be the one ``out`` holds.
     """
     if out.exists() and not out.is_dir():
-        raise TrainConfigError(f"--out {out} is a file; choose a directory")
+        raise TrainConfigError(f"--out {out} is a file; give a folder (e.g. --out results)")
     check_out_kind(out, "manifest.json", TrainConfigError)
     ckpt_dir = out / "checkpoints"
     latest = latest_checkpoint(ckpt_dir)

@@ -10,7 +10,7 @@ perturbation about the upright equilibrium.
 
 The sensing is ideal plus the delay: the IMU's complementary filter, which feeds the
 robot's own acceleration back into its pitch estimate, is not in this linear loop (the
-robustness grid, :mod:`wipcart.experiments.robustness`, measures what it does).
+robustness grid, :mod:`wipcart.experiments.benchmark.robustness`, measures what it does).
 
 The plant is open-loop unstable (the pendulum falls without feedback), so the loop is
 stable for loop gains in an interval around 1: the *gain margin* reported is the smaller

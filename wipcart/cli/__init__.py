@@ -2,15 +2,15 @@
 reporting; :mod:`wipcart.cli.commands` holds each subcommand's handler.
 
 Subcommands: ``envs`` (list ids), ``controllers`` (list controller names), ``model``
-(print a scene's MJCF), ``bench`` (throughput), ``reproduce`` (the paper's
-experiments), ``identify`` (D by experiment), ``tune`` (the tuned classical row),
-``benchmark`` (paired evaluation of controllers), ``robustness`` (controllers over a
-grid of sensor noise and delay), ``evaluate`` (one controller, optional video),
-``snapshot`` (a PNG of a scene), ``train`` (learned residual or pure RL policies),
-``sweep`` (a grid of trainings and benchmarks on Ray), ``leaderboard`` (its tables
-across seeds), ``ship`` (a sweep's median seed as a shipped policy), ``physics-check``
-(the physics convergence study). Errors in the user's input exit with code 2 and
-a message that says how to fix it.
+(print a scene's MJCF), ``throughput`` (env steps/s; ``bench``, its deprecated name),
+``reproduce`` (the paper's experiments), ``identify`` (D by experiment), ``tune`` (the
+tuned classical row), ``benchmark`` (paired evaluation of controllers), ``robustness``
+(controllers over a grid of sensor noise and delay), ``evaluate`` (one controller,
+optional video), ``snapshot`` (a PNG of a scene), ``train`` (learned residual or pure RL
+policies), ``sweep`` (a grid of trainings and benchmarks on Ray), ``leaderboard`` (its
+tables across seeds), ``ship`` (a sweep's median seed as a shipped policy),
+``physics-check`` (the physics convergence study). Errors in the user's input exit with
+code 2 and a message that says how to fix it.
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def build_parser() -> argparse.ArgumentParser:
         _add_envs,
         _add_controllers,
         _add_model,
-        _add_bench,
+        _add_throughput,
         _add_reproduce,
         _add_benchmark,
         _add_robustness,
@@ -124,11 +124,18 @@ def _add_model(sub: Any) -> None:
     p.set_defaults(func=c.cmd_model)
 
 
-def _add_bench(sub: Any) -> None:
-    p = _command(sub, "bench", "throughput: env steps/s vs a bare replay of its episodes (JSON)")
+def _add_throughput(sub: Any) -> None:
+    summary = "env steps/s against a bare replay of its episodes (JSON); `bench` is an old name"
+    p = sub.add_parser(
+        "throughput",
+        aliases=["bench"],
+        help=summary,
+        description=summary,
+        formatter_class=_HelpFormatter,
+    )
     p.add_argument("--steps", type=int, default=20000, help="steps per measurement")
     p.add_argument("--repeats", type=int, default=3, help="measurements per id (medians)")
-    p.set_defaults(func=c.cmd_bench)
+    p.set_defaults(func=c.cmd_throughput)
 
 
 def _add_reproduce(sub: Any) -> None:

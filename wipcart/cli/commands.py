@@ -24,7 +24,7 @@ def cmd_envs(args: argparse.Namespace) -> int:
 def cmd_controllers(args: argparse.Namespace) -> int:
     from wipcart.agents.policies import PRETRAINED_ABOUT
     from wipcart.baselines import VARIANTS
-    from wipcart.experiments import external
+    from wipcart.experiments.benchmark import external
 
     rows = [(name, v.label) for name, v in VARIANTS.items()]
     rows += list(PRETRAINED_ABOUT.items())
@@ -68,16 +68,18 @@ def cmd_model(args: argparse.Namespace) -> int:
     return 0
 
 
-def cmd_bench(args: argparse.Namespace) -> int:
-    from wipcart.experiments import bench
+def cmd_throughput(args: argparse.Namespace) -> int:
+    from wipcart.experiments.throughput import bench
 
+    if args.command == "bench":  # the name before `throughput`, kept working
+        print("wipcart bench is deprecated: use `wipcart throughput`", file=sys.stderr)
     report = bench.run(steps=args.steps, repeats=args.repeats)
     print(json_text(report))
     return 0
 
 
 def cmd_reproduce(args: argparse.Namespace) -> int:
-    from wipcart.experiments import reproduce
+    from wipcart.experiments.paper import reproduce
 
     start = time.perf_counter()
     result = reproduce.run(args.out)
@@ -91,7 +93,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def cmd_benchmark(args: argparse.Namespace) -> int:
-    from wipcart.experiments import harness
+    from wipcart.experiments.benchmark import harness
 
     summary = harness.benchmark(
         env_ids=_split_list(args.env),
@@ -104,7 +106,7 @@ def cmd_benchmark(args: argparse.Namespace) -> int:
 
 
 def cmd_robustness(args: argparse.Namespace) -> int:
-    from wipcart.experiments import robustness
+    from wipcart.experiments.benchmark import robustness
 
     grid = robustness.run(
         _split_list(args.env),
@@ -138,7 +140,7 @@ def _number(text: str, option: str, kind: type) -> Any:
 
 def _physics_chore(args: argparse.Namespace, out: Path) -> bool:
     """The single-purpose options of ``physics-check``; True if one of them was given."""
-    from wipcart.experiments import physics_check, physics_runs
+    from wipcart.experiments.physics import physics_check, physics_runs
 
     if args.rates:
         paths = physics_runs.measure_rates(out)
@@ -156,7 +158,8 @@ def _physics_chore(args: argparse.Namespace, out: Path) -> bool:
 
 
 def cmd_physics_check(args: argparse.Namespace) -> int:
-    from wipcart.experiments import physics_check, physics_runs, specs
+    from wipcart.experiments.benchmark import specs
+    from wipcart.experiments.physics import physics_check, physics_runs
 
     out = Path(args.out)
     if _physics_chore(args, out):
@@ -181,7 +184,7 @@ def cmd_physics_check(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from wipcart.experiments import evaluate
+    from wipcart.experiments.benchmark import evaluate
 
     if args.out:  # made before the episodes: a folder that cannot be one fails in seconds
         Path(args.out).mkdir(parents=True, exist_ok=True)
@@ -203,7 +206,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def cmd_snapshot(args: argparse.Namespace) -> int:
-    from wipcart.experiments import evaluate
+    from wipcart.experiments.benchmark import evaluate
 
     print(
         evaluate.snapshot(
@@ -220,7 +223,7 @@ def cmd_snapshot(args: argparse.Namespace) -> int:
 
 def cmd_train(args: argparse.Namespace) -> int:
     from wipcart.agents import training
-    from wipcart.experiments import plots
+    from wipcart.experiments.benchmark import plots
 
     result = training.train(
         env_id=args.env,
@@ -262,7 +265,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from wipcart.experiments import sweep
+    from wipcart.experiments.sweeps import sweep
 
     result = sweep.run_sweep(
         args.config,
@@ -277,7 +280,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def cmd_leaderboard(args: argparse.Namespace) -> int:
-    from wipcart.experiments import leaderboard
+    from wipcart.experiments.sweeps import leaderboard
 
     leaderboard.write_leaderboard(args.dir)
     print((Path(args.dir) / "leaderboard" / "leaderboard.md").read_text())
@@ -285,7 +288,7 @@ def cmd_leaderboard(args: argparse.Namespace) -> int:
 
 
 def cmd_ship(args: argparse.Namespace) -> int:
-    from wipcart.experiments import shipping
+    from wipcart.experiments.sweeps import shipping
 
     print(json_text(shipping.ship(args.dir, args.method, args.name)))
     return 0

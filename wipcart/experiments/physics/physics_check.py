@@ -1,7 +1,7 @@
 """The physics convergence study (``wipcart physics-check``): do the headline figures hold
 when a reviewer changes the MuJoCo release, the timestep, the solver or the contacts?
 
-:func:`check` records the runs of :mod:`~wipcart.experiments.physics_runs` that are
+:func:`check` records the runs of :mod:`~wipcart.experiments.physics.physics_runs` that are
 missing for the installed MuJoCo and writes the tables of every recorded run: per
 physics, lost-cart rule and controller row, the mean RMS tracking error and its relative
 change from the reference (the default setting on :data:`REFERENCE_RELEASE`), the
@@ -23,8 +23,9 @@ import numpy as np
 from wipcart.core.checks import check_choice
 from wipcart.core.errors import UsageError
 from wipcart.core.files import write_text_atomic
-from wipcart.experiments import grip_event
-from wipcart.experiments.physics_runs import (
+from wipcart.experiments.benchmark.specs import controller_name
+from wipcart.experiments.physics import grip_event
+from wipcart.experiments.physics.physics_runs import (
     BASES,
     EPISODE_SETS,
     GRIP_RULES,
@@ -34,8 +35,7 @@ from wipcart.experiments.physics_runs import (
     run_setting,
     write_run,
 )
-from wipcart.experiments.specs import controller_name
-from wipcart.experiments.stats import paired_failures
+from wipcart.experiments.stats.paired import paired_failures
 
 # The release constraints.in pins, on which the committed tables were made.
 REFERENCE_RELEASE = "4.1.0"
@@ -228,6 +228,6 @@ def check(
 
 def grip_figure(out: Path) -> str | None:
     """Record the grip force around the loss of the ``-v1`` PushCartBump episode 242 on the
-    installed release (:mod:`~wipcart.experiments.grip_event`) and draw every release's."""
+    installed release (:mod:`~wipcart.experiments.physics.grip_event`) and draw every release's."""
     grip_event.record(out)
     return grip_event.figure(out)

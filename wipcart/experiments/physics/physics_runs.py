@@ -1,4 +1,4 @@
-"""The runs of the physics convergence study (:mod:`~wipcart.experiments.physics_check`):
+"""The runs of the physics convergence study (:mod:`~wipcart.experiments.physics.physics_check`):
 a fixed episode set played under one physics setting, on the installed MuJoCo.
 
 One run plays the canonical episode set (paired seeds of
@@ -36,8 +36,8 @@ import numpy as np
 from wipcart.core.files import json_text, write_atomic
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import Trace, episode_seed, rollout
-from wipcart.experiments import bench
-from wipcart.experiments.specs import build_policy, controller_name
+from wipcart.experiments.benchmark.specs import build_policy, controller_name
+from wipcart.experiments.throughput import bench
 
 # The canonical episode set: (env id, episodes), test split, episode seeds from 0.
 EPISODE_SET: tuple[tuple[str, int], ...] = (

@@ -23,8 +23,8 @@ from wipcart.agents.policies import PRETRAINED, PRETRAINED_DIR, scenario_dir
 from wipcart.core.checks import check_choice
 from wipcart.core.errors import UsageError
 from wipcart.core.files import json_text, read_json_object, write_text_atomic
-from wipcart.experiments.leaderboard import read_settings
-from wipcart.experiments.sweep_config import plan_jobs, read_done
+from wipcart.experiments.sweeps.leaderboard import read_settings
+from wipcart.experiments.sweeps.sweep_config import plan_jobs, read_done
 
 RULE = (
     "median training seed by the kept policy's learning-curve RMS on the run's fixed "

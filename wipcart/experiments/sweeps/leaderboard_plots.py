@@ -11,8 +11,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from wipcart.experiments import aggregate as agg
-from wipcart.experiments.plots import save_figure
+from wipcart.experiments.benchmark.plots import save_figure
+from wipcart.experiments.stats import seeds as agg
 
 N_TAUS = 101
 

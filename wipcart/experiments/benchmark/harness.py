@@ -5,11 +5,11 @@ Pairing: episode ``i`` of env ``E`` uses the seed
 all of an episode's randomness (cart parameters, bump schedule) from that
 seed, so controllers face identical episodes. Episode results depend on
 nothing else, so they are the same whichever worker runs them and in
-whatever order; ``episodes.csv`` (:mod:`~wipcart.experiments.results`) is
+whatever order; ``episodes.csv`` (:mod:`~wipcart.experiments.benchmark.results`) is
 written sorted, atomically, after every finished batch, and a re-run of the
 same command skips what is there. Controllers are given as specs
-(:mod:`~wipcart.experiments.specs`); statistics and tables come from
-:mod:`~wipcart.experiments.summary`.
+(:mod:`~wipcart.experiments.benchmark.specs`); statistics and tables come from
+:mod:`~wipcart.experiments.benchmark.summary`.
 """
 
 from __future__ import annotations
@@ -34,9 +34,9 @@ from wipcart.core.files import (
 from wipcart.core.version import __version__
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import EXAMPLE_TRACE_COLUMNS, episode_seed, rollout
-from wipcart.experiments import plots
-from wipcart.experiments.results import read_csv, write_csv
-from wipcart.experiments.specs import (
+from wipcart.experiments.benchmark import plots
+from wipcart.experiments.benchmark.results import read_csv, write_csv
+from wipcart.experiments.benchmark.specs import (
     BenchmarkError,
     ControllerSpec,
     build_policy,
@@ -44,7 +44,7 @@ from wipcart.experiments.specs import (
     fingerprint,
     validate,
 )
-from wipcart.experiments.summary import benchmark_summary, summary_markdown
+from wipcart.experiments.benchmark.summary import benchmark_summary, summary_markdown
 
 # Built policies per process, keyed by the spec's fingerprint: another factory or model
 # under the same name is another key.

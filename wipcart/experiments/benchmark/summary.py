@@ -6,8 +6,8 @@ from __future__ import annotations
 from typing import Any
 
 from wipcart.evaluation.metrics import FAILURE_ERROR_M
-from wipcart.experiments import stats
-from wipcart.experiments.aggregate import cvar
+from wipcart.experiments.stats import paired as stats
+from wipcart.experiments.stats.seeds import cvar
 
 REFERENCE_CONTROLLER = "lqr_dob_ff"
 SUMMARY_METRICS = (
@@ -136,7 +136,8 @@ def summary_markdown(summary: dict[str, Any]) -> str:
 
 def _safety_lines(comparisons: dict[str, Any], ref: str) -> list[str]:
     """The safety verdict per controller: non-inferior to ``ref`` or not, and whether the
-    episodes are enough to decide (:func:`~wipcart.experiments.stats.safety_non_inferiority`)."""
+    episodes are enough to decide
+    (:func:`~wipcart.experiments.stats.paired.safety_non_inferiority`)."""
     verdicts = []
     for name, cmp_ in comparisons.items():
         if "safety" not in cmp_:  # a summary written before the criterion

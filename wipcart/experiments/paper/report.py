@@ -194,7 +194,8 @@ def _identification(r: dict[str, Any]) -> list[str]:
 
 
 def reproduction_markdown(r: dict[str, Any]) -> str:
-    """The ``reproduction.md`` text for a result of :func:`wipcart.experiments.reproduce.run`."""
+    """The ``reproduction.md`` text for a result of
+    :func:`wipcart.experiments.paper.reproduce.run`."""
     lines = [
         "# Reproduction of the paper on wipcart",
         "",

@@ -26,8 +26,8 @@ from wipcart.baselines import make
 from wipcart.core.files import json_text, write_text_atomic
 from wipcart.envs import model as scene
 from wipcart.evaluation.rollout import Trace, episode_seed, rollout
-from wipcart.experiments import bench
-from wipcart.experiments.plots import plt, save_figure
+from wipcart.experiments.benchmark.plots import plt, save_figure
+from wipcart.experiments.throughput import bench
 
 ENV_ID = "wipcart/PushCartBump-v1"
 EPISODE = 242

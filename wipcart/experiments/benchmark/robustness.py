@@ -1,7 +1,7 @@
 """Robustness curves: each controller over a grid of sensor noise and computation delay.
 
 Every cell of the grid (``sensor_noise_scale`` x ``action_delay_steps``) is a paired
-benchmark (:func:`wipcart.experiments.harness.benchmark`) of the same episodes, in its own
+benchmark (:func:`wipcart.experiments.benchmark.harness.benchmark`) of the same episodes, in its own
 resumable folder ``<out>/<Scenario>/noise<s>_delay<d>``; the grid's table
 (``robustness.md``, ``robustness.json``) and one figure per scenario (failure rate as
 colour, mean RMS written in each cell) are drawn from them. The episodes' worlds (carts,
@@ -19,9 +19,9 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from wipcart.core.files import json_text, write_text_atomic
-from wipcart.experiments import harness
-from wipcart.experiments.plots import save_figure
-from wipcart.experiments.specs import BenchmarkError
+from wipcart.experiments.benchmark import harness
+from wipcart.experiments.benchmark.plots import save_figure
+from wipcart.experiments.benchmark.specs import BenchmarkError
 
 NOISE_SCALES: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0, 4.0)
 DELAYS: tuple[int, ...] = (0, 1, 2, 3)

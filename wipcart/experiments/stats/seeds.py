@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from wipcart.experiments.stats import Statistic, iqm
+from wipcart.experiments.stats.paired import Statistic, iqm
 
 Matrix = NDArray[np.float64]
 Scores = Mapping[Any, ArrayLike] | ArrayLike

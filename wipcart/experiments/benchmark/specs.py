@@ -31,7 +31,7 @@ from wipcart.core.checks import env_error_text
 from wipcart.core.errors import UsageError, install_hint
 from wipcart.envs.params import check_split
 from wipcart.envs.scenarios import check_env_id
-from wipcart.experiments import external
+from wipcart.experiments.benchmark import external
 
 ControllerSpec = str | tuple[str, Callable[[Any], Any]]
 
@@ -74,7 +74,7 @@ def source_digest() -> str:
     """Hash of the source that decides an episode's result (:data:`EPISODE_PACKAGES`, the
     shipped calibration data and configs; not the pretrained models, which learned specs hash
     themselves, nor reports and plots): changed code never reuses results."""
-    root = Path(__file__).resolve().parents[1]
+    root = Path(__file__).resolve().parents[2]
     digest = hashlib.sha256()
     for package in EPISODE_PACKAGES:
         for path in sorted((root / package).rglob("*")):

@@ -31,8 +31,8 @@ from pathlib import Path
 from typing import Any
 
 from wipcart.core.errors import install_hint
-from wipcart.experiments.leaderboard import write_leaderboard
-from wipcart.experiments.sweep_config import (
+from wipcart.experiments.sweeps.leaderboard import write_leaderboard
+from wipcart.experiments.sweeps.sweep_config import (
     CHECKPOINT_MODEL,
     STRESS,
     JobStore,
@@ -263,7 +263,7 @@ def _run_job(job: dict[str, Any], sink: Any, command: str, tag: str) -> dict[str
 
 
 def _execute(job: dict[str, Any], work: Path, syncer: _Syncer, command: str) -> dict[str, Any]:
-    from wipcart.experiments.harness import benchmark
+    from wipcart.experiments.benchmark.harness import benchmark
 
     result: dict[str, Any] = {"episodes": {}}
     spec = job["controller"]

@@ -15,7 +15,7 @@ import numpy as np
 from wipcart.envs.scenarios import by_env_id
 from wipcart.evaluation.metrics import METRIC_COLUMNS, episode_metrics
 from wipcart.evaluation.rollout import episode_seed, rollout
-from wipcart.experiments.specs import (
+from wipcart.experiments.benchmark.specs import (
     BenchmarkError,
     ControllerSpec,
     build_policy,

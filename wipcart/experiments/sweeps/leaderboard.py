@@ -22,11 +22,11 @@ import numpy as np
 
 from wipcart.core.errors import UsageError
 from wipcart.core.files import json_text, write_text_atomic
-from wipcart.experiments import aggregate as agg
-from wipcart.experiments.results import read_csv
-from wipcart.experiments.stats import iqm, probability_of_improvement
-from wipcart.experiments.summary import REFERENCE_CONTROLLER
-from wipcart.experiments.sweep_config import STRESS, plan_jobs, read_done, stored_config
+from wipcart.experiments.benchmark.results import read_csv
+from wipcart.experiments.benchmark.summary import REFERENCE_CONTROLLER
+from wipcart.experiments.stats import seeds as agg
+from wipcart.experiments.stats.paired import iqm, probability_of_improvement
+from wipcart.experiments.sweeps.sweep_config import STRESS, plan_jobs, read_done, stored_config
 
 N_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
@@ -55,7 +55,7 @@ def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
     UsageError
         If ``sweep_dir`` holds no sweep or none of its jobs has finished.
     """
-    from wipcart.experiments.leaderboard_plots import (
+    from wipcart.experiments.sweeps.leaderboard_plots import (
         interval_figure,
         learning_curve_figure,
         profile_figure,

@@ -35,7 +35,7 @@ from wipcart.core.files import json_text, write_text_atomic
 from wipcart.core.version import __version__
 from wipcart.evaluation.metrics import episode_metrics, match_bumps, steady_steps
 from wipcart.evaluation.rollout import Trace, episode_seed, rollout
-from wipcart.experiments import plots
+from wipcart.experiments.benchmark import plots
 
 FIG7_FORCES_N = (5.0, 10.0, 15.0, 20.0)
 COMPARED = (
@@ -454,7 +454,7 @@ def _public(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def render_markdown(result: dict[str, Any]) -> str:
-    """The paper-vs-simulation report (filled in by :mod:`wipcart.experiments.report`)."""
-    from wipcart.experiments.report import reproduction_markdown
+    """The paper-vs-simulation report (filled in by :mod:`wipcart.experiments.paper.report`)."""
+    from wipcart.experiments.paper.report import reproduction_markdown
 
     return reproduction_markdown(result)

@@ -318,7 +318,7 @@ def check_connection(address: str | None, num_cpus: int | None) -> str | None:
 
 def check_out_dir(out: Path, cfg: dict[str, Any]) -> None:
     if out.exists() and not out.is_dir():
-        raise SweepError(f"--out {out} is a file; choose a directory")
+        raise SweepError(f"--out {out} is a file; give a folder (e.g. --out results)")
     if (out / "sweep.json").exists():
         old = stored_config(out)
         if diff := same_sweep(old, cfg):

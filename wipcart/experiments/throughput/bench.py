@@ -258,7 +258,7 @@ def alternating_rates(
 
 
 def run(steps: int = 20000, env_ids: tuple[str, ...] = ENV_IDS, repeats: int = 3) -> dict[str, Any]:
-    """Measure every env id; returns the JSON-ready report printed by ``wipcart bench``.
+    """Measure every env id; returns the JSON-ready report printed by ``wipcart throughput``.
 
     Each id is measured ``repeats`` times (each repeat records its episodes first,
     untimed), and the medians are reported. Within a repeat the env loop and the bare loop

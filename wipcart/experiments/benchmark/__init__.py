@@ -1,0 +1,1 @@
+"""The paired benchmark: controller specs, the harness, its files, summary and figures."""

@@ -1,0 +1,1 @@
+"""The physics convergence study (``wipcart physics-check``)."""

@@ -1,0 +1,1 @@
+"""Statistics of paired episodes (``paired``) and across training seeds (``seeds``)."""

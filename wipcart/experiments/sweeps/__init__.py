@@ -1,0 +1,1 @@
+"""Sweeps of trainings and benchmarks on Ray, their leaderboard and shipped models."""

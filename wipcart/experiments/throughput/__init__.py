@@ -1,0 +1,1 @@
+"""Throughput: env steps per second against a bare MuJoCo loop (``wipcart throughput``)."""
