@@ -152,9 +152,12 @@ def test_each_version_ships_into_its_own_folder():
     assert scenario_dir("wipcart/PullCart-v1") == PRETRAINED_DIR / "PullCart"
     assert scenario_dir("wipcart/PullCart-v2") == PRETRAINED_DIR / "PullCart-v2"
     # -v1's shipped policies are not -v2's: a -v2 policy must be trained and shipped.
-    assert pretrained_path("wipcart/PullCart-v1", "pure_rl_pretrained").is_file()
-    with pytest.raises(PolicyLoadError, match="no pure_rl_pretrained policy is shipped"):
-        pretrained_path("wipcart/PullCart-v2", "pure_rl_pretrained")
+    v1, v2 = (
+        pretrained_path(f"wipcart/PullCart-{v}", "pure_rl_pretrained") for v in "v1 v2".split()
+    )
+    assert v1.is_file() and v2.is_file() and v1.read_bytes() != v2.read_bytes()
+    with pytest.raises(PolicyLoadError, match="no residual_handforce_pretrained policy is ship"):
+        pretrained_path("wipcart/PullCart-v2", "residual_handforce_pretrained")
 
 
 @pytest.mark.parametrize("scenario", ["PushCartRamp", "PullCart", "PushCartBump"])
