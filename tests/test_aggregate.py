@@ -135,23 +135,18 @@ def test_one_row_is_exactly_the_episode_bootstrap(statistic, seed):
     assert ours == stats.bootstrap_ci(row, statistic, n_resamples=500, seed=seed)
 
 
-def test_every_interval_is_95_percent_unless_told():
-    # The leaderboard prints "95 %": each function's default level must be that.
-    m = _lognormal((3, 40), 4)
-    at = {"confidence": 0.95}
-    assert bootstrap_matrix_ci(m, np.mean) == bootstrap_matrix_ci(m, np.mean, **at)
-    assert bootstrap_matrix_ci(m, np.mean) != bootstrap_matrix_ci(m, np.mean, confidence=0.9)
-    assert stats.bootstrap_ci(m[0], np.mean) == stats.bootstrap_ci(m[0], np.mean, **at)
-    assert summarize_matrix(m) == summarize_matrix(m, **at)
-    both = {"a": m, "b": 2 * m}
-    assert stratified_bootstrap_ci(both, aggregate_mean) == stratified_bootstrap_ci(
-        both, aggregate_mean, **at
-    )
-    taus = np.linspace(0.0, 0.5, 11)
-    for ours, told in zip(
-        performance_profile_ci(m, taus), performance_profile_ci(m, taus, **at), strict=True
-    ):
-        np.testing.assert_array_equal(ours, told)
+@pytest.mark.parametrize(("confidence", "low", "high"), [(None, 0.91, 0.99), (0.8, 0.72, 0.86)])
+def test_the_percentile_interval_covers_the_mean_as_often_as_its_level(confidence, low, high):
+    # 300 normal samples of 40 episodes with a known mean: the default interval (the "95 %"
+    # the tables print) covers it in about 95 % of them, an 80 % one in about 80 % (the
+    # bounds are 3 binomial standard errors and the percentile method's small undercover).
+    level = {} if confidence is None else {"confidence": confidence}
+    covered = 0
+    for k in range(300):
+        x = np.random.default_rng(1000 + k).normal(1.0, 0.5, 40)
+        lo, hi = stats.bootstrap_ci(x, np.mean, n_resamples=1000, seed=k, **level)
+        covered += lo <= 1.0 <= hi
+    assert low <= covered / 300 <= high
 
 
 def test_one_column_is_exactly_the_seed_bootstrap():

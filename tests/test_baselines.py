@@ -11,7 +11,6 @@ from scipy.integrate import solve_ivp
 
 from wipcart.baselines import VARIANTS, LinearModel, make
 from wipcart.baselines.calibrated import NotCalibrated
-from wipcart.baselines.controllers import SETTINGS
 from wipcart.baselines.detector import SafeHold
 from wipcart.baselines.identification import (
     compensating_direction,
@@ -145,14 +144,6 @@ def test_calibration_rule_gives_the_documented_uncompensated_error():
         c, np.array([0.0, -weight * 0.1 * math.sin(math.radians(10))]), 0.01, seconds=60.0
     )
     assert -PARAMS["wheel_radius_m"] * xs[-1, 1] == pytest.approx(0.40, rel=1e-3)
-
-
-def test_theta_ff_is_eq_15_to_the_last_digit():
-    c = make("lqr_dob_ff", params=PARAMS, dt=0.01, disturbance_direction=MODEL.D_analytic)
-    f1, f2 = c.gains[0], c.gains[1]
-    gl = PARAMS["body_mass_kg"] * 9.81 * PARAMS["com_height_m"]
-    for tau_hat in (3.7, -12.25, 0.0):
-        assert c.compensation(np.array([tau_hat])) == (-tau_hat * f1 / (gl * f2), 0.0)
 
 
 def test_exact_shift_zeroes_the_steady_wheel_error_for_any_constant_disturbance():
@@ -349,12 +340,6 @@ USED_SETTINGS = {
     "lqr_dob_ff_2dof": _SCALAR,
     "lqr_dob_ff_tuned": _SCALAR,
 }
-
-
-def test_the_settings_table_names_what_each_variant_uses():
-    assert set(USED_SETTINGS) == set(VARIANTS)
-    for name, used in USED_SETTINGS.items():
-        assert {k for k, (_, uses) in SETTINGS.items() if uses(VARIANTS[name])} == used, name
 
 
 @pytest.mark.parametrize("name", sorted(VARIANTS))

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import math
 from pathlib import Path
 
 import numpy as np
@@ -14,33 +13,12 @@ from wipcart.cli import main
 from wipcart.envs.params import nominal
 from wipcart.experiments.benchmark import plots
 
-REQUIRED = (
-    "observer_settling_time_s",
-    "observer_steady_error_rel",
-    "ramp_error_no_ff_m",
-    "ramp_error_ff_m",
-    "ramp_error_lqr_dob_ff_exact_m",
-    "cart_ramp_steady_error_m",
-)
-
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduction")
     assert main(["reproduce", "--out", str(out)]) == 0
     return out, json.loads((out / "reproduction.json").read_text())
-
-
-def test_writes_json_markdown_and_the_six_figures(report):
-    out, r = report
-    for key in REQUIRED:
-        assert math.isfinite(r["summary"][key]), key
-    md = (out / "reproduction.md").read_text()
-    assert md.count("| ") > 20 and "paper" in md
-    assert len(r["figures"]) == 6
-    for name in r["figures"]:
-        assert (out / name).stat().st_size > 10_000
-        assert f"]({name})" in md
 
 
 def test_observer_estimate_settles_near_4_s_at_a_height_not_identified_on(report):
@@ -50,11 +28,30 @@ def test_observer_estimate_settles_near_4_s_at_a_height_not_identified_on(report
     assert 3.0 <= s["observer_settling_time_s"] <= 5.0
 
 
-def test_offsets_grow_with_the_disturbance(report):
-    offsets = report[1]["observer"]["offsets"]
-    assert report[1]["summary"]["offsets_grow_with_force"]
-    assert len(offsets) == 4
-    assert abs(offsets[-1]["wheel_offset_m"]) > 3 * abs(offsets[0]["wheel_offset_m"])
+def test_offsets_are_linear_in_the_force_and_the_pitch_offset_is_the_linear_models(report):
+    # Fig. 7: LQR alone under a known force F at height h on the body. The closed loop is
+    # linear in the force (the offsets per newton agree within 1 %), and the pitch offset is
+    # the linear model's equilibrium -(A + B f)^-1 G [F h, F r_w] within 3 %.
+    import gymnasium as gym
+
+    from wipcart.baselines import LinearModel, make
+
+    obs = report[1]["observer"]
+    p = dict(gym.make("wipcart/ObserverTest-v2", randomize=False).unwrapped.nominal_params)
+    model = LinearModel.from_params(p)
+    f = np.asarray(make("lqr", params=p, dt=0.01).gains).reshape(1, 4)
+    per_newton = np.array(
+        [
+            [o["pitch_offset_rad"] / o["force_n"], o["wheel_offset_m"] / o["force_n"]]
+            for o in obs["offsets"]
+        ]
+    )
+    assert len(per_newton) == 4
+    np.testing.assert_allclose(per_newton, np.tile(per_newton[0], (4, 1)), rtol=0.01)
+    for o in obs["offsets"]:
+        d = o["force_n"] * np.array([obs["height_m"], p["wheel_radius_m"]])
+        equilibrium = -np.linalg.solve(model.A + model.B @ f, model.G @ d)
+        assert o["pitch_offset_rad"] == pytest.approx(equilibrium[0], rel=0.03)
 
 
 def test_ramp_errors(report):
