@@ -767,3 +767,24 @@ def test_the_training_env_takes_the_detector_and_grip_penalties_from_the_config(
     assert venv.get_attr("detector_penalty") == [2.5]
     assert venv.get_attr("grip_penalty") == [7.0]
     venv.close()
+
+
+def test_the_progress_bar_counts_env_steps_against_the_budget_and_never_overruns(capsys):
+    # 500 decisions of 5 env steps each: a total of 2500 env steps. ARS ends its last update
+    # past the budget (9142 decisions): the total follows, so the bar ends full, not at 366 %.
+    from wipcart.agents.callbacks import EnvStepProgress
+
+    class Model:
+        num_timesteps = 100
+
+    progress = EnvStepProgress(500, action_repeat=5)
+    progress.init_callback(Model())
+    progress.on_training_start({}, {})
+    assert (progress.bar.n, progress.bar.total) == (500, 2500)  # a resumed run starts where it was
+    Model.num_timesteps = 300
+    progress.on_step()
+    assert (progress.bar.n, progress.bar.total) == (1500, 2500)
+    Model.num_timesteps = 9142
+    progress.on_training_end()
+    assert progress.bar.n == progress.bar.total == 45710
+    assert "env step" in capsys.readouterr().err

@@ -18,6 +18,7 @@ from wipcart.agents.checkpoints import save_checkpoint
 from wipcart.agents.policies import LearnedPolicy
 from wipcart.agents.residual import make_composer
 from wipcart.core.files import write_atomic, write_text_atomic
+from wipcart.core.progress import progress_bar
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import rollout
 
@@ -159,3 +160,30 @@ class TrainingCallback(BaseCallback):
             write_atomic(best / "vecnormalize.pkl", lambda p: env.save(str(p)))
         write_atomic(best / "model.zip", model.save)
         write_text_atomic(path, json.dumps(row))
+
+
+class EnvStepProgress(BaseCallback):
+    """A progress bar of the run in env steps (decisions x ``action_repeat``), whose total
+    is the config's budget; a learner that ends past it (ARS finishes its last update)
+    moves the total with it, so the bar never reads more done than planned."""
+
+    def __init__(self, budget_decisions: int, action_repeat: int) -> None:
+        super().__init__()
+        self.repeat = int(action_repeat)
+        self.total = int(budget_decisions) * self.repeat
+        self.bar: Any = None
+
+    def _on_training_start(self) -> None:
+        done = self.model.num_timesteps * self.repeat
+        self.bar = progress_bar(self.total, unit=" env step", desc="train", initial=done)
+
+    def _on_step(self) -> bool:
+        done = self.model.num_timesteps * self.repeat
+        if done > self.bar.total:
+            self.bar.total = done
+        self.bar.update(done - self.bar.n)
+        return True
+
+    def _on_training_end(self) -> None:
+        self._on_step()
+        self.bar.close()

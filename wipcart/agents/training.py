@@ -38,7 +38,7 @@ from stable_baselines3.common.noise import NormalActionNoise
 from stable_baselines3.common.vec_env import VecNormalize
 
 from wipcart.agents.algorithms import OFF_POLICY, TrainConfigError, algo_class
-from wipcart.agents.callbacks import TrainingCallback
+from wipcart.agents.callbacks import EnvStepProgress, TrainingCallback
 from wipcart.agents.checkpoints import (
     check_same_run,
     checkpoint_steps,
@@ -274,10 +274,13 @@ def _learn(
     start = time.perf_counter()
     try:
         if remaining > 0:
+            callbacks = [callback, CriticWarmup(cfg.get("critic_warmup_steps", 0))]
+            if progress:
+                repeat = cfg.get("action_repeat", 1)
+                callbacks.append(EnvStepProgress(cfg["n_timesteps"], repeat))
             model.learn(
                 total_timesteps=remaining,
-                callback=CallbackList([callback, CriticWarmup(cfg.get("critic_warmup_steps", 0))]),
-                progress_bar=progress,
+                callback=CallbackList(callbacks),
                 reset_num_timesteps=not resume,
                 tb_log_name="run",
             )

@@ -31,6 +31,7 @@ from wipcart.core.files import (
     write_atomic,
     write_text_atomic,
 )
+from wipcart.core.progress import progress_bar
 from wipcart.core.version import __version__
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import EXAMPLE_TRACE_COLUMNS, episode_seed, rollout
@@ -217,18 +218,4 @@ def _run(
 
 
 def _progress(total: int, enabled: bool) -> Any:
-    try:
-        from tqdm import tqdm
-    except ImportError:  # the progress bar comes with the train extra
-        enabled = False
-    if enabled:
-        return tqdm(total=total, unit="episode", desc="benchmark")
-
-    class _Silent:
-        def update(self, n: int) -> None:
-            pass
-
-        def close(self) -> None:
-            pass
-
-    return _Silent()
+    return progress_bar(total, unit="episode", desc="benchmark", enabled=enabled)
