@@ -161,17 +161,25 @@ def test_each_version_ships_into_its_own_folder():
 
 
 @pytest.mark.parametrize("scenario", ["PushCartRamp", "PullCart", "PushCartBump"])
-def test_the_shipped_v2_residuals_trained_through_randomised_sensing(scenario):
+@pytest.mark.parametrize(
+    ("name", "base", "sweep"),
+    [
+        ("residual_pretrained", "lqr_dob_ff", "residuals_v2"),
+        ("residual_tuned_pretrained", "lqr_dob_ff_tuned", "residuals_v2"),
+        ("pure_rl_pretrained", "none", "pure_rl_v2"),
+    ],
+)
+def test_the_shipped_v2_policies_trained_through_randomised_sensing(scenario, name, base, sweep):
     from wipcart.agents.policies import pretrained_path
 
-    model = pretrained_path(f"wipcart/{scenario}-v2", "residual_pretrained")
+    model = pretrained_path(f"wipcart/{scenario}-v2", name)
     manifest = json.loads((model.parent / "manifest.json").read_text())
-    assert manifest["env_id"] == f"wipcart/{scenario}-v2" and manifest["base"] == "lqr_dob_ff"
+    assert manifest["env_id"] == f"wipcart/{scenario}-v2" and manifest["base"] == base
     # What it observes went through the IMU, the filter and the encoder, at sensings that
-    # cover the default (scale 1, one period) and beyond.
+    # cover the default (scale 1, one period) and beyond: no noiseless channel to exploit.
     ranges = manifest["env_kwargs"]["sensing_range"]
     low, high = ranges["sensor_noise_scale"]
     assert low < 1.0 < high and high >= 2.0
     assert ranges["action_delay_steps"][0] <= 1 < ranges["action_delay_steps"][1]
     shipped = json.loads((model.parent / "shipped.json").read_text())
-    assert len(shipped["seeds"]) == 5 and shipped["sweep"] == "runs/sweeps/residuals_v2"
+    assert len(shipped["seeds"]) == 5 and shipped["sweep"] == f"runs/sweeps/{sweep}"
