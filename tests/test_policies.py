@@ -20,6 +20,8 @@ def test_the_shipped_residual_loads_and_acts(tmp_path):
     # Two workers: the forked processes run torch too (one thread each, see LearnedPolicy).
     args = [
         "benchmark",
+        "--env",
+        "wipcart/PushCartRamp-v1",
         "--controllers",
         "residual_handforce_pretrained",
         "--episodes",

@@ -25,6 +25,8 @@ from wipcart.core.observation import OBSERVATION_NAMES
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import rollout
 
+TRAINED_ENV = "wipcart/PushCartRamp-v1"  # the env of the module's trained runs
+
 
 def _learning_curve_rms(env_id, policy):
     """The RMS of ``policy`` on the first learning-curve episode (what eval.csv scores)."""
@@ -74,7 +76,7 @@ def trained(tmp_path_factory):
             [
                 "train",
                 "--env",
-                "wipcart/PushCartRamp-v1",
+                TRAINED_ENV,
                 "--algo",
                 algo,
                 "--base",
@@ -270,7 +272,8 @@ def test_a_resume_that_cannot_continue_is_refused_and_changes_nothing(
 ):
     out = trained["sac"]
     before = {name: (out / name).read_text() for name in ("eval.csv", "manifest.json")}
-    args = ["train", "--algo", algo, "--timesteps", "300", "--out", str(out), "--resume"]
+    args = ["train", "--env", TRAINED_ENV, "--algo", algo, "--timesteps", "300", "--resume"]
+    args += ["--out", str(out)]
     args += ["--set", "hyperparams.learning_starts=100", "--set", "eval_freq=200"]
     args += ["--set", "eval_episodes=1", "--set", "checkpoint_freq=150"]
     assert main([*args, "--no-progress"]) == 2
@@ -348,7 +351,8 @@ def test_a_run_recorded_with_sb3s_injected_use_sde_still_resumes(trained, tmp_pa
     manifest = json.loads((out / "manifest.json").read_text())
     manifest["config"]["policy_kwargs"]["use_sde"] = False  # as runs before the copy recorded
     (out / "manifest.json").write_text(json.dumps(manifest))
-    args = ["train", "--algo", "sac", "--timesteps", "300", "--out", str(out), "--resume"]
+    args = ["train", "--env", TRAINED_ENV, "--algo", "sac", "--timesteps", "300", "--resume"]
+    args += ["--out", str(out)]
     args += ["--set", "hyperparams.learning_starts=100", "--set", "eval_freq=200"]
     args += ["--set", "eval_episodes=1", "--set", "checkpoint_freq=150", "--no-progress"]
     assert main(args) == 2
@@ -372,7 +376,7 @@ def test_help_shows_the_defaults(capsys):
     with pytest.raises(SystemExit):
         main(["train", "--help"])
     text = capsys.readouterr().out
-    assert "(default: ars)" in text and "(default: wipcart/PushCartRamp-v1)" in text
+    assert "(default: ars)" in text and "(default: wipcart/PushCartRamp-v2)" in text
     # An option without a default says what its absence means, once; a 0 is a default.
     assert "(default: None)" not in text and "(default: False)" not in text
     assert "training seed (default: 0)" in text

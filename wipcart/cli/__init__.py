@@ -29,6 +29,8 @@ from wipcart.core.errors import EXTRA_OF_MODULE, UsageError, install_hint
 from wipcart.core.version import __version__
 from wipcart.envs.params import SPLIT_NAMES
 
+# The env a command runs without --env: the main job's scenario at its latest version.
+DEFAULT_ENV = "wipcart/PushCartRamp-v2"
 # Commands whose --out names a file; every other --out is a folder.
 FILE_OUTPUTS = frozenset({"snapshot"})
 
@@ -119,7 +121,7 @@ def _add_controllers(sub: Any) -> None:
 
 def _add_model(sub: Any) -> None:
     p = _command(sub, "model", "print the MJCF of a scenario's scene")
-    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
+    p.add_argument("--env", default=DEFAULT_ENV, help="env id")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="parameter override")
     p.set_defaults(func=c.cmd_model)
 
@@ -146,16 +148,14 @@ def _add_reproduce(sub: Any) -> None:
 
 def _add_benchmark(sub: Any) -> None:
     p = _command(sub, "benchmark", "paired evaluation of controllers on scenarios")
-    _paired_episode_options(
-        p, "wipcart/PushCartRamp-v1", "lqr,lqr_dob_ff,lqr_dob_ff_exact", "benchmark", 100
-    )
+    _paired_episode_options(p, DEFAULT_ENV, "lqr,lqr_dob_ff,lqr_dob_ff_exact", "benchmark", 100)
     _env_arg_option(p)
     p.set_defaults(func=c.cmd_benchmark)
 
 
 def _add_robustness(sub: Any) -> None:
     p = _command(sub, "robustness", "controllers over a grid of sensor noise and delay")
-    _paired_episode_options(p, "wipcart/PushCartRamp-v2", "lqr_dob_ff", "robustness", 20)
+    _paired_episode_options(p, DEFAULT_ENV, "lqr_dob_ff", "robustness", 20)
     p.add_argument(
         "--noise-scales", default="0,0.5,1,2,4", help="sensor_noise_scale values, comma-separated"
     )
@@ -211,7 +211,7 @@ def _add_physics_check(sub: Any) -> None:
 
 def _add_evaluate(sub: Any) -> None:
     p = _command(sub, "evaluate", "evaluate one controller; optional video")
-    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
+    p.add_argument("--env", default=DEFAULT_ENV, help="env id")
     p.add_argument("--controller", default="lqr_dob_ff", help="controller spec (see benchmark)")
     p.add_argument("--episodes", type=int, default=1, help="episodes of the benchmark's set")
     p.add_argument("--split", default="test", choices=SPLIT_NAMES, help="randomisation split")
@@ -224,7 +224,7 @@ def _add_evaluate(sub: Any) -> None:
 
 def _add_snapshot(sub: Any) -> None:
     p = _command(sub, "snapshot", "render a PNG (or JPEG) of the nominal episode at a time")
-    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
+    p.add_argument("--env", default=DEFAULT_ENV, help="env id")
     p.add_argument("--out", required=True, help="image file to write: .png, .jpg or .jpeg")
     p.add_argument("--controller", default="lqr_dob_ff", help="controller spec (see benchmark)")
     p.add_argument("--time", type=float, default=0.0, help="seconds into the episode")
@@ -278,7 +278,7 @@ def _add_tune(sub: Any) -> None:
     p = _command(
         sub, "tune", "search lqr_dob_ff_tuned's gains, observer and feedforward (train split)"
     )
-    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
+    p.add_argument("--env", default=DEFAULT_ENV, help="env id")
     p.add_argument("--param", action="append", metavar="KEY=VALUE", help="nominal parameter")
     p.add_argument("--trials", type=int, default=TuneDefault("TRIALS"), help="Optuna trials")
     episodes = TuneDefault("TUNING_EPISODES")
@@ -298,7 +298,7 @@ def _add_tune(sub: Any) -> None:
 
 def _add_train(sub: Any) -> None:
     p = _command(sub, "train", "train an SB3 policy (residual on a baseline, or pure RL)")
-    p.add_argument("--env", default="wipcart/PushCartRamp-v1", help="env id")
+    p.add_argument("--env", default=DEFAULT_ENV, help="env id")
     p.add_argument(
         "--algo", default="ars", choices=sorted(ALGOS), help="learning algorithm (ars: shipped)"
     )
