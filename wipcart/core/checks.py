@@ -178,8 +178,11 @@ def fade_fraction(value: Any) -> float | None:
     return float(value)
 
 
-def refuse_unknown_kwargs(owner: str, unknown: Mapping[str, Any], valid: Iterable[str]) -> None:
-    """TypeError naming the first of the ``unknown`` keyword arguments ``owner`` was given."""
+def refuse_unknown_kwargs(
+    owner: str, unknown: Mapping[str, Any], valid: Iterable[str], *, hint: str = ""
+) -> None:
+    """TypeError naming the first of the ``unknown`` keyword arguments ``owner`` was given,
+    the valid ones, and ``hint`` (where what was meant goes instead)."""
     if unknown:
         # Worded as Python's own TypeError: wrappers such as TorchRL's GymEnv match
         # "unexpected keyword argument 'frameskip'" to drop kwargs the env lacks.
@@ -187,7 +190,7 @@ def refuse_unknown_kwargs(owner: str, unknown: Mapping[str, Any], valid: Iterabl
         also = f" (also {rest})" if rest else ""
         raise TypeError(
             f"{owner} got an unexpected keyword argument {first!r}{also}; "
-            f"valid ones are {sorted(valid)}. Physical parameters go inside params={{...}}."
+            f"valid ones are {sorted(valid)}.{' ' + hint if hint else ''}"
         )
 
 

@@ -13,9 +13,6 @@ class _Silent:
     def update(self, n: int = 1) -> None:
         self.n += n
 
-    def refresh(self) -> None:
-        pass
-
     def close(self) -> None:
         pass
 

@@ -289,7 +289,12 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         render_height: int = 360,
         **unknown: Any,
     ) -> None:
-        refuse_unknown_kwargs("WipCartEnv.__init__()", unknown, _CONSTRUCTOR_KWARGS)
+        refuse_unknown_kwargs(
+            "WipCartEnv.__init__()",
+            unknown,
+            _CONSTRUCTOR_KWARGS,
+            hint="Physical parameters go inside params={...}.",
+        )
         self.scenario = scenarios.get(scenario)
         self.version = scenarios.get_version(version)
         v = self.version
@@ -433,7 +438,8 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
             a, clipped = self.delay.push(a, clipped)
         physics = self.physics
         k = self._step_count
-        robot_f, robot_h, cart_f, _ = self.task.pulses(k)
+        pulses = self.task.pulses(k)
+        robot_f, robot_h, cart_f, _ = pulses
         physics.set_pulses(robot_f, robot_h, cart_f)
         torque = a * self._tau_max
         physics.step(torque)
@@ -446,7 +452,7 @@ class WipCartEnv(gym.Env[np.ndarray, np.ndarray]):
         else:
             readings = self._readings = physics.readings()
             t = self._time_s = physics.data.time
-        info, ref = self.task.step_info(readings, t, torque, step=k)
+        info, ref = self.task.step_info(readings, t, torque, pulses)
         if physics_error:
             obs = self._last_obs.copy()
             info["tau_d"] = np.array((math.nan, math.nan))

@@ -41,6 +41,10 @@ def no_events() -> dict[str, bool]:
     return dict.fromkeys(SAFETY_EVENTS, False)
 
 
+# (robot force N, its height m, cart force N, a bump acts) when no pulse acts.
+NO_PULSES = (0.0, 0.0, 0.0, False)
+
+
 @dataclasses.dataclass(frozen=True)
 class Reward:
     """Reward weights (see the env's manual, "Rewards"); validated on construction."""
@@ -123,13 +127,13 @@ class Task:
         readings: tuple[float, ...],
         t: float,
         torque_nm: float = 0.0,
-        step: int | None = None,
+        pulses: tuple[float, float, float, bool] = NO_PULSES,
     ) -> tuple[dict[str, Any], tuple[float, float, float]]:
-        """Ground truth of control step ``step`` (None: a reset, no pulse acts) from the
-        physics' readings at time ``t`` (s) after ``torque_nm`` acted, and the reference then;
-        tracking terms use the true state, not the sensors."""
+        """Ground truth of a step from the physics' readings at time ``t`` (s) after
+        ``torque_nm`` acted under ``pulses`` (:meth:`pulses` of the step; none at a reset),
+        and the reference then; tracking terms use the true state, not the sensors."""
         psi, theta, _, _, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
-        robot_f, _, cart_f, bump_on = (0.0, 0.0, 0.0, False) if step is None else self.pulses(step)
+        robot_f, _, cart_f, bump_on = pulses
         ref = self.reference(t)
         x = self._wheel_radius_m * theta
         info = {

@@ -23,6 +23,7 @@ it is built:
 
 from __future__ import annotations
 
+import functools
 import importlib
 import importlib.metadata
 import importlib.util
@@ -49,6 +50,7 @@ def is_import_spec(spec: str) -> bool:
     return bool(sep and where and attr.isidentifier())
 
 
+@functools.cache  # scanning the installed distributions takes ms; they do not change
 def registered() -> dict[str, importlib.metadata.EntryPoint]:
     """Controllers installed packages register under :data:`ENTRY_POINT_GROUP`, by name."""
     return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
@@ -114,19 +116,24 @@ def _module(where: str, spec: str) -> Any:
         path = Path(where)
         if not path.is_file():
             raise ExternalControllerError(f"{spec}: no file {path}")
-        name = f"wipcart_external_{path.stem}"
-        loader = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(loader)
-        sys.modules[name] = module  # worker processes and pickles find it by name
-        try:
-            loader.loader.exec_module(module)
-        except Exception as err:
-            del sys.modules[name]
-            raise ExternalControllerError(
-                f"{spec}: running {path} raised {type(err).__name__}: {err}"
-            ) from err
-        return module
+        return _file_module(path.resolve(), spec)
     try:
         return importlib.import_module(where)
     except ImportError as err:
         raise ExternalControllerError(f"{spec}: cannot import {where} ({err})") from err
+
+
+@functools.cache  # run once per process: fingerprint, checks and every env build share it
+def _file_module(path: Path, spec: str) -> Any:
+    name = f"wipcart_external_{path.stem}"
+    loader = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(loader)
+    sys.modules[name] = module  # worker processes and pickles find it by name
+    try:
+        loader.loader.exec_module(module)
+    except Exception as err:
+        del sys.modules[name]
+        raise ExternalControllerError(
+            f"{spec}: running {path} raised {type(err).__name__}: {err}"
+        ) from err
+    return module

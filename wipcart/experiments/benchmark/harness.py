@@ -47,6 +47,7 @@ from wipcart.experiments.benchmark.specs import (
 )
 from wipcart.experiments.benchmark.summary import benchmark_summary, summary_markdown
 
+SETTINGS_FILE = "benchmark.json"  # the folder's settings, written first: its kind's marker
 # Built policies per process, keyed by the spec's fingerprint: another factory or model
 # under the same name is another key.
 _CACHE: dict[tuple[str, str, str], tuple[Any, Any]] = {}
@@ -115,11 +116,10 @@ def benchmark(
         "wipcart_version": __version__,
         "fingerprints": fps,
     }
-    settings_path = out / "benchmark.json"
     rows, done, settings["fingerprints"] = _earlier_results(out, settings)
     out.mkdir(parents=True, exist_ok=True)
     (out / "traces").mkdir(exist_ok=True)
-    write_text_atomic(settings_path, json.dumps(settings, indent=2))
+    write_text_atomic(out / SETTINGS_FILE, json.dumps(settings, indent=2))
 
     tasks = [
         # Episode 0 of each controller keeps its trace, as an example trajectory.
@@ -145,7 +145,7 @@ def _earlier_results(
 ) -> tuple[list[dict[str, Any]], set[tuple[str, str, int]], dict[str, str]]:
     """The rows a run into ``out`` resumes from, the (controller, env id, episode) they hold
     and the fingerprints to record; BenchmarkError if ``out`` holds something else."""
-    settings_path = out / "benchmark.json"
+    settings_path = out / SETTINGS_FILE
     fps = settings["fingerprints"]
     check_out_kind(out, settings_path.name, BenchmarkError)
     try:  # read before anything is written: a foreign or broken folder is refused untouched

@@ -59,7 +59,7 @@ def controller_name(spec: ControllerSpec) -> str:
         return label
     if spec in VARIANTS or spec in PRETRAINED:
         return spec
-    if external.is_import_spec(spec) or spec in external.registered():
+    if _is_external(spec):
         return external.label(spec)
     p = Path(spec)
     return p.parent.name if p.name == "model.zip" else p.stem if p.suffix == ".zip" else p.name

@@ -272,38 +272,27 @@ def _execute(job: dict[str, Any], work: Path, syncer: _Syncer, command: str) -> 
         run = work / "train" / job["controller"]
         result["training"] = _train(job, work, run, syncer, command)
         spec = str(run / "model.zip")
-    for split in job["splits"]:
+    runs = [(split, split, None) for split in job["splits"]]
+    if job.get("stress"):
+        # The same test episodes again, under the config's harder sensing (the leaderboard's
+        # failure column); the controllers still think the robot is the nominal one.
+        runs.append((STRESS, "test", job["stress"]))
+    for name, split, env_kwargs in runs:
         benchmark(
             env_ids=[job["env_id"]],
             controllers=[spec],
             episodes=job["episodes"],
             split=split,
-            out_dir=work / "bench" / split,
+            out_dir=work / "bench" / name,
             workers=1,
             seed=job["benchmark_seed"],
             progress=False,
+            env_kwargs=env_kwargs,
+            figures=env_kwargs is None,
         )
         syncer.sync()
-        syncer.log({"event": "benchmarked", "split": split})
-        result["episodes"][split] = f"bench/{split}/episodes.csv"
-    if job.get("stress"):
-        # The same test episodes again, under the config's harder sensing (the leaderboard's
-        # failure column); the controllers still think the robot is the nominal one.
-        benchmark(
-            env_ids=[job["env_id"]],
-            controllers=[spec],
-            episodes=job["episodes"],
-            split="test",
-            out_dir=work / "bench" / STRESS,
-            workers=1,
-            seed=job["benchmark_seed"],
-            progress=False,
-            env_kwargs=job["stress"],
-            figures=False,
-        )
-        syncer.sync()
-        syncer.log({"event": "benchmarked", "split": STRESS})
-        result["episodes"][STRESS] = f"bench/{STRESS}/episodes.csv"
+        syncer.log({"event": "benchmarked", "split": name})
+        result["episodes"][name] = f"bench/{name}/episodes.csv"
     return result
 
 
