@@ -211,4 +211,24 @@ def test_on_v2_robustness_is_a_constraint_of_the_search(monkeypatch):
     m = margins.margins(c, 1)
     assert values[:2] == [6.0 - m["gain_margin_db"], 30.0 - m["phase_margin_deg"]]
     assert trial.user_attrs["failures_at_2_extra_periods"] == values[2] >= 0
-    assert len(trial.user_attrs["constraints"]) == 8
+    assert len(trial.user_attrs["constraints"]) == 4 + len(tune.SENSING_CONSTRAINTS) == 12
+    # Trial 0 is the paper's settings, i.e. lqr_dob_ff itself: under each harder sensing it
+    # tracks and fails exactly as the reference it is held to.
+    assert values[2:] == [0.0] * 6
+    # Trial 1 is held to the same reference: its RMS excess at twice the noise is its own
+    # RMS on the tuning episode minus lqr_dob_ff's there.
+    noisy = gym.make("wipcart/PullCart-v2", sensor_noise_scale=2)
+    seed = episode_seed(tune.TUNING_SEED, "wipcart/PullCart-v2", 0)
+    settings = tune._settings(seen[1][0])
+    rms = [
+        episode_metrics(rollout(noisy, c, seed=seed, options={"split": "train"}))[
+            "rms_tracking_error_m"
+        ]
+        for c in (
+            make_controller(settings.pop("name"), noisy, **settings),
+            make("lqr_dob_ff", noisy),
+        )
+    ]
+    assert seen[1][1][tune.SENSING_CONSTRAINTS.index("rms_over_reference_at_2x_noise_m")] == (
+        rms[0] - rms[1]
+    )

@@ -16,8 +16,10 @@ from seed 0 and are never seen):
   (:func:`wipcart.baselines.lqr.sampled_loop_margins`); from ``-v2`` (real sensing)
   robustness is a constraint of the search too (:data:`SENSING_CONSTRAINTS`): gain margin
   >= 6 dB and phase margin >= 30 deg at the plant input of the sampled loop with the id's
-  delay (:func:`wipcart.baselines.margins.margins`), and no failure on the same episodes
-  with 2 extra periods of delay nor at ``sensor_noise_scale=2``;
+  delay (:func:`wipcart.baselines.margins.margins`), and with 2 extra periods of delay and
+  at ``sensor_noise_scale=2`` no failure, no worse RMS and no more safety events than
+  ``lqr_dob_ff`` on the same episodes (a row that tracks well only on the default sensing
+  and collapses, or floods the detector, when sensing gets worse is not a candidate);
 - validation: the :data:`VALIDATED` best feasible settings and the feasible starting
   settings are run again on :data:`VALIDATION_EPISODES` other train episodes (seed set
   :data:`VALIDATION_SEED`), and the best that meets the constraints there is chosen
@@ -149,6 +151,7 @@ def search(
 
     reference = run({"name": "lqr_dob_ff"})
     hard = _hard_sensing(env_id, overrides)
+    _add_references(hard, run, {"tuning": seeds, "validation": check_seeds})
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=seed))
     starts = _enqueue_starts(study, robot["paper_q"])
@@ -159,7 +162,7 @@ def search(
         feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
         if not feasible:
             raise UsageError(f"no feasible setting in {trials} trials for {env_id}; raise --trials")
-        best, checked = _validate(feasible, run, check_seeds, starts)
+        best, checked = _validate(feasible, run, seeds=check_seeds, n_starts=starts, hard=hard)
     finally:
         if pool:
             pool.shutdown()
@@ -231,7 +234,7 @@ def _objective(
         margins = sampled_loop_margins(model, lqr_gains(model, q), robot["dt"])
         trial.set_user_attr("robust", margins["robust"])
         if not margins["robust"]:  # never run: an unstable loop is not a candidate
-            _constrain(trial, [0.0, 0.0, 0.0, 1.0] + [0.0] * (0 if hard is None else 4))
+            _constrain(trial, [0.0, 0.0, 0.0, 1.0] + [0.0] * (0 if hard is None else 8))
             return UNSTABLE_PENALTY_M
         d, _ = paper_direction(p, q)
         trial.set_user_attr("D_identified", d.ravel().tolist())
@@ -353,14 +356,15 @@ def _constraints_text(hard: dict[str, Any] | None) -> str:
     return (
         f"{text}; gain margin >= {MIN_GAIN_MARGIN_DB:g} dB and phase margin >= "
         f"{MIN_PHASE_MARGIN_DEG:g} deg with {hard['delay_steps']} period(s) of delay; "
-        f"no failure with {EXTRA_DELAY_STEPS} extra periods of delay nor at "
-        f"sensor_noise_scale={HARD_NOISE_SCALE:g}"
+        f"with {EXTRA_DELAY_STEPS} extra periods of delay and at "
+        f"sensor_noise_scale={HARD_NOISE_SCALE:g}: no failure, and RMS and safety events "
+        "<= lqr_dob_ff's on the same episodes (search and validation)"
     )
 
 
 def _hard_sensing(env_id: str, overrides: dict[str, float]) -> dict[str, Any] | None:
     """For a ``-v2`` id (real sensing): the id's delay, its env for the margins' controller,
-    and the two harder sensings of :data:`SENSING_CONSTRAINTS`; None for ``-v1``."""
+    and the two harder sensings of :data:`SENSING_CONSTRAINTS` by name; None for ``-v1``."""
     if version_of(env_id).number < 2:
         return None
     env = gym.make(env_id, params=overrides)
@@ -368,39 +372,71 @@ def _hard_sensing(env_id: str, overrides: dict[str, float]) -> dict[str, Any] | 
     return {
         "env": env,
         "delay_steps": delay,
-        "sensings": (
-            {"action_delay_steps": delay + EXTRA_DELAY_STEPS},
-            {"sensor_noise_scale": HARD_NOISE_SCALE},
-        ),
+        "sensings": {
+            "2_extra_periods": {"action_delay_steps": delay + EXTRA_DELAY_STEPS},
+            "2x_noise": {"sensor_noise_scale": HARD_NOISE_SCALE},
+        },
     }
 
 
-SENSING_CONSTRAINTS = (
-    "gain_margin_below_6_db",
-    "phase_margin_below_30_deg",
-    "failures_at_2_extra_periods",
-    "failures_at_2x_noise",
+MARGIN_CONSTRAINTS = ("gain_margin_below_6_db", "phase_margin_below_30_deg")
+# Under each harder sensing: no failure, and neither worse tracking (m) nor more safety
+# events than lqr_dob_ff on the same episodes, so that a tuned row does not buy its
+# tracking with a loop that collapses or floods the detector when sensing gets worse.
+HARD_SENSING_CONSTRAINTS = ("failures_at_{}", "rms_over_reference_at_{}_m", "extra_events_at_{}")
+SENSING_CONSTRAINTS = MARGIN_CONSTRAINTS + tuple(
+    key.format(sensing)
+    for sensing in ("2_extra_periods", "2x_noise")
+    for key in HARD_SENSING_CONSTRAINTS
 )
+
+
+def _add_references(hard: dict[str, Any] | None, run: Any, seeds: dict[str, list[int]]) -> None:
+    """Store in ``hard`` the episode seeds by set (``tuning``, ``validation``) and
+    lqr_dob_ff's totals on each set under each harder sensing, which the trials are held to."""
+    if hard is None:
+        return
+    hard["seeds"] = seeds
+    hard["references"] = {
+        on: {
+            name: run({"name": "lqr_dob_ff", "sensing": sensing}, on_seeds)
+            for name, sensing in hard["sensings"].items()
+        }
+        for on, on_seeds in seeds.items()
+    }
+
+
+def _hard_values(settings: dict[str, Any], run: Any, *, hard: dict[str, Any], on: str) -> dict:
+    """The :data:`HARD_SENSING_CONSTRAINTS` of ``settings`` (feasible when <= 0) on the
+    episode set ``on`` (``tuning`` or ``validation``), by constraint name."""
+    values = {}
+    for name, sensing in hard["sensings"].items():
+        totals = run({**settings, "sensing": sensing}, hard["seeds"][on])
+        reference = hard["references"][on][name]
+        failures, rms, events = (key.format(name) for key in HARD_SENSING_CONSTRAINTS)
+        values[failures] = float(totals["failures"])
+        values[rms] = totals["rms_m"] - reference["rms_m"]
+        values[events] = float(totals["safety_events"] - reference["safety_events"])
+    return values
 
 
 def _sensing_constraints(trial: Any, hard: dict[str, Any], run: Any) -> list[float]:
     """The trial's values of :data:`SENSING_CONSTRAINTS` (feasible when <= 0): its loop's
-    margins with the id's delay, and its failures on the tuning episodes under each harder
-    sensing; recorded as the trial's attributes."""
+    margins with the id's delay, and its failures, tracking and safety events on the tuning
+    episodes under each harder sensing; recorded as the trial's attributes."""
     settings = _settings(trial)
     name = settings.pop("name")
     m = margins.margins(make_controller(name, hard["env"], **settings), hard["delay_steps"])
     trial.set_user_attr("gain_margin_db", m["gain_margin_db"])
     trial.set_user_attr("phase_margin_deg", m["phase_margin_deg"])
-    values = [
-        MIN_GAIN_MARGIN_DB - m["gain_margin_db"],
-        MIN_PHASE_MARGIN_DEG - m["phase_margin_deg"],
-    ]
-    for sensing, key in zip(hard["sensings"], SENSING_CONSTRAINTS[2:], strict=True):
-        failures = run({**_settings(trial), "sensing": sensing})["failures"]
-        trial.set_user_attr(key, failures)
-        values.append(float(failures))
-    return values
+    values = {
+        MARGIN_CONSTRAINTS[0]: MIN_GAIN_MARGIN_DB - m["gain_margin_db"],
+        MARGIN_CONSTRAINTS[1]: MIN_PHASE_MARGIN_DEG - m["phase_margin_deg"],
+        **_hard_values(_settings(trial), run, hard=hard, on="tuning"),
+    }
+    for key, value in values.items():
+        trial.set_user_attr(key, value)
+    return [values[key] for key in SENSING_CONSTRAINTS]
 
 
 def _settings(trial: Any) -> dict[str, Any]:
@@ -414,31 +450,55 @@ def _settings(trial: Any) -> dict[str, Any]:
 
 
 def _validate(
-    feasible: list[Any], run: Any, seeds: list[int], n_starts: int
+    feasible: list[Any],
+    run: Any,
+    *,
+    seeds: list[int],
+    n_starts: int,
+    hard: dict[str, Any] | None,
 ) -> tuple[Any, list[dict]]:
     """The best of the search's :data:`VALIDATED` best feasible trials and its feasible
     starting settings (the first ``n_starts`` trials) that stays feasible on
     :data:`VALIDATION_EPISODES` fresh train episodes (no more failures or safety events than
-    ``lqr_dob_ff`` on the same episodes, saturation on at most 1 % of steps): a setting that
-    fails only on episodes the search never saw is not chosen. The starting settings are
-    validated whatever their rank, so the tuned row is never worse on the validation
-    episodes than the paper's gains with the feedforward (``lqr_dob_ff_2dof``) when that
-    setting passes. Trial 0, the paper's own settings, always passes: it is the fallback."""
+    ``lqr_dob_ff`` on the same episodes, saturation on at most 1 % of steps, and from
+    ``-v2`` the :data:`HARD_SENSING_CONSTRAINTS`): a setting that fails only on episodes the
+    search never saw is not chosen. The starting settings are validated whatever their
+    rank, so the tuned row is never worse on the validation episodes than the paper's gains
+    with the feedforward (``lqr_dob_ff_2dof``) when that setting passes. Trial 0, the
+    paper's own settings, always passes: it is the fallback."""
     reference = run({"name": "lqr_dob_ff"}, seeds)
     candidates = sorted(feasible, key=lambda t: t.value)[:VALIDATED]
     candidates += [t for t in feasible if t.number < n_starts and t not in candidates]
-    checked = []
-    for trial in candidates:
-        totals = run(_settings(trial), seeds)
-        ok = (
-            totals["failures"] <= reference["failures"]
-            and totals["safety_events"] <= reference["safety_events"]
-            and totals["saturation"] <= MAX_SATURATION
-        )
-        checked.append({"trial": trial.number, "feasible": ok, **totals})
+    checked = [
+        _validation_row(trial, run, seeds=seeds, reference=reference, hard=hard)
+        for trial in candidates
+    ]
     chosen = min((c for c in checked if c["feasible"]), key=lambda c: c["rms_m"])
     checked.append({"reference_lqr_dob_ff": reference})
     return next(t for t in candidates if t.number == chosen["trial"]), checked
+
+
+def _validation_row(
+    trial: Any,
+    run: Any,
+    *,
+    seeds: list[int],
+    reference: dict[str, float],
+    hard: dict[str, Any] | None,
+) -> dict[str, Any]:
+    """One candidate's totals on the validation episodes and whether it stays feasible."""
+    totals = run(_settings(trial), seeds)
+    ok = (
+        totals["failures"] <= reference["failures"]
+        and totals["safety_events"] <= reference["safety_events"]
+        and totals["saturation"] <= MAX_SATURATION
+    )
+    row = {"trial": trial.number, **totals}
+    if hard is not None:
+        hard_values = _hard_values(_settings(trial), run, hard=hard, on="validation")
+        ok = ok and max(hard_values.values()) <= 0
+        row.update(hard_values)
+    return {**row, "feasible": ok}
 
 
 CONSTRAINTS = ("failures", "extra_safety_events", "saturation_over_1_percent", "not_robust")
