@@ -14,7 +14,7 @@ from wipcart.baselines import calibrated, make
 from wipcart.baselines.identification import compensating_direction
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import lqr_gains
-from wipcart.calibration import identify, tune
+from wipcart.calibration import hard_sensing, identify, tune
 from wipcart.calibration.factory import controller
 from wipcart.cli import main
 from wipcart.envs.params import nominal
@@ -211,7 +211,7 @@ def test_on_v2_robustness_is_a_constraint_of_the_search(monkeypatch):
     m = margins.margins(c, 1)
     assert values[:2] == [6.0 - m["gain_margin_db"], 30.0 - m["phase_margin_deg"]]
     assert trial.user_attrs["failures_at_2_extra_periods"] == values[2] >= 0
-    assert len(trial.user_attrs["constraints"]) == 4 + len(tune.SENSING_CONSTRAINTS) == 12
+    assert len(trial.user_attrs["constraints"]) == 4 + len(hard_sensing.CONSTRAINTS) == 12
     # Trial 0 is the paper's settings, i.e. lqr_dob_ff itself: under each harder sensing it
     # tracks and fails exactly as the reference it is held to.
     assert values[2:] == [0.0] * 6
@@ -229,6 +229,6 @@ def test_on_v2_robustness_is_a_constraint_of_the_search(monkeypatch):
             make("lqr_dob_ff", noisy),
         )
     ]
-    assert seen[1][1][tune.SENSING_CONSTRAINTS.index("rms_over_reference_at_2x_noise_m")] == (
+    assert seen[1][1][hard_sensing.CONSTRAINTS.index("rms_over_reference_at_2x_noise_m")] == (
         rms[0] - rms[1]
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+import sys
 
 import gymnasium as gym
 import mujoco
@@ -308,3 +309,56 @@ def test_a_scene_that_cannot_start_is_refused_at_reset():
         env.reset(seed=0, options={"params": {"ramp_start_m": 0.9}})
     obs, _ = env.reset(seed=0)  # the env is still usable
     assert env.observation_space.contains(obs)
+
+
+OWN = "wipcart.envs.env:WipCartEnv"
+
+
+@pytest.mark.parametrize(
+    ("env_id", "entry_point", "kwargs", "message"),
+    [
+        ("own/Nope-v2", None, None, "unknown env id 'own/Nope-v2'; valid ones are ['wipcart/"),
+        ("own/Nope-v2", None, None, "given as MODULE:ID, so that wipcart imports the MODULE"),
+        ("no_such_module_xyz:own/Nope-v2", None, None, "importing 'no_such_module_xyz', which"),
+        ("own/Pole-v2", "gymnasium.envs.classic_control.cartpole:CartPoleEnv", {}, "not wipcart"),
+        ("own/Gone-v2", "no_such_module_xyz:Env", {}, "its entry point 'no_such_module_xyz:Env'"),
+        ("own/Odd-v2", OWN, {"scenario": "odd"}, "registered with unknown scenario 'odd'"),
+        ("own/Odd-v2", OWN, {"version": 7}, "registered with unknown version 7; valid ones"),
+    ],
+)
+def test_an_id_of_your_own_that_makes_no_wipcart_env_is_refused(
+    monkeypatch, env_id, entry_point, kwargs, message
+):
+    from gymnasium.envs.registration import EnvSpec
+
+    from wipcart.envs.scenarios import check_env_id
+
+    if entry_point is not None:
+        monkeypatch.setitem(gym.registry, env_id, EnvSpec(env_id, entry_point, kwargs=kwargs))
+    with pytest.raises(ValueError, match=re.escape(message)):
+        check_env_id(env_id)
+
+
+def test_an_id_of_your_own_is_a_wipcart_id_of_its_scenario_and_version(tmp_path, monkeypatch):
+    from wipcart.envs.scenarios import by_env_id, check_env_id, version_of
+
+    (tmp_path / "own_envs.py").write_text(
+        "import gymnasium as gym\n"
+        f"gym.register('own/Steep-v2', entry_point={OWN!r}, kwargs={{'scenario': 'pull_cart',"
+        " 'version': 2, 'params': {'ramp_slope_deg': 12.0}})\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    try:
+        assert check_env_id("own_envs:own/Steep-v2") == "own_envs:own/Steep-v2"  # imported
+        for env_id in ("own_envs:own/Steep-v2", "own/Steep-v2"):
+            assert by_env_id(env_id) is SCENARIOS["pull_cart"]
+            assert version_of(env_id).number == 2
+    finally:
+        gym.registry.pop("own/Steep-v2", None)
+        sys.modules.pop("own_envs", None)
+    # Gymnasium's own form for wipcart's ids, too; a bare class defaults as the class does.
+    assert by_env_id("wipcart:wipcart/PullCart-v2") is SCENARIOS["pull_cart"]
+    spec = gym.envs.registration.EnvSpec("own/Bare-v1", OWN)
+    monkeypatch.setitem(gym.registry, "own/Bare-v1", spec)
+    assert by_env_id("own/Bare-v1") is SCENARIOS["push_cart_ramp"]
+    assert version_of("own/Bare-v1").number == 1

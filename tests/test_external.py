@@ -1,4 +1,4 @@
-"""Controllers of your own (wipcart.experiments.benchmark.external, docs/controllers.md): found by
+"""Controllers of your own (wipcart.agents.external, docs/controllers.md): found by
 ``module:make``, ``file.py:make`` or an entry point, benchmarked as a shipped row, and a
 malformed one refused with what it lacks."""
 
@@ -9,12 +9,14 @@ import importlib.metadata
 import textwrap
 from pathlib import Path
 
+import gymnasium as gym
+import numpy as np
 import pytest
 
+from wipcart.agents import external
 from wipcart.agents.policies import PRETRAINED, PRETRAINED_ABOUT
 from wipcart.baselines import VARIANTS
 from wipcart.cli import main
-from wipcart.experiments.benchmark import external
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "my_controller.py"
 ENV = "wipcart/PushCartRamp-v2"
@@ -142,3 +144,146 @@ def test_the_controllers_command_names_every_controller_with_a_line(capsys, monk
     assert {*VARIANTS, *PRETRAINED, "still", "package.module:make"} <= names
     assert all(len(line.split(maxsplit=1)) == 2 for line in lines)  # each with what it is
     assert set(PRETRAINED_ABOUT) == set(PRETRAINED)
+
+
+BASES = """
+import numpy as np
+
+import my_controller  # examples/my_controller.py, on sys.path
+
+
+class Told(my_controller.Lqi):
+    '''The example's LQI, told of the action the residual made (and, if signalled, showing
+    the learner its integral as a disturbance estimate and a safe hold of its own).'''
+
+    def __init__(self, env, signalled=False):
+        super().__init__(dict(env.unwrapped.nominal_params), env.unwrapped.dt)
+        self.told = []
+        if signalled:
+            self.signals = {"tau_d_hat_nm": [0.0], "theta_ff_rad": 0.0, "safe_hold": False}
+
+    def applied(self, action):
+        self.told.append(action)
+
+    def __call__(self, obs):
+        action = super().__call__(obs)
+        if hasattr(self, "signals"):
+            self.signals["tau_d_hat_nm"] = [self.k_i * self.integral_rad_s]
+        return action
+
+
+def told(env):
+    return Told(env)
+
+
+def signalled(env):
+    return Told(env, signalled=True)
+
+
+class Constant:
+    def __init__(self, action):
+        self.action = action
+
+    def reset(self):
+        pass
+
+    def __call__(self, obs):
+        return np.array(self.action)
+
+
+def newton_metres(env):  # 3 N m, not a fraction of the torque limit
+    return Constant([3.0])
+
+
+def two_numbers(env):
+    return Constant([0.1, 0.2])
+"""
+
+
+@pytest.fixture
+def bases(tmp_path, monkeypatch):
+    """ctrl.py with bases of your own built on examples/my_controller.py, as a spec prefix."""
+    monkeypatch.syspath_prepend(str(EXAMPLE.parent))
+    return f"{_write(tmp_path, 'bases.py', BASES)}:"
+
+
+def test_a_base_of_your_own_under_a_zero_residual_is_the_base_and_is_told_what_is_applied(bases):
+    from wipcart.agents.wrapper import ResidualWrapper
+
+    alone = gym.make(ENV)
+    lqi = external.build(f"{bases}told", alone)
+    obs, _ = alone.reset(seed=4)
+    lqi.reset()
+    expected = []
+    for _ in range(300):
+        obs, *_ = alone.step(lqi(obs))
+        expected.append(obs)
+    wrapped = ResidualWrapper(gym.make(ENV), f"{bases}told", scale=0.2, include_signals=False)
+    view, _ = wrapped.reset(seed=4)
+    assert view.shape == obs.shape  # no signals: the learner sees the env's observation
+    seen = [wrapped.step(np.zeros(1, dtype=np.float32))[0] for _ in range(300)]
+    assert np.array_equal(np.array(seen), np.array(expected))  # to the last digit
+    base = wrapped.composer.base.controller
+    assert base.told == []  # the residual changed nothing: nothing to tell
+    _, _, _, _, info = wrapped.step(np.array([0.5], dtype=np.float32))
+    applied = info["base_action"] + info["residual_action"]
+    assert base.told == [pytest.approx(applied)]
+    assert info["residual_action"] == pytest.approx(0.1, abs=1e-6)
+
+
+def test_a_base_with_signals_shows_them_and_its_hold_zeroes_the_residual(bases):
+    from wipcart.agents.residual import SIGNAL_NAMES, make_composer
+
+    env = gym.make(ENV)
+    composer = make_composer(env, f"{bases}signalled", 0.5, True, hold_zero=True)
+    obs, _ = env.reset(seed=0)
+    composer.reset()
+    view = composer.observe(obs)
+    assert view.shape == (len(obs) + len(SIGNAL_NAMES),)
+    base = composer.base.controller
+    assert view[len(obs)] == pytest.approx(base.signals["tau_d_hat_nm"][0])
+    assert composer.compose(np.ones(1))[0] != composer.base_action
+    base.signals["safe_hold"] = True  # the base's own hold: the residual waits
+    assert composer.compose(np.ones(1))[0] == composer.base_action
+
+
+def test_a_bases_action_is_clipped_as_the_env_would_and_a_malformed_one_named(bases):
+    from wipcart.agents.residual import make_composer
+
+    env = gym.make(ENV)
+    obs, _ = env.reset(seed=0)
+    composer = make_composer(env, f"{bases}newton_metres", 0.5, False)
+    composer.observe(obs)
+    assert composer.base_action == 1.0  # the torque limit: what the env would apply
+    assert composer.compose(np.array([-1.0]))[0] == pytest.approx(0.5)
+    composer = make_composer(env, f"{bases}two_numbers", 0.5, False)
+    with pytest.raises(ValueError, match=r"bases.py:two_numbers: action must have shape \(1,\)"):
+        composer.observe(obs)
+
+
+def test_a_base_without_signals_is_refused_before_training_with_what_it_lacks(
+    bases, tmp_path, capsys
+):
+    out = tmp_path / "run"
+    args = ["train", "--env", ENV, "--algo", "ars", "--base", f"{bases}told", "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert f"{bases}told(env) returned a 'Told' without signals ['tau_d_hat_nm'," in err
+    assert "train with --set include_signals=false, or give the controller a mapping" in err
+    assert not out.exists()
+    more = ["--set", "include_signals=false", "--set", "detector_penalty=1"]
+    assert main([*args, *more]) == 2
+    assert f"and base '{bases}told' has none" in capsys.readouterr().err
+    assert main([*args[:-4], "--base", "ctrl.py:make", "--out", str(out)]) == 2
+    assert f"{Path('ctrl.py').resolve()}:make: no file" in capsys.readouterr().err
+
+
+def test_a_base_spec_is_recorded_with_its_files_absolute_path(monkeypatch, tmp_path):
+    from wipcart.agents.residual import check_base
+
+    monkeypatch.chdir(tmp_path)
+    assert check_base("ctrl.py:make") == f"{tmp_path.resolve() / 'ctrl.py'}:make"
+    assert check_base("my_package.controllers:make") == "my_package.controllers:make"
+    assert check_base("lqr") == "lqr" and check_base("none") is None
+    with pytest.raises(ValueError, match=r"unknown --base 'pid'; .* or a controller of your own"):
+        check_base("pid")

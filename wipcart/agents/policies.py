@@ -155,7 +155,7 @@ def _sb3_model(model_path: Path, manifest: dict[str, Any], env: Any) -> Any:
     except TrainConfigError as err:
         raise PolicyLoadError(f"{model_path}: {err}") from err
     env_id = env.unwrapped.spec.id if env.unwrapped.spec else None
-    if env_id != manifest["env_id"]:
+    if env_id != manifest["env_id"].rpartition(":")[2]:  # "module:id" makes the id's env
         warnings.warn(
             f"{model_path} was trained on {manifest['env_id']}; evaluating it on {env_id}",
             stacklevel=3,

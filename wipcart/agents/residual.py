@@ -1,4 +1,4 @@
-"""Residual policies: ``tau = tau_baseline + s * tau_max * a`` (README, "Learned controllers").
+"""Residual policies: ``tau = tau_baseline + s * tau_max * a`` (docs/learned.md).
 
 :class:`ResidualComposer` is the one place where a learned action and a
 baseline's torque are combined and where the learner's observation is built;
@@ -34,22 +34,24 @@ safe reaction; the baseline alone acts until the hold ends.
 ``fade_above`` ``g`` (a fraction of the torque limit) scales the residual by
 ``clip((1 - |a_base|) / (1 - g), 0, 1)``: near saturation the baseline needs the motor to
 keep the robot up, and a residual that extrapolates (a cart heavier than in training) must
-not cancel its stabilising torque (README, "The fade near saturation").
+not cancel its stabilising torque (docs/learned.md, "The fade near saturation").
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from wipcart.baselines import PaperController
+from wipcart.agents import external
+from wipcart.baselines import VARIANTS, PaperController
 from wipcart.calibration.factory import controller
 from wipcart.core.checks import check_choice, fade_fraction, preview_horizons
 from wipcart.core.observation import REF_WHEEL_ACCEL, REF_WHEEL_ANGLE
+from wipcart.envs.spaces import action_value
 
 SIGNAL_NAMES: tuple[str, ...] = (
     "base_d_psi_hat_nm",
@@ -67,6 +69,24 @@ _REFERENCE = slice(REF_WHEEL_ANGLE, REF_WHEEL_ACCEL + 1)
 
 # Policies trained before the safe-hold flag joined the signals saw the first four.
 LEGACY_SIGNALS = SIGNAL_NAMES[:4]
+# What a base's ``signals`` mapping must hold for the learner to see :data:`SIGNAL_NAMES`:
+# the disturbance estimate (N m; a number or two), the reference shift (rad), the safe hold.
+BASE_SIGNAL_KEYS = ("tau_d_hat_nm", "theta_ff_rad", "safe_hold")
+
+
+def check_base(base: str | None, error: type[Exception] = ValueError) -> str | None:
+    """None for no base (``None`` or ``"none"``); else the base as a policy records it: a
+    baseline of :data:`~wipcart.baselines.VARIANTS`, or a controller of your own
+    (:mod:`wipcart.agents.external`; a file's path made absolute). ``error`` lists both."""
+    if base in (None, "none"):
+        return None
+    if base not in VARIANTS and external.is_spec(base):
+        return external.absolute(base)
+    hint = (
+        ", or a controller of your own as package.module:make, path/to/file.py:make or an "
+        f"entry point of {external.ENTRY_POINT_GROUP} (docs/controllers.md)"
+    )
+    return check_choice(base, ["none", *sorted(VARIANTS)], "--base", error, hint)
 
 
 def check_residual_inputs(residual_inputs: str, base: str | None) -> None:
@@ -131,6 +151,8 @@ class ReferencePreview:
     horizons_s : sequence of float
         The look-aheads (s), each > 0.
 
+    Notes
+    -----
     The clock counts control periods from the reset; ``dt_s`` is the env's at construction
     (no episode may change it).
     """
@@ -168,7 +190,7 @@ class ResidualComposer:
 
     Parameters
     ----------
-    base : PaperController or None
+    base : PaperController, ExternalBase or None
         The baseline under the residual, or None for a policy that acts alone.
     scale : float
         Residual scale ``s``: the learned action moves the normalised torque by at
@@ -191,7 +213,7 @@ class ResidualComposer:
 
     def __init__(
         self,
-        base: PaperController | None,
+        base: PaperController | ExternalBase | None,
         scale: float,
         include_signals: bool,
         *,
@@ -300,6 +322,95 @@ class ResidualComposer:
         return env_action
 
 
+class _SignalledHold:
+    """The safe hold of a base of your own: active while its signals say ``safe_hold``."""
+
+    def __init__(self, base: ExternalBase) -> None:
+        self._base = base
+
+    @property
+    def active(self) -> bool:
+        return bool(self._base.signals.get("safe_hold", False))
+
+
+class ExternalBase:
+    """A controller of your own (:mod:`wipcart.agents.external`) as a residual's base.
+
+    The residual adds to the controller's action, both normalised torques (the protocol's
+    action), and the sum is clipped to [-1, 1]; the controller's own action is clipped to
+    [-1, 1] first, as the env would. Beyond the protocol the composer uses, where the
+    controller has them:
+
+    - ``applied(action)``: called when the residual changed the action, with the action the
+      env is sent (normalised, in [-1, 1]), before the next observation. A base whose state
+      integrates its own output (an observer of the torque) needs it, or it reads the
+      residual as a disturbance; a base without it is not told.
+    - ``signals``: a mapping with :data:`BASE_SIGNAL_KEYS`, updated on every call: required
+      when the learner sees the base's signals (``include_signals`` with
+      ``residual_inputs`` ``"all"``, the shipped configs' default); its ``safe_hold`` (a
+      truth value) zeroes the residual under ``hold_zero``. Without it the hold never comes.
+
+    Parameters
+    ----------
+    spec : str
+        The controller's spec.
+    env : gymnasium.Env
+        The env it is built for (``make(env)``).
+    needs_signals : bool
+        The learner sees the base's signals: refuse a controller without them
+        (:class:`~wipcart.agents.external.ExternalControllerError`).
+    """
+
+    def __init__(self, spec: str, env: gym.Env, *, needs_signals: bool) -> None:
+        self.spec = spec
+        self.controller = external.build(spec, env)
+        self.torque_limit_nm = float(env.unwrapped.nominal_params["torque_limit_nm"])
+        self._applied = getattr(self.controller, "applied", None)
+        self.hold = _SignalledHold(self)
+        sig = getattr(self.controller, "signals", None)
+        missing = [k for k in BASE_SIGNAL_KEYS if not isinstance(sig, Mapping) or k not in sig]
+        if needs_signals and missing:
+            raise external.ExternalControllerError(
+                f"{spec}(env) returned a {type(self.controller).__name__!r} without signals "
+                f"{missing}, which the learner sees with include_signals (the training configs' "
+                "default); train with --set include_signals=false, or give the controller a "
+                "mapping `signals` with tau_d_hat_nm (N m), theta_ff_rad (rad) and safe_hold "
+                "(bool), updated on every call"
+            )
+
+    @property
+    def signals(self) -> Mapping[str, Any]:
+        """The controller's ``signals`` (empty without them)."""
+        return getattr(self.controller, "signals", None) or {}
+
+    def reset(self) -> None:
+        self.controller.reset()
+
+    def __call__(self, obs: np.ndarray) -> np.ndarray:
+        try:
+            a = action_value(self.controller(obs))
+        except ValueError as err:  # the user's action: say whose
+            raise ValueError(f"base {self.spec}: {err}") from err
+        return np.array([min(1.0, max(-1.0, a))], dtype=np.float32)
+
+    def applied(self, torque_nm: float) -> None:
+        """The composer's torque really applied (N m), passed on as an action."""
+        if self._applied is not None:
+            self._applied(torque_nm / self.torque_limit_nm)
+
+
+def base_controller(
+    env: gym.Env, base: str | None, *, needs_signals: bool
+) -> PaperController | ExternalBase | None:
+    """The base named ``base`` for ``env``: None (pure RL), a baseline of
+    :data:`~wipcart.baselines.VARIANTS` or a controller of your own (:class:`ExternalBase`)."""
+    if base in (None, "none"):
+        return None
+    if base not in VARIANTS and external.is_spec(base):
+        return ExternalBase(base, env, needs_signals=needs_signals)
+    return controller(base, env)
+
+
 def make_composer(
     env: gym.Env,
     base: str | None,
@@ -312,10 +423,12 @@ def make_composer(
     inputs: str = "all",
     fade_above: float | None = None,
 ) -> ResidualComposer:
-    """A composer for ``env`` with the baseline named ``base`` (or None for pure RL), a
-    preview of ``env``'s reference if ``preview_s`` names look-aheads (s), the learner's
-    ``inputs`` (:data:`RESIDUAL_INPUTS`) and the fade near saturation (``fade_above``)."""
-    base_controller = None if base in (None, "none") else controller(base, env)
+    """A composer for ``env`` with the base named ``base`` (:func:`base_controller`; None for
+    pure RL), a preview of ``env``'s reference if ``preview_s`` names look-aheads (s), the
+    learner's ``inputs`` (:data:`RESIDUAL_INPUTS`) and the fade near saturation
+    (``fade_above``)."""
+    needs_signals = bool(include_signals and signals) and inputs == "all"
+    base_ctrl = base_controller(env, base, needs_signals=needs_signals)
     u = env.unwrapped
     preview = (
         ReferencePreview(u.task.reference, u.dt, lambda: u.physics.wheel_radius_m, preview_s)
@@ -323,7 +436,7 @@ def make_composer(
         else None
     )
     return ResidualComposer(
-        base_controller,
+        base_ctrl,
         scale,
         include_signals,
         hold_zero=hold_zero,

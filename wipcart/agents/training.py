@@ -48,11 +48,11 @@ from wipcart.agents.checkpoints import (
 )
 from wipcart.agents.common_episodes import CommonEpisodes
 from wipcart.agents.config import check_combination, load_config
-from wipcart.agents.residual import residual_settings
+from wipcart.agents.external import ExternalControllerError
+from wipcart.agents.residual import check_base, residual_settings
 from wipcart.agents.warm_start import CriticWarmup, zero_last_actor_layer
 from wipcart.agents.wrapper import ResidualWrapper
-from wipcart.baselines import VARIANTS
-from wipcart.core.checks import check_choice, env_error_text
+from wipcart.core.checks import env_error_text
 from wipcart.core.files import check_out_kind, write_atomic, write_text_atomic
 from wipcart.envs.scenarios import check_env_id
 
@@ -152,9 +152,7 @@ def train(
     cluster copies the run directory home from there).
     """
     check_env_id(env_id, TrainConfigError)
-    base = None if base in (None, "none") else base
-    if base is not None:
-        check_choice(base, ["none", *sorted(VARIANTS)], "--base", TrainConfigError)
+    base = check_base(base, TrainConfigError)  # a file of your own: its absolute path
     cfg = _run_config(env_id, algo, base, config, overrides, n_envs=n_envs, timesteps=timesteps)
     out = Path(out_dir)
     latest = _check_out(out, cfg, resume=resume, run=(env_id, algo, base, seed))
@@ -163,6 +161,8 @@ def train(
     if not resume:  # a bad hyperparameter fails here, before any file is written
         try:
             dry = make_training_env(env_id, algo, base, cfg, seed)
+        except ExternalControllerError:
+            raise  # a base of your own that cannot be built: its message names it
         except ValueError as err:  # a robot the base's design cannot take
             raise TrainConfigError(f"--base {base}: {err}") from err
         _new_model(algo, algo_cls, dry, cfg, seed=seed, tb=None).env.close()

@@ -1,6 +1,6 @@
 """The training env of a residual: the learned action composed with a baseline's torque
 (:class:`wipcart.agents.residual.ResidualComposer`) and the reward the learner is trained
-on, the env's reward less the configured penalties (README, "Learned controllers")."""
+on, the env's reward less the configured penalties (docs/learned.md, "Learned controllers")."""
 
 from __future__ import annotations
 
@@ -21,7 +21,7 @@ def check_detector_penalty(penalty: float, base: str | None) -> None:
 
     ``hold_zero`` needs no such check: on such a base the hold it waits for never comes,
     so it holds vacuously, and the shipped configs turn it on for every base."""
-    if penalty and (base in (None, "none") or not VARIANTS[base].detector):
+    if penalty and (base not in VARIANTS or not VARIANTS[base].detector):  # also your own
         raise ValueError(
             f"detector_penalty charges the base's collision detector, and base {base!r} has"
             " none: use a base with a detector (lqr_dob_ff, lqr_dob_ff_tuned, ...) or"

@@ -1,7 +1,7 @@
 """LQR state feedback (seed Eq. 7) and the rule that calibrates its weights.
 
 The paper computes ``tau_w = f1 psi + f2 theta_w + f3 psi_dot + f4 theta_w_dot``
-by LQR but gives no weights. wipcart fixes them by a written rule (README,
+by LQR but gives no weights. wipcart fixes them by a written rule (docs/paper.md,
 "The paper's controller"):
 
     Q = diag(100 /rad^2, q_theta /rad^2, 1 /(rad/s)^2, 10 /(rad/s)^2),  R = 1 /(N m)^2,

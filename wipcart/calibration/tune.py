@@ -14,12 +14,13 @@ from seed 0 and are never seen):
   same episodes, torque saturation on at most 1 % of steps, and a sampled linear loop
   that stays stable for gains scaled by 0.5-2 and for one extra period of delay
   (:func:`wipcart.baselines.lqr.sampled_loop_margins`); from ``-v2`` (real sensing)
-  robustness is a constraint of the search too (:data:`SENSING_CONSTRAINTS`): gain margin
-  >= 6 dB and phase margin >= 30 deg at the plant input of the sampled loop with the id's
-  delay (:func:`wipcart.baselines.margins.margins`), and with 2 extra periods of delay and
-  at ``sensor_noise_scale=2`` no failure, no worse RMS and no more safety events than
-  ``lqr_dob_ff`` on the same episodes (a row that tracks well only on the default sensing
-  and collapses, or floods the detector, when sensing gets worse is not a candidate);
+  robustness is a constraint of the search too (:mod:`~wipcart.calibration.hard_sensing`):
+  gain margin >= 6 dB and phase margin >= 30 deg at the plant input of the sampled loop
+  with the id's delay (:func:`wipcart.baselines.margins.margins`), and with 2 extra
+  periods of delay and at ``sensor_noise_scale=2`` no failure, no worse RMS and no more
+  safety events than ``lqr_dob_ff`` on the same episodes (a row that tracks well only on
+  the default sensing and collapses, or floods the detector, when sensing gets worse is
+  not a candidate);
 - validation: the :data:`VALIDATED` best feasible settings and the feasible starting
   settings are run again on :data:`VALIDATION_EPISODES` other train episodes (seed set
   :data:`VALIDATION_SEED`), and the best that meets the constraints there is chosen
@@ -45,15 +46,16 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from wipcart.baselines import calibrated, margins
+from wipcart.baselines import calibrated
 from wipcart.baselines.controllers import OBSERVER_SETTLING_S
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import calibrated_weights, lqr_gains, sampled_loop_margins
+from wipcart.calibration import hard_sensing
 from wipcart.calibration.factory import controller as make_controller
 from wipcart.calibration.identify import paper_direction
 from wipcart.core.errors import UsageError, install_hint
 from wipcart.core.files import write_text_atomic
-from wipcart.envs.scenarios import check_env_id, version_of
+from wipcart.envs.scenarios import check_env_id
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import episode_seed, rollout
 
@@ -73,12 +75,6 @@ SPACE = {  # log-uniform ranges of the LQR weights, 1/rad^2 and 1/(rad/s)^2 (R =
 SETTLING_RANGE_S = (0.2, 8.0)
 UNSTABLE_PENALTY_M = 100.0  # objective of a candidate whose sampled loop is not robust
 STIFF_Q = (100.0, 1000.0, 1.0, 10.0)  # a stiffer position loop, a second starting point
-# From -v2: the margins a deployable loop keeps (dB, deg) and the harder sensing on which
-# the tuning episodes must not fail (env keywords, the delay added to the id's own).
-MIN_GAIN_MARGIN_DB = 6.0
-MIN_PHASE_MARGIN_DEG = 30.0
-EXTRA_DELAY_STEPS = 2
-HARD_NOISE_SCALE = 2.0
 
 _ENVS: dict[tuple, Any] = {}
 
@@ -149,35 +145,28 @@ def search(
         results = list(pool.map(_episode, tasks)) if pool else [_episode(t) for t in tasks]
         return _totals(results)
 
-    reference = run({"name": "lqr_dob_ff"})
-    hard = _hard_sensing(env_id, overrides)
-    _add_references(hard, run, {"tuning": seeds, "validation": check_seeds})
-    optuna.logging.set_verbosity(optuna.logging.WARNING)
-    study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=seed))
-    starts = _enqueue_starts(study, robot["paper_q"])
     try:
-        study.optimize(_objective(robot, run, reference, hard), n_trials=trials)
-        complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
-        done = [t for t in complete if t.user_attrs["robust"]]
-        feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
-        if not feasible:
-            raise UsageError(f"no feasible setting in {trials} trials for {env_id}; raise --trials")
-        best, checked = _validate(feasible, run, seeds=check_seeds, n_starts=starts, hard=hard)
+        reference = run({"name": "lqr_dob_ff"})
+        hard = hard_sensing.setup(env_id, overrides)
+        hard_sensing.add_references(hard, run, {"tuning": seeds, "validation": check_seeds})
+        complete, outcome = _study(
+            optuna,
+            env_id,
+            seed=seed,
+            trials=trials,
+            robot=robot,
+            run=run,
+            hard=hard,
+            reference=reference,
+            check_seeds=check_seeds,
+        )
     finally:
         if pool:
             pool.shutdown()
-    outcome = {
-        "feasible_trials": len(feasible),
-        "sampler": f"optuna {optuna.__version__} TPESampler(seed={seed})",
-        "wall_time_s": round(time.perf_counter() - start, 1),
-        "candidates": checked,
-        "best": best,
-        "reference": reference,
-        "unconstrained": min(done, key=lambda t: t.value),
-    }
-    search_record = _search_record(env_id, counts, overrides=overrides, hard=hard, **outcome)
+    outcome["wall_time_s"] = round(time.perf_counter() - start, 1)
+    search_record = _search_record(env_id, counts, overrides=overrides, **outcome)
     result = {
-        "entry": _entry(env_id, robot, best, search_record),
+        "entry": _entry(env_id, robot, outcome["best"], search_record),
         "trials_csv": _trials_csv(complete),
     }
     if log_dir is not None:
@@ -185,6 +174,41 @@ def search(
         write_text_atomic(log, result["trials_csv"])
         result["trial_log"] = str(log)
     return result
+
+
+def _study(
+    optuna: Any,
+    env_id: str,
+    *,
+    seed: int,
+    trials: int,
+    robot: dict[str, Any],
+    run: Any,
+    hard: dict[str, Any] | None,
+    reference: dict[str, float],
+    check_seeds: list[int],
+) -> tuple[list[Any], dict[str, Any]]:
+    """Optuna's study from the starting settings, then the validation of its best feasible
+    trials; return the complete trials and what the search record keeps of the outcome."""
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=seed))
+    starts = _enqueue_starts(study, robot["paper_q"])
+    study.optimize(_objective(robot, run, reference, hard), n_trials=trials)
+    complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    done = [t for t in complete if t.user_attrs["robust"]]
+    feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
+    if not feasible:
+        raise UsageError(f"no feasible setting in {trials} trials for {env_id}; raise --trials")
+    best, checked = _validate(feasible, run, seeds=check_seeds, n_starts=starts, hard=hard)
+    return complete, {
+        "feasible_trials": len(feasible),
+        "sampler": f"optuna {optuna.__version__} TPESampler(seed={seed})",
+        "candidates": checked,
+        "best": best,
+        "reference": reference,
+        "unconstrained": min(done, key=lambda t: t.value),
+        "hard": hard,
+    }
 
 
 def _robot(env_id: str, overrides: dict[str, float]) -> dict[str, Any]:
@@ -353,90 +377,14 @@ def _constraints_text(hard: dict[str, Any] | None) -> str:
     )
     if hard is None:
         return text
+    h = hard_sensing
     return (
-        f"{text}; gain margin >= {MIN_GAIN_MARGIN_DB:g} dB and phase margin >= "
-        f"{MIN_PHASE_MARGIN_DEG:g} deg with {hard['delay_steps']} period(s) of delay; "
-        f"with {EXTRA_DELAY_STEPS} extra periods of delay and at "
-        f"sensor_noise_scale={HARD_NOISE_SCALE:g}: no failure, and RMS and safety events "
+        f"{text}; gain margin >= {h.MIN_GAIN_MARGIN_DB:g} dB and phase margin >= "
+        f"{h.MIN_PHASE_MARGIN_DEG:g} deg with {hard['delay_steps']} period(s) of delay; "
+        f"with {h.EXTRA_DELAY_STEPS} extra periods of delay and at "
+        f"sensor_noise_scale={h.HARD_NOISE_SCALE:g}: no failure, and RMS and safety events "
         "<= lqr_dob_ff's on the same episodes (search and validation)"
     )
-
-
-def _hard_sensing(env_id: str, overrides: dict[str, float]) -> dict[str, Any] | None:
-    """For a ``-v2`` id (real sensing): the id's delay, its env for the margins' controller,
-    and the two harder sensings of :data:`SENSING_CONSTRAINTS` by name; None for ``-v1``."""
-    if version_of(env_id).number < 2:
-        return None
-    env = gym.make(env_id, params=overrides)
-    delay = env.unwrapped.delay.steps
-    return {
-        "env": env,
-        "delay_steps": delay,
-        "sensings": {
-            "2_extra_periods": {"action_delay_steps": delay + EXTRA_DELAY_STEPS},
-            "2x_noise": {"sensor_noise_scale": HARD_NOISE_SCALE},
-        },
-    }
-
-
-MARGIN_CONSTRAINTS = ("gain_margin_below_6_db", "phase_margin_below_30_deg")
-# Under each harder sensing: no failure, and neither worse tracking (m) nor more safety
-# events than lqr_dob_ff on the same episodes, so that a tuned row does not buy its
-# tracking with a loop that collapses or floods the detector when sensing gets worse.
-HARD_SENSING_CONSTRAINTS = ("failures_at_{}", "rms_over_reference_at_{}_m", "extra_events_at_{}")
-SENSING_CONSTRAINTS = MARGIN_CONSTRAINTS + tuple(
-    key.format(sensing)
-    for sensing in ("2_extra_periods", "2x_noise")
-    for key in HARD_SENSING_CONSTRAINTS
-)
-
-
-def _add_references(hard: dict[str, Any] | None, run: Any, seeds: dict[str, list[int]]) -> None:
-    """Store in ``hard`` the episode seeds by set (``tuning``, ``validation``) and
-    lqr_dob_ff's totals on each set under each harder sensing, which the trials are held to."""
-    if hard is None:
-        return
-    hard["seeds"] = seeds
-    hard["references"] = {
-        on: {
-            name: run({"name": "lqr_dob_ff", "sensing": sensing}, on_seeds)
-            for name, sensing in hard["sensings"].items()
-        }
-        for on, on_seeds in seeds.items()
-    }
-
-
-def _hard_values(settings: dict[str, Any], run: Any, *, hard: dict[str, Any], on: str) -> dict:
-    """The :data:`HARD_SENSING_CONSTRAINTS` of ``settings`` (feasible when <= 0) on the
-    episode set ``on`` (``tuning`` or ``validation``), by constraint name."""
-    values = {}
-    for name, sensing in hard["sensings"].items():
-        totals = run({**settings, "sensing": sensing}, hard["seeds"][on])
-        reference = hard["references"][on][name]
-        failures, rms, events = (key.format(name) for key in HARD_SENSING_CONSTRAINTS)
-        values[failures] = float(totals["failures"])
-        values[rms] = totals["rms_m"] - reference["rms_m"]
-        values[events] = float(totals["safety_events"] - reference["safety_events"])
-    return values
-
-
-def _sensing_constraints(trial: Any, hard: dict[str, Any], run: Any) -> list[float]:
-    """The trial's values of :data:`SENSING_CONSTRAINTS` (feasible when <= 0): its loop's
-    margins with the id's delay, and its failures, tracking and safety events on the tuning
-    episodes under each harder sensing; recorded as the trial's attributes."""
-    settings = _settings(trial)
-    name = settings.pop("name")
-    m = margins.margins(make_controller(name, hard["env"], **settings), hard["delay_steps"])
-    trial.set_user_attr("gain_margin_db", m["gain_margin_db"])
-    trial.set_user_attr("phase_margin_deg", m["phase_margin_deg"])
-    values = {
-        MARGIN_CONSTRAINTS[0]: MIN_GAIN_MARGIN_DB - m["gain_margin_db"],
-        MARGIN_CONSTRAINTS[1]: MIN_PHASE_MARGIN_DEG - m["phase_margin_deg"],
-        **_hard_values(_settings(trial), run, hard=hard, on="tuning"),
-    }
-    for key, value in values.items():
-        trial.set_user_attr(key, value)
-    return [values[key] for key in SENSING_CONSTRAINTS]
 
 
 def _settings(trial: Any) -> dict[str, Any]:
@@ -461,11 +409,11 @@ def _validate(
     starting settings (the first ``n_starts`` trials) that stays feasible on
     :data:`VALIDATION_EPISODES` fresh train episodes (no more failures or safety events than
     ``lqr_dob_ff`` on the same episodes, saturation on at most 1 % of steps, and from
-    ``-v2`` the :data:`HARD_SENSING_CONSTRAINTS`): a setting that fails only on episodes the
-    search never saw is not chosen. The starting settings are validated whatever their
-    rank, so the tuned row is never worse on the validation episodes than the paper's gains
-    with the feedforward (``lqr_dob_ff_2dof``) when that setting passes. Trial 0, the
-    paper's own settings, always passes: it is the fallback."""
+    ``-v2`` those of :mod:`~wipcart.calibration.hard_sensing`): a setting that fails only
+    on episodes the search never saw is not chosen. The starting settings are validated
+    whatever their rank, so the tuned row is never worse on the validation episodes than
+    the paper's gains with the feedforward (``lqr_dob_ff_2dof``) when that setting passes.
+    Trial 0, the paper's own settings, always passes: it is the fallback."""
     reference = run({"name": "lqr_dob_ff"}, seeds)
     candidates = sorted(feasible, key=lambda t: t.value)[:VALIDATED]
     candidates += [t for t in feasible if t.number < n_starts and t not in candidates]
@@ -495,7 +443,7 @@ def _validation_row(
     )
     row = {"trial": trial.number, **totals}
     if hard is not None:
-        hard_values = _hard_values(_settings(trial), run, hard=hard, on="validation")
+        hard_values = hard_sensing.sensing_values(_settings(trial), run, hard=hard, on="validation")
         ok = ok and max(hard_values.values()) <= 0
         row.update(hard_values)
     return {**row, "feasible": ok}
@@ -506,9 +454,18 @@ CONSTRAINTS = ("failures", "extra_safety_events", "saturation_over_1_percent", "
 
 def _constrain(trial: Any, values: list[float]) -> None:
     """Feasible when every value is <= 0 (Optuna's convention; TPE models them)."""
-    for key, value in zip(CONSTRAINTS + SENSING_CONSTRAINTS, values, strict=False):
+    for key, value in zip(CONSTRAINTS + hard_sensing.CONSTRAINTS, values, strict=False):
         trial.set_constraint(key, value)
     trial.set_user_attr("constraints", values)
+
+
+def _sensing_constraints(trial: Any, hard: dict[str, Any], run: Any) -> list[float]:
+    """The trial's values of :data:`wipcart.calibration.hard_sensing.CONSTRAINTS`, recorded
+    as its attributes (feasible when <= 0)."""
+    values = hard_sensing.constraints(_settings(trial), run, hard=hard)
+    for key, value in values.items():
+        trial.set_user_attr(key, value)
+    return [values[key] for key in hard_sensing.CONSTRAINTS]
 
 
 def _trial_summary(trial: Any) -> dict[str, Any]:

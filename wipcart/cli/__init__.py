@@ -48,7 +48,9 @@ def _paired_episode_options(
     p: argparse.ArgumentParser, env: str, controllers: str, out: str, episodes: int
 ) -> None:
     """The options of a paired benchmark's episode set, shared by its commands."""
-    p.add_argument("--env", default=env, help="env id(s), comma-separated")
+    p.add_argument(
+        "--env", default=env, help="env id(s), comma-separated; one of your own as MODULE:ID"
+    )
     p.add_argument(
         "--controllers",
         default=controllers,
@@ -302,7 +304,12 @@ def _add_train(sub: Any) -> None:
     p.add_argument(
         "--algo", default="ars", choices=sorted(ALGOS), help="learning algorithm (ars: shipped)"
     )
-    p.add_argument("--base", default="lqr_dob_ff", help="baseline under the residual, or 'none'")
+    p.add_argument(
+        "--base",
+        default="lqr_dob_ff",
+        help="controller under the residual: a baseline name, your own as module:make or "
+        "file.py:make (docs/controllers.md), or 'none'",
+    )
     p.add_argument("--timesteps", type=int, default=None, help="default: the config's")
     p.add_argument("--seed", type=seed_number, default=0, help="training seed")
     p.add_argument("--out", default="runs/train", help="output directory")

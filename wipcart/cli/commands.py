@@ -22,9 +22,9 @@ def cmd_envs(args: argparse.Namespace) -> int:
 
 
 def cmd_controllers(args: argparse.Namespace) -> int:
+    from wipcart.agents import external
     from wipcart.agents.policies import PRETRAINED_ABOUT
     from wipcart.baselines import VARIANTS
-    from wipcart.experiments.benchmark import external
 
     rows = [(name, v.label) for name, v in VARIANTS.items()]
     rows += list(PRETRAINED_ABOUT.items())

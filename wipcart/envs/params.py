@@ -1,8 +1,8 @@
 """Physical parameters of the wipcart scene, their units, defaults and randomisation ranges.
 
 No measured I-PENTAR parameter table is public. The defaults describe a light,
-human-scale assistant robot of the I-PENTAR class (README, "Using the
-environments"); every key carries its unit as a suffix (``_kg``, ``_m``,
+human-scale assistant robot of the I-PENTAR class (docs/environments.md,
+"Parameters"); every key carries its unit as a suffix (``_kg``, ``_m``,
 ``_nm`` ...), and the same keys are used in ``info["params"]``.
 
 Randomisation ranges per split

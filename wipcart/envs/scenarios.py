@@ -1,14 +1,20 @@
 """Scenario presets: what the scene holds, the reference move and the disturbances.
 
 Each registered env id is one :class:`Scenario` of the single env class
-:class:`wipcart.envs.env.WipCartEnv` (README, "Using the environments").
+:class:`wipcart.envs.env.WipCartEnv` (docs/environments.md). An id of your own,
+registered with ``gymnasium.register`` with that class (or a subclass) as its entry point,
+runs in wipcart's commands too; given as ``module:id``, ``module`` is imported first, as
+``gym.make`` does (docs/tutorials/add_a_scenario.md).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
+import inspect
 import math
 from collections.abc import Mapping
+from typing import Any
 
 from wipcart.core.checks import check_choice
 from wipcart.envs.disturbances import BumpConfig
@@ -220,21 +226,79 @@ def get(name: str) -> Scenario:
     return SCENARIOS[check_choice(name, sorted(SCENARIOS), "scenario")]
 
 
+_OWN_ID_HINT = (
+    f"; or an id of your own, registered with gymnasium.register(id, entry_point="
+    f"{ENTRY_POINT!r}, kwargs={{...}}) and given as MODULE:ID, so that wipcart imports the "
+    "MODULE that registers it (docs/tutorials/add_a_scenario.md)"
+)
+
+
 def check_env_id(env_id: str, error: type[Exception] = ValueError) -> str:
-    """Return ``env_id`` if wipcart registers it; else raise ``error`` listing the ids."""
-    return check_choice(env_id, ENV_IDS, "env id", error)
+    """Return ``env_id`` if it makes a wipcart env: one of :data:`ENV_IDS`, or an id of your
+    own (module docstring); else raise ``error`` listing the ids."""
+    if env_id not in ENV_IDS:
+        _preset(env_id, error)
+    return env_id
+
+
+def _preset(env_id: str, error: type[Exception]) -> tuple[str, int]:
+    """``(scenario name, version number)`` that ``env_id`` makes; ``error`` if none."""
+    if env_id in ENV_IDS:
+        number = int(env_id.rsplit("-v", 1)[1])
+        return next(s.name for s in SCENARIOS.values() if s.env_id(number) == env_id), number
+    spec = _own_spec(env_id, error)
+    if spec is None:
+        check_choice(env_id, ENV_IDS, "env id", error, _OWN_ID_HINT)  # raises: not among them
+    from gymnasium.envs.registration import load_env_creator
+
+    entry = spec.entry_point
+    try:
+        cls = load_env_creator(entry) if isinstance(entry, str) else entry
+    except Exception as err:  # as for the module: say which, no traceback
+        raise error(
+            f"env id {env_id!r}: its entry point {entry!r} cannot be loaded "
+            f"({type(err).__name__}: {err})"
+        ) from err
+    if ENTRY_POINT not in {f"{c.__module__}:{c.__qualname__}" for c in getattr(cls, "__mro__", ())}:
+        raise error(
+            f"env id {env_id!r} is registered with the entry point {entry!r}, which is not "
+            f"wipcart's env class {ENTRY_POINT} nor a subclass of it; wipcart's commands run "
+            "its own env class only"
+        )
+    defaults = inspect.signature(cls).parameters
+    kwargs = {k: defaults[k].default for k in ("scenario", "version")} | dict(spec.kwargs)
+    try:  # each error lists the valid ones
+        return get(kwargs["scenario"]).name, get_version(kwargs["version"]).number
+    except ValueError as err:
+        raise error(f"env id {env_id!r} is registered with {err}") from err
+
+
+def _own_spec(env_id: str, error: type[Exception]) -> Any | None:
+    """Gymnasium's spec of ``env_id`` (``module:id`` imports ``module`` first), or None."""
+    try:
+        import gymnasium as gym
+    except ImportError:  # a controller-only install knows wipcart's ids only
+        return None
+    module, sep, name = env_id.partition(":")
+    if sep:
+        try:
+            importlib.import_module(module)
+        except Exception as err:  # the user's module: say which, no traceback
+            raise error(
+                f"env id {env_id!r}: importing {module!r}, which should register {name!r}, "
+                f"raised {type(err).__name__}: {err}"
+            ) from err
+    return gym.registry.get(name if sep else env_id)
 
 
 def by_env_id(env_id: str, error: type[Exception] = ValueError) -> Scenario:
-    """The scenario registered as ``env_id``."""
-    check_env_id(env_id, error)
-    return next(s for s in SCENARIOS.values() for v in VERSIONS if s.env_id(v) == env_id)
+    """The scenario ``env_id`` makes."""
+    return get(_preset(env_id, error)[0])
 
 
 def version_of(env_id: str, error: type[Exception] = ValueError) -> Version:
-    """The :class:`Version` of the registered ``env_id``."""
-    check_env_id(env_id, error)
-    return VERSIONS[int(env_id.rsplit("-v", 1)[1])]
+    """The :class:`Version` ``env_id`` makes."""
+    return get_version(_preset(env_id, error)[1])
 
 
 def default_max_episode_steps(

@@ -1,5 +1,5 @@
 # TD3 for wipcart, rl-zoo style (see ppo.yaml for the layout and the CLI overrides).
-# Smoke-tested; the shipped residuals are ARS and the pure-RL policies PPO (see the README).
+# Smoke-tested; the shipped residuals are ARS and the pure-RL policies PPO (see docs/learned.md).
 default:
   n_envs: 1
   n_timesteps: 150000         # decisions (x action_repeat env steps)

@@ -5,7 +5,8 @@ A spec is a string: a baseline name (:data:`wipcart.baselines.VARIANTS`), a
 pretrained name (:data:`wipcart.agents.policies.PRETRAINED`: the shipped
 policy of the env), the path of a saved model (``model.zip`` or its run
 directory, see :mod:`wipcart.agents.policies`), or a controller of your own
-(``module:make``, ``file.py:make`` or a registered name, :mod:`.external`). From Python,
+(``module:make``, ``file.py:make`` or a registered name, :mod:`wipcart.agents.external`).
+From Python,
 a ``(name, factory)``
 pair also works, ``factory(env) -> policy`` with ``policy(obs) -> action`` (and
 optionally ``reset()``); with ``workers > 1`` the factory must be picklable.
@@ -24,14 +25,20 @@ from typing import Any
 
 import gymnasium as gym
 
-from wipcart.agents.policies import PRETRAINED, LearnedPolicy, PolicyLoadError, pretrained_path
+from wipcart.agents import external
+from wipcart.agents.policies import (
+    PRETRAINED,
+    LearnedPolicy,
+    PolicyLoadError,
+    pretrained_path,
+    read_manifest,
+)
 from wipcart.baselines import VARIANTS
 from wipcart.calibration.factory import controller
 from wipcart.core.checks import env_error_text
 from wipcart.core.errors import UsageError, install_hint
 from wipcart.envs.params import check_split
 from wipcart.envs.scenarios import check_env_id
-from wipcart.experiments.benchmark import external
 
 ControllerSpec = str | tuple[str, Callable[[Any], Any]]
 
@@ -139,7 +146,22 @@ def fingerprint(spec: ControllerSpec, env_ids: Sequence[str]) -> str:
             for path in (model, model.parent / "vecnormalize.pkl", model.parent / "manifest.json"):
                 if path.exists():
                     digest.update(path.read_bytes())
+            digest.update(_base_bytes(model))
     return digest.hexdigest()[:16]
+
+
+def _base_bytes(model: Path) -> bytes:
+    """The code of a saved policy's base of your own (its manifest names it by spec, not by
+    content): the same policy on an edited base is another controller. Empty for a baseline
+    of wipcart's, whose code :func:`source_digest` covers, and for an unreadable policy,
+    which building it reports."""
+    try:
+        base = read_manifest(model)[1]["base"]
+    except PolicyLoadError:
+        return b""
+    if base in VARIANTS or not external.is_spec(base):
+        return b""
+    return _callable_bytes(external.load_factory(base))
 
 
 def build_policy(spec: ControllerSpec, env: Any) -> Any:
@@ -173,11 +195,7 @@ def build_policy(spec: ControllerSpec, env: Any) -> Any:
 
 
 def _is_external(spec: str) -> bool:
-    return (
-        spec not in VARIANTS
-        and spec not in PRETRAINED
-        and (external.is_import_spec(spec) or spec in external.registered())
-    )
+    return spec not in VARIANTS and spec not in PRETRAINED and external.is_spec(spec)
 
 
 def validate(

@@ -58,11 +58,13 @@ SENSING_CASES: dict[str, dict[str, Any]] = {
     "2x noise": {"sensor_noise_scale": 2.0},
 }
 MARGIN_DELAYS = (0, 1, 3)
-# The tuned rows the README ranks (wipcart tune wrote them for these ids' robots).
+# The tuned rows the README's leaderboard ranks (docs/classical.md; wipcart tune wrote them
+# for these ids' robots).
 TUNED_IDS = ("wipcart/PushCartRamp-v2", "wipcart/PullCart-v2", "wipcart/PushCartBump-v2")
 # Effects a real robot has and the nominal simulation does not, tried on the two steady
-# errors smaller than the paper's: the robustness table's sensor noise (README), a delay,
-# an IMU pitch bias, and a D whose scale is off (each noisy case over GAP_SEEDS).
+# errors smaller than the paper's: the robustness table's sensor noise (docs/learned.md,
+# "Robustness on -v1"), a delay, an IMU pitch bias, and a D whose scale is off (each noisy
+# case over GAP_SEEDS).
 GAP_SEEDS = 4
 GAP_CASES: dict[str, dict[str, Any]] = {
     "nominal": {},

@@ -1,6 +1,6 @@
 """``wipcart ship``: choose the policy a sweep ships, by a rule fixed before the test split.
 
-The rule (README, "Learned controllers"): for each env of the sweep, rank the method's
+The rule (docs/learned.md, "Shipping rule"): for each env of the sweep, rank the method's
 training seeds by the RMS error of the policy each run kept, measured on the run's own
 learning-curve episodes (fixed train-split seeds; ``manifest.json`` ``selected``), and ship
 the median seed (the lower median for an even count; ties broken by the seed). Test and

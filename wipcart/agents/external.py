@@ -1,6 +1,6 @@
 """Controllers from outside wipcart: an importable object, a Python file, or an entry point.
 
-A benchmark's ``--controllers`` accepts, beside wipcart's own names:
+A benchmark's ``--controllers`` and training's ``--base`` accept, beside wipcart's own names:
 
 - ``package.module:make``: the object ``make`` of an importable module;
 - ``path/to/file.py:make``: the object ``make`` of a Python file (it need not be installed);
@@ -19,6 +19,9 @@ it is built:
   sensing reach the controller only through what it observes (and ``env`` at build time:
   ``env.unwrapped.nominal_params`` holds the nominal robot, ``env.unwrapped.dt`` the
   control period in s).
+
+What a residual needs of its base beyond this (optional ``applied(action)`` and
+``signals``) is :class:`wipcart.agents.residual.ExternalBase`'s.
 """
 
 from __future__ import annotations
@@ -50,6 +53,11 @@ def is_import_spec(spec: str) -> bool:
     return bool(sep and where and attr.isidentifier())
 
 
+def is_spec(spec: str) -> bool:
+    """``spec`` names a controller of your own: an import spec or a registered name."""
+    return is_import_spec(spec) or spec in registered()
+
+
 @functools.cache  # scanning the installed distributions takes ms; they do not change
 def registered() -> dict[str, importlib.metadata.EntryPoint]:
     """Controllers installed packages register under :data:`ENTRY_POINT_GROUP`, by name."""
@@ -64,6 +72,15 @@ def label(spec: str) -> str:
     where, _, attr = spec.rpartition(":")
     stem = Path(where).stem if where.endswith(".py") else where.rsplit(".", 1)[-1]
     return f"{stem}.{attr}"
+
+
+def absolute(spec: str) -> str:
+    """``spec`` as a saved policy records it: a file's path made absolute (the policy then
+    finds its base from any working directory), any other spec as it is."""
+    where, _, attr = spec.rpartition(":")
+    if is_import_spec(spec) and where.endswith(".py"):
+        return f"{Path(where).resolve()}:{attr}"
+    return spec
 
 
 def load_factory(spec: str) -> Any:
