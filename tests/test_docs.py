@@ -94,3 +94,21 @@ def test_the_site_builds_strict_with_every_link_resolved(tmp_path):
     assert not broken, "\n".join(broken)
     assert (tmp_path / "index.html").is_file()
     assert (tmp_path / "api" / "envs" / "index.html").is_file()
+
+
+def test_every_committed_leaderboard_is_the_table_of_its_json():
+    """A leaderboard's markdown is written from its JSON: the committed pair agree, so no
+    table keeps the wording (or the digits) of an older writer."""
+    import json
+
+    from wipcart.experiments.sweeps.leaderboard import leaderboard_markdown
+
+    boards = sorted(ROOT.glob("docs/sweeps/*/leaderboard.json"))
+    assert boards
+    stale = [
+        b.parent.name
+        for b in boards
+        if leaderboard_markdown(json.loads(b.read_text()))
+        != (b.parent / "leaderboard.md").read_text()
+    ]
+    assert not stale, f"regenerate with `wipcart leaderboard runs/sweeps/NAME`: {stale}"

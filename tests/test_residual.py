@@ -321,15 +321,30 @@ def test_a_detector_penalty_for_a_base_without_a_detector_is_refused():
         ResidualWrapper(gym.make("wipcart/PushCartBump-v1"), "lqr", detector_penalty=1.0)
 
 
-def test_the_shipped_hold_zero_is_valid_for_every_base_and_no_time_limit_is_needed():
-    from wipcart.agents.config import check_combination
-
+def test_the_shipped_hold_zero_changes_nothing_on_a_base_without_a_detector():
+    """The shipped ARS config zeroes the residual during the base's safe hold, for every
+    base: on one without a detector (plain LQR) the hold never comes, so the same residual
+    with and without ``hold_zero`` makes the same episode, step for step."""
     cfg = load_config("ars", "wipcart/PushCartBump-v1")
-    assert cfg["hold_zero"]  # the shipped ARS default, for every base
-    for base in (None, "lqr", "lqr_dob_ff"):
-        check_combination("ars", base, cfg)
-    # The charge of a termination counts up to the env's own registered length.
-    ResidualWrapper(gym.make("wipcart/PushCartRamp-v1").unwrapped, "lqr_dob_ff", cost_penalty=1)
+    assert cfg["hold_zero"]
+    runs = []
+    for hold_zero in (True, False):
+        wrapped = ResidualWrapper(
+            gym.make("wipcart/PushCartBump-v1"), "lqr", scale=0.5, hold_zero=hold_zero
+        )
+        view, _ = wrapped.reset(seed=3)
+        steps = [view]
+        for k in range(400):
+            a = np.array([0.3 if (k // 25) % 2 else -0.3], dtype=np.float32)
+            view, reward, terminated, truncated, info = wrapped.step(a)
+            steps.append(np.append(view, [reward, info["residual_action"]]))
+            if terminated or truncated:
+                break
+        runs.append(steps)
+    assert len(runs[0]) == len(runs[1]) > 1
+    for a, b in zip(*runs, strict=True):
+        assert np.array_equal(a, b)
+    assert any(step[-1] != 0.0 for step in runs[0][1:])  # the residual did act
 
 
 @pytest.mark.parametrize("scale", [-1.0, 0.0, float("nan"), float("inf")])
