@@ -74,13 +74,18 @@ LEGACY_SIGNALS = SIGNAL_NAMES[:4]
 BASE_SIGNAL_KEYS = ("tau_d_hat_nm", "theta_ff_rad", "safe_hold")
 
 
+def _own(base: str) -> bool:
+    """``base`` names a controller of your own, not one of wipcart's baselines."""
+    return base not in VARIANTS and external.is_spec(base)
+
+
 def check_base(base: str | None, error: type[Exception] = ValueError) -> str | None:
     """None for no base (``None`` or ``"none"``); else the base as a policy records it: a
     baseline of :data:`~wipcart.baselines.VARIANTS`, or a controller of your own
     (:mod:`wipcart.agents.external`; a file's path made absolute). ``error`` lists both."""
     if base in (None, "none"):
         return None
-    if base not in VARIANTS and external.is_spec(base):
+    if _own(base):
         return external.absolute(base)
     hint = (
         ", or a controller of your own as package.module:make, path/to/file.py:make or an "
@@ -406,7 +411,7 @@ def base_controller(
     :data:`~wipcart.baselines.VARIANTS` or a controller of your own (:class:`ExternalBase`)."""
     if base in (None, "none"):
         return None
-    if base not in VARIANTS and external.is_spec(base):
+    if _own(base):
         return ExternalBase(base, env, needs_signals=needs_signals)
     return controller(base, env)
 

@@ -87,13 +87,12 @@ def constraints(settings: dict[str, Any], run: Any, *, hard: dict[str, Any]) -> 
     """The :data:`CONSTRAINTS` of a candidate's ``settings`` (feasible when <= 0), by name:
     its loop's margins with the id's delay, and its failures, tracking and safety events on
     the tuning episodes under each harder sensing."""
-    settings = dict(settings)
-    name = settings.pop("name")
-    m = margins.margins(make_controller(name, hard["env"], **settings), hard["delay_steps"])
+    name, options = settings["name"], {k: v for k, v in settings.items() if k != "name"}
+    m = margins.margins(make_controller(name, hard["env"], **options), hard["delay_steps"])
     return {
         "gain_margin_db": m["gain_margin_db"],
         "phase_margin_deg": m["phase_margin_deg"],
         MARGIN_CONSTRAINTS[0]: MIN_GAIN_MARGIN_DB - m["gain_margin_db"],
         MARGIN_CONSTRAINTS[1]: MIN_PHASE_MARGIN_DEG - m["phase_margin_deg"],
-        **sensing_values({**settings, "name": name}, run, hard=hard, on="tuning"),
+        **sensing_values(settings, run, hard=hard, on="tuning"),
     }
