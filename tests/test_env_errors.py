@@ -13,7 +13,7 @@ import pytest
 from wipcart.envs import params as P
 from wipcart.envs.disturbances import BumpConfig
 from wipcart.envs.physics import BAD_STEP_WARNINGS
-from wipcart.envs.scenarios import SCENARIOS, default_max_episode_steps
+from wipcart.envs.scenarios import ENV_IDS, SCENARIOS, default_max_episode_steps
 
 
 @pytest.fixture
@@ -362,3 +362,78 @@ def test_an_id_of_your_own_is_a_wipcart_id_of_its_scenario_and_version(tmp_path,
     monkeypatch.setitem(gym.registry, "own/Bare-v1", spec)
     assert by_env_id("own/Bare-v1") is SCENARIOS["push_cart_ramp"]
     assert version_of("own/Bare-v1").number == 1
+
+
+def _package_registers(monkeypatch, tmp_path, module: str, code: str) -> None:
+    """As if an installed package named ``module`` under wipcart.envs's entry points."""
+    import importlib.metadata
+
+    (tmp_path / f"{module}.py").write_text(code)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    group = "wipcart.envs"
+    ep = importlib.metadata.EntryPoint(name="mylab", value=module, group=group)
+    real = importlib.metadata.entry_points
+    monkeypatch.setattr(
+        importlib.metadata,
+        "entry_points",
+        lambda **kw: (ep,) if kw.get("group") == group else real(**kw),
+    )
+
+
+def test_an_installed_packages_ids_work_bare_and_are_listed(tmp_path, monkeypatch, capsys):
+    from wipcart.cli import main
+    from wipcart.envs.scenarios import by_env_id
+
+    code = (
+        "import gymnasium as gym\n"
+        f"gym.register('pkg/Pull-v2', entry_point={OWN!r}, kwargs={{'scenario': 'pull_cart',"
+        " 'version': 2})\n"
+    )
+    _package_registers(monkeypatch, tmp_path, "pkg_envs_xyz", code)
+    try:
+        assert "pkg/Pull-v2" not in gym.registry  # not imported yet: the bare id finds it
+        assert by_env_id("pkg/Pull-v2") is SCENARIOS["pull_cart"]
+        assert main(["envs"]) == 0
+        lines = capsys.readouterr().out.splitlines()
+        assert lines[: len(ENV_IDS)] == list(ENV_IDS)
+        assert lines[len(ENV_IDS) :] == ["pkg/Pull-v2  your own: scenario pull_cart, version 2"]
+    finally:
+        gym.registry.pop("pkg/Pull-v2", None)
+        sys.modules.pop("pkg_envs_xyz", None)
+
+
+def test_a_package_whose_env_module_fails_is_named(tmp_path, monkeypatch, capsys):
+    from wipcart.cli import main
+
+    _package_registers(monkeypatch, tmp_path, "pkg_broken_xyz", "raise RuntimeError('no')\n")
+    try:
+        assert main(["envs"]) == 2
+        err = capsys.readouterr().err
+        assert "names the module 'pkg_broken_xyz', whose import raised RuntimeError: no" in err
+    finally:
+        sys.modules.pop("pkg_broken_xyz", None)
+
+
+def test_envs_imports_a_module_first_or_says_why_not(tmp_path, monkeypatch, capsys):
+    from wipcart.cli import main
+
+    (tmp_path / "mine_xyz.py").write_text(
+        f"import gymnasium as gym\ngym.register('mine/A-v1', entry_point={OWN!r})\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    # Another env class imported is looked at and left out; one not imported is not loaded.
+    monkeypatch.setitem(
+        gym.registry, "mine/Pole-v1", gym.envs.registration.EnvSpec("mine/Pole-v1", "x_y_z:E")
+    )
+    try:
+        assert main(["envs", "--import", "mine_xyz"]) == 0
+        own = capsys.readouterr().out.splitlines()[len(ENV_IDS) :]
+        assert own == ["mine/A-v1  your own: scenario push_cart_ramp, version 1"]
+        assert "x_y_z" not in sys.modules
+    finally:
+        gym.registry.pop("mine/A-v1", None)
+        sys.modules.pop("mine_xyz", None)
+    assert main(["envs", "--import", "no_such_module_xyz"]) == 2
+    assert "--import no_such_module_xyz: importing it raised ModuleNotFoundError" in (
+        capsys.readouterr().err
+    )

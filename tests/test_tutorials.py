@@ -123,8 +123,10 @@ def test_train_a_residual_on_your_own_base(tmp_path, monkeypatch):
     assert "| `lqi_residual` |" in summary and "| `my_controller.make` |" in summary
 
 
-def test_add_a_scenario(tmp_path, monkeypatch):
+def test_add_a_scenario(tmp_path, monkeypatch, capsys):
     namespace = run_page("add_a_scenario.md", tmp_path, monkeypatch)
+    listed = "mylab/SteepRamp-v2  your own: scenario push_cart_ramp, version 2"
+    assert listed in capsys.readouterr().out.splitlines()  # what section 4 says it prints
     assert namespace["env"].spec.id == "mylab/SteepRamp-v2"
     assert namespace["info"]["params"]["ramp_slope_deg"] == 14.0
     rows = _episodes(tmp_path / "runs" / "steep_ramp")

@@ -112,7 +112,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _add_envs(sub: Any) -> None:
-    p = _command(sub, "envs", "list the registered env ids")
+    p = _command(sub, "envs", "list wipcart's env ids and the ids of your own registered")
+    p.add_argument(
+        "--import",
+        dest="modules",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import MODULE first (one that calls gymnasium.register); repeatable",
+    )
     p.set_defaults(func=c.cmd_envs)
 
 

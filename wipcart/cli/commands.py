@@ -4,6 +4,7 @@ package and prints the result (:mod:`wipcart.cli` parses and reports errors)."""
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import time
 from pathlib import Path
@@ -16,8 +17,22 @@ from wipcart.envs.scenarios import ENV_IDS
 
 
 def cmd_envs(args: argparse.Namespace) -> int:
+    from wipcart.envs import scenarios
+
+    for module in args.modules:
+        try:
+            importlib.import_module(module)
+        except Exception as err:  # the user's module: say which, no traceback
+            raise UsageError(
+                f"--import {module}: importing it raised {type(err).__name__}: {err} (a module "
+                "of the working folder needs PYTHONPATH=.)"
+            ) from err
     for env_id in ENV_IDS:
         print(env_id)
+    own = scenarios.own_env_ids(UsageError)
+    width = max((len(env_id) for env_id, _, _ in own), default=0)
+    for env_id, scenario, version in own:
+        print(f"{env_id:<{width}}  your own: scenario {scenario}, version {version}")
     return 0
 
 

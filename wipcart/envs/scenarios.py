@@ -4,7 +4,9 @@ Each registered env id is one :class:`Scenario` of the single env class
 :class:`wipcart.envs.env.WipCartEnv` (docs/environments.md). An id of your own,
 registered with ``gymnasium.register`` with that class (or a subclass) as its entry point,
 runs in wipcart's commands too; given as ``module:id``, ``module`` is imported first, as
-``gym.make`` does (docs/tutorials/add_a_scenario.md).
+``gym.make`` does. An installed package can name the module that registers its ids under
+the entry-point group :data:`ENV_ENTRY_POINT_GROUP`; then the bare id works everywhere and
+``wipcart envs`` lists it (docs/tutorials/add_a_scenario.md).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import dataclasses
 import importlib
 import inspect
 import math
+import sys
 from collections.abc import Mapping
 from typing import Any
 
@@ -219,6 +222,9 @@ _ID_NAMES = {
 
 ENV_IDS: tuple[str, ...] = tuple(s.env_id(v) for v in sorted(VERSIONS) for s in SCENARIOS.values())
 ENTRY_POINT = "wipcart.envs.env:WipCartEnv"
+# [project.entry-points."wipcart.envs"] in a package's pyproject: name = "module that
+# registers ids of its own" (the value is imported, not called).
+ENV_ENTRY_POINT_GROUP = "wipcart.envs"
 
 
 def get(name: str) -> Scenario:
@@ -288,7 +294,53 @@ def _own_spec(env_id: str, error: type[Exception]) -> Any | None:
                 f"env id {env_id!r}: importing {module!r}, which should register {name!r}, "
                 f"raised {type(err).__name__}: {err}"
             ) from err
-    return gym.registry.get(name if sep else env_id)
+    spec = gym.registry.get(name if sep else env_id)
+    if spec is None and not sep:
+        load_registered_modules(error)
+        spec = gym.registry.get(env_id)
+    return spec
+
+
+def load_registered_modules(error: type[Exception] = ValueError) -> list[str]:
+    """Import the modules installed packages name under :data:`ENV_ENTRY_POINT_GROUP`
+    (each registers ids of its own with ``gymnasium.register``); their names, sorted."""
+    import importlib.metadata
+
+    modules = []
+    for ep in importlib.metadata.entry_points(group=ENV_ENTRY_POINT_GROUP):
+        try:
+            importlib.import_module(ep.value)
+        except Exception as err:  # the package's module: say which, no traceback
+            owner = ep.dist.name if ep.dist else "a package"
+            raise error(
+                f"entry point {ep.name!r} of {ENV_ENTRY_POINT_GROUP} ({owner}) names the module "
+                f"{ep.value!r}, whose import raised {type(err).__name__}: {err}"
+            ) from err
+        modules.append(ep.value)
+    return sorted(modules)
+
+
+def own_env_ids(error: type[Exception] = ValueError) -> list[tuple[str, str, int]]:
+    """``(id, scenario name, version number)`` of every id of your own in Gymnasium's
+    registry that makes a wipcart env, sorted by id, after importing the modules of
+    :func:`load_registered_modules`. Besides wipcart's class, only entry points of modules
+    already imported are looked at, so that listing never imports an unrelated env's
+    dependencies."""
+    import gymnasium as gym
+
+    load_registered_modules(error)
+    rows = []
+    for env_id, spec in sorted(gym.registry.items()):
+        entry = spec.entry_point
+        module = entry.partition(":")[0] if isinstance(entry, str) else None
+        unloaded = module is not None and entry != ENTRY_POINT and module not in sys.modules
+        if env_id in ENV_IDS or unloaded:
+            continue
+        try:
+            rows.append((env_id, *_preset(env_id, error)))
+        except error:  # another env class: not a wipcart env
+            continue
+    return rows
 
 
 def by_env_id(env_id: str, error: type[Exception] = ValueError) -> Scenario:
