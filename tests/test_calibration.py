@@ -14,7 +14,7 @@ from wipcart.baselines import calibrated, make
 from wipcart.baselines.identification import compensating_direction
 from wipcart.baselines.linear_model import LinearModel
 from wipcart.baselines.lqr import lqr_gains
-from wipcart.calibration import hard_sensing, identify, tune
+from wipcart.calibration import factory, hard_sensing, identify, tune
 from wipcart.calibration.factory import controller
 from wipcart.cli import main
 from wipcart.envs.params import nominal
@@ -78,6 +78,34 @@ def test_the_factory_identifies_d_for_a_robot_without_shipped_data():
     np.testing.assert_allclose(c.disturbance_direction.ravel()[2:], closed[2:], rtol=3e-3)
     with pytest.raises(calibrated.NotCalibrated, match="wipcart tune"):
         controller("lqr_dob_ff_tuned", env)
+
+
+@pytest.mark.parametrize("env_id", ["wipcart/PushCartRamp-v2", "wipcart/PullCart-v2"])
+def test_the_tuned_row_keeps_its_design_at_half_the_physics_step_with_d_identified(
+    env_id, monkeypatch
+):
+    shipped = controller("lqr_dob_ff_tuned", gym.make(env_id))
+    identified = []
+    real = factory.paper_direction
+    monkeypatch.setattr(
+        factory, "paper_direction", lambda *a, **k: identified.append(a) or real(*a, **k)
+    )
+    half = controller("lqr_dob_ff_tuned", gym.make(env_id, params={"physics_timestep_s": 1e-3}))
+    assert len(identified) == 1  # D comes from the 1 ms simulator, not the 2 ms entry
+    assert half.q_diag.tolist() == shipped.q_diag.tolist()
+    settings = calibrated.tuned_settings(gym.make(env_id).unwrapped.nominal_params, env_id)
+    half_params = {**gym.make(env_id).unwrapped.nominal_params, "physics_timestep_s": 1e-3}
+    assert calibrated.tuned_settings(half_params, env_id) == {
+        k: v for k, v in settings.items() if k != "disturbance_direction"
+    }
+    assert half.reference_feedforward == shipped.reference_feedforward
+    np.testing.assert_array_equal(half.gains, shipped.gains)  # K depends on the period only
+    # Converged physics: D at half the step within 1 % of the search's (measured ~1e-6).
+    d_half, d_2ms = half.disturbance_direction.ravel(), shipped.disturbance_direction.ravel()
+    np.testing.assert_allclose(d_half, d_2ms, rtol=1e-2, atol=1e-9)
+    other = gym.make(env_id, params={"physics_timestep_s": 1e-3, "body_mass_kg": 36.0})
+    with pytest.raises(calibrated.NotCalibrated, match=r"body_mass_kg=36\.0 .*wipcart tune"):
+        controller("lqr_dob_ff_tuned", other)
 
 
 def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(tmp_path, monkeypatch):

@@ -85,7 +85,15 @@ def entries(path: Path) -> tuple[dict[str, Any], ...]:
     return tuple(json.loads(path.read_text())["entries"])
 
 
-def _find(path: Path, params: Mapping[str, float], what: str, fix: str, **match: Any) -> dict:
+def _find(
+    path: Path,
+    params: Mapping[str, float],
+    what: str,
+    fix: str,
+    *,
+    robot_keys: Sequence[str] = ROBOT_KEYS,
+    **match: Any,
+) -> dict:
     key = robot_key(params)
     nearest: list[str] | None = None
     for entry in entries(path):
@@ -97,7 +105,7 @@ def _find(path: Path, params: Mapping[str, float], what: str, fix: str, **match:
         ]
         off += [
             f"{k}={key[k]!r} (shipped: {entry['robot'].get(k)!r})"
-            for k in ROBOT_KEYS
+            for k in robot_keys
             if entry["robot"].get(k) != key[k]
         ]
         if not off:
@@ -135,17 +143,27 @@ def handforce_direction(params: Mapping[str, float], height_m: float) -> np.ndar
 
 
 def tuned_settings(params: Mapping[str, float], env_id: str) -> dict[str, Any]:
-    """``lqr_dob_ff_tuned``'s shipped parameters for ``env_id`` (from ``wipcart tune``)."""
+    """``lqr_dob_ff_tuned``'s shipped parameters for ``env_id`` (from ``wipcart tune``).
+
+    The settings (weights, observer, feedforward) are a design for the robot and its
+    control period, so they hold at any physics timestep, the simulator's resolution: a
+    reviewer's half-step check runs the same design. ``D`` is identified in the simulator,
+    at its timestep: it is returned (``disturbance_direction``) only for the search's own
+    timestep; at another one the caller identifies it anew."""
     entry = _find(
         TUNED_FILE,
         params,
         f"tuned parameters for {env_id!r}",
         f"search them with `wipcart tune --env {env_id} --param KEY=VALUE --write`",
+        robot_keys=[k for k in ROBOT_KEYS if k != "physics_timestep_s"],
         env_id=env_id,
     )
-    return {
+    settings = {
         "q_diag": entry["q_diag"],
         "observer_settling_s": entry["observer_settling_s"],
         "reference_feedforward": entry["reference_feedforward"],
-        "disturbance_direction": np.asarray(entry["D_identified"], dtype=float).reshape(4, 1),
     }
+    if entry["robot"]["physics_timestep_s"] == float(params["physics_timestep_s"]):
+        d = np.asarray(entry["D_identified"], dtype=float).reshape(4, 1)
+        settings["disturbance_direction"] = d
+    return settings
