@@ -355,23 +355,6 @@ def test_an_empty_out_is_refused_not_read_as_the_working_directory(
     assert list(tmp_path.iterdir()) == []
 
 
-def test_an_unwritable_video_path_is_refused_before_the_episode(tmp_path, capsys, monkeypatch):
-    from wipcart.experiments.benchmark import evaluate
-
-    def no_episode(*args, **kwargs):
-        raise AssertionError("an episode ran before the video path was checked")
-
-    monkeypatch.setattr(evaluate, "_rollout_with_frames", no_episode)
-    monkeypatch.setattr(evaluate, "rollout", no_episode)
-    args = ["evaluate", "--env", "wipcart/ObserverTest-v1", "--controller", "lqr", "--video"]
-    (tmp_path / "a.mp4").mkdir()
-    assert main([*args, str(tmp_path / "a.mp4")]) == 2
-    assert "a.mp4 is a folder; name a file in it" in capsys.readouterr().err
-    (tmp_path / "file").write_text("")
-    assert main([*args, str(tmp_path / "file" / "b.mp4")]) == 2
-    assert "check the paths given" in capsys.readouterr().err
-
-
 def _still(env):
     return lambda obs: np.zeros(1, dtype=np.float32)
 

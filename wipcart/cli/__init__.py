@@ -227,6 +227,25 @@ def _add_evaluate(sub: Any) -> None:
     p.add_argument("--split", default="test", choices=SPLIT_NAMES, help="randomisation split")
     p.add_argument("--seed", type=seed_number, default=0, help="seed of the episode set")
     p.add_argument("--video", default=None, help="write the first episode as .mp4 or .gif")
+    p.add_argument(
+        "--video-window",
+        default=None,
+        metavar="START:END",
+        help="seconds of the episode to film, e.g. 1:7 (default: all of it)",
+    )
+    p.add_argument(
+        "--video-fps",
+        type=float,
+        default=None,
+        help="frames per second of episode time, dividing the steps per second (100 at 10 ms) "
+        "into whole steps (default: 25 for .mp4, 12.5 for .gif)",
+    )
+    p.add_argument(
+        "--video-size",
+        default=None,
+        metavar="WIDTHxHEIGHT",
+        help="frame size in pixels, e.g. 400x300 (default: 480x272; an .mp4's multiples of 8)",
+    )
     _env_arg_option(p)
     p.add_argument("--out", default=None, help="folder for evaluate.json (default: stdout only)")
     p.set_defaults(func=c.cmd_evaluate)

@@ -199,8 +199,11 @@ def cmd_physics_check(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
-    from wipcart.experiments.benchmark import evaluate
+    from wipcart.experiments.benchmark import evaluate, video
 
+    film = video.from_options(
+        args.video, window=args.video_window, fps=args.video_fps, size=args.video_size
+    )
     if args.out:  # made before the episodes: a folder that cannot be one fails in seconds
         Path(args.out).mkdir(parents=True, exist_ok=True)
     result = evaluate.evaluate(
@@ -209,7 +212,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         episodes=args.episodes,
         split=args.split,
         seed=args.seed,
-        video=args.video,
+        video=film,
         env_kwargs=parse_yaml_values(args.env_arg, "--env-arg"),
     )
     text = json_text(result)

@@ -22,8 +22,7 @@ from wipcart.experiments.benchmark.specs import (
     controller_name,
     validate,
 )
-
-VIDEO_FRAME_EVERY = 4
+from wipcart.experiments.benchmark.video import VIDEO_SUFFIXES, Video, filmed_rollout
 
 
 def evaluate(
@@ -33,30 +32,32 @@ def evaluate(
     episodes: int = 1,
     split: str = "test",
     seed: int = 0,
-    video: str | None = None,
+    video: str | Video | None = None,
     env_kwargs: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Metrics of ``controller`` on benchmark episodes; optionally a video of the first.
 
     ``env_kwargs`` go to ``gym.make`` as the benchmark's ``--env-arg`` do; the episodes are
     the benchmark's of the same ``seed`` and split, so episode ``i`` here is its episode
-    ``i`` there."""
+    ``i`` there. ``video`` is a file name (the whole episode, default rate and size) or a
+    :class:`~wipcart.experiments.benchmark.video.Video` (a window, a rate, a size); every
+    check of it runs before the first episode."""
     env_kwargs = dict(env_kwargs or {})
     validate(
         [env_id], [controller], episodes=episodes, workers=1, split=split, env_kwargs=env_kwargs
     )
-    with nullcontext() if video is None else _output_file(video, (".mp4", ".gif"), "--video"):
-        # 272, not 270: video codecs want heights divisible by 16 (no resize, no warning).
-        render = {"render_mode": "rgb_array", "render_width": 480, "render_height": 272}
-        env = gym.make(env_id, **env_kwargs, **(render if video else {}))
+    film = Video(video) if isinstance(video, str) else video
+    with nullcontext() if film is None else _output_file(film.path, VIDEO_SUFFIXES, "--video"):
+        env = gym.make(env_id, **env_kwargs, **(film.render_kwargs() if film else {}))
+        dt_s, steps = env.unwrapped.dt, env.unwrapped.episode_steps
+        filmed = range(0) if film is None else film.steps(dt_s, steps)
         policy = build_policy(controller, env)
         results = []
         for i in range(episodes):
             s = episode_seed(seed, env_id, i)
-            frames: list[np.ndarray] = []
-            if video is not None and i == 0:
-                trace = _rollout_with_frames(env, policy, s, split, frames)
-                _write_video(video, frames, fps=env.metadata["render_fps"] // VIDEO_FRAME_EVERY)
+            if film is not None and i == 0:
+                trace, frames = filmed_rollout(env, policy, s, split, filmed)
+                film.write(frames, dt_s, filmed.step)
             else:
                 trace = rollout(env, policy, seed=s, options={"split": split})
             results.append({"episode": i, "seed": s, **episode_metrics(trace)})
@@ -74,7 +75,7 @@ def evaluate(
         "env_kwargs": env_kwargs,
         "episodes": results,
         "mean": means,
-        "video": video,
+        "video": None if film is None else film.path,
     }
 
 
@@ -154,44 +155,3 @@ def _output_file(path: str, suffixes: tuple[str, ...], flag: str) -> Iterator[No
                 break
             folder.rmdir()
         raise
-
-
-def _rollout_with_frames(
-    env: Any, policy: Any, seed: int, split: str, frames: list[np.ndarray]
-) -> Any:
-    """A rollout that also renders every VIDEO_FRAME_EVERY-th step (25 fps at 10 ms)."""
-
-    class Recorder:
-        def __init__(self) -> None:
-            self.k = 0
-            self.signals = getattr(policy, "signals", {})
-
-        def reset(self) -> None:
-            if hasattr(policy, "reset"):
-                policy.reset()
-
-        def __call__(self, obs: np.ndarray) -> np.ndarray:
-            if self.k % VIDEO_FRAME_EVERY == 0:
-                frames.append(env.render())
-            self.k += 1
-            action = policy(obs)
-            self.signals = getattr(policy, "signals", {})
-            return action
-
-    recorder = Recorder()
-    return rollout(env, recorder, seed=seed, options={"split": split})
-
-
-def _write_video(path: str, frames: list[np.ndarray], fps: int) -> None:
-    import imageio.v2 as imageio
-
-    if path.lower().endswith(".gif"):
-        imageio.mimsave(path, frames[::2], duration=2.0 / fps, loop=0)
-    else:
-        try:
-            imageio.mimsave(path, frames, fps=fps, macro_block_size=8)
-        except (ImportError, ValueError, RuntimeError) as err:
-            raise BenchmarkError(
-                f"writing {path} needs an ffmpeg backend (pip install imageio-ffmpeg), or use .gif"
-                f" ({err})"
-            ) from err
