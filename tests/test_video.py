@@ -142,7 +142,7 @@ def test_the_committed_gif_is_what_the_command_beside_it_makes():
     has its frames, rate and size (its pixels are the renderer's: not compared here)."""
     root = Path(__file__).resolve().parents[1]
     readme = (root / "README.md").read_text().splitlines()
-    caption = next(line for line in readme[:8] if "push_cart_ramp.gif --video-window" in line)
+    caption = next(line for line in readme[:15] if "push_cart_ramp.gif --video-window" in line)
     command = caption.split("`")[-2]
     page = (root / "docs" / "environments" / "PushCartRamp.md").read_text()
     assert f"```bash\n{command}\n```" in page
