@@ -52,28 +52,30 @@ markdown_extensions:
   - pymdownx.superfences
   - pymdownx.highlight
 
-# docs/ holds the results behind the tables (59 MB): the site copies the pages, the figures
-# and the files a page links to, not the raw episodes and traces.
+# docs/results holds the published results, docs/experiments the probes and earlier runs
+# (24 MB in all): the site copies the pages, the figures and the files a page links to, not
+# the raw episodes and traces.
 exclude_docs: |
   *.csv
-  !benchmark/bump1000_test_20261218/episodes.csv
   *.csv.gz
   *.json.gz
   *.npz
   traces/
   *.json
-  !benchmark/bench.json
-  !benchmark/bench_*.json
-  !benchmark/bench_noslip_probe_20261221/*.json
+  !results/throughput/bench.json
+  !experiments/throughput/*.json
+  !experiments/throughput/bench_noslip_probe_20261221/*.json
 
 # Result pages are written by the commands (`wipcart benchmark`, `wipcart leaderboard`, ...);
-# the nav lists them under Results, and a new one need not be added to build.
+# the two index pages list them, and a new one need not be added to the nav to build.
 not_in_nav: |
-  benchmark/*/summary.md
-  sweeps/*/leaderboard.md
-  physics/**/convergence.md
-  robustness/robustness.md
-  reproduction/reproduction.md
+  results/**/summary.md
+  results/**/leaderboard.md
+  results/**/convergence.md
+  results/robustness/robustness.md
+  results/reproduction/reproduction.md
+  experiments/**/summary.md
+  experiments/**/leaderboard.md
 
 validation:
   nav:
@@ -111,7 +113,6 @@ nav:
   - Throughput: throughput.md
   - Physics and validation: physics.md
   - Design: design.md
-  - Experiments log: experiments.md
   - Contributing: contributing.md
   - API reference:
       - api/index.md
@@ -122,34 +123,14 @@ nav:
       - Your own controllers: api/external.md
       - Paired statistics: api/paired.md
   - Results:
-      - Reproduction of the paper: reproduction/reproduction.md
-      - Robustness grid: robustness/robustness.md
-      - Physics convergence: physics/convergence.md
-      - Physics convergence, 1000 PushCartBump episodes: physics/bump1000/convergence.md
-      - Benchmarks:
-          - main_test: benchmark/main_test/summary.md
-          - classical_test: benchmark/classical_test/summary.md
-          - classical_ood: benchmark/classical_ood/summary.md
-          - robustness_test: benchmark/robustness_test/summary.md
-          - bump1000_test: benchmark/bump1000_test/summary.md
-          - bump1000_test_20261218: benchmark/bump1000_test_20261218/summary.md
-          - bump1000_feedforward_test: benchmark/bump1000_feedforward_test/summary.md
-          - bump500_hold: benchmark/bump500_hold/summary.md
-          - bump_grip_validation_paper: benchmark/bump_grip_validation_paper/summary.md
-          - bump_grip_validation_tuned: benchmark/bump_grip_validation_tuned/summary.md
-      - Sweeps:
-          - residuals_v2: sweeps/residuals_v2/leaderboard.md
-          - pure_rl_v2: sweeps/pure_rl_v2/leaderboard.md
-          - residuals: sweeps/residuals/leaderboard.md
-          - residuals_nofade: sweeps/residuals_nofade/leaderboard.md
-          - pure_rl: sweeps/pure_rl/leaderboard.md
-          - bump_crn: sweeps/bump_crn/leaderboard.md
-          - bump_detector: sweeps/bump_detector/leaderboard.md
-          - bump_feedforward: sweeps/bump_feedforward/leaderboard.md
-          - bump_grip: sweeps/bump_grip/leaderboard.md
-          - bump_hold: sweeps/bump_hold/leaderboard.md
-          - pullcart_crn: sweeps/pullcart_crn/leaderboard.md
-          - pullcart_feedforward: sweeps/pullcart_feedforward/leaderboard.md
-          - pullcart_feedforward_fade: sweeps/pullcart_feedforward_fade/leaderboard.md
-          - pullcart_long: sweeps/pullcart_long/leaderboard.md
-          - pullcart_preview: sweeps/pullcart_preview/leaderboard.md
+      - results/index.md
+      - Reproduction of the paper: results/reproduction/reproduction.md
+      - Robustness grid: results/robustness/robustness.md
+      - Main job: results/main_test/summary.md
+      - Leaderboard residuals_v2: results/sweeps/residuals_v2/leaderboard.md
+      - Leaderboard pure_rl_v2: results/sweeps/pure_rl_v2/leaderboard.md
+      - Physics convergence: results/physics/convergence.md
+      - Physics convergence, 1000 PushCartBump episodes: results/physics/bump1000/convergence.md
+  - Experiments:
+      - experiments/index.md
+      - Experiments log: experiments/log.md

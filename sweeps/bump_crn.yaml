@@ -1,8 +1,8 @@
 # Experiment: the README rows' PushCartBump residuals (on lqr_dob_ff and on lqr_dob_ff_tuned,
 # 200 000 decisions, 5 training seeds each) with every candidate of an ARS update scored on the
-# same episodes (common_episodes; docs/experiments.md, "Common episodes for ARS"). On the 2-core
+# same episodes (common_episodes; docs/experiments/log.md, "Common episodes for ARS"). On the 2-core
 # development machine:
-#   wipcart sweep sweeps/bump_crn.yaml --out runs/sweeps/bump_crn --num-cpus 2   (leaderboard copied to docs/sweeps/bump_crn)
+#   wipcart sweep sweeps/bump_crn.yaml --out runs/sweeps/bump_crn --num-cpus 2   (leaderboard copied to docs/experiments/sweeps/bump_crn)
 name: bump_crn
 envs: [wipcart/PushCartBump-v1]
 seeds: [0, 1, 2, 3, 4]

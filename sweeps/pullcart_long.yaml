@@ -3,7 +3,7 @@
 # 407-429 s of training per seed on a fast day, 704-791 s on 2026-12-18), 5 training
 # seeds (docs/sweeps.md).
 # On the 2-core development machine:
-#   wipcart sweep sweeps/pullcart_long.yaml --out runs/sweeps/pullcart_long --num-cpus 2   (leaderboard copied to docs/sweeps/pullcart_long)
+#   wipcart sweep sweeps/pullcart_long.yaml --out runs/sweeps/pullcart_long --num-cpus 2   (leaderboard copied to docs/experiments/sweeps/pullcart_long)
 name: pullcart_long
 envs: [wipcart/PullCart-v1]
 seeds: [0, 1, 2, 3, 4]

@@ -61,7 +61,7 @@ def test_ci_runs_the_readmes_install_and_test_commands():
 
 
 def test_committed_leaderboards_regenerate_from_a_path_inside_the_clone():
-    boards = sorted(ROOT.glob("docs/sweeps/*/leaderboard.md"))
+    boards = sorted(ROOT.glob("docs/*/sweeps/*/leaderboard.md"))
     assert boards
     for md in boards:
         line = md.read_text().splitlines()[2]
@@ -103,7 +103,7 @@ def test_every_committed_leaderboard_is_the_table_of_its_json():
 
     from wipcart.experiments.sweeps.leaderboard import leaderboard_markdown
 
-    boards = sorted(ROOT.glob("docs/sweeps/*/leaderboard.json"))
+    boards = sorted(ROOT.glob("docs/*/sweeps/*/leaderboard.json"))
     assert boards
     stale = [
         b.parent.name

@@ -152,9 +152,9 @@ def test_the_report_gives_every_row_s_margins_and_the_rows_under_real_sensing(re
 
 
 def test_the_committed_report_is_what_reproduce_writes_now(report):
-    # No clock or run-dependent field enters the report: rerun into docs/reproduction, the
+    # No clock or run-dependent field enters the report: rerun into docs/results/reproduction, the
     # committed files stay as they are unless a result moves (then regenerate them).
     out, r = report
-    committed = Path(__file__).parents[1] / "docs" / "reproduction"
+    committed = Path(__file__).parents[1] / "docs" / "results" / "reproduction"
     assert (out / "reproduction.md").read_text() == (committed / "reproduction.md").read_text()
     assert not {k for k in r if "time" in k}
