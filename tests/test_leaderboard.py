@@ -214,11 +214,16 @@ def test_a_rebuild_leaves_no_figure_it_did_not_draw(tmp_path):
     assert sorted(p.name for p in stale.parent.glob("*.png")) == sorted(written["figures"])
 
 
+# A committed leaderboard whose ood split has failed episodes (docs/experiments/index.md).
+FEEDFORWARD_BOARD = (
+    Path(__file__).parents[1] / "docs/experiments/sweeps/pullcart_feedforward/leaderboard.json"
+)
+
+
 def test_the_cross_scenario_table_ranks_by_the_mean_which_a_failure_cannot_hide_from():
     # The committed learned feedforward on PullCart's ood split: 12 % of its episodes failed,
     # which the IQM trims away (best IQM of the three) and the mean does not (the worst).
-    path = Path(__file__).parents[1] / "docs/experiments/sweeps/pullcart_feedforward/leaderboard.json"
-    board = json.loads(path.read_text())
+    board = json.loads(FEEDFORWARD_BOARD.read_text())
     aggregate = board["splits"]["ood"]["aggregate"]
     by_iqm = sorted(aggregate, key=lambda name: aggregate[name]["normalized_iqm"])
     by_mean = sorted(aggregate, key=lambda name: aggregate[name]["normalized_mean"])
@@ -230,8 +235,7 @@ def test_the_cross_scenario_table_ranks_by_the_mean_which_a_failure_cannot_hide_
 
 
 def test_a_learned_row_missing_a_failed_seed_says_how_many_it_has():
-    path = Path(__file__).parents[1] / "docs/experiments/sweeps/pullcart_feedforward/leaderboard.json"
-    board = json.loads(path.read_text())
+    board = json.loads(FEEDFORWARD_BOARD.read_text())
     assert "| residual_tuned_ff | 5 |" in leaderboard_markdown(board)
     row = board["splits"]["test"]["scenarios"]["wipcart/PullCart-v1"]["residual_tuned_ff"]
     row["seeds"], row["training_seeds"] = 4, row["training_seeds"][1:]

@@ -195,7 +195,9 @@ def _add_physics_check(sub: Any) -> None:
         help="canonical: 400 PushCartBump + 100 PullCart + 100 PushCartRamp test episodes; "
         "bump1000: 1000 PushCartBump test episodes",
     )
-    p.add_argument("--out", default="docs/results/physics", help="folder of the runs and the tables")
+    p.add_argument(
+        "--out", default="docs/results/physics", help="folder of the runs and the tables"
+    )
     p.add_argument("--workers", type=int, default=2, help="worker processes")
     p.add_argument(
         "--reference",
