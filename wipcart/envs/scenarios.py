@@ -222,6 +222,8 @@ _ID_NAMES = {
 
 ENV_IDS: tuple[str, ...] = tuple(s.env_id(v) for v in sorted(VERSIONS) for s in SCENARIOS.values())
 ENTRY_POINT = "wipcart.envs.env:WipCartEnv"
+# gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point"): the batched env.
+VECTOR_ENTRY_POINT = "wipcart.envs.vector:WipCartVectorEnv"
 # [project.entry-points."wipcart.envs"] in a package's pyproject: name = "module that
 # registers ids of its own" (the value is imported, not called).
 ENV_ENTRY_POINT_GROUP = "wipcart.envs"
@@ -378,6 +380,7 @@ def register_envs() -> None:
                 gym.register(
                     id=env_id,
                     entry_point=ENTRY_POINT,
+                    vector_entry_point=VECTOR_ENTRY_POINT,
                     max_episode_steps=default_max_episode_steps(scenario),
                     kwargs={"scenario": scenario.name, "version": version},
                 )

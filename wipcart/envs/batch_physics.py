@@ -1,0 +1,332 @@
+"""The MuJoCo state of N worlds of one scene in one ``mujoco.batch.Batch``, read as arrays.
+
+Each world keeps its :class:`~wipcart.envs.physics.Physics` (of the single env that resets
+it): its model is the one the single env would step, its data the workspace of its reset.
+The batch holds the worlds' integration states and steps them on its threads; this module
+loads a world's state after its reset, writes the inputs of a step and reads the returned
+state over all worlds at once, with the arithmetic of
+:meth:`Physics.readings <wipcart.envs.physics.Physics.readings>` in the same order, so that
+every reading is the single env's bit for bit.
+
+Per-world models
+----------------
+``mujoco.batch`` gives simulations their own model values in two ways, which cannot be
+combined in one batch:
+
+- *expanded fields* (``Batch.expand``, ``Batch.set_const``): the batch's one compiled
+  model, with per-world rows of chosen fields. The cart's parameters (mass, friction,
+  drag, the friction drop) are such fields (:func:`wipcart.envs.model.set_cart` writes
+  them into a compiled model), so a batch whose worlds share the robot, the ground and the
+  timing runs on one model with the cart's fields expanded: the *shared* mode.
+- *caller models* (``Batch.set_models``): each world on a model of its own. A ramp of
+  another slope (the ``ood`` split draws it), or a robot or grip parameter pinned per
+  episode, changes the compiled model beyond what expanding fields can reproduce (the
+  ramp's boxes, their bounding volumes, the solver's constants), so the first world that
+  needs such a model switches the batch to its worlds' own models: the *own-models* mode,
+  for the rest of the batch's life (MuJoCo's physics runs some 10 % slower on 16 models
+  than on one, measured on PushCartRamp). A model of another layout (``ramp_slope_deg``
+  pinned to 0 removes the ramp's geoms) cannot join a batch at all.
+
+A persistent batch (one ``MjData`` per world) continues each step from the position and
+velocity stages it computed at the returned state, as
+:meth:`Physics.step <wipcart.envs.physics.Physics.step>` does with ``mj_step1`` /
+``mj_step2``: the readings describe the returned state at no extra cost.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import mujoco
+import numpy as np
+from mujoco import batch as mjbatch
+
+from wipcart.core.quantities import robot_weight_n
+from wipcart.envs import model as scene
+from wipcart.envs.geometry import GroundProfile
+from wipcart.envs.physics import BAD_STEP_WARNINGS, Physics
+
+_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
+_VEL = int(mujoco.mjtStage.mjSTAGE_VEL)
+# The model fields set_cart writes before mj_setConst (the batch derives the rest per world
+# with its set_const), and the one it overwrites after (the cart wheels' invweight0).
+CART_INPUT_FIELDS = (
+    "body_mass",
+    "body_inertia",
+    "dof_frictionloss",
+    "dof_damping",
+    "actuator_biasprm",
+    "actuator_forcerange",
+)
+CART_AFTER_SETCONST = "dof_invweight0"
+
+
+def compiled_key(params: dict[str, float]) -> dict[str, float]:
+    """The parameters that make a compiled model, beside the cart's (which
+    :func:`~wipcart.envs.model.set_cart` writes into one) and those outside it."""
+    skip = scene.NON_MODEL_KEYS | set(scene.CART_KEYS)
+    return {k: v for k, v in params.items() if k not in skip}
+
+
+def exact(fn: object, *columns: np.ndarray) -> np.ndarray:
+    """``fn`` (a function of :mod:`math`) of each world's values, as a float array.
+
+    NumPy's SIMD kernels of ``sin``, ``atan2``, ``hypot`` ... may round differently from
+    the C library and Python's :mod:`math`, which the single env uses; element by element
+    through :mod:`math` the results are the single env's bit for bit.
+    """
+    values = map(fn, *(c.tolist() for c in columns))  # type: ignore[call-overload]
+    return np.fromiter(values, dtype=float, count=len(columns[0]))
+
+
+class BatchPhysics:
+    """The worlds' physics: one ``mujoco.batch.Batch`` over their states and models.
+
+    Parameters
+    ----------
+    worlds : sequence of Physics
+        Each world's physics after its construction (one scene: same layout).
+    num_threads : int
+        The batch's threads, the caller's included (``mujoco.batch`` releases the GIL).
+    """
+
+    def __init__(self, worlds: Sequence[Physics], num_threads: int) -> None:
+        first = worlds[0]
+        self.num_worlds = len(worlds)
+        self.with_cart = first.with_cart
+        self.n_substeps = first.n_substeps
+        self.num_threads = num_threads
+        self.shared = True
+        self._key = compiled_key(first.params)
+        self._models = [w.model for w in worlds]
+        self._models_changed = False
+        self._set_const: list[int] = []
+        # The single env's addresses (Physics reads them from the model the same way).
+        self.pitch_qposadr, self.wheel_qposadr = first.pitch_qposadr, first._qw
+        self._vp, self._vw, self._robot = first._vp, first._vw, first._robot_body
+        self._pulse_ctrl = first._pulse_ctrl
+        if self.with_cart:
+            self._qcx, self._vcx = first._qcx, first._vcx
+            self._hand, self._handle = first._hand, first._handle
+            self._cart_body = first._cart_body
+        n = self.num_worlds
+        self.wheel_radius_m = np.zeros(n)
+        self.weight_n = np.zeros(n)
+        self.torque_limit_nm = np.zeros(n)
+        self._grip = np.zeros((3, n))  # stiffness N/m, damping N s/m, rest length m
+        self._grounds: list[GroundProfile | None] = [None] * n
+        self._ground_table: GroundTable | None = None
+        self._batch = self._new_batch(first.model)
+        if self.with_cart:
+            for name in CART_INPUT_FIELDS:
+                self._batch.expand(name)
+
+    def _new_batch(self, model: mujoco.MjModel) -> mjbatch.Batch:
+        b = mjbatch.Batch(model, self.num_worlds, self.num_threads, persistent=True)
+        self._state, self.warning = b.state, b.warning
+        self.qpos, self.qvel = b.bind("qpos"), b.bind("qvel")
+        self.ctrl, self.time = b.bind("ctrl"), b.bind("time")
+        self.xfrc = b.bind("xfrc_applied")
+        self.xpos, self.site_xpos = b.bind("xpos"), b.bind("site_xpos")
+        self.site_xmat, self.sensordata = b.bind("site_xmat"), b.bind("sensordata")
+        self.ten_length, self.ten_velocity = b.bind("ten_length"), b.bind("ten_velocity")
+        first, last = BAD_STEP_WARNINGS
+        self._bad = slice(first, last + 1)
+        return b
+
+    # ------------------------------------------------------------------ resets
+    def load(self, w: int, physics: Physics) -> None:
+        """Take world ``w``'s state and model from its ``physics`` after a reset (applied to
+        the batch by :meth:`commit`)."""
+        if self.shared and compiled_key(physics.params) != self._key:
+            self._to_own_models()
+        self._models[w] = physics.model
+        if self.shared:
+            if self.with_cart:
+                for name in CART_INPUT_FIELDS:
+                    self._batch.expand(name)[w] = getattr(physics.model, name)
+                self._set_const.append(w)
+        else:
+            self._models_changed = True
+        d = physics.data
+        mujoco.mj_getState(physics.model, d, self._state[w], _STATE)
+        self.warning[w] = [(s.lastinfo, s.number) for s in d.warning]
+        self._episode_params(w, physics)
+
+    def _episode_params(self, w: int, physics: Physics) -> None:
+        p = physics.params
+        self.wheel_radius_m[w] = p["wheel_radius_m"]
+        self.weight_n[w] = robot_weight_n(p)
+        self.torque_limit_nm[w] = physics.torque_limit_nm
+        if self.with_cart:
+            self._grip[:, w] = physics._grip_k, physics._grip_c, physics._grip_l0
+        ground = physics._ground if physics._ground._segments else None
+        if ground is not self._grounds[w]:
+            self._grounds[w] = ground
+            self._ground_table = None if ground is None else GroundTable(self._grounds)
+
+    def commit(self) -> None:
+        """Apply the loads since the last call: the cart's derived constants per world (the
+        batch's ``set_const``, then what :func:`~wipcart.envs.model.set_cart` writes after
+        ``mj_setConst``), or the worlds' own models."""
+        if self._set_const:
+            ids = np.array(sorted(self._set_const))
+            self._set_const = []
+            self._batch.set_const(ids)
+            rows = self._batch.expand(CART_AFTER_SETCONST)
+            for w in ids.tolist():
+                rows[w] = getattr(self._models[w], CART_AFTER_SETCONST)
+        if self._models_changed:
+            self._models_changed = False
+            try:
+                self._batch.set_models(self._models)
+            except mujoco.FatalError as err:
+                raise ValueError(
+                    f"an episode's model does not fit the batch ({err}): every world of a "
+                    "batch needs a model of one layout; ramp_slope_deg pinned to 0 removes "
+                    "the ramp's geoms: pin a slope > 0, or make the vector env with "
+                    "params={'ramp_slope_deg': 0.0} for every world"
+                ) from None
+
+    def _to_own_models(self) -> None:
+        """Rebuild the batch on the worlds' own models (``set_models`` refuses a batch with
+        expanded fields), carrying the states and warning counters over."""
+        state, warning = self._state.copy(), self.warning.copy()
+        self._batch = self._new_batch(self._models[0])
+        self._state[:] = state
+        self.warning[:] = warning
+        self.shared = False
+        self._set_const = []
+        self._models_changed = True
+
+    def model(self, w: int) -> mujoco.MjModel:
+        """World ``w``'s model as the batch steps it (a copy)."""
+        return self._batch.get_model(w)
+
+    def data(self, w: int, data: mujoco.MjData) -> mujoco.MjData:
+        """World ``w``'s whole ``MjData`` (derived fields too), written into ``data``."""
+        return self._batch.get_data(w, data)
+
+    # ------------------------------------------------------------------ steps
+    def set_inputs(
+        self, torque_nm: np.ndarray, robot_f: np.ndarray, robot_h: np.ndarray, cart_f: np.ndarray
+    ) -> None:
+        """Every world's motor torque (N m) and pulses (robot force N at height m, cart
+        force N) for the next step (:meth:`Physics.set_pulses
+        <wipcart.envs.physics.Physics.set_pulses>`' split between the two actuators)."""
+        ctrl = self.ctrl
+        ctrl[:, 0] = torque_nm
+        share = robot_h / scene.PULSE_SPAN_M
+        low, high = self._pulse_ctrl
+        ctrl[:, low] = robot_f * (1.0 - share)
+        ctrl[:, high] = robot_f * share
+        if self.with_cart:
+            self.xfrc[:, self._cart_body, 0] = cart_f
+
+    def step(self, stepped: np.ndarray | None) -> np.ndarray | None:
+        """One control period of the worlds ``stepped`` (a mask; None: all); return the mask
+        of the worlds whose counters hold MuJoCo's warning of a bad state or control (see
+        :meth:`Physics.is_finite <wipcart.envs.physics.Physics.is_finite>`), None if none
+        does."""
+        self._batch.step(stepped, nstep=self.n_substeps, stage=_VEL)
+        counts = self.warning[:, self._bad, 1]
+        return counts.any(axis=1) if np.count_nonzero(counts) else None
+
+    def robot_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(psi, theta_w, psi_dot, theta_w_dot)`` of every world (rad, rad/s)."""
+        q, v = self.qpos, self.qvel
+        # Copies: the columns of the live state rows would move with the next step.
+        psi, dpsi = q[:, self.pitch_qposadr].copy(), v[:, self._vp].copy()
+        return psi, psi + q[:, self.wheel_qposadr], dpsi, dpsi + v[:, self._vw]
+
+    def slopes(self, ax: np.ndarray, az: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The ground's slope at each world's wheel contact (rad), axle at ``(ax, az)`` (m),
+        with its sine and cosine."""
+        zeros = np.zeros(self.num_worlds)
+        if self._ground_table is None:
+            return zeros, zeros, zeros + 1.0  # sin(0.0), cos(0.0) of the flat ground, exactly
+        return self._ground_table.slopes(ax, az, self.wheel_radius_m)
+
+    def readings(self, robot_f: np.ndarray, robot_h: np.ndarray) -> tuple[np.ndarray, ...]:
+        """:meth:`Physics.readings <wipcart.envs.physics.Physics.readings>` of every world
+        under the robot pulses ``robot_f`` (N) at ``robot_h`` (m): ``(psi, theta_w,
+        psi_dot, theta_w_dot, grip force N, slope rad, d_psi N m, d_theta N m, cart x m,
+        cart velocity m/s, axle x m)``, each an array over the worlds."""
+        psi, theta, dpsi, dtheta = self.robot_state()
+        axle = self.xpos[:, self._robot]
+        ax, az = axle[:, 0].copy(), axle[:, 2]
+        alpha, sa, ca = self.slopes(ax, az)
+        r_w = self.wheel_radius_m
+        d_psi = np.zeros(self.num_worlds)
+        if np.count_nonzero(robot_f):
+            pushed = np.flatnonzero(robot_f)
+            d_psi[pushed] = robot_f[pushed] * robot_h[pushed] * exact(math.cos, psi[pushed])
+        fx, fz = robot_f, 0.0
+        grip = cart_x = cart_v = np.zeros(self.num_worlds)
+        if self.with_cart:
+            grip, gx, gz, lever = self._grip_force(ax, az)
+            d_psi = d_psi + lever
+            fx = fx + gx
+            fz = fz + gz
+            cart_x, cart_v = self.qpos[:, self._qcx].copy(), self.qvel[:, self._vcx].copy()
+        d_theta = r_w * (fx * ca + fz * sa) - self.weight_n * r_w * sa
+        return psi, theta, dpsi, dtheta, grip, alpha, d_psi, d_theta, cart_x, cart_v, ax
+
+    def _grip_force(
+        self, ax: np.ndarray, az: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The grip force (N, + push), the force of the cart on the hand (N, x and z) and its
+        moment about the axle (N m) in every world."""
+        k, c, rest = self._grip
+        grip = -k * (self.ten_length[:, 0] - rest) + -c * self.ten_velocity[:, 0]
+        hand, handle = self.site_xpos[:, self._hand], self.site_xpos[:, self._handle]
+        hx, hz = hand[:, 0], hand[:, 2]
+        dx, dz = handle[:, 0] - hx, handle[:, 2] - hz
+        length = exact(math.hypot, dx, dz)
+        f = grip / np.where(length == 0.0, 1.0, length)
+        gx, gz = -f * dx, -f * dz
+        return grip, gx, gz, (hz - az) * gx - (hx - ax) * gz
+
+
+class GroundTable:
+    """:meth:`GroundProfile.slope_at_contact
+    <wipcart.envs.geometry.GroundProfile.slope_at_contact>` of N worlds' grounds of one
+    layout (the same number of segments), with the slope's sine and cosine.
+
+    Away from the ground's vertices the slope is its segment's, looked up as the profile
+    looks it up (``bisect_right`` on the vertices' x); near one, the profile itself finds
+    the nearest surface point, world by world. The sines and cosines of the segments'
+    slopes are tabulated with :mod:`math`.
+    """
+
+    def __init__(self, grounds: Sequence[GroundProfile | None]) -> None:
+        # A world not yet reset (None) borrows a neighbour's ground until its reset.
+        shown = next(g for g in grounds if g is not None)
+        self._grounds = [shown if g is None else g for g in grounds]
+        corners = np.array([g._corners for g in self._grounds])
+        n, count = corners.shape
+        self._padded = np.full((n, count + 2), np.inf)
+        self._padded[:, 0] = -np.inf
+        self._padded[:, 1:-1] = corners
+        self._corners = corners
+        slope = np.array([[seg[5] for seg in g._segments] for g in self._grounds])
+        self._slope = slope
+        self._sin = np.vectorize(math.sin)(slope) if slope.size else slope
+        self._cos = np.vectorize(math.cos)(slope) if slope.size else slope
+        self._rows = np.arange(n)
+
+    def slopes(
+        self, ax: np.ndarray, az: np.ndarray, radius: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Slope (rad), its sine and cosine at each world's contact, axle at ``(ax, az)``
+        (m), the wheel's ``radius`` (m)."""
+        rows = self._rows
+        i = (self._corners <= ax[:, None]).sum(axis=1)  # bisect_right
+        near = (ax - self._padded[rows, i] < radius) | (self._padded[rows, i + 1] - ax < radius)
+        alpha, sa, ca = self._slope[rows, i], self._sin[rows, i], self._cos[rows, i]
+        if np.count_nonzero(near):
+            for w in np.flatnonzero(near).tolist():
+                a = self._grounds[w].slope_at_contact(float(ax[w]), float(az[w]), float(radius[w]))
+                alpha[w], sa[w], ca[w] = a, math.sin(a), math.cos(a)
+        return alpha, sa, ca

@@ -1,0 +1,421 @@
+"""The batched env: N worlds of one scenario in one process, stepped by ``mujoco.batch``.
+
+Glue only: :mod:`~wipcart.envs.batch_physics` holds the worlds' MuJoCo states and reads
+them, :mod:`~wipcart.envs.batch_task` the pulses, the reference, the delay, the events and
+the reward, :mod:`~wipcart.envs.batch_sensing` the IMU and the observation, each over all
+worlds at once. A world resets through its own :class:`~wipcart.envs.env.WipCartEnv`
+(the single env's reset, draws and checks, untouched); its steps run in the batch.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from wipcart.core.checks import is_number
+from wipcart.core.observation import N_STATE, OBSERVATION_NAMES
+from wipcart.envs.batch_physics import BatchPhysics
+from wipcart.envs.batch_sensing import BatchSensing
+from wipcart.envs.batch_task import BatchTask, reward_terms, step_times_s
+from wipcart.envs.env import WipCartEnv
+from wipcart.envs.vector_info import StepInfo, check_reset_mask, world_seeds
+
+
+class WipCartVectorEnv(VectorEnv):
+    r"""``num_envs`` worlds of one wipcart scenario, stepped together by ``mujoco.batch``.
+
+    ## Description
+    The single env (:class:`~wipcart.envs.env.WipCartEnv`, whose docstring is the manual of
+    spaces, units, sensing, rewards, events and info) ``num_envs`` times over, in one
+    process: every world's MuJoCo state is a row of one ``mujoco.batch.Batch``, stepped on
+    ``num_threads`` threads with the GIL released, and the rest of a step (readings,
+    sensing, reference, pulses, events, reward, info) is array code over the worlds.
+    ``gym.make_vec(id, num_envs=N, vectorization_mode="vector_entry_point")`` makes it for
+    every registered id (and, as Gymnasium does for an id with a vector entry point,
+    ``gym.make_vec(id, num_envs=N)`` without a mode); keyword arguments are the single
+    env's, plus ``num_threads``.
+
+    ## Identity with the single env
+    World ``k`` of a batch reset with ``seed=s`` is ``gym.make(id)`` reset with ``seed=s +
+    k`` (or the ``k``-th of a list of seeds), bit for bit, step for step, across its
+    autoresets: the same observations, rewards, flags and info (each value with its sign of
+    zero); ``gym.make_vec(id, num_envs=N, vectorization_mode="sync")`` returns the same
+    arrays. Tested on every id (``tests/test_vector_env.py``), at 1 and 2 threads
+    (``mujoco.batch`` is bit-identical to stepping each world alone at any thread count).
+    What makes it hold: a world's reset is its single env's; its physics runs on the model
+    its single env would step (## Per-world models); the readings, the IMU's filter, the
+    observation, the events and the reward are the single env's arithmetic in the same
+    order, and its transcendental functions go through Python's :mod:`math` world by world
+    (NumPy's SIMD kernels may round differently); each world draws its sensor noise from its
+    own generator in the single env's order.
+
+    ## Spaces
+    ``observation_space``: ``Box(-high, high, (num_envs, 9), float32)``, one row per world
+    (``single_observation_space`` is the single env's; names in ``observation_names``).
+    ``action_space``: ``Box(-1, 1, (num_envs, 1), float32)``, a ``(num_envs,)`` array is
+    accepted too; each world's action is its normalised wheel torque, checked, clipped and
+    delayed as in the single env (a NaN, inf or non-number raises ``ValueError`` before any
+    world steps; the action of a world that is autoresetting this step is ignored).
+
+    ## Autoreset
+    Gymnasium's ``AutoresetMode.NEXT_STEP`` (``metadata["autoreset_mode"]``), as
+    ``SyncVectorEnv``: on the step after a world's episode ended (terminated or truncated),
+    that world resets (unseeded: its generators continue, as ``env.reset()`` does) instead
+    of stepping, and returns its first observation, reward 0, both flags False and its reset
+    info. ``reset(options={"reset_mask": mask})`` resets the worlds of a boolean mask only.
+
+    ## Episode End
+    The single env's termination; truncated at the scenario's length and, as
+    ``gym.make``'s ``TimeLimit``, after ``max_episode_steps`` steps (``make_vec`` passes
+    the registered 1600 / 1400 / 1200; None: no limit beyond the scenario's).
+
+    ## Info
+    Gymnasium's vector info: each key of the single env's info maps to an array over the
+    worlds (``tau_d``: ``(num_envs, 2)``; ``safety`` and ``reward_terms`` to dicts of
+    arrays), beside a boolean mask ``_key`` of the worlds that have it (``reward_terms``'
+    entries are absent for a world that reset this step; ``params``, ``sensing`` and
+    ``bump_schedule`` are present for those worlds only).
+
+    ## Per-world models
+    Worlds that share the robot, the ground and the timing run on one compiled model whose
+    cart fields are per world (``Batch.expand`` and ``set_const``, as
+    :func:`~wipcart.envs.model.set_cart` writes them). The first episode whose model differs
+    beyond the cart (the ``ood`` split's ramp slope on RampTraverse and PushCartRamp, a robot
+    or grip parameter pinned per episode) moves the batch onto each world's own compiled
+    model (``Batch.set_models``) for good, some 10 % slower in MuJoCo on 16 worlds. A model
+    of another layout (``ramp_slope_deg`` pinned to 0 removes the ramp) raises
+    ``ValueError``: one batch holds one layout.
+
+    ## Threads
+    ``num_threads`` (1): the batch's threads, the caller's included. Each world steps on
+    one thread at a time; more threads than worlds are not used. Results do not depend on
+    the count.
+
+    ## Arguments
+    ``num_envs`` (>= 1), ``num_threads`` (>= 1), ``max_episode_steps`` (None or >= 1) and
+    every keyword argument of the single env (## Arguments of its manual), the same for
+    all worlds; ``render_mode="rgb_array"`` makes ``render()`` return one frame per world.
+    """
+
+    metadata: dict[str, Any] = {  # noqa: RUF012 - VectorEnv's class attribute, copied per env
+        "render_modes": ["rgb_array"],
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+    observation_names: tuple[str, ...] = OBSERVATION_NAMES
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        scenario: str = "push_cart_ramp",
+        *,
+        num_threads: int = 1,
+        max_episode_steps: int | None = None,
+        **env_kwargs: Any,
+    ) -> None:
+        for name, value in (("num_envs", num_envs), ("num_threads", num_threads)):
+            _check_count(name, value)
+        if max_episode_steps is not None:
+            _check_count("max_episode_steps", max_episode_steps)
+        self.num_envs = n = int(num_envs)
+        self.worlds = [WipCartEnv(scenario, **env_kwargs) for _ in range(n)]
+        first = self.worlds[0]
+        self.render_mode = first.render_mode
+        self.metadata = {**first.metadata, **self.metadata}
+        self.single_observation_space = first.observation_space
+        self.single_action_space = first.action_space
+        self.observation_space = batch_space(first.observation_space, n)
+        self.action_space = batch_space(first.action_space, n)
+        self.dt = first.dt
+        self.episode_steps = first.episode_steps
+        self.max_episode_steps = max_episode_steps
+        self.physics = BatchPhysics([w.physics for w in self.worlds], int(num_threads))
+        self.sensing = BatchSensing(first.sensors, first._imu, n)
+        self.task = _batch_task(first, n, self.physics.n_substeps)
+        self._high = first.observation_space.high
+        self._k = np.zeros(n, dtype=np.int64)  # control steps since the world's reset
+        self._over = np.zeros(n, dtype=np.int64)  # consecutive samples beyond the grip limit
+        self._grip_limit = np.zeros(n)
+        self._grip_samples = np.zeros(n, dtype=np.int64)
+        self._last_obs = np.zeros((n, len(OBSERVATION_NAMES)), dtype=np.float32)
+        self._last_readings = np.zeros((11, n))
+        self._last_t = np.zeros(n)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._info = StepInfo(n)
+        # For render(): the pulses of each world's last step, and whether its state is still
+        # its reset's (its single env's data holds it; the batch's has not computed it).
+        self._acting = np.zeros((n, 3))
+        self._fresh = np.ones(n, dtype=bool)
+
+    @property
+    def num_threads(self) -> int:
+        """The batch's threads, the caller's included."""
+        return self.physics.num_threads
+
+    # ------------------------------------------------------------------ resets
+    def reset(
+        self, *, seed: int | list[int | None] | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset every world (or those of ``options["reset_mask"]``): world ``k`` with
+        ``seed + k`` for an int seed, the ``k``-th of a list, unseeded for None;
+        ``options`` (``split``, ``params``) go to every world's reset."""
+        seeds = world_seeds(seed, self.num_envs)
+        options = dict(options or {})
+        mask = check_reset_mask(options.pop("reset_mask", None), self.num_envs)
+        infos: dict[str, Any] = {}
+        for w in np.flatnonzero(mask).tolist():
+            _, info = self._reset_world(w, seed=seeds[w], options=options)
+            infos = self._add_info(infos, info, w)
+        self.physics.commit()
+        self._autoreset[mask] = False
+        return self._last_obs.copy(), infos
+
+    def _reset_world(
+        self, w: int, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Reset world ``w`` by its single env and take its episode into the batch."""
+        world = self.worlds[w]
+        self.sensing.settle(w)
+        obs, info = world.reset(seed=seed, options=options)
+        self.physics.load(w, world.physics)
+        self.sensing.load(w, world._sensing_rng, world.sensors, world._imu)
+        self.task.load(w, world.task, world.delay)
+        self._k[w] = self._over[w] = 0
+        self._acting[w] = 0.0
+        self._fresh[w] = True
+        self._grip_limit[w] = world._grip_limit
+        self._grip_samples[w] = world._grip_samples
+        self._last_obs[w] = obs
+        self._last_readings[:, w] = world._readings
+        self._last_t[w] = world._time_s
+        return obs, info
+
+    # ------------------------------------------------------------------ steps
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step every world, or reset those whose episode ended on the last step."""
+        ended = self._autoreset
+        resets = np.flatnonzero(ended).tolist() if np.count_nonzero(ended) else []
+        stepped = ~ended if resets else None  # None: every world steps
+        a, clipped, pulses, torque = self._act(actions, stepped)
+        reset_infos = [self._reset_world(w)[1] for w in resets]
+        self.physics.commit()
+        bad = self.physics.step(stepped)
+        self._fresh[...] = False if stepped is None else self._fresh & ~stepped
+        self._k += 1 if stepped is None else stepped
+        error = np.zeros(self.num_envs, dtype=bool) if bad is None else bad
+        if stepped is not None:
+            error &= stepped
+        keep = stepped if bad is None else ~error if stepped is None else stepped & ~error
+        readings, t = self._readings(pulses[:, 0], pulses[:, 1], error, keep)
+        ref = self.task.reference(t, self._k)
+        obs = self._observe(readings, ref, keep)
+        psi = readings[0]
+        events, terminated, costly = self.task.events(
+            psi,
+            a,
+            clipped=clipped,
+            onset=pulses[:, 4] != 0.0,
+            cart_lost=self._count_grip(readings[4], stepped),
+            physics_error=error,
+        )
+        info = self._truth(readings, t=t, ref=ref, pulses=pulses, torque=torque, error=error)
+        terms, reward = reward_terms(
+            self.worlds[0].reward, info["tracking_error"], a, psi, terminated
+        )
+        truncated = self._truncated(terminated)
+        info.update(
+            safety=events,
+            physics_error=error,
+            cost=np.where(costly, 1.0, 0.0),
+            reward_terms=terms,
+        )
+        if resets:
+            reward[resets] = 0.0
+            terminated[resets] = truncated[resets] = False
+        infos = self._info.build(info, stepped, resets, reset_infos, self._add_info)
+        self._autoreset = terminated | truncated
+        return obs, reward, terminated, truncated, infos
+
+    def _act(
+        self, actions: Any, stepped: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Check and delay the worlds' actions and write them and this step's pulses into
+        the batch; return the acting actions, their clipping flags, the pulses (a row per
+        world, :meth:`BatchTask.pulses <wipcart.envs.batch_task.BatchTask.pulses>`) and the
+        motor torques (N m)."""
+        a, clipped = self._check_actions(actions, stepped)
+        k = self._k
+        a, clipped = self.task.delayed(a, clipped, k)
+        pulses = self.task.pulses(k)
+        self._acting = pulses[:, :3]
+        torque = a * self.physics.torque_limit_nm
+        self.physics.set_inputs(torque, pulses[:, 0], pulses[:, 1], pulses[:, 2])
+        return a, clipped, pulses, torque
+
+    def _truth(
+        self,
+        readings: tuple[np.ndarray, ...],
+        *,
+        t: np.ndarray,
+        ref: np.ndarray,
+        pulses: np.ndarray,
+        torque: np.ndarray,
+        error: np.ndarray,
+    ) -> dict[str, Any]:
+        """The ground truth of a step (:meth:`Task.step_info
+        <wipcart.envs.task.Task.step_info>` of every world); ``tau_d`` NaN where the step
+        blew up."""
+        psi, theta, _, _, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
+        x = self.physics.wheel_radius_m * theta
+        tau_d = np.stack((d_psi, d_theta), axis=1)
+        tau_d[error] = np.nan
+        return {
+            "x": x,
+            "x_ref": ref[:, 0],
+            "tracking_error": ref[:, 0] - x,
+            "pitch_rad": psi,
+            "tau_d": tau_d,
+            "torque_nm": torque,
+            "grip_force_n": grip,
+            "cart_x_m": cart_x,
+            "cart_velocity_mps": cart_v,
+            "axle_x_m": axle_x,
+            "slope_rad": slope,
+            "bump_active": pulses[:, 3] != 0.0,
+            "external_force_n": pulses[:, 0] + pulses[:, 2],
+            "time_s": t,
+        }
+
+    def _truncated(self, terminated: np.ndarray) -> np.ndarray:
+        """Truncated at the scenario's length (unless terminated), and after
+        ``max_episode_steps`` steps (as ``TimeLimit``, terminated or not)."""
+        truncated = (self._k >= self.episode_steps) & ~terminated
+        if self.max_episode_steps is not None:
+            truncated |= self._k >= self.max_episode_steps
+        return truncated
+
+    def _check_actions(
+        self, actions: Any, stepped: np.ndarray | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Each world's normalised action (float) and whether it was clipped to [-1, 1];
+        ``ValueError`` for a non-number array, a wrong shape or a non-finite action of a
+        world that steps (``stepped``, a mask; None: all)."""
+        arr = np.asarray(actions)
+        n = self.num_envs
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(
+                f"actions must be a number array of shape ({n}, 1) (each world's normalised "
+                f"wheel torque), got dtype {arr.dtype}"
+            )
+        if arr.shape not in ((n, 1), (n,)):
+            raise ValueError(
+                f"actions must have shape ({n}, 1) or ({n},) (one normalised wheel torque per "
+                f"world), got shape {arr.shape}"
+            )
+        a = arr.reshape(n).astype(np.float64)
+        if stepped is not None:
+            a[~stepped] = 0.0  # ignored: those worlds reset instead
+        clipped = np.abs(a) > 1.0
+        if not np.count_nonzero(clipped) and np.count_nonzero(a == a) == n:
+            return a, clipped  # within [-1, 1], no NaN: nothing to clip
+        bad = np.flatnonzero(~np.isfinite(a))
+        if bad.size:
+            raise ValueError(
+                f"the actions of worlds {bad.tolist()} are not finite ({a[bad].tolist()}); "
+                "wipcart rejects NaN/inf actions instead of passing them to the physics. "
+                "Check the policy's output."
+            )
+        return np.clip(a, -1.0, 1.0), clipped
+
+    def _readings(
+        self,
+        robot_f: np.ndarray,
+        robot_h: np.ndarray,
+        error: np.ndarray,
+        keep: np.ndarray | None,
+    ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
+        """Every world's readings and time (s) after the step; a world whose step blew up
+        reports its last good state at its time, as the single env does. The worlds
+        ``keep`` (a mask; None: all) make theirs the last good ones."""
+        readings = self.physics.readings(robot_f, robot_h)
+        t = self.physics.time.copy()
+        if keep is None:
+            self._last_readings, self._last_t = np.stack(readings), t.copy()
+            return readings, t
+        for i, reading in enumerate(readings):
+            reading[error] = self._last_readings[i, error]
+            self._last_readings[i, keep] = reading[keep]
+        t[error] = self._last_t[error]
+        self._last_t[keep] = t[keep]
+        return readings, t
+
+    def _observe(
+        self, readings: np.ndarray, ref: tuple[np.ndarray, ...], keep: np.ndarray | None
+    ) -> np.ndarray:
+        """The observations: sensed where ``keep`` (a mask; None: all), else the last one
+        (a blow-up's, or the reset's of a world that reset instead of stepping)."""
+        sensing = self.sensing
+        normals = sensing.draw(keep)
+        state = tuple(readings[:N_STATE])
+        if sensing.imu:
+            physics = self.physics
+            wheel = physics.qpos[:, physics.wheel_qposadr]
+            state = sensing.estimate(normals, physics.sensordata, physics.site_xmat, wheel, keep)
+        obs = sensing.observe(normals, state, ref, self.physics.wheel_radius_m, self._high)
+        if keep is None:
+            self._last_obs = obs.copy()
+        else:
+            obs[~keep] = self._last_obs[~keep]
+            self._last_obs[keep] = obs[keep]
+        return obs
+
+    def _count_grip(self, grip: np.ndarray, stepped: np.ndarray | None) -> np.ndarray:
+        """Whether each world lost its cart: its grip force (N) beyond the limit at
+        ``grip_samples`` consecutive control samples (reset worlds start counting anew)."""
+        over = np.where(np.abs(grip) > self._grip_limit, self._over + 1, 0)
+        if stepped is not None:
+            over[~stepped] = 0
+        self._over = over
+        return over >= self._grip_samples
+
+    # ------------------------------------------------------------------ the rest
+    def render(self) -> tuple[np.ndarray | None, ...] | None:
+        """One RGB frame (H x W x 3, uint8) per world, from the side camera."""
+        if self.render_mode != "rgb_array":
+            return None
+        frames = []
+        for w, world in enumerate(self.worlds):
+            if not self._fresh[w]:
+                self.physics.data(w, world.physics.data)
+            world.physics.set_pulses(*self._acting[w].tolist())  # the arrows of its pulses
+            frames.append(world.render())
+        return tuple(frames)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        """Close the worlds' renderers."""
+        for world in self.worlds:
+            world.close()
+
+
+def _batch_task(world: WipCartEnv, num_worlds: int, n_substeps: int) -> BatchTask:
+    """The task tables of ``num_worlds`` worlds like ``world``: its episode length, MuJoCo's
+    clock at each of its steps, and the longest action delay its configuration draws."""
+    delays = world.sensing_range.get("action_delay_steps")
+    timestep_s = float(world.physics.model.opt.timestep)
+    return BatchTask(
+        world.task,
+        num_worlds=num_worlds,
+        episode_steps=world.episode_steps,
+        step_times_s=step_times_s(timestep_s, n_substeps, world.episode_steps),
+        max_delay_steps=world.delay.steps if delays is None else int(delays[1]),
+    )
+
+
+def _check_count(name: str, value: Any) -> None:
+    """Refuse a count that is not a whole number >= 1."""
+    if not (is_number(value) and value >= 1 and int(value) == value):
+        raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")

@@ -1,0 +1,109 @@
+"""The batched env's bookkeeping in Gymnasium's vector conventions: per-world seeds, the
+reset mask, and the info of a step as ``SyncVectorEnv`` would assemble it.
+
+A vector env's info maps each key of its worlds' infos to an array over the worlds beside
+a boolean mask ``_key`` of the worlds that have it (``VectorEnv._add_info``). The batched
+env computes a step's values as arrays already; :class:`StepInfo` lays them out so, and
+merges the reset infos of the worlds that autoreset on the step with ``_add_info`` itself,
+so that the result equals ``SyncVectorEnv``'s, array for array and dtype for dtype.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+AddInfo = Callable[[dict[str, Any], dict[str, Any], int], dict[str, Any]]
+
+
+def world_seeds(seed: Any, num_worlds: int) -> list[int | None]:
+    """Each world's reset seed: ``seed + k`` for an int, the list's ``k``-th, None for None
+    (as ``SyncVectorEnv.reset``)."""
+    if seed is None:
+        return [None] * num_worlds
+    if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+        return [int(seed) + k for k in range(num_worlds)]
+    if isinstance(seed, Sequence) and not isinstance(seed, str) and len(seed) == num_worlds:
+        return list(seed)
+    raise ValueError(
+        f"seed must be None, an int (world k gets seed + k) or a list of {num_worlds} seeds "
+        f"(ints or None), got {seed!r}"
+    )
+
+
+def check_reset_mask(mask: Any, num_worlds: int) -> np.ndarray:
+    """The worlds to reset: all for None, else ``mask``, a boolean array of shape
+    ``(num_worlds,)`` with at least one True (``SyncVectorEnv``'s ``reset_mask``)."""
+    if mask is None:
+        return np.ones(num_worlds, dtype=bool)
+    if not (isinstance(mask, np.ndarray) and mask.dtype == np.bool_):
+        raise TypeError(
+            "options['reset_mask'] must be a NumPy array of dtype bool (True: reset that "
+            f"world), got {mask!r}"
+        )
+    if mask.shape != (num_worlds,) or not mask.any():
+        raise ValueError(
+            f"options['reset_mask'] must have shape ({num_worlds},) and at least one True, "
+            f"got {mask!r}"
+        )
+    return mask
+
+
+class StepInfo:
+    """The info of a step of ``num_worlds`` worlds, in ``SyncVectorEnv``'s layout."""
+
+    def __init__(self, num_worlds: int) -> None:
+        self._every = np.ones(num_worlds, dtype=bool)
+        self._every.flags.writeable = False  # one mask shared by the keys every world has
+
+    def build(
+        self,
+        values: dict[str, Any],
+        stepped: np.ndarray,
+        resets: list[int],
+        reset_infos: list[dict[str, Any]],
+        add_info: AddInfo,
+    ) -> dict[str, Any]:
+        """The info of a step whose keys have the array ``values`` (dicts of arrays for a
+        dict key), the worlds ``resets`` having reset instead of stepping, with their
+        ``reset_infos``. A reset info has every key of a step's (``reward_terms`` empty)
+        and ``params``, ``sensing`` and ``bump_schedule`` besides."""
+        every = self._every
+        info: dict[str, Any] = {}
+        for key, value in values.items():
+            if isinstance(value, dict):
+                value = self._nested(key, value, stepped, resets)
+            info[key], info[f"_{key}"] = value, every
+        for w, reset_info in zip(resets, reset_infos, strict=True):
+            extras = {}
+            for key, value in reset_info.items():
+                if key not in values:
+                    extras[key] = value
+                elif isinstance(value, dict):
+                    for sub, entry in value.items():
+                        info[key][sub][w] = entry
+                else:
+                    info[key][w] = value
+            info = add_info(info, extras, w)
+        return info
+
+    def _nested(
+        self, key: str, value: dict[str, np.ndarray], stepped: np.ndarray, resets: list[int]
+    ) -> dict[str, Any]:
+        """A dict key's arrays with their masks: ``reward_terms`` of the worlds that stepped,
+        zero for the others as ``_add_info`` leaves them (none at all when every world
+        reset: a reset's ``{}`` adds no key)."""
+        mask = self._every
+        terms = key == "reward_terms" and resets
+        if terms and len(resets) == len(stepped):
+            return {}
+        if terms:
+            mask = stepped.copy()
+        out: dict[str, Any] = {}
+        for sub, array in value.items():
+            if terms:
+                array[resets] = 0.0
+            out[sub], out[f"_{sub}"] = array, mask
+        return out
