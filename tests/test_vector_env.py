@@ -388,3 +388,31 @@ def test_a_model_of_another_layout_cannot_join_the_batch():
     env.reset(seed=0)
     with pytest.raises(ValueError, match="one layout; ramp_slope_deg pinned to 0 removes"):
         env.reset(options={"params": {"ramp_slope_deg": 0.0}})
+
+
+def test_the_throughput_feedback_over_worlds_is_the_benchs_per_world_action():
+    from wipcart.experiments.throughput import bench, vector
+
+    env = WipCartVectorEnv(4, "push_cart_bump", version=2)
+    obs, _ = env.reset(seed=0)
+    obs = obs + np.linspace(-0.3, 0.3, 9, dtype=np.float32)  # off the rest state
+    f1, f2, f3, f4 = bench._feedback_gains(env.worlds[0].nominal_params)
+    for row, got in zip(obs, vector.feedback(env.worlds[0].nominal_params)(obs), strict=True):
+        o = row.tolist()
+        expected = np.float32(
+            f1 * o[names.PITCH]
+            + f2 * (o[names.WHEEL_ANGLE] - o[names.REF_WHEEL_ANGLE])
+            + f3 * o[names.PITCH_RATE]
+            + f4 * (o[names.WHEEL_RATE] - o[names.REF_WHEEL_RATE])
+        )
+        assert got.tobytes() == expected.tobytes()
+
+
+def test_the_throughput_comparison_runs_every_loop_on_the_same_episodes():
+    from wipcart.experiments.throughput import vector
+
+    report = vector.measure("wipcart/PushCartBump-v2", num_envs=2, steps=40, rounds=2)
+    rates = report["world_steps_per_s"]
+    assert set(vector.LOOPS) <= set(rates) and all(r > 0 for r in rates.values())
+    assert report["steps_per_world"] == 40
+    assert report["batched_1_to_bare"] == round(rates["batched_1"] / rates["bare"], 3)

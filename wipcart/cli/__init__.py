@@ -147,6 +147,13 @@ def _add_throughput(sub: Any) -> None:
     )
     p.add_argument("--steps", type=int, default=20000, help="steps per measurement")
     p.add_argument("--repeats", type=int, default=3, help="measurements per id (medians)")
+    p.add_argument(
+        "--num-envs",
+        type=int,
+        default=0,
+        help="also run the batched env against SyncVectorEnv, AsyncVectorEnv and a bare "
+        "replay at this many worlds, 1000 steps each (0: not)",
+    )
     p.set_defaults(func=c.cmd_throughput)
 
 

@@ -89,6 +89,10 @@ def cmd_throughput(args: argparse.Namespace) -> int:
     if args.command == "bench":  # the name before `throughput`, kept working
         print("wipcart bench is deprecated: use `wipcart throughput`", file=sys.stderr)
     report = bench.run(steps=args.steps, repeats=args.repeats)
+    if args.num_envs:
+        from wipcart.experiments.throughput import vector
+
+        report["batched"] = vector.run(num_envs=args.num_envs)
     print(json_text(report))
     return 0
 

@@ -106,9 +106,13 @@ class BatchPhysics:
         self.pitch_qposadr, self.wheel_qposadr = first.pitch_qposadr, first._qw
         self._vp, self._vw, self._robot = first._vp, first._vw, first._robot_body
         self._pulse_ctrl = first._pulse_ctrl
+        # The state's columns a step reads: pitch, the wheel's joint and the cart's slide.
+        self._q_columns = [self.pitch_qposadr, self.wheel_qposadr]
+        self._v_columns = [self._vp, self._vw]
         if self.with_cart:
-            self._qcx, self._vcx = first._qcx, first._vcx
-            self._hand, self._handle = first._hand, first._handle
+            self._q_columns.append(first._qcx)
+            self._v_columns.append(first._vcx)
+            self._grip_sites = [first._hand, first._handle]
             self._cart_body = first._cart_body
         n = self.num_worlds
         self.wheel_radius_m = np.zeros(n)
@@ -233,13 +237,6 @@ class BatchPhysics:
         counts = self.warning[:, self._bad, 1]
         return counts.any(axis=1) if np.count_nonzero(counts) else None
 
-    def robot_state(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(psi, theta_w, psi_dot, theta_w_dot)`` of every world (rad, rad/s)."""
-        q, v = self.qpos, self.qvel
-        # Copies: the columns of the live state rows would move with the next step.
-        psi, dpsi = q[:, self.pitch_qposadr].copy(), v[:, self._vp].copy()
-        return psi, psi + q[:, self.wheel_qposadr], dpsi, dpsi + v[:, self._vw]
-
     def slopes(self, ax: np.ndarray, az: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The ground's slope at each world's wheel contact (rad), axle at ``(ax, az)`` (m),
         with its sine and cosine."""
@@ -253,11 +250,12 @@ class BatchPhysics:
         under the robot pulses ``robot_f`` (N) at ``robot_h`` (m): ``(psi, theta_w,
         psi_dot, theta_w_dot, grip force N, slope rad, d_psi N m, d_theta N m, cart x m,
         cart velocity m/s, axle x m)``, each an array over the worlds."""
-        psi, theta, dpsi, dtheta = self.robot_state()
-        axle = self.xpos[:, self._robot]
-        ax, az = axle[:, 0].copy(), axle[:, 2]
+        # Gathered copies: the live state rows and outputs move with the next step.
+        q, v = self.qpos[:, self._q_columns], self.qvel[:, self._v_columns]
+        psi, dpsi = q[:, 0], v[:, 0]
+        axle = self.xpos[:, self._robot, ::2].copy()
+        ax, az = axle[:, 0], axle[:, 1]
         alpha, sa, ca = self.slopes(ax, az)
-        r_w = self.wheel_radius_m
         d_psi = np.zeros(self.num_worlds)
         if np.count_nonzero(robot_f):
             pushed = np.flatnonzero(robot_f)
@@ -269,8 +267,10 @@ class BatchPhysics:
             d_psi = d_psi + lever
             fx = fx + gx
             fz = fz + gz
-            cart_x, cart_v = self.qpos[:, self._qcx].copy(), self.qvel[:, self._vcx].copy()
+            cart_x, cart_v = q[:, 2], v[:, 2]
+        r_w = self.wheel_radius_m
         d_theta = r_w * (fx * ca + fz * sa) - self.weight_n * r_w * sa
+        theta, dtheta = psi + q[:, 1], dpsi + v[:, 1]
         return psi, theta, dpsi, dtheta, grip, alpha, d_psi, d_theta, cart_x, cart_v, ax
 
     def _grip_force(
@@ -280,40 +280,44 @@ class BatchPhysics:
         moment about the axle (N m) in every world."""
         k, c, rest = self._grip
         grip = -k * (self.ten_length[:, 0] - rest) + -c * self.ten_velocity[:, 0]
-        hand, handle = self.site_xpos[:, self._hand], self.site_xpos[:, self._handle]
-        hx, hz = hand[:, 0], hand[:, 2]
-        dx, dz = handle[:, 0] - hx, handle[:, 2] - hz
+        sites = self.site_xpos[:, self._grip_sites]  # hand, handle
+        hand = sites[:, 0]
+        d = sites[:, 1] - hand
+        dx, dz = d[:, 0], d[:, 2]
         length = exact(math.hypot, dx, dz)
         f = grip / np.where(length == 0.0, 1.0, length)
         gx, gz = -f * dx, -f * dz
-        return grip, gx, gz, (hz - az) * gx - (hx - ax) * gz
+        return grip, gx, gz, (hand[:, 2] - az) * gx - (hand[:, 0] - ax) * gz
 
 
 class GroundTable:
     """:meth:`GroundProfile.slope_at_contact
     <wipcart.envs.geometry.GroundProfile.slope_at_contact>` of N worlds' grounds of one
-    layout (the same number of segments), with the slope's sine and cosine.
+    layout (the same number of segments), with the slope's sine and cosine, in the
+    profile's arithmetic.
 
     Away from the ground's vertices the slope is its segment's, looked up as the profile
-    looks it up (``bisect_right`` on the vertices' x); near one, the profile itself finds
-    the nearest surface point, world by world. The sines and cosines of the segments'
-    slopes are tabulated with :mod:`math`.
+    looks it up (``bisect_right`` on the vertices' x), its sine and cosine tabulated with
+    :mod:`math`; near one, the surface point nearest the axle among the five segments
+    around it, as ``GroundProfile._nearest`` finds it.
     """
 
     def __init__(self, grounds: Sequence[GroundProfile | None]) -> None:
-        # A world not yet reset (None) borrows a neighbour's ground until its reset.
+        # A world not yet reset (None) borrows another's ground until its reset.
         shown = next(g for g in grounds if g is not None)
-        self._grounds = [shown if g is None else g for g in grounds]
-        corners = np.array([g._corners for g in self._grounds])
+        grounds = [shown if g is None else g for g in grounds]
+        corners = np.array([g._corners for g in grounds])
         n, count = corners.shape
         self._padded = np.full((n, count + 2), np.inf)
         self._padded[:, 0] = -np.inf
         self._padded[:, 1:-1] = corners
         self._corners = corners
-        slope = np.array([[seg[5] for seg in g._segments] for g in self._grounds])
+        # Per world and segment: start x, z (m), unit direction x, z, length (m), slope (rad).
+        self._segments = np.array([g._segments for g in grounds])
+        slope = self._segments[:, :, 5]
         self._slope = slope
-        self._sin = np.vectorize(math.sin)(slope) if slope.size else slope
-        self._cos = np.vectorize(math.cos)(slope) if slope.size else slope
+        self._sin = np.vectorize(math.sin)(slope)
+        self._cos = np.vectorize(math.cos)(slope)
         self._rows = np.arange(n)
 
     def slopes(
@@ -326,7 +330,33 @@ class GroundTable:
         near = (ax - self._padded[rows, i] < radius) | (self._padded[rows, i + 1] - ax < radius)
         alpha, sa, ca = self._slope[rows, i], self._sin[rows, i], self._cos[rows, i]
         if np.count_nonzero(near):
-            for w in np.flatnonzero(near).tolist():
-                a = self._grounds[w].slope_at_contact(float(ax[w]), float(az[w]), float(radius[w]))
-                alpha[w], sa[w], ca[w] = a, math.sin(a), math.cos(a)
+            w = np.flatnonzero(near)
+            a = self._nearest(w, ax[w], az[w], i[w])
+            alpha[w], sa[w], ca[w] = a, exact(math.sin, a), exact(math.cos, a)
         return alpha, sa, ca
+
+    def _nearest(self, w: np.ndarray, x: np.ndarray, z: np.ndarray, k: np.ndarray) -> np.ndarray:
+        """The slope (rad) at the surface point nearest ``(x, z)`` (m) of worlds ``w``, among
+        the segments ``k - 2`` to ``k + 2``; at a vertex, the normal's through it."""
+        count = self._segments.shape[1]
+        j = k[:, None] + _AROUND
+        valid = (j >= 0) & (j < count)
+        seg = self._segments[w[:, None], np.clip(j, 0, count - 1)]
+        sx, sz, ux, uz, length = (seg[:, :, c] for c in range(5))
+        x, z = x[:, None], z[:, None]
+        t = (x - sx) * ux + (z - sz) * uz
+        t = np.where(t > 0.0, t, 0.0)
+        t = np.where(t < length, t, length)
+        dx, dz = x - (sx + t * ux), z - (sz + t * uz)
+        dist = np.where(valid, dx * dx + dz * dz, np.inf)
+        best = np.argmin(dist, axis=1)  # the first of equals, as the profile's strict <
+        pick = (np.arange(len(w)), best)
+        t, length = t[pick], length[pick]
+        slope = seg[:, :, 5][pick]
+        vertex = np.flatnonzero(~((0.0 < t) & (t < length)))
+        if vertex.size:
+            slope[vertex] = exact(math.atan2, -dx[pick][vertex], dz[pick][vertex])
+        return slope
+
+
+_AROUND = np.arange(-2, 3)  # the segments around a vertex that the profile compares

@@ -73,8 +73,8 @@ class BatchSensing:
             self.encoder_rad = np.zeros(n)
 
     def _imu_constants(self, imu: ImuEstimator) -> None:
-        self._gyro = imu._gyro_adr + 1  # the rate about the body's y axis: the pitch rate
-        self._velocity = slice(imu._velocity_adr, imu._velocity_adr + 3)
+        # The site's velocity, and the gyro's rate about the body's y axis: the pitch rate.
+        self._columns = [*range(imu._velocity_adr, imu._velocity_adr + 3), imu._gyro_adr + 1]
         self._site = imu._site
         self._dt = imu.dt
         self._alpha = imu._alpha
@@ -115,7 +115,8 @@ class BatchSensing:
         if not self._draws:
             return self._block[:, 0]
         used = self._used
-        for w in np.flatnonzero(used >= DRAW_BLOCK_STEPS).tolist():
+        spent = used >= DRAW_BLOCK_STEPS
+        for w in np.flatnonzero(spent).tolist() if np.count_nonzero(spent) else ():
             rng = self._generators[w]
             if rng is not None:
                 self._block_start[w] = rng.bit_generator.state
@@ -163,17 +164,18 @@ class BatchSensing:
     ) -> np.ndarray:
         """The converted gyro rate (rad/s) and accelerometer x and z (m/s^2) of every world,
         a row each (``ImuEstimator._read``); the site's velocity is kept where ``keep``."""
-        velocity = sensordata[:, self._velocity]
+        read = sensordata[:, self._columns]  # the site's velocity (m/s), the gyro (rad/s)
+        velocity = read[:, :3]
         f = (velocity - self.velocity) / self._dt
         f[:, 2] += STANDARD_GRAVITY_MPS2
         if keep is None:
-            self.velocity = velocity.copy()
+            self.velocity = velocity
         else:
             np.copyto(self.velocity, velocity, where=keep[:, None])
         # The site's x and z axes times f, summed in the single env's order.
         r = site_xmat[:, self._site][:, _AXES] * f[:, None, :]
         raw = np.empty((len(f), _IMU_DRAWS))
-        raw[:, 0] = sensordata[:, self._gyro]
+        raw[:, 0] = read[:, 3]
         raw[:, 1:] = r[:, :, 0] + r[:, :, 1] + r[:, :, 2]
         raw = raw + self.offsets + self.noise * normals
         # Python's min(top, max(-top, x)) is np.clip but for a NaN, which only a blow-up's

@@ -107,9 +107,10 @@ class BatchTask:
         else computed (a blow-up's last good time)."""
         k = np.minimum(k_done, len(self.times_s) - 1)
         ref = self._reference[k]
-        other = np.flatnonzero(self.times_s[k] != t_s)
-        for w in other.tolist():
-            ref[w] = self._task.reference(float(t_s[w]))
+        other = self.times_s[k] != t_s
+        if np.count_nonzero(other):
+            for w in np.flatnonzero(other).tolist():
+                ref[w] = self._task.reference(float(t_s[w]))
         return ref
 
     def events(

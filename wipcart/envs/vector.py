@@ -230,7 +230,7 @@ class WipCartVectorEnv(VectorEnv):
         info.update(
             safety=events,
             physics_error=error,
-            cost=np.where(costly, 1.0, 0.0),
+            cost=costly.astype(np.float64),
             reward_terms=terms,
         )
         if resets:
@@ -271,7 +271,8 @@ class WipCartVectorEnv(VectorEnv):
         blew up."""
         psi, theta, _, _, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
         x = self.physics.wheel_radius_m * theta
-        tau_d = np.stack((d_psi, d_theta), axis=1)
+        tau_d = np.empty((len(x), 2))
+        tau_d[:, 0], tau_d[:, 1] = d_psi, d_theta
         tau_d[error] = np.nan
         return {
             "x": x,
@@ -316,12 +317,13 @@ class WipCartVectorEnv(VectorEnv):
                 f"actions must have shape ({n}, 1) or ({n},) (one normalised wheel torque per "
                 f"world), got shape {arr.shape}"
             )
-        a = arr.reshape(n).astype(np.float64)
+        a = arr.astype(np.float64).reshape(n)
         if stepped is not None:
             a[~stepped] = 0.0  # ignored: those worlds reset instead
-        clipped = np.abs(a) > 1.0
-        if not np.count_nonzero(clipped) and np.count_nonzero(a == a) == n:
-            return a, clipped  # within [-1, 1], no NaN: nothing to clip
+        magnitude = np.abs(a)
+        if np.count_nonzero(magnitude <= 1.0) == n:  # no NaN, nothing to clip
+            return a, np.zeros(n, dtype=bool)
+        clipped = magnitude > 1.0
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
             raise ValueError(
@@ -344,7 +346,9 @@ class WipCartVectorEnv(VectorEnv):
         readings = self.physics.readings(robot_f, robot_h)
         t = self.physics.time.copy()
         if keep is None:
-            self._last_readings, self._last_t = np.stack(readings), t.copy()
+            # A copy: the arrays go out in the info, where a caller may write to them.
+            self._last_readings = np.concatenate(readings).reshape(len(readings), -1)
+            self._last_t = t.copy()
             return readings, t
         for i, reading in enumerate(readings):
             reading[error] = self._last_readings[i, error]

@@ -10,6 +10,7 @@ so that the result equals ``SyncVectorEnv``'s, array for array and dtype for dty
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -73,9 +74,9 @@ class StepInfo:
         every = self._every
         info: dict[str, Any] = {}
         for key, value in values.items():
-            if isinstance(value, dict):
+            if type(value) is dict:
                 value = self._nested(key, value, stepped, resets)
-            info[key], info[f"_{key}"] = value, every
+            info[key], info[_mask(key)] = value, every
         for w, reset_info in zip(resets, reset_infos, strict=True):
             extras = {}
             for key, value in reset_info.items():
@@ -105,5 +106,11 @@ class StepInfo:
         for sub, array in value.items():
             if terms:
                 array[resets] = 0.0
-            out[sub], out[f"_{sub}"] = array, mask
+            out[sub], out[_mask(sub)] = array, mask
         return out
+
+
+@functools.cache
+def _mask(key: str) -> str:
+    """The name of ``key``'s mask (made once per key: a step asks for some forty)."""
+    return f"_{key}"

@@ -146,16 +146,39 @@ def replay(episode: Episode) -> tuple[float, bool]:
     contact). An episode with a physics error does not: MuJoCo has zeroed the inputs by the
     time they are recorded.
     """
-    model, n = episode.model, episode.n_substeps
-    data = mujoco.MjData(model)
-    mujoco.mj_setState(model, data, episode.state, _STATE)
-    mujoco.mj_forward(model, data)  # mj_step2 starts from the stages mj_step1 computes
-    ctrl, xfrc = data.ctrl, data.xfrc_applied
-    plan, last = [], None
+    model, data = start_replay(episode)
+    elapsed = run_plan(model, data, plan_of(episode), episode.n_substeps)
+    return elapsed, bool(np.array_equal(integration_state(model, data), episode.final_state))
+
+
+Plan = list[tuple[float, tuple[list[float], list[float]] | None]]
+
+
+def start_replay(episode: Episode) -> tuple[mujoco.MjModel, mujoco.MjData]:
+    """A data at ``episode``'s reset state, its stages computed (``mj_step2`` starts from
+    the stages ``mj_step1`` computes)."""
+    data = mujoco.MjData(episode.model)
+    mujoco.mj_setState(episode.model, data, episode.state, _STATE)
+    mujoco.mj_forward(episode.model, data)
+    return episode.model, data
+
+
+def plan_of(episode: Episode) -> Plan:
+    """Per step of ``episode``: the motor torque, and the pulses' controls and forces where
+    they change (else None)."""
+    plan: Plan = []
+    last = None
     for controls, forces in episode.inputs:
         pulses = (controls[1:], forces)
         plan.append((controls[0], None if pulses == last else pulses))
         last = pulses
+    return plan
+
+
+def run_plan(model: mujoco.MjModel, data: mujoco.MjData, plan: Plan, n_substeps: int) -> float:
+    """Seconds taken by the MuJoCo calls of the steps of ``plan`` (:func:`plan_of`), as the
+    env makes them."""
+    ctrl, xfrc, n = data.ctrl, data.xfrc_applied, n_substeps
     start = time.perf_counter()
     for torque, pulses in plan:
         if pulses is not None:
@@ -166,8 +189,7 @@ def replay(episode: Episode) -> tuple[float, bool]:
         if n > 1:
             mujoco.mj_step(model, data, n - 1)
         mujoco.mj_step1(model, data)
-    elapsed = time.perf_counter() - start
-    return elapsed, bool(np.array_equal(integration_state(model, data), episode.final_state))
+    return time.perf_counter() - start
 
 
 def controller_cost(env_id: str, name: str, steps: int, seed: int = 0) -> dict[str, float]:
