@@ -109,6 +109,7 @@ nav:
   - Sensing: sensing.md
   - Other RL libraries: interop.md
   - Throughput: throughput.md
+  - Batched worlds: vector.md
   - Physics and validation: physics.md
   - Design: design.md
   - Experiments log: experiments.md

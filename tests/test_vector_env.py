@@ -373,6 +373,12 @@ def test_bad_actions_are_refused_before_any_world_steps(action, message):
     assert (env._k == 0).all()
 
 
+def test_a_step_before_the_first_reset_is_refused():
+    env = WipCartVectorEnv(2, "pull_cart", version=2)
+    with pytest.raises(gym.error.ResetNeeded, match="before calling reset"):
+        env.step(np.zeros((2, 1)))
+
+
 def test_bad_seeds_and_reset_masks_are_refused():
     env = WipCartVectorEnv(2, "pull_cart", version=2)
     with pytest.raises(ValueError, match="a list of 2 seeds"):
@@ -416,3 +422,54 @@ def test_the_throughput_comparison_runs_every_loop_on_the_same_episodes():
     assert set(vector.LOOPS) <= set(rates) and all(r > 0 for r in rates.values())
     assert report["steps_per_world"] == 40
     assert report["batched_1_to_bare"] == round(rates["batched_1"] / rates["bare"], 3)
+
+
+def test_the_sb3_adapter_steps_as_dummy_vec_env_on_the_same_worlds():
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    from wipcart.agents.vec_env import BatchedVecEnv
+
+    env_id, n = "wipcart/PushCartBump-v2", 3
+    dummy = DummyVecEnv([lambda: gym.make(env_id, max_episode_steps=40) for _ in range(n)])
+    adapted = BatchedVecEnv(gym.make_vec(env_id, num_envs=n, max_episode_steps=40), ["cost"])
+    for venv in (dummy, adapted):
+        venv.seed(9)
+    obs_d, obs_a = dummy.reset(), adapted.reset()
+    assert obs_d.tobytes() == obs_a.tobytes()
+    rng, ended = np.random.default_rng(9), 0
+    for t in range(130):
+        action = rng.uniform(-1.2, 1.2, (n, 1)).astype(np.float32)
+        (obs_d, rew_d, done_d, info_d), (obs_a, rew_a, done_a, info_a) = (
+            dummy.step(action),
+            adapted.step(action),
+        )
+        assert obs_d.tobytes() == obs_a.tobytes(), t
+        assert rew_d.tobytes() == rew_a.tobytes() and (done_d == done_a).all(), t
+        for d, a in zip(info_d, info_a, strict=True):
+            assert a["TimeLimit.truncated"] == d["TimeLimit.truncated"]
+            assert a["cost"] == d["cost"]
+            if "terminal_observation" in d:
+                assert d["terminal_observation"].tobytes() == a["terminal_observation"].tobytes()
+                ended += 1
+    assert ended >= n  # every world's episode ended at least once (falls, 40-step limits)
+
+
+def test_sb3_ppo_trains_a_few_hundred_steps_on_the_batched_env():
+    from stable_baselines3 import PPO
+
+    from wipcart.agents.vec_env import BatchedVecEnv
+
+    venv = BatchedVecEnv(gym.make_vec("wipcart/RampTraverse-v2", num_envs=4))
+    model = PPO("MlpPolicy", venv, n_steps=64, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=512)
+    assert model.num_timesteps == 512
+    action, _ = model.predict(venv.reset(), deterministic=True)
+    assert action.shape == (4, 1)
+
+
+def test_the_sb3_adapter_refuses_another_vector_env():
+    from wipcart.agents.vec_env import BatchedVecEnv
+
+    sync = gym.make_vec("wipcart/PullCart-v2", num_envs=2, vectorization_mode="sync")
+    with pytest.raises(ValueError, match="BatchedVecEnv needs wipcart's batched env"):
+        BatchedVecEnv(sync)

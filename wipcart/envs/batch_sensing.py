@@ -81,6 +81,7 @@ class BatchSensing:
         # Per channel (gyro rate, accelerometer x, z): the converter's count and full scale.
         self._lsb = np.array((imu._gyro_lsb, imu._accel_lsb, imu._accel_lsb))
         self._range = np.array((imu._gyro_range, imu._accel_range, imu._accel_range))
+        self._bottom = -self._range
 
     def settle(self, w: int) -> None:
         """Wind world ``w``'s generator to the draws its steps used (before its single env
@@ -122,7 +123,7 @@ class BatchSensing:
                 self._block_start[w] = rng.bit_generator.state
                 rng.standard_normal(self._block[w].shape, out=self._block[w])
                 used[w] = 0
-        normals = self._block[self._rows, np.minimum(used, DRAW_BLOCK_STEPS - 1)]
+        normals = self._block[self._rows, used]
         if keep is None:
             used += 1
         else:
@@ -173,15 +174,14 @@ class BatchSensing:
         else:
             np.copyto(self.velocity, velocity, where=keep[:, None])
         # The site's x and z axes times f, summed in the single env's order.
-        r = site_xmat[:, self._site][:, _AXES] * f[:, None, :]
+        r = site_xmat[:, self._site, _AXES] * f[:, None, :]
         raw = np.empty((len(f), _IMU_DRAWS))
         raw[:, 0] = read[:, 3]
         raw[:, 1:] = r[:, :, 0] + r[:, :, 1] + r[:, :, 2]
         raw = raw + self.offsets + self.noise * normals
         # Python's min(top, max(-top, x)) is np.clip but for a NaN, which only a blow-up's
         # readings hold, and those are discarded.
-        top = self._range
-        raw = np.minimum(np.maximum(raw, -top), top)
+        raw = np.minimum(np.maximum(raw, self._bottom), self._range)
         return _python_round(raw / self._lsb) * self._lsb
 
     def observe(

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -143,6 +144,7 @@ class WipCartVectorEnv(VectorEnv):
         self._last_readings = np.zeros((11, n))
         self._last_t = np.zeros(n)
         self._autoreset = np.zeros(n, dtype=bool)
+        self._started = False
         self._info = StepInfo(n)
         # For render(): the pulses of each world's last step, and whether its state is still
         # its reset's (its single env's data holds it; the batch's has not computed it).
@@ -170,6 +172,7 @@ class WipCartVectorEnv(VectorEnv):
             infos = self._add_info(infos, info, w)
         self.physics.commit()
         self._autoreset[mask] = False
+        self._started = True
         return self._last_obs.copy(), infos
 
     def _reset_world(
@@ -197,6 +200,8 @@ class WipCartVectorEnv(VectorEnv):
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every world, or reset those whose episode ended on the last step."""
+        if not self._started:
+            raise gym.error.ResetNeeded("Cannot call step() before calling reset()")
         ended = self._autoreset
         resets = np.flatnonzero(ended).tolist() if np.count_nonzero(ended) else []
         stepped = ~ended if resets else None  # None: every world steps
