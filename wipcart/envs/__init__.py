@@ -11,6 +11,11 @@
 | :mod:`~wipcart.envs.sensors` | sensor noise and bias, action delay |
 | :mod:`~wipcart.envs.env` | :class:`WipCartEnv`, the Gymnasium glue and the env's manual |
 | :mod:`~wipcart.envs.rendering` | the side camera and force arrows |
+| :mod:`~wipcart.envs.vector` | ``WipCartVectorEnv``: N worlds in one ``mujoco.batch`` |
+| :mod:`~wipcart.envs.batch_physics` | the batched env's physics: states, models, readings |
+| :mod:`~wipcart.envs.batch_sensing` | its IMU and observation over the worlds |
+| :mod:`~wipcart.envs.batch_task` | its pulses, reference, delay, events and reward |
+| :mod:`~wipcart.envs.vector_info` | its seeds, reset mask and info in Gymnasium's layout |
 
 ``WipCartEnv`` is imported on first use, so that ``wipcart.envs.params`` and
 ``wipcart.envs.scenarios`` load without MuJoCo or Gymnasium.
