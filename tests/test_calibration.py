@@ -138,7 +138,10 @@ def test_tune_refuses_an_unusable_out_before_any_episode_and_makes_none_when_ref
     assert main([*argv, str(tmp_path / "file" / "log")]) == 2
     assert "check the paths given" in capsys.readouterr().err
     assert main([*argv, str(tmp_path / "never"), "--trials", "0"]) == 2  # refused input
-    assert "need trials" in capsys.readouterr().err and not (tmp_path / "never").exists()
+    assert (
+        "tune setting trials must be a whole number >= 1, got 0" in capsys.readouterr().err
+        and not (tmp_path / "never").exists()
+    )
 
 
 def test_a_search_for_a_robot_without_shipped_data_identifies_its_reference(capsys):
@@ -160,7 +163,8 @@ def test_a_search_for_a_robot_without_shipped_data_identifies_its_reference(caps
 
 def test_an_empty_validation_set_is_refused(capsys):
     assert main(["tune", "--env", "wipcart/PullCart-v1", "--validation-episodes", "0"]) == 2
-    assert "validation episodes >= 1" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "tune setting validation_episodes must be a whole number >= 1, got 0" in err
 
 
 def test_store_replaces_the_entry_with_the_same_key_and_the_next_lookup_sees_it(tmp_path):

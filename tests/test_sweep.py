@@ -6,6 +6,7 @@ from __future__ import annotations
 import copy
 import json
 import os
+import re
 import secrets
 import shutil
 import signal
@@ -582,26 +583,33 @@ def test_the_detector_and_fade_experiments_add_one_option_to_what_they_test():
 
 BAD = [
     ({"envs": ["wipcart/NoSuchEnv-v1"]}, "unknown env id"),
-    ({"methods": [{**BASE["methods"][0], "algo": "dqn"}]}, "unknown algo of methods[0]"),
-    ({"methods": [{**BASE["methods"][0], "base": "pid"}]}, "unknown base of methods[0]"),
-    ({"classical": ["lqr", "mpc"]}, "unknown classical controller 'mpc'"),
-    ({"colour": "red"}, "unknown sweep config key 'colour'"),
-    ({"methods": [{**BASE["methods"][0], "lr": 1}]}, "unknown key of methods[0]"),
-    ({"seeds": []}, "`seeds` is empty"),
-    ({"seeds": [0, 1.5]}, "`seeds` takes whole numbers"),
+    ({"methods": [{**BASE["methods"][0], "algo": "dqn"}]}, "unknown sweep methods[0].algo 'dqn'"),
+    ({"methods": [{**BASE["methods"][0], "base": "pid"}]}, "unknown sweep methods[0].base 'pid'"),
+    ({"classical": ["lqr", "mpc"]}, "unknown sweep classical[1] 'mpc'"),
+    ({"colour": "red", "size": 3}, "unknown sweep key(s) ['colour', 'size'] in"),
+    (
+        {"methods": [{**BASE["methods"][0], "lr": 1}]},
+        "unknown sweep key(s) ['lr'] in methods[0] of",
+    ),
+    ({"methods": [{"name": "x"}]}, "lacks ['algo', 'base']; see docs/sweeps.md"),
+    ({"methods": [3]}, "sweep methods[0] must be a mapping with keys"),
+    ({"methods": [{**BASE["methods"][0], "set": "x=1"}]}, 'methods[0].set must be a list of "key='),
+    ({"seeds": None}, "needs `seeds`"),
+    ({"seeds": []}, "sweep seeds must be a non-empty list"),
+    ({"seeds": [0, 1.5]}, "sweep seeds[1] must be a whole number >= 0, got 1.5"),
     ({"seeds": [0, 0]}, "seeds must be unique"),
-    ({"episodes": 0}, "`episodes` takes whole numbers >= 1"),
-    ({"splits": ["validation"]}, "unknown split"),
+    ({"episodes": 0}, "sweep episodes must be a whole number >= 1, got 0"),
+    ({"splits": ["validation"]}, "unknown sweep splits[0] 'validation'"),
     ({"methods": [BASE["methods"][0], BASE["methods"][0]]}, "method names must be unique"),
     ({"methods": [{**BASE["methods"][0], "name": "lqr"}]}, "rename the method"),
-    ({"classical": [], "methods": []}, "is empty"),
+    ({"classical": [], "methods": []}, "sweep classical must be a non-empty list"),
     ({"methods": [{**BASE["methods"][0], "set": ["n_stepz=3"]}]}, "unknown config key"),
     ({"methods": [{**BASE["methods"][0], "timesteps": 64}]}, "less than one PPO rollout"),
     ({"methods": [{**BASE["methods"][0], "config": "missing.yaml"}]}, "cannot read training"),
     ({"methods": [{**BASE["methods"][0], "set": ["env_kwargs.split=test"]}]}, "may not set"),
     ({"methods": [{**BASE["methods"][0], "set": ["env_kwargs.foo=1"]}]}, "bad env_kwargs"),
     ({"methods": [{**BASE["methods"][0], "set": ["common_episodes=true"]}]}, "for ARS with"),
-    ({"stress": [2]}, "`stress` is a mapping of env kwargs"),
+    ({"stress": [2]}, "sweep stress must be a mapping of env kwargs"),
     ({"stress": {"split": "train"}}, "`stress` may not set 'split'"),
     ({"stress": {"sensor_noise_scale": -1}}, "`stress` on wipcart/PullCart-v1"),
     (
@@ -616,7 +624,8 @@ def test_the_command_line_exits_2_on_a_bad_grid_and_an_empty_sweep_folder(tmp_pa
 
     cfg = _config(tmp_path / "bad.yaml", classical=[], methods=[])
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "out"), "--num-cpus", "1"]) == 2
-    assert "is empty" in capsys.readouterr().err and not (tmp_path / "out").exists()
+    err = capsys.readouterr().err
+    assert "sweep classical must be a non-empty list" in err and not (tmp_path / "out").exists()
     assert main(["leaderboard", str(tmp_path)]) == 2
     assert "no sweep.json" in capsys.readouterr().err
 
@@ -631,7 +640,7 @@ def test_a_methods_training_config_is_named_as_the_sweep_yaml_names_it(tmp_path)
 @pytest.mark.parametrize(("change", "message"), BAD, ids=[m for _, m in BAD])
 def test_a_bad_grid_is_refused_before_any_job_starts(tmp_path, change, message):
     cfg = _config(tmp_path / "bad.yaml", **change)
-    with pytest.raises(UsageError, match=message.replace("[", r"\[").replace("]", r"\]")):
+    with pytest.raises(UsageError, match=re.escape(message)):
         run_sweep(cfg, str(tmp_path / "out"), num_cpus=1, progress=False)
     assert not (tmp_path / "out").exists()
 

@@ -206,7 +206,8 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--timesteps", "-5"], "--timesteps and --n-envs must be >= 1, got -5 and 8"),
         (["--algo", "sac", "--timesteps", "50"], "ends within the warm-up"),
         (["--set", "eval_freq=0"], "config eval_freq must be a whole number >= 1, got 0"),
-        (["--set", "residual_scale=abc"], "config residual_scale must be a number > 0.0"),
+        (["--set", "n_envs=true"], "config n_envs must be a whole number >= 1, got True"),
+        (["--set", "residual_scale=abc"], "config residual_scale must be a number > 0, got 'abc'"),
         (["--set", "hold_zero=3"], "config hold_zero must be true or false, got 3"),
         (["--set", "preview_s=[0.5, -1]"], "config preview_s must be a non-empty list of look"),
         (["--set", "preview_s=0.5"], "config preview_s must be a non-empty list of look-ahead"),
@@ -224,7 +225,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--algo", "ars", "--set", "policy_kwargs.with_bias=abc"], "with_bias must be true or"),
         (["--set", "hyperparams.n_steps=abc"], "n_steps must be a whole number >= 1"),
         (["--set", "policy_kwargs.log_std_init=abc"], "log_std_init must be a number"),
-        (["--set", "hyperparams.gae_lambda=2"], "gae_lambda must be <= 1, got 2"),
+        (["--set", "hyperparams.gae_lambda=2"], "gae_lambda must be a number >= 0 and <= 1, got 2"),
         (["--set", "hyperparams.clip_range=-1"], "clip_range must be a number > 0"),
         (["--algo", "sac", "--set", "hyperparams.train_freq=0"], "train_freq must be a whole"),
         (["--set", "common_episodes=true"], "common_episodes is for ARS with n_envs 1"),
@@ -389,9 +390,28 @@ def test_ars_defaults_and_whole_number_floats_pass_the_checks():
     cfg = load_config("ars", "wipcart/PullCart-v1", overrides=sets)
     assert cfg["hyperparams"]["n_top"] is None and cfg["hyperparams"]["n_delta"] == 8
     assert isinstance(cfg["hyperparams"]["n_delta"], int)
-    # YAML 1.1 reads 1e-1 as a string; a look-ahead written so is still a number.
-    cfg = load_config("ars", "wipcart/PullCart-v1", overrides=["preview_s=[1e-1, 0.5]"])
-    assert cfg["preview_s"] == [0.1, 0.5]
+    # YAML 1.1 reads 1e-1 as a string; a look-ahead or a rate written so in a file (the
+    # command line reads it as a number) is still a number.
+    text = "default:\n  preview_s: [1e-1, 0.5]\n  hyperparams: {learning_rate: 2e-2}\n"
+    counts = ["n_envs=1", "n_timesteps=10", "checkpoint_freq=5", "eval_freq=5", "eval_episodes=1"]
+    cfg = load_config("ars", "wipcart/PullCart-v1", "mine.yaml", counts, text)
+    assert cfg["preview_s"] == [0.1, 0.5] and cfg["hyperparams"]["learning_rate"] == 0.02
+
+
+def test_the_checked_config_is_the_one_written_in_its_order_and_number_types():
+    """The model reorders keys (its own first) and stores a float field as a float; the
+    config it returns is the file's (a manifest records it, a resume compares it)."""
+    from importlib import resources
+
+    import yaml
+
+    text = resources.files("wipcart.agents").joinpath("configs/ppo.yaml").read_text()
+    written = yaml.safe_load(text)["default"]
+    cfg = load_config("ppo", "wipcart/PullCart-v1", overrides=["detector_penalty=10"])
+    assert cfg == {**written, "detector_penalty": 10}
+    assert list(cfg) == [*written, "detector_penalty"]
+    assert list(cfg["hyperparams"]) == list(written["hyperparams"])
+    assert type(cfg["detector_penalty"]) is int
 
 
 @pytest.mark.parametrize("command", ["train", "evaluate", "benchmark", "tune"])

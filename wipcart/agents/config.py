@@ -2,7 +2,9 @@
 
 ``wipcart/agents/configs/<algo>.yaml`` has a ``default`` section and optional
 sections per env id; ``--set dotted.key=VALUE`` (a YAML value) overrides any
-entry. Unknown keys and impossible values are refused before any training step.
+entry. The merged config is validated by the pydantic model :class:`TrainConfig`
+(:mod:`wipcart.core.validation`): unknown keys and impossible values are refused
+before any training step, and a key left out takes ``train``'s default.
 """
 
 from __future__ import annotations
@@ -12,9 +14,17 @@ import math
 from collections.abc import Sequence
 from importlib import resources
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Annotated, Any
 
 import yaml
+from pydantic import (
+    AfterValidator,
+    ConfigDict,
+    PlainSerializer,
+    StrictBool,
+    WrapValidator,
+    model_validator,
+)
 
 from wipcart.agents.algorithms import ALGOS, TrainConfigError
 from wipcart.agents.residual import RESIDUAL_INPUTS, check_residual_inputs
@@ -27,38 +37,116 @@ from wipcart.core.checks import (
     preview_horizons,
     yaml_value,
 )
-
-CONFIG_KEYS = frozenset(
-    {
-        "n_envs",
-        "n_timesteps",
-        "residual_scale",
-        "include_signals",
-        "normalize",
-        "checkpoint_freq",
-        "eval_freq",
-        "eval_episodes",
-        "policy",
-        "policy_kwargs",
-        "hyperparams",
-        "action_noise_std",
-        "action_repeat",
-        "env_kwargs",
-        "hold_zero",
-        "residual_penalty",
-        "cost_penalty",
-        "zero_init_actor",
-        "critic_warmup_steps",
-        "warmup_noise_std",
-        "keep_best",
-        "preview_s",
-        "common_episodes",
-        "residual_inputs",
-        "fade_above",
-        "detector_penalty",
-        "grip_penalty",
-    }
+from wipcart.core.validation import (
+    Section,
+    Wording,
+    checked,
+    choice,
+    explained,
+    number,
+    number_from_text,
+    validate,
 )
+
+Count = number(whole=True, ge=1)
+Positive = number(gt=0)
+NonNegative = number(ge=0)
+Flag = explained(StrictBool, "true or false")
+Kwargs = explained(dict[Any, Any], "a mapping")
+
+
+def _lists_to_sb3(value: Any, handler: Any) -> Any:
+    """``train_freq`` may be ``[n, "step" | "episode"]``, which SB3 checks itself."""
+    return value if isinstance(value, list) else handler(value)
+
+
+# A count, or a list passed on as written (and dumped so: not as the count it is not).
+TrainFreq = Annotated[Count, WrapValidator(_lists_to_sb3), PlainSerializer(lambda value: value)]
+
+
+def _preview(value: Any) -> Any:
+    """``preview_s`` with each look-ahead written as text read as a number (as
+    :func:`~wipcart.core.validation.number` reads one), refused by the residual's own check."""
+    if isinstance(value, list):
+        value = [number_from_text(t) for t in value]
+    if value is not None:
+        preview_horizons(value)
+    return value
+
+
+class Hyperparams(Section):
+    """The algorithm's keyword arguments. Those SB3 and sb3-contrib take unchecked are checked
+    here (a bad one fails deep inside with a traceback, or, as ARS with n_delta 0, never
+    ends); the algorithm's constructor judges the others."""
+
+    model_config = ConfigDict(extra="allow")
+
+    learning_rate: Positive | None = None
+    delta_std: Positive | None = None
+    gamma: number(gt=0, le=1) | None = None
+    n_delta: Count | None = None
+    n_top: Count | None = None
+    n_eval_episodes: Count | None = None
+    n_steps: Count | None = None
+    batch_size: Count | None = None
+    n_epochs: Count | None = None
+    learning_starts: number(whole=True, ge=0) | None = None
+    buffer_size: Count | None = None
+    train_freq: TrainFreq | None = None
+    gae_lambda: number(ge=0, le=1) | None = None
+    clip_range: Positive | None = None
+    target_kl: Positive | None = None
+
+    @model_validator(mode="after")
+    def _n_top_of_n_delta(self) -> Hyperparams:
+        if (self.n_top or 0) > (self.n_delta or math.inf):  # None: ARS's default
+            raise ValueError(
+                f"hyperparams.n_top ({self.n_top}) must be <= hyperparams.n_delta"
+                f" ({self.n_delta}): ARS keeps the best n_top of its n_delta directions"
+            )
+        return self
+
+
+class PolicyKwargs(Section):
+    """The policy's keyword arguments; SB3 judges those not declared here."""
+
+    model_config = ConfigDict(extra="allow")
+
+    log_std_init: number() | None = None
+    with_bias: Flag = None
+
+
+class TrainConfig(Section):
+    """A training config: the five counts are required (a file replaces the shipped one);
+    any other key left out takes ``train``'s default (a flag given must be a bool)."""
+
+    n_envs: Count
+    n_timesteps: Count
+    checkpoint_freq: Count
+    eval_freq: Count
+    eval_episodes: Count
+    policy: Any = None
+    policy_kwargs: PolicyKwargs | None = None
+    hyperparams: Hyperparams | None = None
+    env_kwargs: Kwargs | None = None
+    residual_scale: Positive | None = None
+    residual_penalty: NonNegative | None = None
+    cost_penalty: NonNegative | None = None
+    detector_penalty: NonNegative | None = None
+    grip_penalty: NonNegative | None = None
+    action_noise_std: NonNegative | None = None
+    warmup_noise_std: NonNegative | None = None
+    critic_warmup_steps: number(whole=True, ge=0) | None = None
+    action_repeat: Count | None = None
+    include_signals: Flag = None
+    normalize: Flag = None
+    hold_zero: Flag = None
+    zero_init_actor: Flag = None
+    keep_best: Flag = None
+    common_episodes: Flag = None
+    preview_s: Annotated[Any, AfterValidator(_preview)] = None
+    residual_inputs: choice(RESIDUAL_INPUTS) = None
+    fade_above: Annotated[Any, checked(fade_fraction)] = None
 
 
 def load_config(
@@ -82,9 +170,18 @@ def load_config(
         )
     cfg = _merge(data["default"], data.get(env_id, {}))
     _apply_overrides(cfg, overrides)
-    _check_keys(cfg, algo, source)
-    _check_values(cfg)
-    return cfg
+    wording = Wording(
+        source=source,
+        noun="config",
+        prefix="config ",
+        unknown_hint=" (the algorithm's own arguments go under hyperparams, e.g. --set "
+        "hyperparams.{key}=...)",
+        missing_hint=": a config file replaces the shipped one, so it needs them too; start "
+        f"from a copy of wipcart/agents/configs/{algo}.yaml, or change a shipped value with "
+        "--set (a sweep method's `set`)",
+    )
+    checked_cfg = validate(TrainConfig, cfg, TrainConfigError, wording)
+    return _as_written(checked_cfg.model_dump(exclude_unset=True), cfg)
 
 
 def _read_config(algo: str, path: str | None, text: str | None, source: str) -> Any:
@@ -111,33 +208,6 @@ def _apply_overrides(cfg: dict[str, Any], overrides: Sequence[str] | None) -> No
         node[parts[-1]] = yaml_value(raw, f"--set {key}", TrainConfigError)
 
 
-def _check_keys(cfg: dict[str, Any], algo: str, source: str) -> None:
-    """Unknown keys, missing counts and sections that are not mappings."""
-    unknown = sorted(set(cfg) - CONFIG_KEYS)
-    if unknown:
-        raise TrainConfigError(
-            f"unknown config key(s) {unknown} in {source}; valid ones are {sorted(CONFIG_KEYS)} "
-            f"(the algorithm's own arguments go under hyperparams, e.g. --set "
-            f"hyperparams.{unknown[0]}=...)"
-        )
-    required = ("n_envs", "n_timesteps", "checkpoint_freq", "eval_freq", "eval_episodes")
-    missing = [key for key in required if key not in cfg]
-    if missing:
-        raise TrainConfigError(
-            f"{source} lacks {missing}: a config file replaces the shipped one, so it needs "
-            f"them too; start from a copy of wipcart/agents/configs/{algo}.yaml, or change a "
-            "shipped value with --set (a sweep method's `set`)"
-        )
-    for key in required:
-        if not isinstance(cfg.get(key), int) or cfg[key] < 1:
-            raise TrainConfigError(
-                f"config {key} must be a whole number >= 1, got {cfg.get(key)!r}"
-            )
-    for key in ("hyperparams", "policy_kwargs", "env_kwargs"):
-        if cfg.get(key) is not None and not isinstance(cfg[key], dict):
-            raise TrainConfigError(f"config {key} must be a mapping, got {cfg[key]!r}")
-
-
 def check_combination(algo: str, base: str | None, cfg: dict[str, Any]) -> None:
     """Refuse options that the run's algo, base or ``n_envs`` cannot honour (call once
     ``n_envs`` is final: ``--n-envs`` overrides the file)."""
@@ -154,128 +224,6 @@ def check_combination(algo: str, base: str | None, cfg: dict[str, Any]) -> None:
         raise TrainConfigError(f"config {err}") from None
 
 
-class _Bound(NamedTuple):
-    """A config value's type and range: above ``least`` (or at it, if ``inclusive``), and at
-    most ``most``."""
-
-    kind: type
-    least: float
-    inclusive: bool
-    most: float = math.inf
-
-
-_BOUNDS = {
-    "residual_scale": _Bound(float, 0.0, False),
-    "residual_penalty": _Bound(float, 0.0, True),
-    "cost_penalty": _Bound(float, 0.0, True),
-    "detector_penalty": _Bound(float, 0.0, True),
-    "grip_penalty": _Bound(float, 0.0, True),
-    "action_noise_std": _Bound(float, 0.0, True),
-    "warmup_noise_std": _Bound(float, 0.0, True),
-    "critic_warmup_steps": _Bound(int, 0, True),
-    "action_repeat": _Bound(int, 1, True),
-}
-# Hyperparameters that SB3 and sb3-contrib take unchecked (a bad one fails deep inside
-# with a traceback, or, as ARS with n_delta 0, never ends).
-_HYPER_BOUNDS = {
-    "learning_rate": _Bound(float, 0.0, False),
-    "delta_std": _Bound(float, 0.0, False),
-    "gamma": _Bound(float, 0.0, False, 1.0),
-    "n_delta": _Bound(int, 1, True),
-    "n_top": _Bound(int, 1, True),
-    "n_eval_episodes": _Bound(int, 1, True),
-    "n_steps": _Bound(int, 1, True),
-    "batch_size": _Bound(int, 1, True),
-    "n_epochs": _Bound(int, 1, True),
-    "learning_starts": _Bound(int, 0, True),
-    "buffer_size": _Bound(int, 1, True),
-    "train_freq": _Bound(int, 1, True),  # or [n, "step" | "episode"], which SB3 checks itself
-    "gae_lambda": _Bound(float, 0.0, True, 1.0),
-    "clip_range": _Bound(float, 0.0, False),
-    "target_kl": _Bound(float, 0.0, False),
-}
-_POLICY_BOUNDS = {"log_std_init": _Bound(float, -math.inf, False)}
-_FLAGS = (
-    "include_signals",
-    "normalize",
-    "hold_zero",
-    "zero_init_actor",
-    "keep_best",
-    "common_episodes",
-)
-
-
-def _number_or_self(value: Any) -> Any:
-    """``float(value)`` for a string that reads as a number, else ``value`` itself."""
-    try:
-        return float(value) if isinstance(value, str) else value
-    except ValueError:
-        return value
-
-
-def _check_values(cfg: dict[str, Any]) -> None:
-    """Refuse values of the wrong type or out of range before any env is built."""
-    hp = cfg.get("hyperparams") or {}
-    pk = cfg.get("policy_kwargs") or {}
-    flags = [(cfg, key, key) for key in _FLAGS] + [(pk, "with_bias", "policy_kwargs.with_bias")]
-    for node, key, name in flags:
-        if key in node and not isinstance(node[key], bool):
-            raise TrainConfigError(f"config {name} must be true or false, got {node[key]!r}")
-    checks = [(cfg, key, key, bound) for key, bound in _BOUNDS.items()]
-    checks += [(hp, key, f"hyperparams.{key}", bound) for key, bound in _HYPER_BOUNDS.items()]
-    checks += [(pk, key, f"policy_kwargs.{key}", bound) for key, bound in _POLICY_BOUNDS.items()]
-    for node, key, name, bound in checks:
-        _check_bound(node, key, name, bound)
-    _check_options(cfg, hp)
-
-
-def _check_bound(node: dict[str, Any], key: str, name: str, bound: tuple) -> None:
-    """``node[key]`` (called ``name``) within ``bound`` = (kind, least, inclusive, most);
-    numbers YAML read as strings or counts written as floats are normalised in place."""
-    kind, least, inclusive, most = bound
-    value = node.get(key)
-    if isinstance(value, str):  # YAML 1.1 reads 1e-4 (no dot) as a string
-        value = node[key] = _number_or_self(value)
-    if value is None or (key == "train_freq" and isinstance(value, list)):
-        return
-    if kind is int and isinstance(value, float) and value.is_integer():
-        value = node[key] = int(value)  # 1e3 or 1000.0 for a count: SB3 takes it
-    number = isinstance(value, int if kind is int else (int, float)) and not isinstance(value, bool)
-    if not (number and math.isfinite(value)) or not (
-        value >= least if inclusive else value > least
-    ):
-        what = "a whole number" if kind is int else "a number"
-        limit = f">= {least}" if inclusive else f"> {least}"
-        raise TrainConfigError(f"config {name} must be {what} {limit}, got {value!r}")
-    if value > most:
-        raise TrainConfigError(f"config {name} must be <= {most:g}, got {value!r}")
-
-
-def _check_options(cfg: dict[str, Any], hp: dict[str, Any]) -> None:
-    """The residual's options (preview, inputs, fade) and ARS's n_top against n_delta."""
-    preview = cfg.get("preview_s")
-    if isinstance(preview, list):  # as for the bounds, for each look-ahead
-        preview = cfg["preview_s"] = [_number_or_self(t) for t in preview]
-    if preview is not None:
-        try:
-            preview_horizons(preview)
-        except ValueError as err:
-            raise TrainConfigError(f"config {err}") from None
-    if "residual_inputs" in cfg:
-        check_choice(
-            cfg["residual_inputs"], RESIDUAL_INPUTS, "config residual_inputs", TrainConfigError
-        )
-    try:
-        fade_fraction(cfg.get("fade_above"))
-    except ValueError as err:
-        raise TrainConfigError(f"config {err}") from None
-    if (hp.get("n_top") or 0) > (hp.get("n_delta") or math.inf):  # None: ARS's default
-        raise TrainConfigError(
-            f"config hyperparams.n_top ({hp['n_top']}) must be <= hyperparams.n_delta"
-            f" ({hp['n_delta']}): ARS keeps the best n_top of its n_delta directions"
-        )
-
-
 def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     out = copy.deepcopy(base)
     for key, value in extra.items():
@@ -284,3 +232,11 @@ def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
         else:
             out[key] = copy.deepcopy(value)
     return out
+
+
+def _as_written(value: Any, written: Any) -> Any:
+    """``value``, a model's dump of ``written``, with the keys in their written order (a
+    model puts its declared keys first): the config as the user wrote it, numbers read."""
+    if isinstance(value, dict) and isinstance(written, dict):
+        return {key: _as_written(value[key], written[key]) for key in written}
+    return value

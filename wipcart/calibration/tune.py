@@ -53,9 +53,9 @@ from wipcart.baselines.lqr import calibrated_weights, lqr_gains, sampled_loop_ma
 from wipcart.calibration import hard_sensing
 from wipcart.calibration.factory import controller as make_controller
 from wipcart.calibration.identify import paper_direction
+from wipcart.calibration.tune_settings import check_settings
 from wipcart.core.errors import UsageError, install_hint
 from wipcart.core.files import write_text_atomic
-from wipcart.envs.scenarios import check_env_id
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import episode_seed, rollout
 
@@ -124,21 +124,25 @@ def search(
         import optuna
     except ImportError as err:
         raise UsageError(f"wipcart tune needs Optuna: {install_hint('tune')}") from err
-    counts = {
-        "trials": trials,
-        "episodes": episodes,
-        "seed": seed,
-        "validation_episodes": validation_episodes,
-    }
-    _check_counts(env_id, workers, counts)
+    chosen = check_settings(
+        env_id=env_id,
+        trials=trials,
+        episodes=episodes,
+        seed=seed,
+        workers=workers,
+        validation_episodes=validation_episodes,
+    )
+    counts = chosen.model_dump(exclude={"env_id", "workers"})  # what the entry records
     overrides = dict(params or {})
     robot = _robot(env_id, overrides)
     if log_dir is not None:
         Path(log_dir).mkdir(parents=True, exist_ok=True)
-    seeds = [episode_seed(TUNING_SEED, env_id, i) for i in range(episodes)]
-    check_seeds = [episode_seed(VALIDATION_SEED, env_id, i) for i in range(validation_episodes)]
+    seeds = [episode_seed(TUNING_SEED, env_id, i) for i in range(chosen.episodes)]
+    check_seeds = [
+        episode_seed(VALIDATION_SEED, env_id, i) for i in range(chosen.validation_episodes)
+    ]
     start = time.perf_counter()
-    pool = cf.ProcessPoolExecutor(max_workers=workers) if workers > 1 else None
+    pool = cf.ProcessPoolExecutor(max_workers=chosen.workers) if chosen.workers > 1 else None
 
     def run(settings: dict[str, Any], on: list[int] = seeds) -> dict[str, float]:
         tasks = [(env_id, overrides, dict(settings), s) for s in on]
@@ -152,8 +156,8 @@ def search(
         complete, outcome = _study(
             optuna,
             env_id,
-            seed=seed,
-            trials=trials,
+            seed=chosen.seed,
+            trials=chosen.trials,
             robot=robot,
             run=run,
             hard=hard,
@@ -277,18 +281,6 @@ def _objective(
         return totals["rms_m"]
 
     return objective
-
-
-def _check_counts(env_id: str, workers: int, counts: dict[str, int]) -> None:
-    check_env_id(env_id, UsageError)
-    trials, episodes, validation_episodes = (
-        counts[k] for k in ("trials", "episodes", "validation_episodes")
-    )
-    if min(trials, episodes, workers, validation_episodes) < 1:
-        raise UsageError(
-            "need trials, episodes, workers and validation episodes >= 1, got "
-            f"{trials}, {episodes}, {workers}, {validation_episodes}"
-        )
 
 
 def _entry(

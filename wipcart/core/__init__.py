@@ -4,6 +4,7 @@
 - :mod:`~wipcart.core.observation`: the observation vector's names and indices;
 - :mod:`~wipcart.core.checks`: ``check_choice`` and the one ``KEY=VALUE`` parser;
 - :mod:`~wipcart.core.errors`: :class:`UsageError` (exit code 2 on the command line);
+- :mod:`~wipcart.core.validation`: the config files' pydantic field types and their messages;
 - :mod:`~wipcart.core.files`: atomic writes and JSON of numpy values.
 
 See docs/design.md, "Architecture", for what each floor may import.

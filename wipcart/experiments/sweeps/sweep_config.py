@@ -1,54 +1,45 @@
 """A sweep's inputs and its directory (docs/sweeps.md): the YAML grid, its jobs, the Ray
 address, and the files of ``DIR`` with their one writer, :class:`JobStore`.
 
-Everything is checked on the driver before any job starts or any file is written: unknown keys,
-env ids, algorithms, baselines, empty or duplicated lists, non-integer counts, clashing method
-names, each method's training config (``load_config`` with its ``set`` overrides, and the PPO
-rollout budget), the address and ``DIR``. A training YAML named by ``config`` is read here and
-its text travels with the job, so workers need no shared filesystem. What only the SB3
-constructor can judge (an unknown hyperparameter name) fails its job at once.
+Everything is checked on the driver before any job starts or any file is written. The grid is
+the pydantic model :class:`SweepGrid` (:mod:`wipcart.core.validation`): unknown keys, env
+ids, algorithms, baselines, empty or duplicated lists, non-integer counts, clashing method
+names. Then each method's training config (``load_config`` with its ``set`` overrides, and
+the PPO rollout budget), the ``stress`` kwargs on every env, the address and ``DIR``. A
+training YAML named by ``config`` is read here and its text travels with the job, so workers
+need no shared filesystem. What only the SB3 constructor can judge (an unknown
+hyperparameter name) fails its job at once.
 """
 
 from __future__ import annotations
 
 import json
 import os
-import re
 import shutil
 import socket
 import time
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
 import gymnasium as gym
 import yaml
+from pydantic import BeforeValidator, Field, StrictStr, model_validator
 
 from wipcart.agents.algorithms import ALGOS
 from wipcart.agents.checkpoints import CHECKPOINT_FILE, CHECKPOINT_MODEL
 from wipcart.agents.config import check_combination, load_config
 from wipcart.agents.policies import PRETRAINED
 from wipcart.baselines import VARIANTS
-from wipcart.core.checks import check_choice, env_error_text, one_line
+from wipcart.core.checks import env_error_text, one_line
 from wipcart.core.errors import UsageError
 from wipcart.core.files import json_text, read_json_object, write_atomic, write_text_atomic
-from wipcart.envs.params import check_split
+from wipcart.core.validation import Section, Wording, checked, choice, explained, number, validate
+from wipcart.envs.params import SPLIT_NAMES
 from wipcart.envs.scenarios import check_env_id
 
-TOP_KEYS = (
-    "name",
-    "envs",
-    "seeds",
-    "episodes",
-    "splits",
-    "benchmark_seed",
-    "classical",
-    "methods",
-    "stress",
-)
-METHOD_KEYS = ("name", "algo", "base", "timesteps", "n_envs", "config", "set")
 # A method's name labels its controller and names its training directory (the harness labels
 # a model by that directory): it has to be a plain file name.
-LABEL = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]*$")
+LABEL = r"^[A-Za-z0-9][A-Za-z0-9_.-]*$"
 STRESS = "stress"  # the job's benchmark under the config's `stress` kwargs, beside its splits
 DONE = "done.json"  # written last: a job is finished exactly when it exists
 JOB_LOG = "log.jsonl"  # one line per attempt, training session, split and end; never shipped
@@ -57,6 +48,86 @@ CONNECT_TIMEOUT_S = 3.0
 
 class SweepError(UsageError):
     """Bad sweep input (config, output directory, Ray address); raised before any job starts."""
+
+
+def _entries(kind: Any, example: str) -> Any:
+    """A non-empty list of ``kind``: an empty one is refused (leave an optional key out)."""
+    return explained(
+        Annotated[list[kind], Field(min_length=1)], f"a non-empty list, e.g. {example}"
+    )
+
+
+def _no_split(stress: dict[Any, Any]) -> None:
+    if "split" in stress:
+        raise ValueError("`stress` may not set 'split': the stress benchmark runs on 'test'")
+
+
+Count = number(whole=True, ge=1)
+Seed = number(whole=True, ge=0)
+Label = explained(
+    Annotated[StrictStr, Field(pattern=LABEL)], "a plain name (letters, digits, _ . -)"
+)
+# The --set overrides of wipcart train, applied by load_config.
+Overrides = explained(list[explained(StrictStr, '"key=value" text')], 'a list of "key=value" texts')
+EnvId = Annotated[explained(StrictStr, "an env id"), checked(check_env_id)]
+Stress = Annotated[
+    explained(
+        Annotated[dict[Any, Any], Field(min_length=1)],
+        "a mapping of env kwargs, e.g. {sensor_noise_scale: 2, action_delay_steps: 3}",
+    ),
+    checked(_no_split),
+]
+
+
+class Method(Section):
+    """A learned method of the grid: trained once per seed and env, then benchmarked."""
+
+    name: Label
+    algo: choice(ALGOS)
+    # null is pure RL, as `none` is.
+    base: Annotated[
+        choice(["none", *sorted(VARIANTS)]), BeforeValidator(lambda b: "none" if b is None else b)
+    ]
+    timesteps: Count | None = None  # None: the training config's
+    n_envs: Count | None = None
+    config: explained(StrictStr, "the path of a training YAML") | None = None
+    set: Annotated[Overrides, BeforeValidator(lambda s: s or [])] = Field(default_factory=list)
+
+
+class SweepGrid(Section):
+    """The YAML grid (docs/sweeps.md, "The YAML grid")."""
+
+    name: Label
+    envs: _entries(EnvId, "[wipcart/PullCart-v2]")
+    seeds: _entries(Seed, "[0, 1, 2]") = Field(default_factory=list)
+    episodes: Count
+    splits: _entries(choice(SPLIT_NAMES), "[test, ood]") = Field(default_factory=lambda: ["test"])
+    benchmark_seed: Seed = 0
+    classical: _entries(choice(sorted(VARIANTS)), "[lqr_dob_ff]") = Field(default_factory=list)
+    methods: _entries(Method, "[{name: residual, algo: ars, base: lqr_dob_ff}]") = Field(
+        default_factory=list
+    )
+    stress: Stress | None = None
+
+    @model_validator(mode="after")
+    def _runnable(self) -> SweepGrid:
+        if not self.classical and not self.methods:
+            raise ValueError(
+                "the sweep has nothing to run; list `classical` controllers or `methods`"
+            )
+        if self.methods and not self.seeds:
+            raise ValueError("the sweep config needs `seeds`, a non-empty list, for its methods")
+        for key in ("envs", "seeds", "splits", "classical"):
+            _unique(getattr(self, key), key)
+        labels = [m.name for m in self.methods]
+        _unique(labels, "method names")
+        clash = sorted(set(labels) & (set(VARIANTS) | set(PRETRAINED)))
+        if clash:
+            raise ValueError(
+                f"method name(s) {clash} are controller names of wipcart; rename the method(s), "
+                "e.g. residual_ppo, so the leaderboard can tell them apart"
+            )
+        return self
 
 
 def load_sweep(path: str | Path) -> dict[str, Any]:
@@ -70,8 +141,8 @@ def load_sweep(path: str | Path) -> dict[str, Any]:
     Returns
     -------
     dict
-        Every key of :data:`TOP_KEYS` with defaults filled in; each method has every key of
-        :data:`METHOD_KEYS` plus ``config_text``, the text of its training YAML (or None).
+        Every key of :class:`SweepGrid` with defaults filled in; each method has every key of
+        :class:`Method` plus ``config_text``, the text of its training YAML (or None).
 
     Raises
     ------
@@ -83,42 +154,13 @@ def load_sweep(path: str | Path) -> dict[str, Any]:
         data = yaml.safe_load(path.read_text())
     except (OSError, ValueError, yaml.YAMLError) as err:  # ValueError: not even text
         raise SweepError(f"cannot read sweep config {path}: {one_line(err)}") from err
-    if not isinstance(data, dict):
-        raise SweepError(f"{path} must be a YAML mapping with keys {list(TOP_KEYS)}")
-    _known_keys(data, TOP_KEYS, "sweep config key")
-    name = _label(data.get("name"), "name")
-    envs = [check_env_id(e, SweepError) for e in _list(data, "envs", required=True)]
-    classical = [
-        check_choice(c, sorted(VARIANTS), "classical controller", SweepError)
-        for c in _list(data, "classical")
-    ]
-    methods = [_method(m, i, path.parent) for i, m in enumerate(_list(data, "methods"))]
-    if not classical and not methods:
-        raise SweepError("the sweep has nothing to run; list `classical` controllers or `methods`")
-    seeds = [_int(s, "seeds", minimum=0) for s in _list(data, "seeds", required=bool(methods))]
-    cfg = {
-        "name": name,
-        "envs": envs,
-        "seeds": seeds,
-        "episodes": _int(data.get("episodes"), "episodes", minimum=1),
-        "splits": [check_split(s, SweepError) for s in _list(data, "splits", ["test"])],
-        "benchmark_seed": _int(data.get("benchmark_seed", 0), "benchmark_seed", minimum=0),
-        "classical": classical,
-        "methods": methods,
-        "stress": _stress(data.get("stress"), envs),
-    }
-    for key in ("envs", "seeds", "splits", "classical"):
-        _unique(cfg[key], key)
-    labels = [m["name"] for m in methods]
-    _unique(labels, "method names")
-    clash = sorted(set(labels) & (set(VARIANTS) | set(PRETRAINED)))
-    if clash:
-        raise SweepError(
-            f"method name(s) {clash} are controller names of wipcart; rename the method(s), "
-            "e.g. residual_ppo, so the leaderboard can tell them apart"
-        )
-    for method in methods:
-        for env_id in envs:
+    hint = "; see docs/sweeps.md for the format"
+    wording = Wording(source=str(path), noun="sweep", unknown_hint=hint, missing_hint=hint)
+    cfg = validate(SweepGrid, data, SweepError, wording).model_dump()
+    cfg["methods"] = [_with_config_text(m, i, path.parent) for i, m in enumerate(cfg["methods"])]
+    _check_stress(cfg["stress"], cfg["envs"])
+    for method in cfg["methods"]:
+        for env_id in cfg["envs"]:
             _check_training(method, env_id)
     return cfg
 
@@ -164,99 +206,40 @@ def plan_jobs(cfg: dict[str, Any]) -> list[dict[str, Any]]:
     return jobs
 
 
-def _known_keys(data: dict[str, Any], valid: tuple[str, ...], what: str) -> None:
-    for key in data:
-        check_choice(key, valid, what, SweepError, "; see docs/sweeps.md for the format")
-
-
-def _list(data: dict[str, Any], key: str, default: Any = None, required: bool = False) -> list:
-    if key not in data:
-        if required:
-            raise SweepError(f"the sweep config needs `{key}`, a non-empty list")
-        return list(default or [])
-    value = data[key]
-    if not isinstance(value, list):
-        raise SweepError(f"`{key}` must be a YAML list, e.g. {key}: [a, b], got {value!r}")
-    if not value:
-        raise SweepError(f"`{key}` is empty; list at least one entry or drop the key")
-    return value
-
-
-def _int(value: Any, key: str, minimum: int) -> int:
-    # bool is an int to Python, never to a user who wrote `seeds: [yes]`.
-    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
-        raise SweepError(f"`{key}` takes whole numbers >= {minimum}, got {value!r}")
-    return value
-
-
-def _label(value: Any, key: str) -> str:
-    if not isinstance(value, str) or not LABEL.match(value):
-        raise SweepError(f"`{key}` must be a plain name (letters, digits, _ . -), got {value!r}")
-    return value
-
-
 def _unique(values: list[Any], key: str) -> None:
     dups = sorted({str(v) for v in values if values.count(v) > 1})
     if dups:
-        raise SweepError(f"{key} must be unique, but {dups} appear more than once; drop repeats")
+        raise ValueError(f"{key} must be unique, but {dups} appear more than once; drop repeats")
 
 
-def _stress(value: Any, envs: list[str]) -> dict[str, Any] | None:
+def _check_stress(stress: dict[str, Any] | None, envs: list[str]) -> None:
     """The env kwargs of the stress benchmark (None: no stress column), checked as
     ``gym.make`` and a reset of every env of the sweep check them."""
-    if value is None:
-        return None
-    if not isinstance(value, dict) or not value:
-        raise SweepError(
-            "`stress` is a mapping of env kwargs, e.g. "
-            f"stress: {{sensor_noise_scale: 2, action_delay_steps: 3}}, got {value!r}"
-        )
-    if "split" in value:
-        raise SweepError("`stress` may not set 'split': the stress benchmark runs on 'test'")
+    if stress is None:
+        return
     for env_id in envs:
         try:
-            env = gym.make(env_id, split="test", **value)
+            env = gym.make(env_id, split="test", **stress)
             env.reset(seed=0)
             env.close()
         except (TypeError, ValueError) as err:
             raise SweepError(f"`stress` on {env_id}: {env_error_text(err)}") from err
-    return dict(value)
 
 
-def _method(entry: Any, index: int, root: Path) -> dict[str, Any]:
-    if not isinstance(entry, dict):
-        raise SweepError(f"methods[{index}] must be a mapping with keys {list(METHOD_KEYS)}")
-    _known_keys(entry, METHOD_KEYS, f"key of methods[{index}]")
-    for key in ("name", "algo", "base"):
-        if key not in entry:
-            raise SweepError(f"methods[{index}] needs `{key}` (see docs/sweeps.md)")
-    name = _label(entry["name"], f"methods[{index}].name")
-    where = f"methods[{index}] ({name})"
-    base = "none" if entry["base"] is None else entry["base"]
-    sets = entry.get("set") or []
-    if not isinstance(sets, list) or not all(isinstance(s, str) for s in sets):
-        raise SweepError(f'{where}: `set` is a list of "key=value" strings, got {sets!r}')
-    config, text = entry.get("config"), None
+def _with_config_text(method: dict[str, Any], index: int, root: Path) -> dict[str, Any]:
+    """``method`` with ``config_text``, the text of its training YAML (None: the shipped one),
+    read relative to the sweep YAML so that a sweep folder can be moved with its configs."""
+    config, text = method["config"], None
     if config is not None:
-        # Relative to the sweep YAML, so a sweep folder can be moved with its configs.
         file = Path(config) if Path(config).is_absolute() else root / config
         try:
             text = file.read_text()
         except OSError as err:
-            raise SweepError(f"{where}: cannot read training config {file}: {err}") from err
-    counts = {  # optional: the training config's own when absent
-        k: None if entry.get(k) is None else _int(entry[k], f"{where}.{k}", 1)
-        for k in ("timesteps", "n_envs")
-    }
-    return {
-        "name": name,
-        "algo": check_choice(entry["algo"], ALGOS, f"algo of {where}", SweepError),
-        "base": check_choice(base, ["none", *sorted(VARIANTS)], f"base of {where}", SweepError),
-        **counts,
-        "config": None if config is None else str(config),
-        "config_text": text,
-        "set": list(sets),
-    }
+            raise SweepError(
+                f"methods[{index}] ({method['name']}): cannot read training config {file}: {err}"
+            ) from err
+    fields = {k: v for k, v in method.items() if k != "set"}
+    return {**fields, "config_text": text, "set": method["set"]}
 
 
 def _check_training(method: dict[str, Any], env_id: str) -> None:
