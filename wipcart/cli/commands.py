@@ -4,7 +4,6 @@ package and prints the result (:mod:`wipcart.cli` parses and reports errors)."""
 from __future__ import annotations
 
 import argparse
-import importlib
 import sys
 import time
 from pathlib import Path
@@ -20,13 +19,14 @@ def cmd_envs(args: argparse.Namespace) -> int:
     from wipcart.envs import scenarios
 
     for module in args.modules:
-        try:
-            importlib.import_module(module)
-        except Exception as err:  # the user's module: say which, no traceback
-            raise UsageError(
-                f"--import {module}: importing it raised {type(err).__name__}: {err} (a module "
-                "of the working folder needs PYTHONPATH=.)"
-            ) from err
+        scenarios.import_registering(
+            module,
+            UsageError,
+            lambda raised, module=module: (
+                f"--import {module}: importing it raised {raised} "
+                "(a module of the working folder needs PYTHONPATH=.)"
+            ),
+        )
     for env_id in ENV_IDS:
         print(env_id)
     own = scenarios.own_env_ids(UsageError)

@@ -16,7 +16,7 @@ import importlib
 import inspect
 import math
 import sys
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 from wipcart.core.checks import check_choice
@@ -289,13 +289,14 @@ def _own_spec(env_id: str, error: type[Exception]) -> Any | None:
         return None
     module, sep, name = env_id.partition(":")
     if sep:
-        try:
-            importlib.import_module(module)
-        except Exception as err:  # the user's module: say which, no traceback
-            raise error(
-                f"env id {env_id!r}: importing {module!r}, which should register {name!r}, "
-                f"raised {type(err).__name__}: {err}"
-            ) from err
+        import_registering(
+            module,
+            error,
+            lambda raised: (
+                f"env id {env_id!r}: importing {module!r}, which should register "
+                f"{name!r}, raised {raised}"
+            ),
+        )
     spec = gym.registry.get(name if sep else env_id)
     if spec is None and not sep:
         load_registered_modules(error)
@@ -303,23 +304,31 @@ def _own_spec(env_id: str, error: type[Exception]) -> Any | None:
     return spec
 
 
-def load_registered_modules(error: type[Exception] = ValueError) -> list[str]:
+def import_registering(module: str, error: type[Exception], message: Callable[[str], str]) -> None:
+    """Import ``module``, a user's or a package's that registers ids; if the import raises,
+    raise ``error`` with ``message("ExcType: text")``, naming the module and no traceback."""
+    try:
+        importlib.import_module(module)
+    except Exception as err:  # not wipcart's code: say which module, no traceback
+        raise error(message(f"{type(err).__name__}: {err}")) from err
+
+
+def load_registered_modules(error: type[Exception] = ValueError) -> None:
     """Import the modules installed packages name under :data:`ENV_ENTRY_POINT_GROUP`
-    (each registers ids of its own with ``gymnasium.register``); their names, sorted."""
+    (each registers ids of its own with ``gymnasium.register``)."""
     import importlib.metadata
 
-    modules = []
     for ep in importlib.metadata.entry_points(group=ENV_ENTRY_POINT_GROUP):
-        try:
-            importlib.import_module(ep.value)
-        except Exception as err:  # the package's module: say which, no traceback
-            owner = ep.dist.name if ep.dist else "a package"
-            raise error(
-                f"entry point {ep.name!r} of {ENV_ENTRY_POINT_GROUP} ({owner}) names the module "
-                f"{ep.value!r}, whose import raised {type(err).__name__}: {err}"
-            ) from err
-        modules.append(ep.value)
-    return sorted(modules)
+        owner = ep.dist.name if ep.dist else "a package"
+        import_registering(
+            ep.value,
+            error,
+            lambda raised, ep=ep, owner=owner: (
+                f"entry point {ep.name!r} of "
+                f"{ENV_ENTRY_POINT_GROUP} ({owner}) names the module {ep.value!r}, whose import "
+                f"raised {raised}"
+            ),
+        )
 
 
 def own_env_ids(error: type[Exception] = ValueError) -> list[tuple[str, str, int]]:
