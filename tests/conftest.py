@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import io
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -26,6 +28,27 @@ def run_episode(env, controller, seed: int, steps: int | None = None):
         if terminated or truncated:
             break
     return np.array(observations), infos, np.array(actions)
+
+
+def record_bars(monkeypatch: pytest.MonkeyPatch) -> list:
+    """Every tqdm bar :func:`wipcart.core.progress.progress_bar` makes from now on, in the
+    order made, each writing to its own StringIO instead of stderr."""
+    tqdm = pytest.importorskip("tqdm")
+    made = []
+
+    class Recorded(tqdm.tqdm):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, file=io.StringIO(), **kwargs)
+            made.append(self)
+
+    monkeypatch.setattr(tqdm, "tqdm", Recorded)
+    return made
+
+
+@pytest.fixture
+def bars(monkeypatch):
+    """The progress bars the test makes (:func:`record_bars`)."""
+    return record_bars(monkeypatch)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -108,7 +108,9 @@ def test_the_tuned_row_keeps_its_design_at_half_the_physics_step_with_d_identifi
         controller("lqr_dob_ff_tuned", other)
 
 
-def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(tmp_path, monkeypatch):
+def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(
+    tmp_path, monkeypatch, bars
+):
     pytest.importorskip("optuna")  # the tune extra; CI installs it
     # One best trial is validated, plus every feasible starting setting (here all three
     # trials are starting settings: the paper's with and without feedforward, STIFF_Q).
@@ -117,6 +119,7 @@ def test_a_tiny_search_keeps_the_papers_settings_feasible_and_ships_them(tmp_pat
     result = tune.search(
         "wipcart/PullCart-v1", trials=3, episodes=2, workers=1, validation_episodes=3, log_dir=logs
     )
+    assert [(b.desc, b.n, b.total) for b in bars] == [("tune", 3, 3)]  # a bar of the trials
     assert result["trial_log"] == str(logs / "trials_PullCart-v1.csv")
     assert (logs / "trials_PullCart-v1.csv").read_text() == result["trials_csv"]
     entry = result["entry"]
@@ -178,8 +181,10 @@ def test_a_search_for_a_robot_without_shipped_data_identifies_its_reference(caps
     # identified for that robot, as the factory does everywhere (it used to crash here).
     argv = ["tune", "--env", "wipcart/RampTraverse-v1", "--param", "body_mass_kg=31"]
     argv += ["--trials", "1", "--episodes", "1", "--validation-episodes", "1", "--workers", "1"]
-    assert main(argv) == 0
-    entry = json.loads(capsys.readouterr().out)
+    assert main([*argv, "--no-progress"]) == 0
+    captured = capsys.readouterr()
+    assert captured.err == ""  # no bar
+    entry = json.loads(captured.out)
     env = gym.make("wipcart/RampTraverse-v1", params={"body_mass_kg": 31.0})
     d, _ = identify.paper_direction(env.unwrapped.nominal_params, None)
     np.testing.assert_allclose(entry["D_identified"], np.ravel(d))

@@ -13,12 +13,17 @@ from wipcart.cli import main
 from wipcart.envs.params import nominal
 from wipcart.experiments.benchmark import plots
 
+from .conftest import record_bars
+
 
 @pytest.fixture(scope="module")
 def report(tmp_path_factory):
+    """The report's folder, its JSON and the progress bars the run made."""
     out = tmp_path_factory.mktemp("reproduction")
-    assert main(["reproduce", "--out", str(out)]) == 0
-    return out, json.loads((out / "reproduction.json").read_text())
+    with pytest.MonkeyPatch.context() as mp:
+        bars = record_bars(mp)
+        assert main(["reproduce", "--out", str(out)]) == 0
+    return out, json.loads((out / "reproduction.json").read_text()), bars
 
 
 def test_observer_estimate_settles_near_4_s_at_a_height_not_identified_on(report):
@@ -154,7 +159,36 @@ def test_the_report_gives_every_row_s_margins_and_the_rows_under_real_sensing(re
 def test_the_committed_report_is_what_reproduce_writes_now(report):
     # No clock or run-dependent field enters the report: rerun into docs/results/reproduction, the
     # committed files stay as they are unless a result moves (then regenerate them).
-    out, r = report
+    out, r, _ = report
     committed = Path(__file__).parents[1] / "docs" / "results" / "reproduction"
     assert (out / "reproduction.md").read_text() == (committed / "reproduction.md").read_text()
     assert not {k for k in r if "time" in k}
+
+
+def test_one_progress_bar_counts_every_experiment_of_the_run(report):
+    from wipcart.experiments.paper.reproduce import EXPERIMENTS
+
+    assert [(b.desc, b.n, b.total) for b in report[2]] == [
+        ("reproduce", len(EXPERIMENTS), len(EXPERIMENTS))
+    ]
+
+
+def test_no_progress_reaches_the_run_and_makes_no_bar(tmp_path, monkeypatch, bars, capfd):
+    # The experiments replaced by instant ones (the real run is the fixture's, minutes):
+    # without a bar nothing is written to stderr by the experiments' loop.
+    from wipcart.experiments.paper import reproduce
+
+    ran = []
+    fake = {name: (lambda done, name=name: ran.append(name)) for name in reproduce.EXPERIMENTS}
+    monkeypatch.setattr(reproduce, "EXPERIMENTS", fake)
+    reproduce._run_experiments(progress=False)
+    assert ran == list(fake) and bars == [] and capfd.readouterr().err == ""
+    seen = {}
+
+    def run(out, *, progress):
+        seen["progress"] = progress
+        return {"summary": {}}
+
+    monkeypatch.setattr(reproduce, "run", run)
+    assert main(["reproduce", "--out", str(tmp_path), "--no-progress"]) == 0
+    assert seen == {"progress": False}

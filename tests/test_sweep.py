@@ -327,7 +327,7 @@ def test_a_killed_worker_is_retried_and_resumes_from_its_last_checkpoint(tmp_pat
     assert (done["attempts"], done["training"]["resumed_from_step"]) == (2, sessions[1])
 
 
-def test_a_job_that_raises_is_reported_and_the_others_finish(tmp_path):
+def test_a_job_that_raises_is_reported_and_the_others_finish(tmp_path, bars):
     broken = {**BASE["methods"][0], "name": "broken", "timesteps": 128}
     broken["set"] = [*TINY, "hyperparams.not_a_hyperparameter=1"]  # only SB3 can tell
     cfg = _config(
@@ -343,9 +343,12 @@ def test_a_job_that_raises_is_reported_and_the_others_finish(tmp_path):
     assert _done(out, CLASSICAL_JOB)["status"] == "ok"
     assert result["leaderboard"]["jobs"]["failed"] == [job]
     assert "lqr_dob_ff" in result["leaderboard"]["splits"]["test"]["scenarios"][ENV]
-    # A re-run retries the failed job only.
-    again = run_sweep(cfg, str(out), num_cpus=2, progress=False)
+    assert bars == []  # progress=False
+    # A re-run retries the failed job only; its bar starts at the finished one.
+    again = run_sweep(cfg, str(out), num_cpus=2)
     assert (again["skipped"], len(again["failed"])) == (1, 1)
+    assert [(b.desc, b.initial, b.n, b.total) for b in bars] == [("sweep", 1, 2, 2)]
+    assert bars[0].postfix.endswith(", 1 failed")
     assert (_done(out, job)["attempts"], _done(out, CLASSICAL_JOB)["attempts"]) == (2, 1)
 
 

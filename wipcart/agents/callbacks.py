@@ -175,7 +175,9 @@ class EnvStepProgress(BaseCallback):
 
     def _on_training_start(self) -> None:
         done = self.model.num_timesteps * self.repeat
-        self.bar = progress_bar(self.total, unit=" env step", desc="train", initial=done)
+        self.bar = progress_bar(
+            self.total, unit=" env step", desc="train", initial=done, scale=True
+        )
 
     def _on_step(self) -> bool:
         done = self.model.num_timesteps * self.repeat

@@ -54,6 +54,17 @@ CONSTRAINTS = MARGIN_CONSTRAINTS + tuple(
 )
 
 
+def constraints_text(hard: dict[str, Any]) -> str:
+    """These constraints in words, as the tuned entry records them."""
+    return (
+        f"gain margin >= {MIN_GAIN_MARGIN_DB:g} dB and phase margin >= "
+        f"{MIN_PHASE_MARGIN_DEG:g} deg with {hard['delay_steps']} period(s) of delay; "
+        f"with {EXTRA_DELAY_STEPS} extra periods of delay and at "
+        f"sensor_noise_scale={HARD_NOISE_SCALE:g}: no failure, and RMS and safety events "
+        "<= lqr_dob_ff's on the same episodes (search and validation)"
+    )
+
+
 def add_references(hard: dict[str, Any] | None, run: Any, seeds: dict[str, list[int]]) -> None:
     """Store in ``hard`` the episode seeds by set (``tuning``, ``validation``) and
     lqr_dob_ff's totals on each set under each harder sensing, which the trials are held to."""

@@ -56,6 +56,7 @@ from wipcart.calibration.identify import paper_direction
 from wipcart.calibration.tune_settings import check_settings
 from wipcart.core.errors import UsageError, install_hint
 from wipcart.core.files import write_text_atomic
+from wipcart.core.progress import progress_bar
 from wipcart.evaluation.metrics import episode_metrics
 from wipcart.evaluation.rollout import episode_seed, rollout
 
@@ -111,6 +112,7 @@ def search(
     params: Mapping[str, float] | None = None,
     validation_episodes: int = VALIDATION_EPISODES,
     log_dir: Path | None = None,
+    progress: bool = True,
 ) -> dict[str, Any]:
     """Run the search for ``env_id``; return the data entry and the trial log (see module doc).
 
@@ -119,6 +121,7 @@ def search(
     ``log_dir/trials_<env>.csv`` (e.g. ``trials_PullCart-v1.csv``, replacing an earlier one;
     its path is returned as ``trial_log``); the folder is made once the inputs are checked,
     before the search, so that a ``log_dir`` that cannot be one fails in seconds.
+    ``progress`` shows a bar of the trials on stderr.
     """
     try:
         import optuna
@@ -163,6 +166,7 @@ def search(
             hard=hard,
             reference=reference,
             check_seeds=check_seeds,
+            progress=progress,
         )
     finally:
         if pool:
@@ -191,13 +195,16 @@ def _study(
     hard: dict[str, Any] | None,
     reference: dict[str, float],
     check_seeds: list[int],
+    progress: bool,
 ) -> tuple[list[Any], dict[str, Any]]:
     """Optuna's study from the starting settings, then the validation of its best feasible
     trials; return the complete trials and what the search record keeps of the outcome."""
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = optuna.create_study(direction="minimize", sampler=optuna.samplers.TPESampler(seed=seed))
     starts = _enqueue_starts(study, robot["paper_q"])
-    study.optimize(_objective(robot, run, reference, hard), n_trials=trials)
+    with progress_bar(trials, unit=" trial", desc="tune", enabled=progress) as bar:
+        count = [lambda *_: bar.update(1)]  # one per trial finished
+        study.optimize(_objective(robot, run, reference, hard), n_trials=trials, callbacks=count)
     complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
     done = [t for t in complete if t.user_attrs["robust"]]
     feasible = [t for t in done if max(t.user_attrs["constraints"]) <= 0]
@@ -367,16 +374,7 @@ def _constraints_text(hard: dict[str, Any] | None) -> str:
         "torque saturation <= 1 % of steps; stable for gains x0.5-2 and one period of "
         "delay; the same (but stability) on the validation episodes"
     )
-    if hard is None:
-        return text
-    h = hard_sensing
-    return (
-        f"{text}; gain margin >= {h.MIN_GAIN_MARGIN_DB:g} dB and phase margin >= "
-        f"{h.MIN_PHASE_MARGIN_DEG:g} deg with {hard['delay_steps']} period(s) of delay; "
-        f"with {h.EXTRA_DELAY_STEPS} extra periods of delay and at "
-        f"sensor_noise_scale={h.HARD_NOISE_SCALE:g}: no failure, and RMS and safety events "
-        "<= lqr_dob_ff's on the same episodes (search and validation)"
-    )
+    return text if hard is None else f"{text}; {hard_sensing.constraints_text(hard)}"
 
 
 def _settings(trial: Any) -> dict[str, Any]:

@@ -160,6 +160,7 @@ def _add_throughput(sub: Any) -> None:
 def _add_reproduce(sub: Any) -> None:
     p = _command(sub, "reproduce", "run the paper's experiments; write a report")
     p.add_argument("--out", default="reproduction", help="output directory")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=c.cmd_reproduce)
 
 
@@ -281,7 +282,7 @@ def _add_sweep(sub: Any) -> None:
         "--address", default=None, help="Ray cluster address (default: RAY_ADDRESS or local)"
     )
     p.add_argument("--num-cpus", type=int, default=None, help="CPUs of a local Ray (default: all)")
-    p.add_argument("--no-progress", action="store_true", help="no progress line")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=c.cmd_sweep)
 
 
@@ -331,6 +332,7 @@ def _add_tune(sub: Any) -> None:
     )
     p.add_argument("--out", default=None, help="directory for the trial log (CSV)")
     p.add_argument("--write", action="store_true", help="store the result in the shipped data")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=c.cmd_tune)
 
 

@@ -13,6 +13,7 @@ from typing import Any
 from wipcart.core.checks import parse_float_values, parse_yaml_values
 from wipcart.core.errors import UsageError
 from wipcart.core.files import json_text, write_text_atomic
+from wipcart.core.tables import text_table
 from wipcart.envs.scenarios import ENV_IDS
 
 
@@ -30,9 +31,9 @@ def cmd_envs(args: argparse.Namespace) -> int:
     for env_id in ENV_IDS:
         print(env_id)
     own = scenarios.own_env_ids(UsageError)
-    width = max((len(env_id) for env_id, _, _ in own), default=0)
-    for env_id, scenario, version in own:
-        print(f"{env_id:<{width}}  your own: scenario {scenario}, version {version}")
+    rows = [(env_id, f"your own: scenario {s}, version {v}") for env_id, s, v in own]
+    for line in text_table(rows):
+        print(line)
     return 0
 
 
@@ -56,9 +57,8 @@ def cmd_controllers(args: argparse.Namespace) -> int:
         ("path/to/file.py:make", "the same from a file that need not be installed"),
         ("LABEL=SPEC", "any of the above under the name LABEL in the results"),
     ]
-    width = max(len(name) for name, _ in rows)
-    for name, about in rows:
-        print(f"{name:<{width}}  {about}")
+    for line in text_table(rows):
+        print(line)
     return 0
 
 
@@ -101,7 +101,7 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     from wipcart.experiments.paper import reproduce
 
     start = time.perf_counter()
-    result = reproduce.run(args.out)
+    result = reproduce.run(args.out, progress=not args.no_progress)
     print(json_text(result["summary"]))
     elapsed = time.perf_counter() - start
     print(
@@ -277,6 +277,7 @@ def cmd_tune(args: argparse.Namespace) -> int:
         params=parse_float_values(args.param, "--param"),
         **{n: v for n, v in counts.items() if not isinstance(v, TuneDefault)},  # else its own
         log_dir=Path(args.out) if args.out else None,
+        progress=not args.no_progress,
     )
     if args.write:
         tune.write_entry(result["entry"])

@@ -15,9 +15,10 @@ same command skips what is there. Controllers are given as specs
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import json
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -89,6 +90,7 @@ def benchmark(
     progress: bool = True,
     env_kwargs: Mapping[str, Any] | None = None,
     figures: bool = True,
+    bar: Any = None,
 ) -> dict[str, Any]:
     """Run (or resume) the paired benchmark; write the result files; return the summary.
 
@@ -96,6 +98,9 @@ def benchmark(
     ``action_delay_steps`` for a robustness test); the controllers are built for the
     env's nominal robot, so they do not know of them. ``figures=False`` skips the
     distribution and example-episode figures (a robustness grid draws its own).
+    ``progress`` shows a bar of the episodes (envs x controllers x ``episodes``, those
+    done before counted as done) on stderr; a ``bar`` given (a robustness grid's, of
+    :func:`~wipcart.core.progress.progress_bar`) counts them instead and stays open.
     """
     env_ids = list(env_ids)
     controllers = list(controllers)
@@ -129,7 +134,9 @@ def benchmark(
         for i in range(episodes)
         if (name, env_id, i) not in done
     ]
-    _run(tasks, rows, out, names, workers=workers, progress=progress)
+    total = len(env_ids) * len(names) * episodes
+    with _counting(bar, total, done=total - len(tasks), enabled=progress) as counter:
+        _run(tasks, rows, out, names, workers=workers, bar=counter)
     wanted = [r for r in rows if r["controller"] in names and int(r["episode"]) < episodes]
     summary = benchmark_summary(wanted, names, env_ids)
     summary["settings"] = settings
@@ -182,11 +189,10 @@ def _run(
     names: list[str],
     *,
     workers: int,
-    progress: bool,
+    bar: Any,
 ) -> None:
     if not tasks:
         return
-    bar = _progress(len(tasks), progress)
     pending_write = 0
 
     def collect(result: dict[str, Any]) -> None:
@@ -214,8 +220,17 @@ def _run(
                     collect(result)
     finally:
         write_csv(out / "episodes.csv", rows, names)
-        bar.close()
 
 
-def _progress(total: int, enabled: bool) -> Any:
-    return progress_bar(total, unit="episode", desc="benchmark", enabled=enabled)
+@contextlib.contextmanager
+def _counting(bar: Any, total: int, *, done: int, enabled: bool) -> Iterator[Any]:
+    """The bar a run's episodes count on: ``bar`` moved past the ``done`` ones and left
+    open, or without one the run's own bar of ``total`` episodes, closed at the end."""
+    if bar is not None:
+        bar.update(done)
+        yield bar
+        return
+    with progress_bar(
+        total, unit=" episode", desc="benchmark", enabled=enabled, initial=done
+    ) as own:
+        yield own

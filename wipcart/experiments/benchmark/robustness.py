@@ -19,9 +19,11 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from wipcart.core.files import json_text, write_text_atomic
+from wipcart.core.progress import progress_bar
+from wipcart.core.tables import markdown_table
 from wipcart.experiments.benchmark import harness
 from wipcart.experiments.benchmark.plots import save_figure
-from wipcart.experiments.benchmark.specs import BenchmarkError
+from wipcart.experiments.benchmark.specs import BenchmarkError, controller_name
 
 NOISE_SCALES: tuple[float, ...] = (0.0, 0.5, 1.0, 2.0, 4.0)
 DELAYS: tuple[int, ...] = (0, 1, 2, 3)
@@ -46,14 +48,17 @@ def run(
     delays: Sequence[int] = DELAYS,
 ) -> dict[str, Any]:
     """Benchmark ``controllers`` on every cell of ``noise_scales`` x ``delays`` per env;
-    write ``robustness.json``, ``robustness.md`` and a figure per env; return the grid."""
+    write ``robustness.json``, ``robustness.md`` and a figure per env; return the grid.
+    ``progress``: one bar on stderr of every episode of the grid (envs x cells x
+    controllers x ``episodes``)."""
     if not noise_scales or not delays:
         raise BenchmarkError("the grid needs at least one noise scale and one delay")
     out = Path(out_dir)
     grid: dict[str, Any] = {
         "settings": {
             "env_ids": list(env_ids),
-            "controllers": list(controllers),
+            # Their names in the results (as a benchmark's settings): a LABEL=SPEC is LABEL.
+            "controllers": [controller_name(c) for c in controllers],
             "episodes": episodes,
             "split": split,
             "seed": seed,
@@ -62,25 +67,28 @@ def run(
         },
         "envs": {},
     }
-    for env_id in env_ids:
-        short = env_id.split("/")[-1]
-        cells = {}
-        for s in noise_scales:
-            for d in delays:
-                summary = harness.benchmark(
-                    [env_id],
-                    controllers,
-                    episodes=episodes,
-                    split=split,
-                    out_dir=out / short / cell_name(s, d),
-                    workers=workers,
-                    seed=seed,
-                    progress=progress,
-                    env_kwargs={"sensor_noise_scale": s, "action_delay_steps": d},
-                    figures=False,
-                )
-                cells[cell_name(s, d)] = _cell(summary["envs"][env_id]["controllers"])
-        grid["envs"][env_id] = cells
+    total = len(env_ids) * len(noise_scales) * len(delays) * len(controllers) * episodes
+
+    def cell(env_id: str, noise_scale: float, delay_steps: int, bar: Any) -> dict[str, Any]:
+        summary = harness.benchmark(
+            [env_id],
+            controllers,
+            episodes=episodes,
+            split=split,
+            out_dir=out / env_id.split("/")[-1] / cell_name(noise_scale, delay_steps),
+            workers=workers,
+            seed=seed,
+            env_kwargs={"sensor_noise_scale": noise_scale, "action_delay_steps": delay_steps},
+            figures=False,
+            bar=bar,
+        )
+        return _cell(summary["envs"][env_id]["controllers"])
+
+    with progress_bar(total, unit=" episode", desc="robustness", enabled=progress) as bar:
+        for env_id in env_ids:
+            grid["envs"][env_id] = {
+                cell_name(s, d): cell(env_id, s, d, bar) for s in noise_scales for d in delays
+            }
     write_text_atomic(out / "robustness.json", json_text(grid))
     write_text_atomic(out / "robustness.md", markdown(grid))
     grid["figures"] = [figure(grid, env_id, out) for env_id in env_ids]
@@ -109,23 +117,20 @@ def markdown(grid: dict[str, Any]) -> str:
         "share of failed episodes, at `sensor_noise_scale` (rows; 0 = the true state, 1 = "
         "the datasheet's sensors) and `action_delay_steps` (columns; control periods).",
     ]
+    header = ["noise scale", *(f"delay {d}" for d in s["delays"])]
     for env_id, cells in grid["envs"].items():
         for name in s["controllers"]:
-            lines += [
-                "",
-                f"### {env_id}: `{name}`",
-                "",
-                "| noise scale | " + " | ".join(f"delay {d}" for d in s["delays"]) + " |",
-                "|---|" + "---|" * len(s["delays"]),
+            rows = [
+                ["0 (true state)" if scale == 0 else f"{scale:g}"]
+                + [_cell_text(cells[cell_name(scale, d)][name]) for d in s["delays"]]
+                for scale in s["noise_scales"]
             ]
-            for scale in s["noise_scales"]:
-                label = "0 (true state)" if scale == 0 else f"{scale:g}"
-                row = []
-                for d in s["delays"]:
-                    c = cells[cell_name(scale, d)][name]
-                    row.append(f"{c['rms_tracking_error_m']:.3f} ({100 * c['failure_rate']:.0f} %)")
-                lines.append(f"| {label} | " + " | ".join(row) + " |")
+            lines += ["", f"### {env_id}: `{name}`", "", markdown_table(header, rows)]
     return "\n".join(lines) + "\n"
+
+
+def _cell_text(c: dict[str, float]) -> str:
+    return f"{c['rms_tracking_error_m']:.3f} ({100 * c['failure_rate']:.0f} %)"
 
 
 def figure(grid: dict[str, Any], env_id: str, out: Path) -> str:

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from wipcart.core.tables import markdown_table
 from wipcart.evaluation.metrics import FAILURE_ERROR_M
 from wipcart.experiments.stats import paired as stats
 from wipcart.experiments.stats.seeds import cvar
@@ -20,6 +21,18 @@ SUMMARY_METRICS = (
     "failed",
     "fell",
     "energy_n2m2s",
+)
+SUMMARY_HEADER = (
+    "controller",
+    "RMS error [m]",
+    "IQM RMS [m]",
+    "CVaR 90 % RMS [m]",
+    "final error [m]",
+    "failures",
+    "safety events / ep (missed bumps, false alarms)",
+    "energy",
+    "Δ RMS vs ref [m]",
+    "P(better than ref)",
 )
 
 
@@ -94,31 +107,8 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             "",
             f"### {env_id}",
             "",
-            "| controller | RMS error [m] | IQM RMS [m] | CVaR 90 % RMS [m] | final error [m] "
-            "| failures | safety events / ep (missed bumps, false alarms) | energy "
-            "| Δ RMS vs ref [m] | P(better than ref) |",
-            "|---|---|---|---|---|---|---|---|---|---|",
+            markdown_table(SUMMARY_HEADER, _summary_rows(env_res, ref)),
         ]
-        for name, res in env_res["controllers"].items():
-            rms = res["rms_tracking_error_m"]
-            cmp_ = env_res["comparisons"].get(name, {}).get("rms_tracking_error_m")
-            delta = (
-                f"{cmp_['mean_difference']:+.3f} [{cmp_['difference_ci_low']:+.3f}, "
-                f"{cmp_['difference_ci_high']:+.3f}]"
-                if cmp_
-                else "reference"
-                if name == ref
-                else "-"
-            )
-            poi = f"{cmp_['probability_of_improvement']:.2f}" if cmp_ else "-"
-            lines.append(
-                f"| `{name}` | {_ci(rms)} | {rms['iqm']:.3f} | {res['rms_cvar90_m']:.3f} | "
-                f"{_ci(res['final_tracking_error_m'])} | "
-                f"{round(res['failure_rate'] * res['episodes'])}/{res['episodes']} | "
-                f"{res['safety_events']['mean']:.2f} ({res['collisions_missed']['mean']:.2f}, "
-                f"{res['false_alarms']['mean']:.2f}) | {res['energy_n2m2s']['mean']:.0f} | "
-                f"{delta} | {poi} |"
-            )
         paired = [
             f"`{name}` {f['only_candidate']} / {f['only_baseline']} (p = {f['p_value']:.2g})"
             for name, cmp_ in env_res["comparisons"].items()
@@ -132,6 +122,38 @@ def summary_markdown(summary: dict[str, Any]) -> str:
             ]
         lines += _safety_lines(env_res["comparisons"], ref)
     return "\n".join(lines) + "\n"
+
+
+def _summary_rows(env_res: dict[str, Any], ref: str) -> list[list[str]]:
+    """One row per controller of an env's table (:data:`SUMMARY_HEADER`)."""
+    rows = []
+    for name, res in env_res["controllers"].items():
+        rms = res["rms_tracking_error_m"]
+        cmp_ = env_res["comparisons"].get(name, {}).get("rms_tracking_error_m")
+        delta = (
+            f"{cmp_['mean_difference']:+.3f} [{cmp_['difference_ci_low']:+.3f}, "
+            f"{cmp_['difference_ci_high']:+.3f}]"
+            if cmp_
+            else "reference"
+            if name == ref
+            else "-"
+        )
+        rows.append(
+            [
+                f"`{name}`",
+                _ci(rms),
+                f"{rms['iqm']:.3f}",
+                f"{res['rms_cvar90_m']:.3f}",
+                _ci(res["final_tracking_error_m"]),
+                f"{round(res['failure_rate'] * res['episodes'])}/{res['episodes']}",
+                f"{res['safety_events']['mean']:.2f} ({res['collisions_missed']['mean']:.2f}, "
+                f"{res['false_alarms']['mean']:.2f})",
+                f"{res['energy_n2m2s']['mean']:.0f}",
+                delta,
+                f"{cmp_['probability_of_improvement']:.2f}" if cmp_ else "-",
+            ]
+        )
+    return rows
 
 
 def _safety_lines(comparisons: dict[str, Any], ref: str) -> list[str]:

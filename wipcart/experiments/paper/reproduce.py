@@ -32,6 +32,7 @@ from wipcart.baselines.observer import SETTLING_FRACTION
 from wipcart.calibration import identify
 from wipcart.calibration.factory import controller
 from wipcart.core.files import json_text, write_text_atomic
+from wipcart.core.progress import progress_bar
 from wipcart.core.version import __version__
 from wipcart.evaluation.metrics import episode_metrics, match_bumps, steady_steps
 from wipcart.evaluation.rollout import Trace, episode_seed, rollout
@@ -388,23 +389,47 @@ def gap_experiment() -> dict[str, dict[str, float]]:
     return rows
 
 
-def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
-    """Run all experiments, write ``reproduction.json``, ``reproduction.md`` and figures.
+# The experiments of a run, in the order they run (each name is a key of the result; the
+# detector under other sensing reads the ideal one's).
+EXPERIMENTS: dict[str, Any] = {
+    "observer": lambda done: observer_experiment(),
+    "ramp": lambda done: compare_experiment("wipcart/RampTraverse-v2"),
+    "cart_ramp": lambda done: compare_experiment("wipcart/PushCartRamp-v2"),
+    "detector": lambda done: detector_experiment(),
+    "detector_sensing": lambda done: detector_sensing(done["detector"]),
+    "gap": lambda done: gap_experiment(),
+    "calibration": lambda done: calibration(),
+    "sensing_rows": lambda done: sensing_rows(),
+    "margins": lambda done: loop_margins(),
+}
+
+
+def _run_experiments(*, progress: bool) -> dict[str, Any]:
+    """The result of each of :data:`EXPERIMENTS` by name; ``progress``: a bar of them."""
+    done: dict[str, Any] = {}
+    total = len(EXPERIMENTS)
+    with progress_bar(total, unit=" experiment", desc="reproduce", enabled=progress) as bar:
+        for name, experiment in EXPERIMENTS.items():
+            done[name] = experiment(done)
+            bar.update(1)
+    return done
+
+
+def run(out_dir: str | os.PathLike[str], *, progress: bool = True) -> dict[str, Any]:
+    """Run all experiments, write ``reproduction.json``, ``reproduction.md`` and figures;
+    ``progress`` shows a bar of the experiments on stderr.
 
     Nothing of the run's clock enters the files: rerun into the committed folder, they
     change only if a result does."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    obs = observer_experiment()
-    ramp = compare_experiment("wipcart/RampTraverse-v2")
-    cart = compare_experiment("wipcart/PushCartRamp-v2")
+    done = _run_experiments(progress=progress)
+    obs, ramp, cart, det, gap, cal = (
+        done[k] for k in ("observer", "ramp", "cart_ramp", "detector", "gap", "calibration")
+    )
     cart_break = {
         name: breakaway(cart["_traces"][name]) for name in ("lqr_dob_ff", "lqr_dob_ff_handforce")
     }
-    det = detector_experiment()
-    det_sensing = detector_sensing(det)
-    gap = gap_experiment()
-    cal = calibration()
     steady = {f"ramp_error_{k}_m": v["steady_error_m"] for k, v in ramp["rows"].items()}
     steady |= {
         f"cart_ramp_steady_error_{k}_m": v["steady_error_m"] for k, v in cart["rows"].items()
@@ -433,8 +458,8 @@ def run(out_dir: str | os.PathLike[str]) -> dict[str, Any]:
         "cart_ramp": {**_public(cart), "breakaway": cart_break},
         "detector": _public(det),
         "gap": gap,
-        "sensing": {"rows": sensing_rows(), "detector": det_sensing},
-        "margins": loop_margins(),
+        "sensing": {"rows": done["sensing_rows"], "detector": done["detector_sensing"]},
+        "margins": done["margins"],
         "gap_seeds": GAP_SEEDS,
         "calibration": cal,
         "figures": figures,

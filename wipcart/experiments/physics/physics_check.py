@@ -23,6 +23,7 @@ import numpy as np
 from wipcart.core.checks import check_choice
 from wipcart.core.errors import UsageError
 from wipcart.core.files import write_text_atomic
+from wipcart.core.tables import markdown_table
 from wipcart.experiments.benchmark.specs import controller_name
 from wipcart.experiments.physics import grip_event
 from wipcart.experiments.physics.physics_runs import (
@@ -134,36 +135,42 @@ def table_markdown(
     reference = _reference(runs, base, reference_release)
     ref_rank = _ranking(compare(reference, reference, rule))
     controllers = list(reference["rows"])
-    head = "| MuJoCo | setting | steps/s | " + " | ".join(controllers) + " | ranking | converged |"
-    lines = [head, "|" + "---|" * (len(controllers) + 5)]
+    table = []
     for run in runs:
         rows = compare(run, reference, rule)
-        cells = [_cell(rows[c]) for c in controllers]
         same = _ranking(rows) == ref_rank
         ok = same and all(r["converged"] for r in rows.values())
-        lines.append(
-            f"| {run['mujoco']} | {run['setting']} | {_rate(run)} | "
-            + " | ".join(cells)
-            + f" | {'same' if same else 'changed'} | {'yes' if ok else 'no'} |"
+        table.append(
+            [
+                run["mujoco"],
+                run["setting"],
+                _rate(run),
+                *(_cell(rows[c]) for c in controllers),
+                "same" if same else "changed",
+                "yes" if ok else "no",
+            ]
         )
-    return "\n".join(lines)
+    header = ["MuJoCo", "setting", "steps/s", *controllers, "ranking", "converged"]
+    return markdown_table(header, table)
 
 
 def peaks_markdown(runs: Sequence[Mapping[str, Any]], base: str) -> str:
     """The peak grip force's quantiles (N) per run of ``base`` and controller row."""
     runs = [run for run in runs if run["base"] == base]
     controllers = list(runs[0]["rows"])
-    lines = [
-        "| MuJoCo | setting | " + " | ".join(controllers) + " |",
-        "|" + "---|" * (len(controllers) + 2),
+    rule = next(iter(GRIP_RULES))
+    rows = [
+        [
+            run["mujoco"],
+            run["setting"],
+            *(
+                " / ".join(f"{v:.0f}" for v in _pooled(run, c, rule)["peak_grip_q50_q90_q99_n"])
+                for c in controllers
+            ),
+        ]
+        for run in runs
     ]
-    for run in runs:
-        cells = []
-        for c in controllers:
-            q = _pooled(run, c, next(iter(GRIP_RULES)))["peak_grip_q50_q90_q99_n"]
-            cells.append(" / ".join(f"{v:.0f}" for v in q))
-        lines.append(f"| {run['mujoco']} | {run['setting']} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    return markdown_table(["MuJoCo", "setting", *controllers], rows)
 
 
 def _refuse_other_runs(out: Path, episodes: Sequence[tuple[str, int]], controllers: list[str]):

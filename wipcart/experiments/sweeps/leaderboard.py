@@ -22,6 +22,7 @@ import numpy as np
 
 from wipcart.core.errors import UsageError
 from wipcart.core.files import json_text, write_text_atomic
+from wipcart.core.tables import markdown_table
 from wipcart.experiments.benchmark.results import read_csv
 from wipcart.experiments.benchmark.summary import REFERENCE_CONTROLLER
 from wipcart.experiments.stats import seeds as agg
@@ -32,6 +33,29 @@ N_RESAMPLES = 2000
 BOOTSTRAP_SEED = 0
 RMS, ENERGY = "rms_tracking_error_m", "energy_n2m2s"
 METRICS = (RMS, "failed", "safety_events", "collisions_missed", "false_alarms", ENERGY)
+# The columns of a scenario's table (a stressed sweep adds its failure rate under stress)
+# and of a paired comparison's.
+SCENARIO_COLUMNS = (
+    "controller",
+    "seeds",
+    "mean RMS (m) [95 % CI]",
+    "IQM RMS (m) [95 % CI]",
+    "per-seed mean (m)",
+    "failure rate",
+    "CVaR 90 % (m)",
+    "safety events / ep",
+    "missed bumps / false alarms per ep",
+    "energy (N² m² s)",
+)
+VERSUS_COLUMNS = ("improvement [95 % CI]", "per seed", "energy ratio", "P(better)")
+AGGREGATE_COLUMNS = (
+    "controller",
+    "scenarios",
+    "IQM [95 % CI]",
+    "mean [95 % CI]",
+    "failure rate",
+    "safety events / ep",
+)
 
 
 def write_leaderboard(sweep_dir: str | Path) -> dict[str, Any]:
@@ -297,28 +321,28 @@ def _ids(job_ids: list[str]) -> str:
     return f" ({', '.join(job_ids)})" if job_ids else ""
 
 
-def _versus_cells(c: dict[str, Any]) -> str:
-    """Improvement [CI], per seed and energy ratio of a paired comparison, as table cells."""
+def _versus_cells(c: dict[str, Any]) -> list[str]:
+    """Improvement [CI], per seed, energy ratio and P(better) of a paired comparison: the
+    table cells."""
     per = ", ".join(f"{k}: {_pct(v)}" for k, v in c["relative_improvement_per_seed"].items())
     gain = _pct(c["relative_improvement"], c["relative_improvement_ci"])
-    return f"{gain} | {per} | {_f(c['energy_ratio'], 2)} | {_f(c['p_better'], 2)}"
+    return [gain, per, _f(c["energy_ratio"], 2), _f(c["p_better"], 2)]
 
 
 def _versus_base_lines(ranked: list[tuple[str, dict[str, Any]]]) -> list[str]:
     rows = [(n, s) for n, s in ranked if "vs_base" in s]
     if not rows:
         return []
-    lines = [
+    return [
         "",
         "Paired with each learned method's own base controller on the same episodes (the "
         "same statistics as against the reference).",
         "",
-        "| controller | base | improvement [95 % CI] | per seed | energy ratio | P(better) |",
-        "|---|---|---|---|---|---|",
+        markdown_table(
+            ["controller", "base", *VERSUS_COLUMNS],
+            [[name, f"`{s['vs_base']['base']}`", *_versus_cells(s["vs_base"])] for name, s in rows],
+        ),
     ]
-    for name, s in rows:
-        lines.append(f"| {name} | `{s['vs_base']['base']}` | {_versus_cells(s['vs_base'])} |")
-    return lines
 
 
 def leaderboard_markdown(board: dict[str, Any]) -> str:
@@ -363,30 +387,16 @@ def _scenario_lines(
     st, ref = board["settings"], board["reference"]
     ranked = sorted(ctrls.items(), key=lambda kv: kv[1]["mean_rms_m"])
     stressed = any("stress_failure_rate" in s for s in ctrls.values())
+    stress_column = [f"failure rate under {_stress_label(st['stress'])}"] if stressed else []
     lines = [
         "",
         f"### {env_id}",
         "",
-        "| controller | seeds | mean RMS (m) [95 % CI] | IQM RMS (m) [95 % CI] | "
-        "per-seed mean (m) | failure rate | CVaR 90 % (m) | safety events / ep | "
-        "missed bumps / false alarms per ep | energy (N² m² s) |"
-        + (f" failure rate under {_stress_label(st['stress'])} |" if stressed else ""),
-        "|---|---|---|---|---|---|---|---|---|---|" + ("---|" if stressed else ""),
+        markdown_table(
+            [*SCENARIO_COLUMNS, *stress_column],
+            [_scenario_row(name, s, st["seeds"], stressed=stressed) for name, s in ranked],
+        ),
     ]
-    for name, s in ranked:
-        seeds = ", ".join(f"{k}: {_f(v)}" for k, v in s["seed_mean_rms_m"].items())
-        # A seed whose job failed is missing from the row: the row says so.
-        short = s["training_seeds"] and len(s["training_seeds"]) < len(st["seeds"])
-        count = f"{s['seeds']} of {len(st['seeds'])}" if short else s["seeds"]
-        lines.append(
-            f"| {name} | {count} | {_ci(s['mean_rms_m'], s['mean_rms_ci_m'])} | "
-            f"{_ci(s['iqm_rms_m'], s['iqm_rms_ci_m'])} | {seeds} | "
-            f"{_f(s['failure_rate'])} | {_f(s['cvar90_rms_m'])} | "
-            f"{_f(s['safety_events_per_episode'], 2)} | "
-            f"{_f(s['missed_bumps_per_episode'], 2)} / "
-            f"{_f(s['false_alarms_per_episode'], 2)} | {_f(s['energy_n2m2s'], 1)} |"
-            + (f" {_f(s.get('stress_failure_rate'))} |" if stressed else "")
-        )
     vs = [(n, s) for n, s in ranked if "vs_reference" in s]
     if vs:
         lines += [
@@ -397,16 +407,41 @@ def _scenario_lines(
             "paired episodes; "
             "normalised score (RMS / reference's RMS, per episode).",
             "",
-            "| controller | improvement [95 % CI] | per seed | energy ratio | "
-            "P(better) | normalised mean / IQM |",
-            "|---|---|---|---|---|---|",
+            markdown_table(
+                ["controller", *VERSUS_COLUMNS, "normalised mean / IQM"],
+                [
+                    [
+                        name,
+                        *_versus_cells(s["vs_reference"]),
+                        f"{_f(s['normalized_score_mean'])} / {_f(s['normalized_score_iqm'])}",
+                    ]
+                    for name, s in vs
+                ],
+            ),
         ]
-        for name, s in vs:
-            lines.append(
-                f"| {name} | {_versus_cells(s['vs_reference'])} | "
-                f"{_f(s['normalized_score_mean'])} / {_f(s['normalized_score_iqm'])} |"
-            )
     return lines + _versus_base_lines(ranked)
+
+
+def _scenario_row(
+    name: str, s: dict[str, Any], seeds: list[int], *, stressed: bool
+) -> list[object]:
+    """One controller's row of a scenario's table (:data:`SCENARIO_COLUMNS`)."""
+    per_seed = ", ".join(f"{k}: {_f(v)}" for k, v in s["seed_mean_rms_m"].items())
+    # A seed whose job failed is missing from the row: the row says so.
+    short = s["training_seeds"] and len(s["training_seeds"]) < len(seeds)
+    row = [
+        name,
+        f"{s['seeds']} of {len(seeds)}" if short else s["seeds"],
+        _ci(s["mean_rms_m"], s["mean_rms_ci_m"]),
+        _ci(s["iqm_rms_m"], s["iqm_rms_ci_m"]),
+        per_seed,
+        _f(s["failure_rate"]),
+        _f(s["cvar90_rms_m"]),
+        _f(s["safety_events_per_episode"], 2),
+        f"{_f(s['missed_bumps_per_episode'], 2)} / {_f(s['false_alarms_per_episode'], 2)}",
+        _f(s["energy_n2m2s"], 1),
+    ]
+    return row + ([_f(s.get("stress_failure_rate"))] if stressed else [])
 
 
 def _aggregate_lines(part: dict[str, Any], ref: str) -> list[str]:
@@ -421,17 +456,18 @@ def _aggregate_lines(part: dict[str, Any], ref: str) -> list[str]:
         "one scenario's, can leave it unchanged: read it beside the failure rate and "
         "the safety events (means over the scenarios' episodes).",
         "",
-        "| controller | scenarios | IQM [95 % CI] | mean [95 % CI] | failure rate | "
-        "safety events / ep |",
-        "|---|---|---|---|---|---|",
     ]
+    table = []
     for name, a in sorted(part["aggregate"].items(), key=lambda kv: kv[1]["normalized_mean"]):
         rows = [part["scenarios"][env_id][name] for env_id in a["scenarios"]]
-        lines.append(
-            f"| {name} | {len(a['scenarios'])} | "
-            f"{_ci(a['normalized_iqm'], a['normalized_iqm_ci'])} | "
-            f"{_ci(a['normalized_mean'], a['normalized_mean_ci'])} | "
-            f"{_f(float(np.mean([r['failure_rate'] for r in rows])))} | "
-            f"{_f(float(np.mean([r['safety_events_per_episode'] for r in rows])), 2)} |"
+        table.append(
+            [
+                name,
+                len(a["scenarios"]),
+                _ci(a["normalized_iqm"], a["normalized_iqm_ci"]),
+                _ci(a["normalized_mean"], a["normalized_mean_ci"]),
+                _f(float(np.mean([r["failure_rate"] for r in rows]))),
+                _f(float(np.mean([r["safety_events_per_episode"] for r in rows])), 2),
+            ]
         )
-    return lines
+    return [*lines, markdown_table(AGGREGATE_COLUMNS, table)]

@@ -18,7 +18,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import math
 import os
 import shutil
 import socket
@@ -31,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from wipcart.core.errors import install_hint
+from wipcart.core.progress import progress_bar
 from wipcart.experiments.sweeps.leaderboard import write_leaderboard
 from wipcart.experiments.sweeps.sweep_config import (
     CHECKPOINT_MODEL,
@@ -71,7 +71,8 @@ def run_sweep(
     num_cpus : int, optional
         CPUs of the in-process Ray (default all); a job takes one.
     progress : bool, default True
-        A live status line on stderr, and failed jobs' errors at the end.
+        A progress bar of the jobs on stderr (those finished before counted as done; the
+        jobs running and failed beside it), and failed jobs' errors at the end.
 
     Returns
     -------
@@ -105,9 +106,7 @@ def run_sweep(
         write_settings(out, cfg, Path(config_path))
         if todo:
             command = f"wipcart sweep {config_path} --out {out_dir}"
-            new = _drive(
-                ray, todo, out, command, progress=progress, total=len(jobs), records=records
-            )
+            new = _drive(ray, todo, out, command, progress=progress, total=len(jobs))
             records.update(new)
     finally:
         if started:
@@ -178,7 +177,6 @@ def _drive(
     *,
     progress: bool,
     total: int,
-    records: dict[str, dict[str, Any]],
 ) -> dict[str, dict[str, Any]]:
     from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
 
@@ -190,8 +188,11 @@ def _drive(
     )
     remote = ray.remote(num_cpus=1, max_calls=1, max_retries=WORKER_RETRIES)(_run_job)
     tag = hashlib.sha256(str(out).encode()).hexdigest()[:8]  # this sweep's, on every node
-    queue, pending, shown = list(todo), {}, ""
+    queue, pending = list(todo), {}
     new: dict[str, dict[str, Any]] = {}
+    bar = progress_bar(
+        total, unit=" job", desc="sweep", enabled=progress, initial=total - len(todo)
+    )
     try:
         while queue or pending:
             # No more jobs in flight than CPUs: a job blocked in ray.get (sending files home)
@@ -210,29 +211,13 @@ def _drive(
                     record.update(status="failed", error=str(err))
                     record = ray.get(sink.finish.remote(job["job_id"], record))
                 new[job["job_id"]] = record
-            line = _status({**records, **new}, total, ray.get(sink.running.remote()), slots)
-            if progress and line != shown:  # one line on stderr, overwritten
-                sys.stderr.write("\r" + line.ljust(len(shown)))
-                sys.stderr.flush()
-                shown = line
+                bar.update(1)
+            failed = sum(r["status"] != "ok" for r in new.values())
+            bar.set_postfix_str(f"{ray.get(sink.running.remote())} running, {failed} failed")
     finally:
-        if shown:
-            sys.stderr.write("\n")
+        bar.close()
         ray.kill(sink)
     return new
-
-
-def _status(records: dict[str, dict[str, Any]], total: int, running: int, slots: int) -> str:
-    """The progress line: done, running, failed of total, and time left."""
-    failed = sum(r["status"] != "ok" for r in records.values())
-    left = total - len(records)
-    line = f"sweep: {len(records) - failed} done, {running} running, {failed} failed of {total}"
-    walls = [r["wall_time_s"] for r in records.values() if r.get("wall_time_s") is not None]
-    if walls and left:
-        # Jobs run `slots` at a time; the mean of finished jobs stands for the rest.
-        s = round(sum(walls) / len(walls) * math.ceil(left / slots))
-        line += f"; time left ~{s // 3600}:{s % 3600 // 60:02d}:{s % 60:02d}"
-    return line
 
 
 def _run_job(job: dict[str, Any], sink: Any, command: str, tag: str) -> dict[str, Any]:
