@@ -127,12 +127,29 @@ def test_bootstrap_settings_validation(kwargs, match):
 # --- bootstrap_matrix_ci ---------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("statistic", [np.mean, stats.iqm])
+def _scipy_percentile_ci(samples, statistic, n_resamples, seed, **options):
+    """scipy's percentile bootstrap of 1-D samples, resampling the values themselves."""
+    ci = scipy.stats.bootstrap(
+        samples,
+        statistic,
+        n_resamples=n_resamples,
+        method="percentile",
+        rng=np.random.default_rng(seed),
+        **options,
+    ).confidence_interval
+    return ci.low, ci.high
+
+
+def _trim_mean_25(x, axis):
+    return scipy.stats.trim_mean(x, 0.25, axis=axis)
+
+
+@pytest.mark.parametrize(("statistic", "theirs"), [(np.mean, np.mean), (stats.iqm, _trim_mean_25)])
 @pytest.mark.parametrize("seed", [0, 1, 42])
-def test_one_row_is_exactly_the_episode_bootstrap(statistic, seed):
+def test_one_row_is_exactly_the_episode_bootstrap(statistic, theirs, seed):
     row = _lognormal(37, seed)
     ours = bootstrap_matrix_ci(row[None, :], statistic, n_resamples=500, seed=seed)
-    assert ours == stats.bootstrap_ci(row, statistic, n_resamples=500, seed=seed)
+    assert ours == _scipy_percentile_ci((row,), theirs, 500, seed)
 
 
 @pytest.mark.parametrize(("confidence", "low", "high"), [(None, 0.91, 0.99), (0.8, 0.72, 0.86)])
@@ -152,14 +169,15 @@ def test_the_percentile_interval_covers_the_mean_as_often_as_its_level(confidenc
 def test_one_column_is_exactly_the_seed_bootstrap():
     column = _lognormal(9, 5)
     ours = bootstrap_matrix_ci(column[:, None], np.mean, n_resamples=500, seed=5)
-    assert ours == stats.bootstrap_ci(column, np.mean, n_resamples=500, seed=5)
+    assert ours == _scipy_percentile_ci((column,), np.mean, 500, 5)
 
 
 def test_chunked_resampling_matches_unchunked_draws():
-    # 300 000 values: three replicates are built per chunk, so 7 replicates take 3 chunks.
+    # 300 000 values: three replicates are built per chunk, so 7 replicates take 3 chunks;
+    # scipy builds all 7 at once.
     row = _lognormal(300_000, 2)
     ours = bootstrap_matrix_ci(row[None, :], np.mean, n_resamples=7, seed=3)
-    assert ours == stats.bootstrap_ci(row, np.mean, n_resamples=7, seed=3)
+    assert ours == _scipy_percentile_ci((row,), np.mean, 7, 3)
 
 
 @pytest.mark.parametrize("statistic", [np.mean, stats.iqm, np.median])
@@ -221,15 +239,23 @@ def test_aggregates_of_a_hand_case():
     assert aggregate_iqm([a, b]) == pytest.approx(7.8)
 
 
-def test_aggregate_iqm_is_the_pooled_iqm():
-    a, b = _lognormal((3, 20), 1), _lognormal((1, 13), 2)
-    pooled = np.concatenate([a.ravel(), b.ravel()])
-    assert aggregate_iqm([a]) == stats.iqm(a.ravel())
-    assert aggregate_iqm([a, b]) == stats.iqm(pooled)
-    assert aggregate_iqm([a, b]) == pytest.approx(scipy.stats.trim_mean(pooled, 0.25))
-    assert summarize_matrix(a, n_resamples=10)["iqm"] == stats.iqm(a.ravel())
+@pytest.mark.parametrize("aggregate", [aggregate_mean, aggregate_iqm])
+def test_an_aggregate_along_an_axis_is_each_batch_elements_own(aggregate):
+    # The bootstrap calls the aggregates once on all replicates (axis=-1): each replicate
+    # must get, to the last bit, what it gets alone.
+    a, b = _lognormal((7, 3, 20), 1), _lognormal((7, 1, 13), 2)
+    batched = aggregate([a.reshape(7, -1), b.reshape(7, -1)], axis=-1)
+    assert batched.tolist() == [aggregate([a[i], b[i]]) for i in range(7)]
 
 
+@pytest.mark.parametrize("aggregate", [aggregate_mean, aggregate_iqm])
+def test_a_vectorized_aggregate_gives_the_per_replicate_interval(aggregate):
+    score_dict = {"a": _lognormal((3, 20), 1), "b": _lognormal((1, 13), 2)}
+    per_replicate = stratified_bootstrap_ci(score_dict, lambda ms: aggregate(ms), seed=3)
+    assert stratified_bootstrap_ci(score_dict, aggregate, seed=3) == per_replicate
+
+
+@pytest.mark.filterwarnings("error")  # one replicate has no standard error: nothing warns
 def test_stratified_single_replicate_by_hand():
     a = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0]])
     b = np.array([[10.0, 20.0, 30.0, 40.0]])
@@ -321,8 +347,7 @@ def test_performance_profile_ci_of_one_row_is_the_episode_bootstrap_of_the_indic
     row = _lognormal(40, 6)
     low, high = performance_profile_ci(row[None, :], [0.1, 0.15], n_resamples=500, seed=3)
     for k, tau in enumerate([0.1, 0.15]):
-        expected = stats.bootstrap_ci(row <= tau, np.mean, n_resamples=500, seed=3)
-        assert (low[k], high[k]) == expected
+        assert (low[k], high[k]) == _scipy_percentile_ci((row <= tau,), np.mean, 500, 3)
 
 
 def test_performance_profile_ci_brackets_the_profile_and_is_monotone():
@@ -363,22 +388,30 @@ def test_summarize_matrix_fields():
     assert s["cvar90"] == 2.0  # ceil(0.8) = 1 value
     assert (s["seeds"], s["episodes"]) == (2, 4)
     assert s["seed_means"] == pytest.approx([0.25, 0.95])
-    assert (s["mean_ci_low"], s["mean_ci_high"]) == bootstrap_matrix_ci(
-        m, np.mean, n_resamples=300, seed=2
-    )
-    assert (s["iqm_ci_low"], s["iqm_ci_high"]) == bootstrap_matrix_ci(
-        m, stats.iqm, n_resamples=300, seed=2
-    )
+    assert s["mean_ci_low"] <= s["mean"] <= s["mean_ci_high"]
+    assert s["iqm_ci_low"] <= s["iqm"] <= s["iqm_ci_high"]
 
 
-def test_summarize_one_row_matches_stats_summarize_intervals():
+def test_summarize_matrix_intervals_of_two_constant_seeds_are_exact():
+    # Seeds constant at 1 and 3: a replicate draws both rows equal (probability 1/4 each) or
+    # one of each (1/2), so its mean and its IQM (the middle of 1, 1, 1, 1, 3, 3, 3, 3) are
+    # 1, 2 or 3 with probabilities 1/4, 1/2, 1/4. With 20 000 replicates the 2.5 % and 97.5 %
+    # quantiles lie deep in the runs of 1s and 3s, the 30 % and 70 % ones in the run of 2s
+    # (both ~15 standard deviations of the empirical share inside).
+    m = np.array([[1.0] * 4, [3.0] * 4])
+    for confidence, interval in ((0.95, (1.0, 3.0)), (0.4, (2.0, 2.0))):
+        s = summarize_matrix(m, n_resamples=20_000, confidence=confidence)
+        assert (s["mean_ci_low"], s["mean_ci_high"]) == interval
+        assert (s["iqm_ci_low"], s["iqm_ci_high"]) == interval
+
+
+def test_summarize_one_row_is_scipys_episode_bootstrap():
     row = _lognormal(30, 12)
-    ours, theirs = (
-        summarize_matrix(row[None, :], n_resamples=400),
-        stats.summarize(row, n_resamples=400),
-    )
-    for key in ("mean", "mean_ci_low", "mean_ci_high", "iqm", "iqm_ci_low", "iqm_ci_high"):
-        assert ours[key] == pytest.approx(theirs[key], rel=1e-12)
+    s = summarize_matrix(row[None, :], n_resamples=400)
+    for key, statistic in (("mean", np.mean), ("iqm", _trim_mean_25)):
+        assert (s[f"{key}_ci_low"], s[f"{key}_ci_high"]) == _scipy_percentile_ci(
+            (row,), statistic, 400, 0
+        )
 
 
 def test_the_improvement_interval_of_one_row_is_the_paired_episode_bootstrap():
@@ -395,6 +428,13 @@ def test_the_improvement_interval_of_one_row_is_the_paired_episode_bootstrap():
     assert relative_improvement_ci(x, ref, seed=3) == pytest.approx(
         stats.bootstrap_ci(idx, gain, seed=3)
     )
+
+    # scipy's own paired bootstrap of the two rows, one gain per resample.
+    def gain_along(a, b, axis):
+        return 1.0 - a.mean(axis=axis) / b.mean(axis=axis)
+
+    expected = _scipy_percentile_ci((x[0], ref[0]), gain_along, 2000, 3, paired=True)
+    assert relative_improvement_ci(x, ref, seed=3) == expected
 
 
 def test_the_improvement_interval_of_proportional_seeds_is_the_seeds_range():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from fractions import Fraction
 
 import numpy as np
 import pytest
@@ -18,6 +19,11 @@ from wipcart.experiments.stats.paired import (
     probability_of_improvement,
     summarize,
 )
+
+
+def _trim_mean_25(x, axis):
+    return scipy.stats.trim_mean(x, 0.25, axis=axis)
+
 
 # --- iqm -------------------------------------------------------------------------------------
 
@@ -54,9 +60,12 @@ def test_iqm_trimming_when_n_not_divisible_by_four(values, expected):
 
 
 @pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 6, 7, 8, 9, 50, 101])
-def test_iqm_matches_scipy_trim_mean(n):
-    x = np.random.default_rng(n).lognormal(size=n)
-    assert iqm(x) == scipy.stats.trim_mean(x, 0.25)
+def test_iqm_along_an_axis_is_each_samples_own_iqm(n):
+    # The bootstrap calls iqm once on all resamples (axis=-1): each row must get, to the last
+    # bit, what it gets alone, or the vectorized interval would not be the per-resample one.
+    m = np.random.default_rng(n).lognormal(size=(6, n))
+    assert iqm(m, axis=-1).tolist() == [iqm(row) for row in m]
+    assert iqm(m, axis=0).tolist() == [iqm(col) for col in m.T]
 
 
 # --- bootstrap_ci ----------------------------------------------------------------------------
@@ -111,6 +120,30 @@ def test_bootstrap_ci_of_constant_sample_is_degenerate():
     assert low == high == pytest.approx(0.1)
 
 
+@pytest.mark.parametrize(
+    ("statistic", "theirs"),
+    [
+        (np.mean, np.mean),
+        (iqm, _trim_mean_25),
+        (lambda v: float(np.max(v) - np.min(v)), lambda x, axis: np.ptp(x, axis=axis)),
+    ],
+)
+def test_bootstrap_ci_is_scipys_percentile_bootstrap_of_the_sample(statistic, theirs):
+    # scipy resampling the values themselves with the same Generator: the same interval to
+    # the last bit, whether ours is called once on all resamples (it takes axis) or on each.
+    x = np.random.default_rng(5).lognormal(size=41)
+    expected = scipy.stats.bootstrap(
+        (x,), theirs, n_resamples=700, method="percentile", rng=np.random.default_rng(9)
+    ).confidence_interval
+    assert bootstrap_ci(x, statistic, n_resamples=700, seed=9) == (expected.low, expected.high)
+
+
+def test_a_statistic_without_a_signature_is_called_on_each_resample():
+    # The builtin max has no inspectable signature, so it cannot be asked for axis.
+    x = [0.0, 1.0, 2.0, 5.0]
+    assert bootstrap_ci(x, max, n_resamples=300) == bootstrap_ci(x, np.max, n_resamples=300)
+
+
 def test_bootstrap_ci_accepts_any_scalar_statistic():
     # The maximum of a resample of [0, 1, 2] is 0 with probability 1/27, 1 with 7/27 and
     # 2 with 19/27, so the 10 % quantile is 1 and the 90 % quantile is 2 (both far from
@@ -143,8 +176,22 @@ def test_paired_ci_uses_the_given_statistic():
     b = [1, 2, 3, 4, 5, 6, 7, 8]
     ci = paired_bootstrap_ci(a, b, iqm)
     assert ci[0] == 0.0
-    assert ci == bootstrap_ci(np.subtract(a, b), iqm)
     assert ci[1] < paired_bootstrap_ci(a, b, np.mean)[1]
+
+
+def test_paired_ci_is_scipys_paired_bootstrap():
+    rng = np.random.default_rng(6)
+    b = rng.uniform(0.2, 1.0, size=25)
+    a = b * rng.uniform(0.5, 1.5, size=25)
+    expected = scipy.stats.bootstrap(
+        (a, b),
+        lambda x, y, axis: np.mean(x - y, axis=axis),
+        paired=True,
+        n_resamples=2000,
+        method="percentile",
+        rng=np.random.default_rng(2),
+    ).confidence_interval
+    assert paired_bootstrap_ci(a, b, seed=2) == (expected.low, expected.high)
 
 
 # --- probability_of_improvement --------------------------------------------------------------
@@ -198,6 +245,16 @@ def test_summarize_single_episode():
     assert s["iqm"] == s["iqm_ci_low"] == s["iqm_ci_high"] == 0.3
     assert math.isnan(s["std"])
     assert s["n"] == 1
+
+
+def test_summarize_intervals_are_scipys_on_the_same_resamples():
+    x = np.random.default_rng(8).lognormal(size=60)
+    s = summarize(x, n_resamples=500, seed=4)
+    for key, statistic in (("mean", np.mean), ("iqm", _trim_mean_25)):
+        ci = scipy.stats.bootstrap(
+            (x,), statistic, n_resamples=500, method="percentile", rng=np.random.default_rng(4)
+        ).confidence_interval
+        assert (s[f"{key}_ci_low"], s[f"{key}_ci_high"]) == (ci.low, ci.high)
 
 
 # --- compare ---------------------------------------------------------------------------------
@@ -270,11 +327,13 @@ def test_paired_failures_hand_value():
 
 
 @pytest.mark.parametrize(("b", "c"), [(1, 0), (5, 0), (3, 7), (12, 7), (20, 20), (600, 500)])
-def test_paired_failures_matches_scipy_binomtest_and_is_symmetric(b, c):
+def test_paired_failures_is_the_exact_binomial_tail_and_is_symmetric(b, c):
     x = [1] * b + [0] * c + [0] * 10
     y = [0] * b + [1] * c + [0] * 10
-    expected = scipy.stats.binomtest(b, b + c, 0.5).pvalue
-    assert paired_failures(x, y)["p_value"] == pytest.approx(expected, rel=1e-12)
+    # The closed form in exact rationals: min(1, 2 P(X <= min(b, c))), X ~ Binomial(b + c, 1/2).
+    tail = Fraction(sum(math.comb(b + c, i) for i in range(min(b, c) + 1)), 2 ** (b + c))
+    # scipy sums the binomial pmf in floats: equal up to a few roundings, not to the bit.
+    assert paired_failures(x, y)["p_value"] == pytest.approx(float(min(1, 2 * tail)), rel=1e-12)
     assert paired_failures(y, x)["p_value"] == paired_failures(x, y)["p_value"]
 
 
@@ -319,6 +378,11 @@ def test_bad_n_resamples_raises(n_resamples):
 def test_not_one_dimensional_raises():
     with pytest.raises(ValueError, match=r"values must be a 1-D array.*\(2, 2\)"):
         bootstrap_ci([[1.0, 2.0], [3.0, 4.0]], np.mean)
+
+
+def test_iqm_without_axis_needs_a_one_dimensional_sample():
+    with pytest.raises(ValueError, match=r"values must be a 1-D array.*\(2, 2\)"):
+        iqm([[1.0, 2.0], [3.0, 4.0]])
 
 
 def test_nan_in_values_raises():

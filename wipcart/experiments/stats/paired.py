@@ -8,10 +8,12 @@ episode indices jointly, which removes the between-episode variance that an
 unpaired comparison would carry.
 
 Confidence intervals are percentile bootstrap intervals (Efron & Tibshirani
-1993): ``n_resamples`` resamples of the episodes with replacement, the
-statistic on each, and the ``(1 - confidence) / 2`` and
-``(1 + confidence) / 2`` quantiles of those values (numpy's default linear
-interpolation). They are deterministic for a given ``seed``.
+1993), :func:`scipy.stats.bootstrap`'s with ``method='percentile'``: ``n_resamples``
+resamples of the episodes with replacement, the statistic on each, and the
+``(1 - confidence) / 2`` and ``(1 + confidence) / 2`` quantiles of those values
+(linear interpolation). They are drawn by the package's one engine
+(:mod:`.resampling`), a 1-D sample being one row of its two-way resample, and are
+deterministic for a given ``seed``.
 
 Robust aggregates follow rliable (Agarwal et al. 2021, "Deep Reinforcement
 Learning at the Edge of the Statistical Precipice"): the interquartile mean
@@ -29,14 +31,17 @@ import math
 from collections.abc import Callable
 
 import numpy as np
+import scipy.stats
 from numpy.typing import ArrayLike, NDArray
+
+from wipcart.experiments.stats.resampling import flat_statistic, percentile_interval
 
 Statistic = Callable[[NDArray[np.float64]], float]
 
 
-def _as_sample(values: ArrayLike, name: str) -> NDArray[np.float64]:
+def _as_sample(values: ArrayLike, name: str, *, one_d: bool = True) -> NDArray[np.float64]:
     x = np.asarray(values, dtype=np.float64)
-    if x.ndim != 1:
+    if x.ndim != 1 and (one_d or x.ndim == 0):
         raise ValueError(f"{name} must be a 1-D array of episode metrics, got shape {x.shape}")
     if x.size == 0:
         raise ValueError(f"{name} is empty; at least one episode metric is needed")
@@ -69,26 +74,30 @@ def _improvement_scores(
     return (candidate < baseline) + 0.5 * (candidate == baseline)
 
 
-def iqm(values: ArrayLike) -> float:
-    """Return the interquartile mean (IQM) of ``values``.
+def iqm(values: ArrayLike, *, axis: int | None = None) -> float | NDArray[np.float64]:
+    """Return the interquartile mean (IQM) of ``values``: ``scipy.stats.trim_mean(values, 0.25)``.
 
     The IQM is the mean of the middle 50 % of the sorted values, as in rliable
-    (Agarwal et al. 2021); it equals ``scipy.stats.trim_mean(values, 0.25)``.
+    (Agarwal et al. 2021).
 
     Parameters
     ----------
     values : array_like
-        1-D sample without NaN.
+        1-D sample without NaN; with ``axis``, an array of samples along that axis.
+    axis : int, optional
+        The axis holding each sample: one IQM per index of the other axes, as
+        :func:`scipy.stats.trim_mean`; taking it makes :func:`iqm` a vectorized
+        statistic of :func:`bootstrap_ci`.
 
     Returns
     -------
-    float
-        Mean of the values left after trimming.
+    float or numpy.ndarray
+        Mean of the values left after trimming; an array if ``axis`` is given.
 
     Raises
     ------
     ValueError
-        If ``values`` is not 1-D, is empty or contains NaN.
+        If ``values`` is not 1-D (without ``axis``), is empty or contains NaN.
 
     Notes
     -----
@@ -103,13 +112,10 @@ def iqm(values: ArrayLike) -> float:
     >>> iqm([1, 2, 3, 100])
     2.5
     """
-    x = _as_sample(values, "values")
-    # The same partition and slice as scipy.stats.trim_mean, so the result matches it
-    # bit for bit; calling scipy costs ~40x more through its array-API dispatch, which
-    # dominates a bootstrap of the IQM.
-    k = x.size // 4
-    middle = np.partition(x, (k, x.size - k - 1))[k : x.size - k]
-    return float(np.mean(middle))
+    x = _as_sample(values, "values", one_d=axis is None)
+    if axis is None:
+        return float(scipy.stats.trim_mean(x, 0.25))
+    return np.asarray(scipy.stats.trim_mean(x, 0.25, axis=axis), dtype=np.float64)
 
 
 def bootstrap_ci(
@@ -128,6 +134,9 @@ def bootstrap_ci(
         1-D sample without NaN, one value per episode.
     statistic : callable
         Maps a 1-D float array to a scalar, e.g. :func:`numpy.mean` or :func:`iqm`.
+        If it takes ``axis`` (scipy.stats.bootstrap's rule), it is called once on
+        all resamples, ``axis=-1``, and must give each row what it gives that row
+        alone; otherwise it is called on each resample.
     n_resamples : int, default 2000
         Number of bootstrap resamples, each of ``len(values)`` values drawn with
         replacement.
@@ -156,19 +165,21 @@ def bootstrap_ci(
     ``c`` up to the rounding of the statistic.
     """
     x = _as_sample(values, "values")
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in the open interval (0, 1), got {confidence}")
-    if n_resamples < 1:
-        raise ValueError(f"n_resamples must be at least 1, got {n_resamples}")
-    rng = np.random.default_rng(seed)
-    # One resample at a time keeps memory at O(n) for long evaluations; the
-    # statistic call dominates the cost anyway.
-    boot = np.array(
-        [float(statistic(x[rng.integers(0, x.size, size=x.size)])) for _ in range(n_resamples)]
+    low, high = percentile_interval(
+        [x[None, :]],
+        flat_statistic(statistic),
+        n_resamples=n_resamples,
+        confidence=confidence,
+        seed=seed,
     )
-    alpha = 1.0 - confidence
-    low, high = np.quantile(boot, [alpha / 2.0, 1.0 - alpha / 2.0])
     return float(low), float(high)
+
+
+def _mean_and_iqm(blocks: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+    """The replicate statistic of :func:`summarize`: ``(mean, IQM)`` of each one-stratum
+    replicate flattened, so both intervals come from one set of resamples (:mod:`.resampling`)."""
+    flat = blocks[0].reshape(len(blocks[0]), -1)
+    return np.stack([np.mean(flat, axis=-1), iqm(flat, axis=-1)], axis=-1)
 
 
 def paired_bootstrap_ci(
@@ -276,21 +287,16 @@ def summarize(
         As :func:`bootstrap_ci`.
     """
     x = _as_sample(values, "values")
-    # The same seed for both intervals draws the same resamples, so the mean
-    # and IQM intervals describe the same bootstrap world.
-    mean_low, mean_high = bootstrap_ci(
-        x, np.mean, n_resamples=n_resamples, confidence=confidence, seed=seed
-    )
-    iqm_low, iqm_high = bootstrap_ci(
-        x, iqm, n_resamples=n_resamples, confidence=confidence, seed=seed
+    low, high = percentile_interval(
+        [x[None, :]], _mean_and_iqm, n_resamples=n_resamples, confidence=confidence, seed=seed
     )
     return {
         "mean": float(np.mean(x)),
-        "mean_ci_low": mean_low,
-        "mean_ci_high": mean_high,
+        "mean_ci_low": float(low[0]),
+        "mean_ci_high": float(high[0]),
         "iqm": iqm(x),
-        "iqm_ci_low": iqm_low,
-        "iqm_ci_high": iqm_high,
+        "iqm_ci_low": float(low[1]),
+        "iqm_ci_high": float(high[1]),
         # ddof=1 is undefined for one episode; report NaN without numpy's warning.
         "std": float(np.std(x, ddof=1)) if x.size > 1 else math.nan,
         "median": float(np.median(x)),
@@ -375,7 +381,8 @@ def paired_failures(candidate: ArrayLike, baseline: ArrayLike) -> dict[str, floa
     -------
     dict of str to float
         ``only_candidate`` b and ``only_baseline`` c (failed by one of the two), ``both``,
-        ``p_value``: exact two-sided McNemar, ``min(1, 2 P(X <= min(b, c)))``; 1 if b = c = 0.
+        ``p_value``: exact two-sided McNemar, :func:`scipy.stats.binomtest` of b in b + c at
+        1/2, i.e. ``min(1, 2 P(X <= min(b, c)))``; 1 if b = c = 0.
 
     Raises
     ------
@@ -395,9 +402,9 @@ def paired_failures(candidate: ArrayLike, baseline: ArrayLike) -> dict[str, floa
                 f"got {float(v[bad[0]])!r} at index {int(bad[0])}"
             )
     b, c = int(np.sum(x > y)), int(np.sum(x < y))
-    tail = sum(math.comb(b + c, i) for i in range(min(b, c) + 1)) / 2 ** (b + c)  # ints: exact
-    both = int(np.sum(x * y))
-    return {"only_candidate": b, "only_baseline": c, "both": both, "p_value": min(1.0, 2 * tail)}
+    # binomtest needs at least one trial; without discordant pairs nothing differs.
+    p_value = float(scipy.stats.binomtest(b, b + c, 0.5).pvalue) if b + c else 1.0
+    return {"only_candidate": b, "only_baseline": c, "both": int(np.sum(x * y)), "p_value": p_value}
 
 
 # Safety as non-inferiority (docs/design.md): at most this many more safety events per

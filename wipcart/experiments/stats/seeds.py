@@ -6,13 +6,13 @@ training seed (one for a classical controller), column ``j`` the same episode fo
 and controller. A mapping ``scenario -> matrix`` holds one controller's scenarios.
 
 Intervals follow rliable (Agarwal et al. 2021): percentile intervals (linear quantiles, as
-``arch``'s ``'percentile'``) of a bootstrap stratified by scenario. A scenario's replicate
-is the two-way resample ``scores[rows][:, cols]`` of ``S`` rows and ``E`` columns drawn with
-replacement: all drawn seeds are read on the same drawn episodes, keeping the pairing.
-``default_rng(seed)`` draws the columns of all scenarios, ``(n_resamples, E)`` each in
-mapping order, then the rows, ``(n_resamples, S)`` each: one ``seed`` gives controllers on
-the same episodes the same episode resamples whatever their seed counts, and a one-row matrix
-the draws and interval of :func:`.stats.bootstrap_ci`.
+``arch``'s ``'percentile'``) of a bootstrap stratified by scenario, drawn by the package's one
+engine, :mod:`.resampling` on :func:`scipy.stats.bootstrap`. A scenario's replicate is the
+two-way resample ``scores[rows][:, cols]`` of ``S`` rows and ``E`` columns drawn with
+replacement: all drawn seeds are read on the same drawn episodes, keeping the pairing. The
+columns of all scenarios are drawn first (the engine gives the order), so one ``seed`` gives
+controllers on the same episodes the same episode resamples whatever their seed counts, and a
+one-row matrix the draws and interval of :func:`.stats.bootstrap_ci`.
 
 Unlike rliable, episodes are resampled as well as runs (a one-seed controller would get a
 zero-width interval), strata are a mapping's scenarios rather than the task columns of one
@@ -29,7 +29,14 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from wipcart.experiments.stats.paired import Statistic, iqm
+from wipcart.experiments.stats.paired import Statistic, _mean_and_iqm, iqm
+from wipcart.experiments.stats.resampling import (
+    Replicates,
+    flat_statistic,
+    per_replicate,
+    percentile_interval,
+    takes_axis,
+)
 
 Matrix = NDArray[np.float64]
 Scores = Mapping[Any, ArrayLike] | ArrayLike
@@ -56,28 +63,6 @@ def _as_matrices(scores: Scores) -> list[Matrix]:
             raise ValueError("score_dict is empty; give at least one scenario -> scores matrix")
         return [_as_matrix(m, f"score_dict[{key!r}]") for key, m in scores.items()]
     return [_as_matrix(scores)]
-
-
-def _ci(
-    mats: Sequence[Matrix], fn: Callable[..., Any], n_resamples: int, confidence: float, seed: int
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Percentile interval of ``fn`` over stratified two-way replicates."""
-    if not 0.0 < confidence < 1.0:
-        raise ValueError(f"confidence must be in the open interval (0, 1), got {confidence}")
-    if n_resamples < 1:
-        raise ValueError(f"n_resamples must be at least 1, got {n_resamples}")
-    rng = np.random.default_rng(seed)
-    cols = [rng.integers(0, m.shape[1], size=(n_resamples, m.shape[1])) for m in mats]
-    rows = [rng.integers(0, m.shape[0], size=(n_resamples, m.shape[0])) for m in mats]
-    chunk = max(1, (1 << 20) // sum(m.size for m in mats))  # replicates built at once: 8 MiB
-    boot, draws = [], list(zip(mats, rows, cols, strict=True))
-    for start in range(0, n_resamples, chunk):
-        part = slice(start, min(start + chunk, n_resamples))
-        # One fancy-indexing call per scenario builds the chunk's (b, S, E) replicates.
-        blocks = [m[r[part, :, None], c[part, None, :]] for m, r, c in draws]
-        boot.extend(fn([block[i] for block in blocks]) for i in range(len(blocks[0])))
-    a = (1.0 - confidence) / 2.0
-    return tuple(np.quantile(np.asarray(boot, dtype=np.float64), [a, 1.0 - a], axis=0))
 
 
 def cvar(values: ArrayLike, fraction: float = 0.1) -> float:
@@ -169,14 +154,27 @@ def normalized_scores(scores: ArrayLike, reference_scores: ArrayLike) -> Matrix:
     return x / ref
 
 
-def aggregate_mean(matrices: Sequence[ArrayLike]) -> float:
-    """Return the mean of the scenarios' means, each weighing the same, as rliable's."""
-    return float(np.mean([np.mean(m) for m in matrices]))
+def aggregate_mean(
+    matrices: Sequence[ArrayLike], *, axis: int | None = None
+) -> float | NDArray[np.float64]:
+    """Return the mean of the scenarios' means, each weighing the same, as rliable's.
+
+    With ``axis``, each matrix holds its values along that axis and the others index a batch
+    (e.g. bootstrap replicates): one aggregate per batch index, as numpy's reductions."""
+    if axis is None:
+        return float(np.mean([np.mean(m) for m in matrices]))
+    return np.mean([np.mean(m, axis=axis) for m in matrices], axis=0)
 
 
-def aggregate_iqm(matrices: Sequence[ArrayLike]) -> float:
-    """Return the IQM of all (scenario, seed, episode) values pooled, as rliable's."""
-    return iqm(np.concatenate([np.ravel(m) for m in matrices]))
+def aggregate_iqm(
+    matrices: Sequence[ArrayLike], *, axis: int | None = None
+) -> float | NDArray[np.float64]:
+    """Return the IQM of all (scenario, seed, episode) values pooled, as rliable's.
+
+    ``axis`` as in :func:`aggregate_mean`: the values pooled along it, one IQM per batch index."""
+    if axis is None:
+        return iqm(np.concatenate([np.ravel(m) for m in matrices]))
+    return iqm(np.concatenate(matrices, axis=axis), axis=axis)
 
 
 def bootstrap_matrix_ci(
@@ -190,7 +188,8 @@ def bootstrap_matrix_ci(
     """Return the two-way (seeds × episodes) percentile bootstrap interval of a statistic.
 
     ``statistic`` gets each replicate ``scores[rows][:, cols]`` (module docstring)
-    flattened seed by seed; one row gives :func:`.stats.bootstrap_ci` exactly.
+    flattened seed by seed (all of them at once, ``axis=-1``, if it takes ``axis``, as
+    :func:`.stats.bootstrap_ci`); one row gives :func:`.stats.bootstrap_ci` exactly.
 
     Parameters
     ----------
@@ -211,8 +210,13 @@ def bootstrap_matrix_ci(
     ValueError
         If ``scores`` is malformed (see :func:`seed_means`) or a setting is out of range.
     """
-    x = [_as_matrix(scores)]
-    low, high = _ci(x, lambda ms: statistic(ms[0].ravel()), n_resamples, confidence, seed)
+    low, high = percentile_interval(
+        [_as_matrix(scores)],
+        flat_statistic(statistic),
+        n_resamples=n_resamples,
+        confidence=confidence,
+        seed=seed,
+    )
     return float(low), float(high)
 
 
@@ -255,11 +259,14 @@ def relative_improvement_ci(
     # last axis carries each episode's reference score along.
     paired = np.stack([x, np.broadcast_to(ref, x.shape)], axis=-1)
 
-    def mean_gain(blocks: list[NDArray[np.float64]]) -> float:
-        b = blocks[0]
-        return float(np.mean(1.0 - b[..., 0].mean(axis=1) / b[0, :, 1].mean()))
+    def mean_gain(blocks: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+        b = blocks[0]  # (replicate, seed, episode, [score, reference])
+        seed_gain = 1.0 - b[..., 0].mean(axis=-1) / b[:, 0, :, 1].mean(axis=-1)[:, None]
+        return seed_gain.mean(axis=-1)
 
-    low, high = _ci([paired], mean_gain, n_resamples, confidence, seed)
+    low, high = percentile_interval(
+        [paired], mean_gain, n_resamples=n_resamples, confidence=confidence, seed=seed
+    )
     return float(low), float(high)
 
 
@@ -282,7 +289,9 @@ def stratified_bootstrap_ci(
         Scenario -> matrix ``scores[seed, episode]`` without NaN, one controller's.
     aggregate : callable
         Maps the list of resampled matrices, in ``score_dict`` order, to a scalar, e.g.
-        :func:`aggregate_mean` or :func:`aggregate_iqm`.
+        :func:`aggregate_mean` or :func:`aggregate_iqm`. If it takes ``axis``, as those two,
+        it is called once on all replicates: each scenario's flattened to
+        ``(n_resamples, S * E)``, ``axis=-1``; otherwise on each replicate.
     n_resamples, confidence, seed
         As in :func:`bootstrap_matrix_ci`.
 
@@ -297,8 +306,25 @@ def stratified_bootstrap_ci(
         If ``score_dict`` is empty, a matrix is malformed (the message names its scenario), or
         a bootstrap setting is invalid.
     """
-    low, high = _ci(_as_matrices(score_dict), aggregate, n_resamples, confidence, seed)
+    low, high = percentile_interval(
+        _as_matrices(score_dict),
+        _aggregate_statistic(aggregate),
+        n_resamples=n_resamples,
+        confidence=confidence,
+        seed=seed,
+    )
     return float(low), float(high)
+
+
+def _aggregate_statistic(aggregate: Callable[..., Any]) -> Replicates:
+    if not takes_axis(aggregate):
+        return per_replicate(aggregate)
+
+    def on_replicates(blocks: list[NDArray[np.float64]]) -> NDArray[np.float64]:
+        flat = [b.reshape(len(b), -1) for b in blocks]
+        return np.asarray(aggregate(flat, axis=-1), dtype=np.float64)
+
+    return on_replicates
 
 
 def _profile(matrices: Sequence[Matrix], taus: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -357,7 +383,14 @@ def performance_profile_ci(
     """
     performance_profile(scores, taus)  # validates both
     t = np.asarray(taus, dtype=np.float64)
-    return _ci(_as_matrices(scores), lambda ms: _profile(ms, t), n_resamples, confidence, seed)
+
+    return percentile_interval(
+        _as_matrices(scores),
+        per_replicate(lambda ms: _profile(ms, t)),
+        n_resamples=n_resamples,
+        confidence=confidence,
+        seed=seed,
+    )
 
 
 def summarize_matrix(
@@ -379,8 +412,8 @@ def summarize_matrix(
         As :func:`bootstrap_matrix_ci`.
     """
     x = _as_matrix(scores)
-    low, high = _ci(
-        [x], lambda m: (np.mean(m[0].ravel()), iqm(m[0].ravel())), n_resamples, confidence, seed
+    low, high = percentile_interval(
+        [x], _mean_and_iqm, n_resamples=n_resamples, confidence=confidence, seed=seed
     )
     return {
         "mean": float(np.mean(x)),
