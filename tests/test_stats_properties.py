@@ -57,10 +57,17 @@ def test_compare_gives_both_intervals_the_settings_it_was_given():
     difference = paired_bootstrap_ci(CANDIDATE, BASELINE, np.mean, **SETTINGS)
     assert (r["difference_ci_low"], r["difference_ci_high"]) == difference
     # The probability of improvement is the mean of a per-episode score: 1 if the
-    # candidate is lower, 1/2 on a tie; its interval resamples that score.
+    # candidate is lower, 1/2 on a tie; its interval resamples that score. Its resample
+    # means are multiples of 1/40, so few resamples make the interval tell the settings
+    # apart (with many, the quantiles land on the same multiple whatever the seed).
+    few = {"n_resamples": 7, "confidence": 0.8, "seed": 7}
+    r = compare(CANDIDATE, BASELINE, **few)
     score = (CANDIDATE < BASELINE) + 0.5 * (CANDIDATE == BASELINE)
-    poi = bootstrap_ci(score, np.mean, **SETTINGS)
+    poi = bootstrap_ci(score, np.mean, **few)
     assert (r["probability_of_improvement_ci_low"], r["probability_of_improvement_ci_high"]) == poi
+    assert poi != bootstrap_ci(score, np.mean, **{**few, "seed": 8})
+    assert poi != bootstrap_ci(score, np.mean, **{**few, "n_resamples": 2000})
+    assert poi != bootstrap_ci(score, np.mean, **{**few, "confidence": 0.95})
 
 
 def test_non_inferiority_counts_failures_shared_by_both_controllers():
@@ -78,12 +85,19 @@ def test_non_inferiority_reports_the_events_difference_and_the_bound_of_its_sett
     reference_events = np.array([1.0, 1.0, 0.0, 1.0, 0.0, 1.0, 0.0, 1.0])
     none = [0] * 8
     r = safety_non_inferiority(
-        candidate_events, reference_events, none, none, n_resamples=300, seed=7
+        candidate_events, reference_events, none, none, n_resamples=7, seed=7
     )
     # The candidate has 5 more events over 8 episodes: a positive difference.
     assert r["events_difference"] == 5 / 8
-    _, upper = paired_bootstrap_ci(candidate_events, reference_events, n_resamples=300, seed=7)
-    assert r["events_upper_bound"] == upper
+
+    # Resample means are multiples of 1/8: few resamples make the bound tell settings apart.
+    def bound(n_resamples, seed):
+        return paired_bootstrap_ci(
+            candidate_events, reference_events, n_resamples=n_resamples, seed=seed
+        )[1]
+
+    assert r["events_upper_bound"] == bound(7, 7)
+    assert bound(7, 7) not in (bound(7, 8), bound(2000, 7))
     assert r["episodes"] == 8 and r["events_margin"] == SAFETY_EVENTS_MARGIN
     assert set(r) == {
         "events_difference",
