@@ -23,9 +23,9 @@ combined in one batch:
   episode, changes the compiled model beyond what expanding fields can reproduce (the
   ramp's boxes, their bounding volumes, the solver's constants), so the first world that
   needs such a model switches the batch to its worlds' own models: the *own-models* mode,
-  for the rest of the batch's life (MuJoCo's physics runs some 10 % slower on 16 models
-  than on one, measured on PushCartRamp). A model of another layout (``ramp_slope_deg``
-  pinned to 0 removes the ramp's geoms) cannot join a batch at all.
+  for the rest of the batch's life (MuJoCo's physics ran 7 % slower on 16 models than
+  on one, measured on PushCartRamp-v2, docs/vector.md). A model of another layout
+  (``ramp_slope_deg`` pinned to 0 removes the ramp's geoms) cannot join a batch at all.
 
 A persistent batch (one ``MjData`` per world) continues each step from the position and
 velocity stages it computed at the returned state, as

@@ -86,7 +86,7 @@ class WipCartVectorEnv(VectorEnv):
     :func:`~wipcart.envs.model.set_cart` writes them). The first episode whose model differs
     beyond the cart (the ``ood`` split's ramp slope on RampTraverse and PushCartRamp, a robot
     or grip parameter pinned per episode) moves the batch onto each world's own compiled
-    model (``Batch.set_models``) for good, some 10 % slower in MuJoCo on 16 worlds. A model
+    model (``Batch.set_models``) for good (MuJoCo ran 7 % slower so on 16 worlds). A model
     of another layout (``ramp_slope_deg`` pinned to 0 removes the ramp) raises
     ``ValueError``: one batch holds one layout.
 
