@@ -178,18 +178,30 @@ def test_two_threads_step_the_same_worlds_as_one():
     compare_with_sync("wipcart/PushCartRamp-v2", num_envs=4, steps=150, threads=2)
 
 
+NOISE = {"sensor_noise_std": {"pitch_rad": 0.01}, "sensor_bias_std": {"wheel_rate_radps": 0.1}}
+
+
 @pytest.mark.parametrize(
-    "kwargs",
+    ("env_id", "kwargs"),
     [
-        {"sensor_noise_std": {"pitch_rad": 0.01}, "sensor_bias_std": {"wheel_rate_radps": 0.1}},
-        {"sensing_range": {"sensor_noise_scale": (0.5, 2.0), "action_delay_steps": (0, 3)}},
-        {"sensor_noise_scale": 0.0, "action_delay_steps": 0, "reset_noise_scale": 0.05},
-        {"action_delay_steps": 2000},  # an action delayed past the episode never acts
+        ("wipcart/PushCartRamp-v2", NOISE),
+        # -v1 draws the noise from the generator that draws the next episode's cart
+        ("wipcart/PushCartRamp-v1", NOISE),
+        (
+            "wipcart/PushCartRamp-v2",
+            {"sensing_range": {"sensor_noise_scale": (0.5, 2.0), "action_delay_steps": (0, 3)}},
+        ),
+        (
+            "wipcart/PushCartRamp-v2",
+            {"sensor_noise_scale": 0.0, "action_delay_steps": 0, "reset_noise_scale": 0.05},
+        ),
+        # an action delayed past the episode's end never acts
+        ("wipcart/PushCartRamp-v2", {"action_delay_steps": 2000}),
     ],
-    ids=["noise-and-bias", "drawn-sensing", "true-state", "endless-delay"],
+    ids=["noise-and-bias", "v1-noise-and-bias", "drawn-sensing", "true-state", "endless-delay"],
 )
-def test_sensing_noise_and_delays_are_the_single_envs(kwargs):
-    compare_with_sync("wipcart/PushCartRamp-v2", steps=160, max_episode_steps=50, **kwargs)
+def test_sensing_noise_and_delays_are_the_single_envs(env_id, kwargs):
+    compare_with_sync(env_id, steps=160, max_episode_steps=50, **kwargs)
 
 
 def test_the_ood_ramp_runs_each_world_on_its_own_model():
