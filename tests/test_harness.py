@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from wipcart.cli import main
+from wipcart.core.files import json_text
 from wipcart.evaluation import rollout
 from wipcart.experiments.benchmark import harness
 from wipcart.experiments.benchmark.specs import BenchmarkError
@@ -480,3 +481,52 @@ def test_a_row_written_before_a_parameter_existed_reads_back_with_its_default(tm
     rows = {r["controller"]: r for r in read_csv(path)}
     assert rows["a"]["param_grip_slip_time_s"] == 0.0
     assert rows["b"]["param_grip_slip_time_s"] == 0.03
+
+
+def test_one_pass_builds_each_env_and_policy_once_and_keeps_its_traces(tmp_path, monkeypatch):
+    """One worker builds each (env, controller)'s env and policy once, the input check
+    included, and draws the example episodes from memory (no trace file is read back)."""
+    monkeypatch.setattr(harness, "_CACHE", {})
+    made, built = [], []
+    real_make, real_build = gym.make, harness.build_policy
+    monkeypatch.setattr(
+        gym, "make", lambda env_id, **kw: made.append(env_id) or real_make(env_id, **kw)
+    )
+    monkeypatch.setattr(
+        harness, "build_policy", lambda spec, env: built.append(spec) or real_build(spec, env)
+    )
+
+    def no_reading_back(*args, **kwargs):
+        raise AssertionError("a trace of this run was read back from its file")
+
+    monkeypatch.setattr(np, "load", no_reading_back)
+    summary = harness.benchmark(
+        ["wipcart/ObserverTest-v1"],
+        ["lqr", "lqr_dob_ff"],
+        episodes=3,
+        out_dir=tmp_path,
+        workers=1,
+        progress=False,
+    )
+    assert made == ["wipcart/ObserverTest-v1"] * 2
+    assert built == ["lqr", "lqr_dob_ff"]
+    assert (tmp_path / "ObserverTest-v1_episode0.png").exists()
+    assert sorted(p.name for p in (tmp_path / "traces").iterdir()) == [
+        "ObserverTest-v1__lqr.npz",
+        "ObserverTest-v1__lqr_dob_ff.npz",
+    ]
+    # What is returned is what was written, and nothing was added to it after.
+    assert (tmp_path / "summary.md").read_text() == summary.pop("markdown")
+    assert summary.pop("figures")
+    assert json.loads((tmp_path / "summary.json").read_text()) == json.loads(json_text(summary))
+
+
+def test_a_resumed_run_draws_the_earlier_runs_traces_from_their_files(tmp_path):
+    """Nothing left to run: the example-episode figure comes from the saved traces and is the
+    first run's, byte for byte."""
+    kwargs = {"episodes": 2, "out_dir": tmp_path, "workers": 1, "progress": False}
+    harness.benchmark(["wipcart/ObserverTest-v1"], ["lqr", "lqr_dob_ff"], **kwargs)
+    first = (tmp_path / "ObserverTest-v1_episode0.png").read_bytes()
+    (tmp_path / "ObserverTest-v1_episode0.png").unlink()
+    harness.benchmark(["wipcart/ObserverTest-v1"], ["lqr", "lqr_dob_ff"], **kwargs)
+    assert (tmp_path / "ObserverTest-v1_episode0.png").read_bytes() == first

@@ -22,7 +22,6 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from wipcart.core.files import (
@@ -42,25 +41,39 @@ from wipcart.experiments.benchmark.specs import (
     BenchmarkError,
     ControllerSpec,
     build_policy,
+    check_settings,
     controller_name,
     fingerprint,
-    validate,
+    make_checked_env,
 )
 from wipcart.experiments.benchmark.summary import benchmark_summary, summary_markdown
 
 SETTINGS_FILE = "benchmark.json"  # the folder's settings, written first: its kind's marker
-# Built policies per process, keyed by the spec's fingerprint: another factory or model
-# under the same name is another key.
+# Each (env, controller)'s env and policy, built once per process and reset for every
+# episode; keyed by the spec's fingerprint: another factory or model under the same name is
+# another key. The run fills it while checking its input, so a run with one worker builds
+# nothing twice and forked workers start with it.
 _CACHE: dict[tuple[str, str, str], tuple[Any, Any]] = {}
+
+
+def _cache_key(fp: str, env_id: str, env_kwargs: Mapping[str, Any]) -> tuple[str, str, str]:
+    return fp, env_id, json.dumps(env_kwargs, sort_keys=True)
+
+
+def _built(
+    spec: ControllerSpec, fp: str, env_id: str, *, split: str, env_kwargs: Mapping[str, Any]
+) -> tuple[Any, Any]:
+    """The env and policy of (``env_id``, ``spec``), built on first use."""
+    key = _cache_key(fp, env_id, env_kwargs)
+    if key not in _CACHE:
+        env = make_checked_env(env_id, split=split, env_kwargs=env_kwargs)
+        _CACHE[key] = (env, build_policy(spec, env))
+    return _CACHE[key]
 
 
 def _run_task(task: tuple) -> dict[str, Any]:
     spec, fp, env_id, env_kwargs, episode, seed, split, keep_trace = task
-    key = (fp, env_id, json.dumps(env_kwargs, sort_keys=True))
-    if key not in _CACHE:
-        env = gym.make(env_id, split=split, **env_kwargs)
-        _CACHE[key] = (env, build_policy(spec, env))
-    env, policy = _CACHE[key]
+    env, policy = _built(spec, fp, env_id, split=split, env_kwargs=env_kwargs)
     trace = rollout(env, policy, seed=seed, options={"split": split})
     row: dict[str, Any] = {
         "controller": controller_name(spec),
@@ -105,12 +118,15 @@ def benchmark(
     env_ids = list(env_ids)
     controllers = list(controllers)
     env_kwargs = dict(env_kwargs or {})
-    validate(
+    check_settings(
         env_ids, controllers, episodes=episodes, workers=workers, split=split, env_kwargs=env_kwargs
     )
     names = [controller_name(c) for c in controllers]
     out = Path(out_dir)
     fps = {n: fingerprint(c, env_ids) for n, c in zip(names, controllers, strict=True)}
+    for env_id in env_ids:  # every env and policy built, so bad input fails before any file
+        for spec, name in zip(controllers, names, strict=True):
+            _built(spec, fps[name], env_id, split=split, env_kwargs=env_kwargs)
     settings = {
         "env_ids": env_ids,
         "controllers": names,
@@ -135,16 +151,44 @@ def benchmark(
         if (name, env_id, i) not in done
     ]
     total = len(env_ids) * len(names) * episodes
+    traces: dict[tuple[str, str], dict[str, np.ndarray]] = {}
     with _counting(bar, total, done=total - len(tasks), enabled=progress) as counter:
-        _run(tasks, rows, out, names, workers=workers, bar=counter)
+        _run(tasks, rows, traces, out, names, workers=workers, bar=counter)
     wanted = [r for r in rows if r["controller"] in names and int(r["episode"]) < episodes]
     summary = benchmark_summary(wanted, names, env_ids)
     summary["settings"] = settings
+    markdown = summary_markdown(summary)
+    drawn = []
+    if figures:
+        shown = _example_traces(out, traces, names, env_ids)
+        drawn = plots.benchmark_figures(out, wanted, names, env_ids, shown)
     write_text_atomic(out / "summary.json", json_text(summary))
-    summary["markdown"] = summary_markdown(summary)
-    write_text_atomic(out / "summary.md", summary["markdown"])
-    summary["figures"] = plots.benchmark_figures(out, wanted, names, env_ids) if figures else []
-    return summary
+    write_text_atomic(out / "summary.md", markdown)
+    return {**summary, "markdown": markdown, "figures": drawn}
+
+
+def _trace_path(out: Path, env_id: str, name: str) -> Path:
+    return out / "traces" / f"{env_id.split('/')[1]}__{name}.npz"
+
+
+def _example_traces(
+    out: Path,
+    traces: Mapping[tuple[str, str], Mapping[str, np.ndarray]],
+    names: Sequence[str],
+    env_ids: Sequence[str],
+) -> dict[tuple[str, str], Mapping[str, np.ndarray]]:
+    """Episode 0 of each (env id, controller): this run's from memory, an earlier run's (a
+    resumed folder) from its file; absent if neither has it."""
+    shown = {}
+    for env_id in env_ids:
+        for name in names:
+            path = _trace_path(out, env_id, name)
+            if (env_id, name) in traces:
+                shown[env_id, name] = traces[env_id, name]
+            elif path.exists():
+                with np.load(path) as saved:
+                    shown[env_id, name] = dict(saved)
+    return shown
 
 
 def _earlier_results(
@@ -185,6 +229,7 @@ def _earlier_results(
 def _run(
     tasks: list,
     rows: list[dict[str, Any]],
+    traces: dict[tuple[str, str], dict[str, np.ndarray]],
     out: Path,
     names: list[str],
     *,
@@ -200,8 +245,9 @@ def _run(
         rows.append(result["row"])
         if "trace" in result:
             r = result["row"]
+            traces[r["env_id"], r["controller"]] = result["trace"]
             write_atomic(
-                out / "traces" / f"{r['env_id'].split('/')[1]}__{r['controller']}.npz",
+                _trace_path(out, r["env_id"], r["controller"]),
                 lambda p: np.savez(p, **result["trace"]),
             )
         pending_write += 1

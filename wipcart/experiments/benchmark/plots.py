@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -194,9 +194,14 @@ _METRIC_LABELS = {
 
 
 def benchmark_figures(
-    out: Path, rows: list[dict[str, Any]], names: list[str], env_ids: list[str]
+    out: Path,
+    rows: list[dict[str, Any]],
+    names: list[str],
+    env_ids: list[str],
+    traces: Mapping[tuple[str, str], Mapping[str, np.ndarray]],
 ) -> list[str]:
-    """Per env: metric distributions per controller, and episode 0 under each controller."""
+    """Per env: metric distributions per controller, and episode 0 under each controller
+    (``traces[env_id, name]``, the controllers without one left out)."""
     files = []
     for env_id in env_ids:
         short = env_id.split("/")[1]
@@ -218,10 +223,9 @@ def benchmark_figures(
         fig, ax = plt.subplots(figsize=(6.5, 3.6))
         drawn_ref = False
         for n in names:
-            path = out / "traces" / f"{short}__{n}.npz"
-            if not path.exists():
+            if (env_id, n) not in traces:
                 continue
-            tr = np.load(path)
+            tr = traces[env_id, n]
             if not drawn_ref:
                 ax.plot(tr["time_s"], tr["x_ref"], "k--", label="reference")
                 drawn_ref = True

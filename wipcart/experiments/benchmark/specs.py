@@ -208,6 +208,26 @@ def validate(
     env_kwargs: Mapping[str, Any] | None = None,
 ) -> None:
     """Refuse bad benchmark input before any file is written (BenchmarkError)."""
+    check_settings(
+        env_ids, controllers, episodes=episodes, workers=workers, split=split, env_kwargs=env_kwargs
+    )
+    for env_id in env_ids:
+        env = make_checked_env(env_id, split=split, env_kwargs=env_kwargs)
+        for spec in controllers:
+            build_policy(spec, env)  # fails here, before any file is written
+        env.close()
+
+
+def check_settings(
+    env_ids: Sequence[str],
+    controllers: Sequence[ControllerSpec],
+    *,
+    episodes: int,
+    workers: int,
+    split: str,
+    env_kwargs: Mapping[str, Any] | None = None,
+) -> None:
+    """The checks of :func:`validate` that need no env built (BenchmarkError)."""
     if episodes < 1:
         raise BenchmarkError(f"--episodes must be >= 1, got {episodes}")
     if workers < 1:
@@ -228,11 +248,16 @@ def validate(
         raise BenchmarkError(f"env ids must be unique (each would run twice), got {env_ids}")
     for env_id in env_ids:
         check_env_id(env_id, BenchmarkError)
-        try:
-            env = gym.make(env_id, split=split, **(env_kwargs or {}))
-            env.reset(seed=0, options={"split": split})  # what only a reset checks
-        except (TypeError, ValueError) as err:
-            raise BenchmarkError(f"--env-arg: {env_error_text(err)}") from err
-        for spec in controllers:
-            build_policy(spec, env)  # fails here, before any file is written
-        env.close()
+
+
+def make_checked_env(
+    env_id: str, *, split: str, env_kwargs: Mapping[str, Any] | None = None
+) -> gym.Env:
+    """``gym.make(env_id, split=split, **env_kwargs)``, reset once (some arguments are only
+    checked by a reset); a bad ``--env-arg`` is a BenchmarkError."""
+    try:
+        env = gym.make(env_id, split=split, **(env_kwargs or {}))
+        env.reset(seed=0, options={"split": split})
+    except (TypeError, ValueError) as err:
+        raise BenchmarkError(f"--env-arg: {env_error_text(err)}") from err
+    return env
