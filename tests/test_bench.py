@@ -108,3 +108,33 @@ def test_bench_is_the_old_name_of_throughput_and_says_so(capsys):
     err = capsys.readouterr().err
     assert err.startswith("wipcart bench is deprecated: use `wipcart throughput`\n")
     assert "--steps must be >= 100" in err  # the same command under its old name
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--figure", "x.png"], "--figure draws the batched comparison: give --num-envs N too"),
+        (["--num-envs", "2", "--figure", "x.svg"], "--figure writes a PNG; name it NAME.png"),
+    ],
+)
+def test_a_figure_without_its_comparison_or_not_a_png_exits_2(
+    capsys, monkeypatch, tmp_path, args, message
+):
+    monkeypatch.chdir(tmp_path)
+    assert main(["throughput", "--steps", "100", *args]) == 2
+    assert message in capsys.readouterr().err
+    assert not list(tmp_path.iterdir())
+
+
+def test_the_throughput_figure_draws_every_loops_measured_rate(monkeypatch, tmp_path):
+    from wipcart.experiments.throughput import vector
+
+    report = vector.run(env_ids=("wipcart/PushCartBump-v2",), num_envs=2, steps=40, rounds=2)
+    assert len(report["machine"]["load_average_1min"]) == 2
+    drawn = []
+    monkeypatch.setattr(vector, "save_figure", lambda fig, path: drawn.append(fig) or path.name)
+    assert vector.figure(report, tmp_path / "vector.png") == "vector.png"
+    rates = report["envs"]["wipcart/PushCartBump-v2"]["world_steps_per_s"]
+    bars = [p.get_width() for p in drawn[0].axes[0].patches]
+    assert bars == [rates[k] for k in vector._LABELS if k in rates]
+    assert len(bars) >= len(vector.LOOPS)

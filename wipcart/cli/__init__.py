@@ -154,6 +154,12 @@ def _add_throughput(sub: Any) -> None:
         help="also run the batched env against SyncVectorEnv, AsyncVectorEnv and a bare "
         "replay at this many worlds, 1000 steps each (0: not)",
     )
+    p.add_argument(
+        "--figure",
+        default=None,
+        metavar="PNG",
+        help="draw the batched comparison (needs --num-envs) to this PNG",
+    )
     p.set_defaults(func=c.cmd_throughput)
 
 

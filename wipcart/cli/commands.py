@@ -88,11 +88,17 @@ def cmd_throughput(args: argparse.Namespace) -> int:
 
     if args.command == "bench":  # the name before `throughput`, kept working
         print("wipcart bench is deprecated: use `wipcart throughput`", file=sys.stderr)
+    if args.figure and not args.num_envs:
+        raise UsageError("--figure draws the batched comparison: give --num-envs N too")
+    if args.figure and not args.figure.lower().endswith(".png"):
+        raise UsageError(f"--figure writes a PNG; name it NAME.png, got {args.figure!r}")
     report = bench.run(steps=args.steps, repeats=args.repeats)
     if args.num_envs:
         from wipcart.experiments.throughput import vector
 
         report["batched"] = vector.run(num_envs=args.num_envs)
+        if args.figure:
+            vector.figure(report["batched"], args.figure)
     print(json_text(report))
     return 0
 

@@ -21,9 +21,11 @@ does not step) count as steps, as Gymnasium counts them.
 
 from __future__ import annotations
 
+import os
 import platform
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -32,6 +34,7 @@ import numpy as np
 
 from wipcart.core import observation as names
 from wipcart.core.errors import UsageError
+from wipcart.experiments.benchmark.plots import plt, save_figure
 from wipcart.experiments.throughput import bench
 
 VECTOR_IDS = ("wipcart/PushCartRamp-v2", "wipcart/PushCartBump-v2")
@@ -217,13 +220,57 @@ def measure(
 def run(
     env_ids: tuple[str, ...] = VECTOR_IDS, num_envs: int = 16, steps: int = 1000, rounds: int = 10
 ) -> dict[str, Any]:
-    """:func:`measure` on each id; the JSON-ready report."""
+    """:func:`measure` on each id; the JSON-ready report, with the machine's load average
+    (1 min) before and after, which says how far the rates speak for free cores."""
+    load_before = os.getloadavg()[0]
+    envs = {env_id: measure(env_id, num_envs, steps, rounds) for env_id in env_ids}
     return {
-        "envs": {env_id: measure(env_id, num_envs, steps, rounds) for env_id in env_ids},
+        "envs": envs,
         "machine": {
             "python": platform.python_version(),
             "processor": platform.processor() or platform.machine(),
+            "cpus": os.cpu_count(),
+            "load_average_1min": [round(load_before, 2), round(os.getloadavg()[0], 2)],
             "mujoco": mujoco.__version__,
             "gymnasium": gym.__version__,
         },
     }
+
+
+# The loops in the figure's order, with the labels a reader knows them by.
+_LABELS = {
+    "bare": "bare mj_step",
+    "single": "single env",
+    "sync": "SyncVectorEnv",
+    "async": "AsyncVectorEnv",
+    "batched_1": "batched, 1 thread",
+    "batched_2": "batched, 2 threads",
+    bench.REFERENCE_ID: bench.REFERENCE_ID,
+}
+
+
+def figure(report: Mapping[str, Any], path: str | os.PathLike[str]) -> str:
+    """Draw :func:`run`'s ``report`` to ``path`` (PNG): world steps per second of every loop,
+    a group of bars per id, each bar labelled with its rate; returns the file name."""
+    envs = report["envs"]
+    loops = [k for k in _LABELS if all(k in e["world_steps_per_s"] for e in envs.values())]
+    fig, ax = plt.subplots(figsize=(7.5, 0.9 + 0.45 * len(loops) * len(envs)))
+    ticks, labels = [], []
+    for g, (env_id, e) in enumerate(envs.items()):
+        for i, loop in enumerate(loops):
+            y = g * (len(loops) + 1) + i
+            rate = e["world_steps_per_s"][loop]
+            ax.barh(y, rate, color=f"C{i}")
+            ax.text(rate, y, f" {rate:,.0f}", va="center", fontsize=7)
+            ticks.append(y)
+            labels.append(f"{env_id.split('/')[-1]}: {_LABELS[loop]}")
+    ax.set_yticks(ticks, labels, fontsize=7)
+    ax.invert_yaxis()
+    load = report["machine"]["load_average_1min"]
+    n = next(iter(envs.values()))["num_envs"]
+    ax.set(
+        xlabel="world steps per second (env steps for the single env and the anchor)",
+        title=f"{n} worlds, {report['machine']['cpus']} CPUs, load {load[0]} -> {load[1]}",
+    )
+    ax.grid(alpha=0.3, axis="x")
+    return save_figure(fig, Path(path))
