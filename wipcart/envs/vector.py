@@ -67,6 +67,9 @@ class WipCartVectorEnv(VectorEnv):
     that world resets (unseeded: its generators continue, as ``env.reset()`` does) instead
     of stepping, and returns its first observation, reward 0, both flags False and its reset
     info. ``reset(options={"reset_mask": mask})`` resets the worlds of a boolean mask only.
+    ``autoreset_mode="disabled"`` (``AutoresetMode.DISABLED``, as ``SyncVectorEnv`` takes
+    it) leaves the resets to the caller, the convention of TorchRL: stepping a world whose
+    episode ended, before a reset of it, raises ``gymnasium.error.ResetNeeded``.
 
     ## Episode End
     The single env's termination; truncated at the scenario's length and, as
@@ -96,9 +99,11 @@ class WipCartVectorEnv(VectorEnv):
     the count.
 
     ## Arguments
-    ``num_envs`` (>= 1), ``num_threads`` (>= 1), ``max_episode_steps`` (None or >= 1) and
-    every keyword argument of the single env (## Arguments of its manual), the same for
-    all worlds; ``render_mode="rgb_array"`` makes ``render()`` return one frame per world.
+    ``num_envs`` (>= 1), ``num_threads`` (>= 1), ``max_episode_steps`` (None or >= 1),
+    ``autoreset_mode`` (``"next_step"`` by default, or ``"disabled"``; ``"same_step"`` is
+    not implemented and raises ``ValueError``) and every keyword argument of the single env
+    (## Arguments of its manual), the same for all worlds; ``render_mode="rgb_array"`` makes
+    ``render()`` return one frame per world.
     """
 
     metadata: dict[str, Any] = {  # noqa: RUF012 - VectorEnv's class attribute, copied per env
@@ -114,17 +119,19 @@ class WipCartVectorEnv(VectorEnv):
         *,
         num_threads: int = 1,
         max_episode_steps: int | None = None,
+        autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
         **env_kwargs: Any,
     ) -> None:
         for name, value in (("num_envs", num_envs), ("num_threads", num_threads)):
             _check_count(name, value)
+        self.autoreset_mode = _check_autoreset_mode(autoreset_mode)
         if max_episode_steps is not None:
             _check_count("max_episode_steps", max_episode_steps)
         self.num_envs = n = int(num_envs)
         self.worlds = [WipCartEnv(scenario, **env_kwargs) for _ in range(n)]
         first = self.worlds[0]
         self.render_mode = first.render_mode
-        self.metadata = {**first.metadata, **self.metadata}
+        self.metadata = {**first.metadata, **self.metadata, "autoreset_mode": self.autoreset_mode}
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
         self.observation_space = batch_space(first.observation_space, n)
@@ -203,6 +210,11 @@ class WipCartVectorEnv(VectorEnv):
         if not self._started:
             raise gym.error.ResetNeeded("Cannot call step() before calling reset()")
         ended = self._autoreset
+        if self.autoreset_mode is AutoresetMode.DISABLED and np.count_nonzero(ended):
+            raise gym.error.ResetNeeded(
+                f"worlds {np.flatnonzero(ended).tolist()} ended on the last step; with "
+                "autoreset_mode DISABLED, reset them first: reset(options={'reset_mask': mask})"
+            )
         resets = np.flatnonzero(ended).tolist() if np.count_nonzero(ended) else []
         stepped = ~ended if resets else None  # None: every world steps
         a, clipped, pulses, torque = self._act(actions, stepped)
@@ -428,3 +440,17 @@ def _check_count(name: str, value: Any) -> None:
     """Refuse a count that is not a whole number >= 1."""
     if not (is_number(value) and value >= 1 and int(value) == value):
         raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+
+
+def _check_autoreset_mode(mode: Any) -> AutoresetMode:
+    """The :class:`AutoresetMode` of ``mode`` (the enum or its value, as ``SyncVectorEnv``
+    takes it); refuse SAME_STEP, which the batch does not implement, and anything else."""
+    modes = {m.value.lower(): m for m in AutoresetMode}
+    key = mode.value if isinstance(mode, AutoresetMode) else str(mode)
+    found = modes.get(key.lower().replace("_", ""))
+    if found not in (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED):
+        raise ValueError(
+            f"autoreset_mode must be AutoresetMode.NEXT_STEP or DISABLED (or 'next_step', "
+            f"'disabled'), got {mode!r}"
+        )
+    return found

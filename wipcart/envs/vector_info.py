@@ -56,8 +56,7 @@ class StepInfo:
     """The info of a step of ``num_worlds`` worlds, in ``SyncVectorEnv``'s layout."""
 
     def __init__(self, num_worlds: int) -> None:
-        self._every = np.ones(num_worlds, dtype=bool)
-        self._every.flags.writeable = False  # one mask shared by the keys every world has
+        self.num_worlds = num_worlds
 
     def build(
         self,
@@ -71,11 +70,14 @@ class StepInfo:
         dict key), the worlds ``resets`` having reset instead of stepping, with their
         ``reset_infos``. A reset info has every key of a step's (``reward_terms`` empty)
         and ``params``, ``sensing`` and ``bump_schedule`` besides."""
-        every = self._every
+        # One read-only mask for the keys every world has, new each step: a caller may keep
+        # a step's info (Gymnasium's check_returned_data_not_reused), so no two steps share.
+        every = np.ones(self.num_worlds, dtype=bool)
+        every.flags.writeable = False
         info: dict[str, Any] = {}
         for key, value in values.items():
             if type(value) is dict:
-                value = self._nested(key, value, stepped, resets)
+                value = self._nested(key, value, stepped, resets, every)
             info[key], info[_mask(key)] = value, every
         for w, reset_info in zip(resets, reset_infos, strict=True):
             extras = {}
@@ -91,12 +93,17 @@ class StepInfo:
         return info
 
     def _nested(
-        self, key: str, value: dict[str, np.ndarray], stepped: np.ndarray, resets: list[int]
+        self,
+        key: str,
+        value: dict[str, np.ndarray],
+        stepped: np.ndarray,
+        resets: list[int],
+        every: np.ndarray,
     ) -> dict[str, Any]:
         """A dict key's arrays with their masks: ``reward_terms`` of the worlds that stepped,
         zero for the others as ``_add_info`` leaves them (none at all when every world
         reset: a reset's ``{}`` adds no key)."""
-        mask = self._every
+        mask = every
         terms = key == "reward_terms" and resets
         if terms and len(resets) == len(stepped):
             return {}
