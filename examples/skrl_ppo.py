@@ -1,6 +1,7 @@
 """PPO on a wipcart env with skrl: a short, readable demo, not a tuned baseline.
 
     python examples/skrl_ppo.py --frames 20480 --out runs/skrl_ppo
+    python examples/skrl_ppo.py --frames 20480 --num-envs 16   # 16 batched worlds
 
 Writes ``policy.pt`` (the policy model's state_dict), ``obs_norm.pt`` (the running observation
 statistics the policy was trained on) and ``rewards.csv`` (mean per-step reward of each batch).
@@ -70,20 +71,52 @@ class RewardLog(gym.Wrapper):
         return obs, reward, terminated, truncated, info
 
 
+class SameStepResets(gym.vector.VectorWrapper):
+    """The batched env as skrl expects a vector env: skrl never resets one after the first
+    reset, each world must restart within the step its episode ends (Gymnasium's SAME_STEP;
+    the batched env's own NEXT_STEP would hand skrl a reset step as a transition). So the env
+    is made with ``autoreset_mode="disabled"`` and this resets the worlds that ended, returning
+    their first observations beside the ending step's reward and flags. Keeps the rewards too."""
+
+    def __init__(self, env):
+        super().__init__(env)
+        self.metadata = {**env.metadata, "autoreset_mode": gym.vector.AutoresetMode.SAME_STEP}
+        self.rewards: list[np.ndarray] = []
+
+    def step(self, actions):
+        obs, reward, terminated, truncated, info = self.env.step(actions)
+        self.rewards.append(reward.copy())
+        ended = terminated | truncated
+        if ended.any():
+            obs, _ = self.env.reset(options={"reset_mask": ended})
+        return obs, reward, terminated, truncated, info
+
+
+def make_env(env_id: str, num_envs: int):
+    """The single env, or ``num_envs`` worlds of the batched env in one process."""
+    if num_envs == 1:
+        return RewardLog(gym.make(env_id))
+    return SameStepResets(gym.make_vec(env_id, num_envs=num_envs, autoreset_mode="disabled"))
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="wipcart/PushCartRamp-v1")
     parser.add_argument("--frames", type=int, default=102_400, help="env steps (whole batches)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="world k of a batch: seed + k")
+    parser.add_argument("--num-envs", type=int, default=1, help="1: the single env; N: batched")
     parser.add_argument("--out", type=Path, default=Path("runs/skrl_ppo"))
     args = parser.parse_args()
 
     torch.set_num_threads(1)
     set_seed(args.seed)  # also seeds the wrapper's first env.reset
-    rollouts = min(1024, args.frames)  # env steps per PPO update
-    total_frames = args.frames // rollouts * rollouts
+    frames_per_batch = min(1024, args.frames)  # env steps per PPO update, over all worlds
+    total_frames = args.frames // frames_per_batch * frames_per_batch
+    rollouts = frames_per_batch // args.num_envs  # each world's steps per update
+    if frames_per_batch % args.num_envs:
+        parser.error(f"--num-envs must divide a batch's {frames_per_batch} frames")
 
-    log = RewardLog(gym.make(args.env))
+    log = make_env(args.env, args.num_envs)
     env = wrap_env(log, wrapper="gymnasium")
     device = env.device
     models = {
@@ -93,7 +126,7 @@ def main() -> None:
     cfg = PPO_CFG(
         rollouts=rollouts,
         learning_epochs=4,
-        mini_batches=max(1, rollouts // 256),
+        mini_batches=max(1, frames_per_batch // 256),
         learning_rate=3e-4,
         entropy_loss_scale=1e-3,
         value_loss_scale=0.5,
@@ -114,7 +147,7 @@ def main() -> None:
     )
     # disable_progressbar=None: a progress bar on a terminal only
     trainer_cfg = SequentialTrainerCfg(
-        timesteps=total_frames, headless=True, disable_progressbar=None
+        timesteps=total_frames // args.num_envs, headless=True, disable_progressbar=None
     )
     SequentialTrainer(env=env, agents=agent, cfg=trainer_cfg).train()
 
@@ -122,8 +155,12 @@ def main() -> None:
     torch.save(models["policy"].state_dict(), args.out / "policy.pt")
     obs_norm = agent.checkpoint_modules["observation_preprocessor"]
     torch.save(obs_norm.state_dict(), args.out / "obs_norm.pt")
-    rows = [
-        (batch, start + rollouts, float(np.mean(log.rewards[start : start + rollouts])))
+    rows = [  # log.rewards: one entry a step, a float (the single env) or one per world
+        (
+            batch,
+            (batch + 1) * frames_per_batch,
+            float(np.mean(log.rewards[start : start + rollouts])),
+        )
         for batch, start in enumerate(range(0, len(log.rewards) - rollouts + 1, rollouts))
     ]
     with open(args.out / "rewards.csv", "w", newline="") as f:

@@ -1,6 +1,7 @@
 """PPO on a wipcart env with TorchRL: a short, readable demo, not a tuned baseline.
 
     python examples/torchrl_ppo.py --frames 20480 --out runs/torchrl_ppo
+    python examples/torchrl_ppo.py --frames 20480 --num-envs 16   # 16 batched worlds
 
 Writes ``policy.pt`` (the actor's state_dict), ``obs_norm.pt`` (the running observation
 statistics the actor was trained on) and ``rewards.csv`` (mean per-step reward of each batch).
@@ -12,13 +13,14 @@ import argparse
 import csv
 from pathlib import Path
 
+import gymnasium as gym
 import torch
 from tensordict.nn import NormalParamExtractor, TensorDictModule
 from torch import nn
 from torchrl.collectors import Collector
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.data.replay_buffers.samplers import SamplerWithoutReplacement
-from torchrl.envs import ClipTransform, Compose, GymEnv, TransformedEnv, VecNormV2
+from torchrl.envs import ClipTransform, Compose, GymEnv, GymWrapper, TransformedEnv, VecNormV2
 from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
@@ -26,11 +28,23 @@ from torchrl.objectives.value import GAE
 import wipcart  # noqa: F401 - registers the wipcart/* env ids
 
 
+def make_env(env_id: str, num_envs: int):
+    """The single env, or ``num_envs`` worlds of the batched env in one process. TorchRL
+    resets ended worlds itself (``reset`` with a ``_reset`` mask), so the batched env is
+    made with ``autoreset_mode="disabled"``: every transition TorchRL records is a real step,
+    none is an autoreset."""
+    if num_envs == 1:
+        return GymEnv(env_id, device="cpu")
+    batched = gym.make_vec(env_id, num_envs=num_envs, autoreset_mode="disabled")
+    return GymWrapper(batched, device="cpu")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--env", default="wipcart/PushCartRamp-v1")
     parser.add_argument("--frames", type=int, default=102_400, help="env steps (whole batches)")
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="world k of a batch: seed + k")
+    parser.add_argument("--num-envs", type=int, default=1, help="1: the single env; N: batched")
     parser.add_argument("--out", type=Path, default=Path("runs/torchrl_ppo"))
     args = parser.parse_args()
 
@@ -38,14 +52,17 @@ def main() -> None:
     torch.manual_seed(args.seed)
     frames_per_batch = min(1024, args.frames)
     total_frames = args.frames // frames_per_batch * frames_per_batch
+    if frames_per_batch % args.num_envs:
+        parser.error(f"--num-envs must divide a batch's {frames_per_batch} frames")
     minibatch, epochs = min(256, frames_per_batch), 4
 
     # Running (not fixed) observation statistics: under a random policy episodes end before the
     # reference trajectory starts to move, so stats taken once at the start would be degenerate.
+    # reduce_batch_dims: one set of statistics over the worlds of a batch.
     env = TransformedEnv(
-        GymEnv(args.env, device="cpu"),
+        make_env(args.env, args.num_envs),
         Compose(
-            VecNormV2(in_keys=["observation"]),
+            VecNormV2(in_keys=["observation"], reduce_batch_dims=True),
             ClipTransform(in_keys=["observation"], low=-10.0, high=10.0),
         ),
     )
