@@ -203,7 +203,7 @@ def test_saved_model_plugs_into_the_benchmark(trained, tmp_path):
         (["--algo", "ars", "--set", "n_delta=8"], "e.g. --set hyperparams.n_delta=..."),
         (["--set", "hyperparams=3"], "hyperparams must be a mapping"),
         (["--timesteps", "100"], "less than one PPO rollout"),
-        (["--timesteps", "-5"], "--timesteps and --n-envs must be >= 1, got -5 and 8"),
+        (["--timesteps", "-5"], "--timesteps must be >= 1, got -5"),
         (["--algo", "sac", "--timesteps", "50"], "ends within the warm-up"),
         (["--set", "eval_freq=0"], "config eval_freq must be a whole number >= 1, got 0"),
         (["--set", "n_envs=true"], "config n_envs must be a whole number >= 1, got True"),
@@ -788,8 +788,8 @@ def test_the_training_env_takes_the_detector_and_grip_penalties_from_the_config(
     env_id = "wipcart/PushCartBump-v1"
     cfg = load_config("ars", env_id, overrides=["detector_penalty=2.5", "grip_penalty=7"])
     venv = make_training_env(env_id, "ars", "lqr_dob_ff", cfg, seed=0, monitor_dir=None)
-    assert venv.get_attr("detector_penalty") == [2.5]
-    assert venv.get_attr("grip_penalty") == [7.0]
+    shaping = venv.get_attr("shaping")[0]
+    assert (shaping.detector_penalty, shaping.grip_penalty) == (2.5, 7.0)
     venv.close()
 
 

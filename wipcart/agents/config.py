@@ -118,9 +118,13 @@ class PolicyKwargs(Section):
 
 class TrainConfig(Section):
     """A training config: the five counts are required (a file replaces the shipped one);
-    any other key left out takes ``train``'s default (a flag given must be a bool)."""
+    any other key left out takes ``train``'s default (a flag given must be a bool).
+    ``num_envs`` trains on that many worlds of the batched env (``num_threads`` threads)
+    instead of ``n_envs`` copies in ``DummyVecEnv``; it then replaces ``n_envs``."""
 
     n_envs: Count
+    num_envs: Count | None = None
+    num_threads: Count | None = None
     n_timesteps: Count
     checkpoint_freq: Count
     eval_freq: Count
@@ -211,6 +215,13 @@ def _apply_overrides(cfg: dict[str, Any], overrides: Sequence[str] | None) -> No
 def check_combination(algo: str, base: str | None, cfg: dict[str, Any]) -> None:
     """Refuse options that the run's algo, base or ``n_envs`` cannot honour (call once
     ``n_envs`` is final: ``--n-envs`` overrides the file)."""
+    if cfg.get("common_episodes") and cfg.get("num_envs") is not None:
+        raise TrainConfigError(
+            "config common_episodes seeds the episodes of ARS's candidates, which it "
+            "evaluates one after another on one env; with --num-envs they run side by side "
+            "in the batched env's worlds: drop --num-envs (or --set num_envs=null) to keep "
+            "common_episodes, or set common_episodes false (--set common_episodes=false)"
+        )
     if cfg.get("common_episodes") and (algo != "ars" or cfg["n_envs"] != 1):
         raise TrainConfigError(
             f"config common_episodes is for ARS with n_envs 1 (got algo {algo!r}, n_envs "
@@ -222,6 +233,44 @@ def check_combination(algo: str, base: str | None, cfg: dict[str, Any]) -> None:
         check_residual_inputs(cfg.get("residual_inputs", "all"), base)
     except ValueError as err:
         raise TrainConfigError(f"config {err}") from None
+
+
+def apply_env_counts(
+    cfg: dict[str, Any],
+    *,
+    n_envs: int | None = None,
+    num_envs: int | None = None,
+    num_threads: int | None = None,
+) -> None:
+    """Put the command line's env counts into ``cfg`` and check them: ``n_envs`` copies in
+    ``DummyVecEnv``, or ``num_envs`` worlds of the batched env on ``num_threads`` threads,
+    whose count then replaces ``n_envs`` (the envs SB3 sees)."""
+    if n_envs is not None and num_envs is not None and n_envs != num_envs:
+        raise TrainConfigError(
+            f"--n-envs {n_envs} (DummyVecEnv copies) and --num-envs {num_envs} (batched "
+            "worlds) disagree: give --num-envs alone for the batched env, --n-envs alone for "
+            "DummyVecEnv"
+        )
+    for key, value in (("n_envs", n_envs), ("num_envs", num_envs), ("num_threads", num_threads)):
+        if value is None:
+            continue
+        if value < 1:
+            flag = "--" + key.replace("_", "-")
+            raise TrainConfigError(f"{flag} must be >= 1, got {value}")
+        cfg[key] = value
+    if cfg.get("num_envs") is None:
+        if cfg.get("num_threads") is not None:
+            raise TrainConfigError(
+                "--num-threads sets the threads of the batched env, which --num-envs N "
+                "selects: add --num-envs (DummyVecEnv copies step on one thread)"
+            )
+        return
+    if n_envs is not None and n_envs != cfg["num_envs"]:
+        raise TrainConfigError(
+            f"--n-envs {n_envs} (DummyVecEnv copies) and the config's num_envs "
+            f"{cfg['num_envs']} (batched worlds) disagree: give --num-envs instead"
+        )
+    cfg["n_envs"] = cfg["num_envs"]
 
 
 def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:

@@ -47,9 +47,10 @@ from wipcart.agents.checkpoints import (
     trim_eval_log,
 )
 from wipcart.agents.common_episodes import CommonEpisodes
-from wipcart.agents.config import check_combination, load_config
+from wipcart.agents.config import apply_env_counts, check_combination, load_config
 from wipcart.agents.external import ExternalControllerError
 from wipcart.agents.residual import check_base, residual_settings
+from wipcart.agents.vector_residual import make_batched_training_env
 from wipcart.agents.warm_start import CriticWarmup, zero_last_actor_layer
 from wipcart.agents.wrapper import ResidualWrapper
 from wipcart.core.checks import env_error_text
@@ -91,6 +92,18 @@ def make_training_env(
     # The Monitor goes outside the residual wrapper (make_vec_env would put it inside): its
     # episode returns are the shaped ones the agent is trained on, and ARS scores its
     # candidates with them (SB3's evaluate_policy reads the Monitor's returns).
+    if cfg.get("num_envs") is not None:
+        venv = make_batched_training_env(
+            env_id,
+            base,
+            {k: v for k, v in wrapper_kwargs.items() if k != "base"},
+            num_envs=cfg["num_envs"],
+            num_threads=cfg.get("num_threads") or 1,
+            env_kwargs={"split": "train", **cfg.get("env_kwargs", {})},
+            monitor=(monitor_dir, resume),
+        )
+        venv.seed(seed)  # world k: seed + k, as make_vec_env seeds its env k
+        return _wrap_training_env(venv, algo, cfg, seed)
     venv = make_vec_env(
         residual_env,
         n_envs=cfg["n_envs"],
@@ -100,6 +113,11 @@ def make_training_env(
         # A resumed session appends to the episode logs instead of wiping them.
         monitor_kwargs={"override_existing": not resume},
     )
+    return _wrap_training_env(venv, algo, cfg, seed)
+
+
+def _wrap_training_env(venv: Any, algo: str, cfg: dict[str, Any], seed: int) -> Any:
+    """``venv`` with the config's common episodes (ARS) and normalisation."""
     if cfg.get("common_episodes"):  # ARS only (check_combination)
         n_delta = hyperparameter(algo, cfg, "n_delta")
         venv = CommonEpisodes(venv, seed, 2 * n_delta, hyperparameter(algo, cfg, "n_eval_episodes"))
@@ -140,6 +158,8 @@ def train(
     overrides: Sequence[str] | None = None,
     resume: bool = False,
     n_envs: int | None = None,
+    num_envs: int | None = None,
+    num_threads: int | None = None,
     progress: bool = True,
     command: str | None = None,
     on_checkpoint: Callable[[Path], None] | None = None,
@@ -147,17 +167,21 @@ def train(
     """Train; return a summary (steps, wall time, final evaluation). See the module docstring.
 
     ``algo`` has no default here: the command line's (``wipcart train --algo``) is the one.
+    ``n_envs`` copies of the env in ``DummyVecEnv``, or ``num_envs`` worlds of the batched
+    env on ``num_threads`` threads (:mod:`wipcart.agents.vector_residual`; ARS then runs its
+    candidates in parallel worlds, :mod:`wipcart.agents.parallel_ars`); None: the config's.
     ``command`` is recorded in the manifest (the CLI passes its own command line);
     ``on_checkpoint(out_dir)`` is called after every checkpoint is written (a sweep on a
     cluster copies the run directory home from there).
     """
     check_env_id(env_id, TrainConfigError)
     base = check_base(base, TrainConfigError)  # a file of your own: its absolute path
-    cfg = _run_config(env_id, algo, base, config, overrides, n_envs=n_envs, timesteps=timesteps)
+    counts = {"n_envs": n_envs, "num_envs": num_envs, "num_threads": num_threads}
+    cfg = _run_config(env_id, algo, base, config, overrides, counts=counts, timesteps=timesteps)
     out = Path(out_dir)
     latest = _check_out(out, cfg, resume=resume, run=(env_id, algo, base, seed))
     steps_done = checkpoint_steps(latest) if resume else 0
-    algo_cls = algo_class(algo)
+    algo_cls = _algo_class(algo, batched=cfg.get("num_envs") is not None)
     if not resume:  # a bad hyperparameter fails here, before any file is written
         try:
             dry = make_training_env(env_id, algo, base, cfg, seed)
@@ -210,23 +234,32 @@ def _run_config(
     config: str | None,
     overrides: Sequence[str] | None,
     *,
-    n_envs: int | None,
+    counts: dict[str, int | None],
     timesteps: int | None,
 ) -> dict[str, Any]:
-    """The run's training config with the command line's counts, checked as a whole."""
+    """The run's training config with the command line's counts (``n_envs``, ``num_envs``,
+    ``num_threads``; None: the config's), checked as a whole."""
     cfg = load_config(algo, env_id, config, overrides)
-    if n_envs is not None:
-        cfg["n_envs"] = n_envs
     if timesteps is not None:
         cfg["n_timesteps"] = timesteps
-    if cfg["n_timesteps"] < 1 or cfg["n_envs"] < 1:
-        raise TrainConfigError(
-            f"--timesteps and --n-envs must be >= 1, got {cfg['n_timesteps']} and {cfg['n_envs']}"
-        )
+    apply_env_counts(cfg, **counts)
+    if cfg["n_timesteps"] < 1:
+        raise TrainConfigError(f"--timesteps must be >= 1, got {cfg['n_timesteps']}")
     check_env_kwargs(env_id, cfg.get("env_kwargs", {}))
     check_budget(algo, cfg)
     check_combination(algo, base, cfg)
     return cfg
+
+
+def _algo_class(algo: str, *, batched: bool) -> Any:
+    """The class that trains ``algo``: on the batched env, ARS evaluates its candidates in
+    parallel worlds (:class:`~wipcart.agents.parallel_ars.ParallelARS`)."""
+    cls = algo_class(algo)
+    if algo == "ars" and batched:
+        from wipcart.agents.parallel_ars import ParallelARS  # sb3-contrib, checked above
+
+        return ParallelARS
+    return cls
 
 
 def _check_out(

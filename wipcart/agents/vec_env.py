@@ -10,6 +10,11 @@ autoreset, so each world runs the same episodes) and lays the step out as
 ``infos[i]["TimeLimit.truncated"]``. Its infos hold those keys only (building each world's
 dict of the full info would cost more than the physics); ``info_keys`` copies the named
 ones besides, a world's value each.
+
+:meth:`BatchedVecEnv.hold_ended` makes the worlds wait after their episode instead (an
+env made with ``autoreset_mode="Disabled"``), for a caller that resets them itself
+(:meth:`BatchedVecEnv.reset_worlds`): ARS's parallel evaluation
+(:mod:`wipcart.agents.parallel_ars`) resets a world only when it has an episode for it.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env import VecEnv
 from stable_baselines3.common.vec_env.base_vec_env import VecEnvIndices, VecEnvStepReturn
 
@@ -45,7 +51,22 @@ class BatchedVecEnv(VecEnv):
         self.env = env
         self.info_keys = tuple(info_keys)
         self._actions: np.ndarray | None = None
+        self._hold = np.zeros(env.num_envs, dtype=bool)
         super().__init__(env.num_envs, env.single_observation_space, env.single_action_space)
+
+    def hold_ended(self, mask: np.ndarray) -> None:
+        """From now to the next :meth:`reset`, a world of ``mask`` whose episode ends is not
+        reset: its ``done`` step returns the last observation (also in
+        ``terminal_observation``), and then it waits (observation repeated, reward 0,
+        ``done`` False) until :meth:`reset_worlds` resets it. Needs an env made with
+        ``autoreset_mode="Disabled"``, in which an ended world waits (ValueError
+        otherwise)."""
+        if self.env.metadata["autoreset_mode"] != AutoresetMode.DISABLED:
+            raise ValueError(
+                "hold_ended needs the batched env made with autoreset_mode='Disabled' (in "
+                "NEXT_STEP mode an ended world resets on its next step)"
+            )
+        self._hold = np.asarray(mask, dtype=bool).copy()
 
     def reset(self) -> np.ndarray:
         """Reset every world with the seeds and options set since the last reset (SB3's
@@ -61,6 +82,14 @@ class BatchedVecEnv(VecEnv):
             self._keep_reset_infos(info, worlds)
         self._reset_seeds()
         self._reset_options()
+        self._hold[:] = False
+        return obs
+
+    def reset_worlds(self, mask: np.ndarray) -> np.ndarray:
+        """Reset the worlds of ``mask`` now, unseeded (as after an episode: the next of
+        each world's episodes); every world's observation (the others' as they were)."""
+        obs, info = self.env.reset(options={"reset_mask": mask})
+        self._keep_reset_infos(info, np.flatnonzero(mask).tolist())
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -75,12 +104,13 @@ class BatchedVecEnv(VecEnv):
             for w, world_info in enumerate(infos):
                 world_info[key] = _world_value(info, key, w)
         if np.count_nonzero(dones):
-            ended = np.flatnonzero(dones).tolist()
-            for w in ended:
+            for w in np.flatnonzero(dones).tolist():
                 infos[w]["terminal_observation"] = obs[w].copy()
-            reset_obs, reset_info = self.env.reset(options={"reset_mask": dones})
-            obs[dones] = reset_obs[dones]
-            self._keep_reset_infos(reset_info, ended)
+            resets = dones & ~self._hold
+            if np.count_nonzero(resets):
+                reset_obs, reset_info = self.env.reset(options={"reset_mask": resets})
+                obs[resets] = reset_obs[resets]
+                self._keep_reset_infos(reset_info, np.flatnonzero(resets).tolist())
         return obs, reward.astype(np.float32), dones, infos
 
     def _keep_reset_infos(self, info: dict[str, Any], worlds: Sequence[int]) -> None:
@@ -93,17 +123,19 @@ class BatchedVecEnv(VecEnv):
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """An attribute of each world's single env (which resets it)."""
-        return [getattr(self.env.worlds[i], attr_name) for i in self._get_indices(indices)]
+        return [
+            getattr(self.env.unwrapped.worlds[i], attr_name) for i in self._get_indices(indices)
+        ]
 
     def set_attr(self, attr_name: str, value: Any, indices: VecEnvIndices = None) -> None:
         for i in self._get_indices(indices):
-            setattr(self.env.worlds[i], attr_name, value)
+            setattr(self.env.unwrapped.worlds[i], attr_name, value)
 
     def env_method(
         self, method_name: str, *method_args: Any, indices: VecEnvIndices = None, **kwargs: Any
     ) -> list[Any]:
         return [
-            getattr(self.env.worlds[i], method_name)(*method_args, **kwargs)
+            getattr(self.env.unwrapped.worlds[i], method_name)(*method_args, **kwargs)
             for i in self._get_indices(indices)
         ]
 

@@ -29,6 +29,105 @@ def check_detector_penalty(penalty: float, base: str | None) -> None:
         )
 
 
+class EpisodeShaping:
+    """The reward a residual learner is trained on, for one world's episode: the env's
+    reward less the penalties of :class:`ResidualWrapper` (its docstring defines them).
+
+    :class:`ResidualWrapper` holds one and the batched residual
+    (:class:`~wipcart.agents.vector_residual.ResidualVectorEnv`) one per world, so a world
+    of the batch is shaped with the single env's arithmetic, operation for operation.
+
+    Parameters
+    ----------
+    penalties : mapping of str to float
+        ``residual_penalty``, ``cost_penalty``, ``detector_penalty`` and ``grip_penalty``
+        (each >= 0; ValueError otherwise).
+    episode_steps : int
+        The env's registered episode length (control steps), over which a failure is scored.
+    dt_s : float
+        The env's control period (s).
+    """
+
+    def __init__(self, penalties: dict[str, float], *, episode_steps: int, dt_s: float) -> None:
+        for name, value in penalties.items():
+            check_non_negative(name, value)
+        self.residual_penalty = float(penalties["residual_penalty"])
+        self.cost_penalty = float(penalties["cost_penalty"])
+        self.detector_penalty = float(penalties["detector_penalty"])
+        self.grip_penalty = float(penalties["grip_penalty"])
+        self.episode_steps, self.dt_s = int(episode_steps), float(dt_s)
+        self._elapsed_steps = 0
+        self._grip_limit_n = 1.0
+        self._bump_schedule: list[dict[str, Any]] = []
+        self._alarm_times_s: list[float] = []
+        self._time_s = 0.0
+
+    def reset(
+        self, time_s: float, bump_schedule: list[dict[str, Any]], grip_limit_n: float
+    ) -> None:
+        """A new episode: its reset's clock (s), bump schedule and grip-force limit (N)."""
+        self._elapsed_steps = 0
+        self._bump_schedule = bump_schedule
+        self._alarm_times_s = []
+        self._time_s = time_s
+        self._grip_limit_n = grip_limit_n
+
+    def record_alarm(self, alarm: bool) -> None:
+        """Before an env step: whether the base's collision detector raised its alarm on the
+        observation the step acts on (recorded only under ``detector_penalty``)."""
+        if self.detector_penalty and alarm:
+            # Kept with the time of the observation that raised it, as the metric does.
+            self._alarm_times_s.append(self._time_s)
+
+    def add(self, total: float, reward: float, residual: float, step: dict[str, Any]) -> float:
+        """``total`` plus one env step's shaped reward: ``reward`` (the env's), ``residual``
+        (the normalised torque the residual added) and ``step``, the step's ``terminated``,
+        ``truncated``, ``cost``, ``grip_force_n`` (N) and ``time_s`` (s)."""
+        self._elapsed_steps += 1
+        self._time_s = step["time_s"]
+        total += reward - self.residual_penalty * residual * residual
+        total -= self.cost_penalty * step["cost"]
+        if self.grip_penalty:
+            excess = 2.0 * abs(step["grip_force_n"]) / self._grip_limit_n - 1.0
+            if excess > 0.0:
+                total -= self.grip_penalty * excess * excess
+        if step["terminated"] and self.cost_penalty:
+            skipped = self.episode_steps - self._elapsed_steps
+            total -= self.cost_penalty * max(skipped, 0)
+        if step["terminated"] or step["truncated"]:
+            total -= self.detector_penalty * self.detector_mistakes(step["terminated"])
+        return total
+
+    def detector_mistakes(self, failed: bool = False) -> int:
+        """The base detector's false alarms and missed bumps so far in the episode, as the
+        metric counts them: after a failure (``failed``) the bumps the episode's registered
+        length still held count as missed. 0 without ``detector_penalty``, which records no
+        alarms."""
+        if not self.detector_penalty:
+            return 0
+        met, false_alarms = match_alarms(
+            np.asarray(self._alarm_times_s), self._bump_schedule, self._time_s
+        )
+        missed = sum(1 for _, hits in met if len(hits) == 0)
+        if failed:
+            missed += bumps_starting(
+                self._bump_schedule, self._time_s, self.episode_steps * self.dt_s
+            )
+        return false_alarms + missed
+
+
+def shaping_penalties(
+    residual_penalty: float, cost_penalty: float, detector_penalty: float, grip_penalty: float
+) -> dict[str, float]:
+    """The penalties of :class:`EpisodeShaping`, by name."""
+    return {
+        "residual_penalty": residual_penalty,
+        "cost_penalty": cost_penalty,
+        "detector_penalty": detector_penalty,
+        "grip_penalty": grip_penalty,
+    }
+
+
 class ResidualWrapper(gym.Wrapper):
     """Gymnasium wrapper: the agent's action is a residual on ``base``'s action.
 
@@ -81,16 +180,12 @@ class ResidualWrapper(gym.Wrapper):
         super().__init__(env)
         if int(action_repeat) != action_repeat or action_repeat < 1:
             raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
-        penalties = {
-            "residual_penalty": residual_penalty,
-            "cost_penalty": cost_penalty,
-            "detector_penalty": detector_penalty,
-            "grip_penalty": grip_penalty,
-        }
-        for name, value in penalties.items():
-            check_non_negative(name, value)
-        self.cost_penalty = float(cost_penalty)
-        self._elapsed_steps = 0
+        u = env.unwrapped
+        self.shaping = EpisodeShaping(
+            shaping_penalties(residual_penalty, cost_penalty, detector_penalty, grip_penalty),
+            episode_steps=u.episode_steps,
+            dt_s=u.dt,
+        )
         self.composer = make_composer(
             env,
             base,
@@ -102,26 +197,17 @@ class ResidualWrapper(gym.Wrapper):
             fade_above=fade_above,
         )
         check_detector_penalty(detector_penalty, base)
-        self.detector_penalty = float(detector_penalty)
         self.action_repeat = int(action_repeat)
-        self.residual_penalty = float(residual_penalty)
-        self.grip_penalty = float(grip_penalty)
-        self._grip_limit_n = 1.0
         self.observation_space = self.composer.observation_space(env.observation_space)
         self.action_space = gym.spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self._bump_schedule: list[dict[str, Any]] = []
-        self._alarm_times_s: list[float] = []
-        self._time_s = 0.0
 
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
-        self._elapsed_steps = 0
         self.composer.reset()
         view = self.composer.observe(obs)
-        self._bump_schedule = info["bump_schedule"]
-        self._alarm_times_s = []
-        self._time_s = info["time_s"]
-        self._grip_limit_n = info["params"]["grip_force_limit_n"]
+        self.shaping.reset(
+            info["time_s"], info["bump_schedule"], info["params"]["grip_force_limit_n"]
+        )
         return view, info
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -129,42 +215,23 @@ class ResidualWrapper(gym.Wrapper):
         for _ in range(self.action_repeat):
             env_action = self.composer.compose(action)
             base_action = self.composer.base_action
-            if self.detector_penalty and self.composer.base.signals["detector_alarm"]:
-                # Kept with the time of the observation that raised it, as the metric does.
-                self._alarm_times_s.append(self._time_s)
+            self.shaping.record_alarm(self.alarm_raised())
             obs, reward, terminated, truncated, info = self.env.step(env_action)
-            self._elapsed_steps += 1
-            self._time_s = info["time_s"]
             residual = float(env_action[0]) - base_action
-            total += float(reward) - self.residual_penalty * residual * residual
-            total -= self.cost_penalty * info["cost"]
-            if self.grip_penalty:
-                excess = 2.0 * abs(info["grip_force_n"]) / self._grip_limit_n - 1.0
-                if excess > 0.0:
-                    total -= self.grip_penalty * excess * excess
+            step = {"terminated": terminated, "truncated": truncated, **info}
+            total = self.shaping.add(total, float(reward), residual, step)
             view = self.composer.observe(obs)
-            if terminated and self.cost_penalty:
-                skipped = self.env.unwrapped.episode_steps - self._elapsed_steps
-                total -= self.cost_penalty * max(skipped, 0)
             if terminated or truncated:
-                total -= self.detector_penalty * self.detector_mistakes(terminated)
                 break
         info["base_action"] = base_action
         info["residual_action"] = residual
         return view, total, terminated, truncated, info
 
+    def alarm_raised(self) -> bool:
+        """Whether the base's detector raised its alarm on the last observation (read only
+        under ``detector_penalty``, whose check ensures the base has a detector)."""
+        return bool(self.shaping.detector_penalty) and self.composer.base.signals["detector_alarm"]
+
     def detector_mistakes(self, failed: bool = False) -> int:
-        """The base detector's false alarms and missed bumps so far in the episode, as the
-        metric counts them: after a failure (``failed``) the bumps the episode's registered
-        length still held count as missed. 0 without ``detector_penalty``, which records no
-        alarms."""
-        if not self.detector_penalty:
-            return 0
-        met, false_alarms = match_alarms(
-            np.asarray(self._alarm_times_s), self._bump_schedule, self._time_s
-        )
-        missed = sum(1 for _, hits in met if len(hits) == 0)
-        if failed:
-            u = self.env.unwrapped
-            missed += bumps_starting(self._bump_schedule, self._time_s, u.episode_steps * u.dt)
-        return false_alarms + missed
+        """:meth:`EpisodeShaping.detector_mistakes` of the episode so far."""
+        return self.shaping.detector_mistakes(failed)

@@ -358,7 +358,29 @@ def _add_train(sub: Any) -> None:
     p.add_argument(
         "--resume", action="store_true", help="continue from the last checkpoint in --out"
     )
-    p.add_argument("--n-envs", type=int, default=None, help="parallel envs (default: the config's)")
+    p.add_argument(
+        "--n-envs",
+        type=int,
+        default=None,
+        help="copies of the env in SB3's DummyVecEnv, stepped one after another on one thread "
+        "(default: the config's n_envs)",
+    )
+    p.add_argument(
+        "--num-envs",
+        type=int,
+        default=None,
+        help="train on N worlds of the batched env instead (wipcart.envs.vector, MuJoCo's "
+        "batch stepping, as gym.make_vec's num_envs; each world with its own base "
+        "controller); ARS then runs its candidates' episodes in parallel worlds "
+        "(docs/vector.md, 'Training on the batched env')",
+    )
+    p.add_argument(
+        "--num-threads",
+        type=int,
+        default=None,
+        help="threads stepping the batched env's worlds, the caller's included (needs "
+        "--num-envs; default 1; threads beyond the worlds are not used)",
+    )
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=c.cmd_train)
 

@@ -258,6 +258,8 @@ def cmd_train(args: argparse.Namespace) -> int:
         overrides=args.set,
         resume=args.resume,
         n_envs=args.n_envs,
+        num_envs=args.num_envs,
+        num_threads=args.num_threads,
         progress=not args.no_progress,
         command=" ".join(["wipcart", *args.argv]),
     )

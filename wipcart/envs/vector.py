@@ -67,6 +67,13 @@ class WipCartVectorEnv(VectorEnv):
     that world resets (unseeded: its generators continue, as ``env.reset()`` does) instead
     of stepping, and returns its first observation, reward 0, both flags False and its reset
     info. ``reset(options={"reset_mask": mask})`` resets the worlds of a boolean mask only.
+    ``autoreset_mode=AutoresetMode.DISABLED``: a world whose episode ended waits, neither
+    stepped nor reset, until ``reset(options={"reset_mask": ...})`` resets it; while it
+    waits it returns its last observation, reward 0 and both flags False (its action is
+    ignored and its info entries are its last state's). Gymnasium's own vector envs refuse
+    a step of an ended env in that mode; waiting lets a caller that steps its worlds in
+    blocks (an action repeat, episodes of unequal length) hold an ended world to the
+    block's end.
 
     ## Episode End
     The single env's termination; truncated at the scenario's length and, as
@@ -96,8 +103,9 @@ class WipCartVectorEnv(VectorEnv):
     the count.
 
     ## Arguments
-    ``num_envs`` (>= 1), ``num_threads`` (>= 1), ``max_episode_steps`` (None or >= 1) and
-    every keyword argument of the single env (## Arguments of its manual), the same for
+    ``num_envs`` (>= 1), ``num_threads`` (>= 1), ``max_episode_steps`` (None or >= 1),
+    ``autoreset_mode`` (``NEXT_STEP`` or ``DISABLED``, an ``AutoresetMode`` or its value)
+    and every keyword argument of the single env (## Arguments of its manual), the same for
     all worlds; ``render_mode="rgb_array"`` makes ``render()`` return one frame per world.
     """
 
@@ -114,17 +122,20 @@ class WipCartVectorEnv(VectorEnv):
         *,
         num_threads: int = 1,
         max_episode_steps: int | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         **env_kwargs: Any,
     ) -> None:
         for name, value in (("num_envs", num_envs), ("num_threads", num_threads)):
             _check_count(name, value)
         if max_episode_steps is not None:
             _check_count("max_episode_steps", max_episode_steps)
+        mode = _autoreset_mode(autoreset_mode)
         self.num_envs = n = int(num_envs)
         self.worlds = [WipCartEnv(scenario, **env_kwargs) for _ in range(n)]
         first = self.worlds[0]
         self.render_mode = first.render_mode
-        self.metadata = {**first.metadata, **self.metadata}
+        self.metadata = {**first.metadata, **self.metadata, "autoreset_mode": mode}
+        self._waits = mode == AutoresetMode.DISABLED
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
         self.observation_space = batch_space(first.observation_space, n)
@@ -199,12 +210,14 @@ class WipCartVectorEnv(VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Step every world, or reset those whose episode ended on the last step."""
+        """Step every world, or reset (``DISABLED``: hold) those whose episode ended on an
+        earlier step."""
         if not self._started:
             raise gym.error.ResetNeeded("Cannot call step() before calling reset()")
         ended = self._autoreset
-        resets = np.flatnonzero(ended).tolist() if np.count_nonzero(ended) else []
-        stepped = ~ended if resets else None  # None: every world steps
+        idle = np.count_nonzero(ended) > 0
+        resets = np.flatnonzero(ended).tolist() if idle and not self._waits else []
+        stepped = ~ended if idle else None  # None: every world steps
         a, clipped, pulses, torque = self._act(actions, stepped)
         reset_infos = [self._reset_world(w)[1] for w in resets]
         self.physics.commit()
@@ -238,11 +251,13 @@ class WipCartVectorEnv(VectorEnv):
             cost=costly.astype(np.float64),
             reward_terms=terms,
         )
-        if resets:
-            reward[resets] = 0.0
-            terminated[resets] = truncated[resets] = False
+        if idle:
+            reward[ended] = 0.0
+            terminated[ended] = truncated[ended] = False
         infos = self._info.build(info, stepped, resets, reset_infos, self._add_info)
         self._autoreset = terminated | truncated
+        if self._waits:
+            self._autoreset |= ended  # they wait for their reset
         return obs, reward, terminated, truncated, infos
 
     def _act(
@@ -421,6 +436,19 @@ def _batch_task(world: WipCartEnv, num_worlds: int, n_substeps: int) -> BatchTas
         episode_steps=world.episode_steps,
         step_times_s=step_times_s(timestep_s, n_substeps, world.episode_steps),
         max_delay_steps=world.delay.steps if delays is None else int(delays[1]),
+    )
+
+
+def _autoreset_mode(mode: Any) -> AutoresetMode:
+    """``mode`` as an ``AutoresetMode`` the batched env has: ``NEXT_STEP`` or ``DISABLED``."""
+    modes = (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED)
+    for known in modes:
+        if mode in (known, known.value):
+            return known
+    raise ValueError(
+        f"autoreset_mode must be one of {[m.value for m in modes]} (gymnasium.vector."
+        f"AutoresetMode; SAME_STEP is SB3's, which wipcart.agents.vec_env.BatchedVecEnv "
+        f"gives), got {mode!r}"
     )
 
 
