@@ -70,6 +70,12 @@ class WipCartVectorEnv(VectorEnv):
     ``autoreset_mode="disabled"`` (``AutoresetMode.DISABLED``, as ``SyncVectorEnv`` takes
     it) leaves the resets to the caller, the convention of TorchRL: stepping a world whose
     episode ended, before a reset of it, raises ``gymnasium.error.ResetNeeded``.
+    ``hold_ended=True`` (with ``"disabled"``) makes such a world wait instead, neither
+    stepped nor reset, until ``reset(options={"reset_mask": ...})`` resets it: it returns its
+    last observation, reward 0 and both flags False (its action ignored, its info entries
+    its last state's). A caller that steps its worlds in blocks (an action repeat, episodes
+    of unequal length) holds an ended world to the block's end with it, as wipcart's
+    training on the batched env does.
 
     ## Episode End
     The single env's termination; truncated at the scenario's length and, as
@@ -101,7 +107,8 @@ class WipCartVectorEnv(VectorEnv):
     ## Arguments
     ``num_envs`` (>= 1), ``num_threads`` (>= 1), ``max_episode_steps`` (None or >= 1),
     ``autoreset_mode`` (``"next_step"`` by default, or ``"disabled"``; ``"same_step"`` is
-    not implemented and raises ``ValueError``) and every keyword argument of the single env
+    not implemented and raises ``ValueError``), ``hold_ended``
+    (False; True needs ``"disabled"``) and every keyword argument of the single env
     (## Arguments of its manual), the same for all worlds; ``render_mode="rgb_array"`` makes
     ``render()`` return one frame per world.
     """
@@ -120,11 +127,13 @@ class WipCartVectorEnv(VectorEnv):
         num_threads: int = 1,
         max_episode_steps: int | None = None,
         autoreset_mode: str | AutoresetMode = AutoresetMode.NEXT_STEP,
+        hold_ended: bool = False,
         **env_kwargs: Any,
     ) -> None:
         for name, value in (("num_envs", num_envs), ("num_threads", num_threads)):
             _check_count(name, value)
         self.autoreset_mode = _check_autoreset_mode(autoreset_mode)
+        self.hold_ended = _check_hold(hold_ended, self.autoreset_mode)
         if max_episode_steps is not None:
             _check_count("max_episode_steps", max_episode_steps)
         self.num_envs = n = int(num_envs)
@@ -206,17 +215,19 @@ class WipCartVectorEnv(VectorEnv):
     def step(
         self, actions: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        """Step every world, or reset those whose episode ended on the last step."""
+        """Step every world, or reset those whose episode ended on the last step (``DISABLED``:
+        refuse to step them, or with ``hold_ended`` hold them until their reset)."""
         if not self._started:
             raise gym.error.ResetNeeded("Cannot call step() before calling reset()")
         ended = self._autoreset
-        if self.autoreset_mode is AutoresetMode.DISABLED and np.count_nonzero(ended):
+        idle = np.count_nonzero(ended) > 0
+        if idle and self.autoreset_mode is AutoresetMode.DISABLED and not self.hold_ended:
             raise gym.error.ResetNeeded(
                 f"worlds {np.flatnonzero(ended).tolist()} ended on the last step; with "
                 "autoreset_mode DISABLED, reset them first: reset(options={'reset_mask': mask})"
             )
-        resets = np.flatnonzero(ended).tolist() if np.count_nonzero(ended) else []
-        stepped = ~ended if resets else None  # None: every world steps
+        resets = np.flatnonzero(ended).tolist() if idle and not self.hold_ended else []
+        stepped = ~ended if idle else None  # None: every world steps
         a, clipped, pulses, torque = self._act(actions, stepped)
         reset_infos = [self._reset_world(w)[1] for w in resets]
         self.physics.commit()
@@ -250,11 +261,13 @@ class WipCartVectorEnv(VectorEnv):
             cost=costly.astype(np.float64),
             reward_terms=terms,
         )
-        if resets:
-            reward[resets] = 0.0
-            terminated[resets] = truncated[resets] = False
+        if idle:
+            reward[ended] = 0.0
+            terminated[ended] = truncated[ended] = False
         infos = self._info.build(info, stepped, resets, reset_infos, self._add_info)
         self._autoreset = terminated | truncated
+        if self.hold_ended:
+            self._autoreset |= ended  # they wait for their reset
         return obs, reward, terminated, truncated, infos
 
     def _act(
@@ -454,3 +467,16 @@ def _check_autoreset_mode(mode: Any) -> AutoresetMode:
             f"'disabled'), got {mode!r}"
         )
     return found
+
+
+def _check_hold(hold_ended: Any, mode: AutoresetMode) -> bool:
+    """Refuse ``hold_ended`` that is not a bool, or True outside DISABLED (in NEXT_STEP an
+    ended world resets on its next step: there is nothing to hold)."""
+    if not isinstance(hold_ended, bool):
+        raise ValueError(f"hold_ended must be True or False, got {hold_ended!r}")
+    if hold_ended and mode is not AutoresetMode.DISABLED:
+        raise ValueError(
+            "hold_ended=True needs autoreset_mode='disabled' (in NEXT_STEP mode an ended "
+            "world resets on its next step)"
+        )
+    return hold_ended
