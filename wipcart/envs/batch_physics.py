@@ -60,6 +60,23 @@ CART_INPUT_FIELDS = (
     "actuator_forcerange",
 )
 CART_AFTER_SETCONST = "dof_invweight0"
+# The rows of BatchPhysics.readings, Physics.readings' values in its order.
+READINGS = (
+    "psi",
+    "theta_w",
+    "psi_dot",
+    "theta_w_dot",
+    "grip_force_n",
+    "slope_rad",
+    "d_psi",
+    "d_theta",
+    "cart_x_m",
+    "cart_velocity_mps",
+    "axle_x_m",
+)
+_GRIP, _SLOPE, _D_PSI, _D_THETA, _AXLE_X = (
+    READINGS.index(k) for k in ("grip_force_n", "slope_rad", "d_psi", "d_theta", "axle_x_m")
+)
 
 
 def compiled_key(params: dict[str, float]) -> dict[str, float]:
@@ -105,20 +122,27 @@ class BatchPhysics:
         # The single env's addresses (Physics reads them from the model the same way).
         self.pitch_qposadr, self.wheel_qposadr = first.pitch_qposadr, first._qw
         self._vp, self._vw, self._robot = first._vp, first._vw, first._robot_body
-        self._pulse_ctrl = first._pulse_ctrl
-        # The state's columns a step reads: pitch, the wheel's joint and the cart's slide.
-        self._q_columns = [self.pitch_qposadr, self.wheel_qposadr]
-        self._v_columns = [self._vp, self._vw]
+        low, high = first._pulse_ctrl
+        # The pulse actuators' columns of ctrl: a slice where adjacent (a cheaper write).
+        self._pulse_columns = slice(low, high + 1) if high == low + 1 else [low, high]
+        # The state row's columns a step reads (mj_getState's order: time, qpos, qvel, ...):
+        # time, pitch and its rate, the wheel's joint and its rate, the cart's slide and its.
+        qpos = mujoco.mj_stateSize(first.model, mujoco.mjtState.mjSTATE_TIME)
+        qvel = qpos + first.model.nq
+        pairs = [(self.pitch_qposadr, self._vp), (self.wheel_qposadr, self._vw)]
         if self.with_cart:
-            self._q_columns.append(first._qcx)
-            self._v_columns.append(first._vcx)
-            self._grip_sites = [first._hand, first._handle]
+            pairs.append((first._qcx, first._vcx))
+            # The hand's and the handle's x and z in a world's row of site_xpos.
+            hand, handle = 3 * first._hand, 3 * first._handle
+            self._grip_columns = np.array((hand, hand + 2, handle, handle + 2))
             self._cart_body = first._cart_body
+        self._state_columns = np.array([0] + [c for q, v in pairs for c in (qpos + q, qvel + v)])
         n = self.num_worlds
         self.wheel_radius_m = np.zeros(n)
-        self.weight_n = np.zeros(n)
         self.torque_limit_nm = np.zeros(n)
-        self._grip = np.zeros((3, n))  # stiffness N/m, damping N s/m, rest length m
+        self._weight_r = np.zeros(n)  # weight (N) times wheel radius (m), as Physics.readings
+        # The grip's -stiffness (N/m), -damping (N s/m) and rest length (m).
+        self._neg_k, self._neg_c, self._rest = np.zeros(n), np.zeros(n), np.zeros(n)
         self._grounds: list[GroundProfile | None] = [None] * n
         self._ground_table: GroundTable | None = None
         self._batch = self._new_batch(first.model)
@@ -161,10 +185,11 @@ class BatchPhysics:
     def _episode_params(self, w: int, physics: Physics) -> None:
         p = physics.params
         self.wheel_radius_m[w] = p["wheel_radius_m"]
-        self.weight_n[w] = robot_weight_n(p)
+        self._weight_r[w] = robot_weight_n(p) * self.wheel_radius_m[w]
         self.torque_limit_nm[w] = physics.torque_limit_nm
         if self.with_cart:
-            self._grip[:, w] = physics._grip_k, physics._grip_c, physics._grip_l0
+            self._neg_k[w], self._neg_c[w] = -physics._grip_k, -physics._grip_c
+            self._rest[w] = physics._grip_l0
         ground = physics._ground if physics._ground._segments else None
         if ground is not self._grounds[w]:
             self._grounds[w] = ground
@@ -213,18 +238,14 @@ class BatchPhysics:
         return self._batch.get_data(w, data)
 
     # ------------------------------------------------------------------ steps
-    def set_inputs(
-        self, torque_nm: np.ndarray, robot_f: np.ndarray, robot_h: np.ndarray, cart_f: np.ndarray
-    ) -> None:
-        """Every world's motor torque (N m) and pulses (robot force N at height m, cart
-        force N) for the next step (:meth:`Physics.set_pulses
-        <wipcart.envs.physics.Physics.set_pulses>`' split between the two actuators)."""
+    def set_inputs(self, torque_nm: np.ndarray, pulse_ctrl: np.ndarray, cart_f: np.ndarray) -> None:
+        """Every world's motor torque (N m) and pulses for the next step: the two pulse
+        actuators' controls (N, a row per world: :meth:`Physics.set_pulses
+        <wipcart.envs.physics.Physics.set_pulses>`' split of the robot force) and the cart
+        force (N)."""
         ctrl = self.ctrl
         ctrl[:, 0] = torque_nm
-        share = robot_h / scene.PULSE_SPAN_M
-        low, high = self._pulse_ctrl
-        ctrl[:, low] = robot_f * (1.0 - share)
-        ctrl[:, high] = robot_f * share
+        ctrl[:, self._pulse_columns] = pulse_ctrl
         if self.with_cart:
             self.xfrc[:, self._cart_body, 0] = cart_f
 
@@ -237,57 +258,63 @@ class BatchPhysics:
         counts = self.warning[:, self._bad, 1]
         return counts.any(axis=1) if np.count_nonzero(counts) else None
 
-    def slopes(self, ax: np.ndarray, az: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The ground's slope at each world's wheel contact (rad), axle at ``(ax, az)`` (m),
-        with its sine and cosine."""
-        zeros = np.zeros(self.num_worlds)
-        if self._ground_table is None:
-            return zeros, zeros, zeros + 1.0  # sin(0.0), cos(0.0) of the flat ground, exactly
-        return self._ground_table.slopes(ax, az, self.wheel_radius_m)
-
-    def readings(self, robot_f: np.ndarray, robot_h: np.ndarray) -> tuple[np.ndarray, ...]:
+    def readings(self, robot_f: np.ndarray, robot_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`Physics.readings <wipcart.envs.physics.Physics.readings>` of every world
-        under the robot pulses ``robot_f`` (N) at ``robot_h`` (m): ``(psi, theta_w,
-        psi_dot, theta_w_dot, grip force N, slope rad, d_psi N m, d_theta N m, cart x m,
-        cart velocity m/s, axle x m)``, each an array over the worlds."""
-        # Gathered copies: the live state rows and outputs move with the next step.
-        q, v = self.qpos[:, self._q_columns], self.qvel[:, self._v_columns]
-        psi, dpsi = q[:, 0], v[:, 0]
-        axle = self.xpos[:, self._robot, ::2].copy()
-        ax, az = axle[:, 0], axle[:, 1]
-        alpha, sa, ca = self.slopes(ax, az)
-        d_psi = np.zeros(self.num_worlds)
+        under the robot pulses ``robot_f`` (N) at ``robot_h`` (m), and its time (s): a new
+        ``(11, num_worlds)`` array, a row per reading (:data:`READINGS`), and a new array of
+        times."""
+        n = self.num_worlds
+        out = np.empty((len(READINGS), n))
+        # One gather of the state's columns (a copy: the rows move with the next step).
+        s = self._state.T[self._state_columns]
+        out[0:3:2] = s[1:3]  # psi, psi_dot
+        np.add(s[1:3], s[3:5], out=out[1:4:2])  # theta_w = psi + joint, and their rates
+        axle = self.xpos[:, self._robot, ::2].T  # the axle's x and z (m), rows
+        out[_AXLE_X] = axle[0]
+        sa, ca = self._slopes(axle, out[_SLOPE])
+        d_psi = out[_D_PSI]
+        d_psi[:] = 0.0
         if np.count_nonzero(robot_f):
             pushed = np.flatnonzero(robot_f)
-            d_psi[pushed] = robot_f[pushed] * robot_h[pushed] * exact(math.cos, psi[pushed])
+            d_psi[pushed] = robot_f[pushed] * robot_h[pushed] * exact(math.cos, s[1, pushed])
         fx, fz = robot_f, 0.0
-        grip = cart_x = cart_v = np.zeros(self.num_worlds)
         if self.with_cart:
-            grip, gx, gz, lever = self._grip_force(ax, az)
-            d_psi = d_psi + lever
-            fx = fx + gx
-            fz = fz + gz
-            cart_x, cart_v = q[:, 2], v[:, 2]
+            lever, g = self._grip_force(axle, out)
+            np.add(d_psi, lever, out=d_psi)
+            fx, fz = fx + g[0], fz + g[1]
+            out[8:10] = s[5:7]  # the cart's slide and its rate
+        else:
+            out[_GRIP:_SLOPE] = 0.0
+            out[8:10] = 0.0
         r_w = self.wheel_radius_m
-        d_theta = r_w * (fx * ca + fz * sa) - self.weight_n * r_w * sa
-        theta, dtheta = psi + q[:, 1], dpsi + v[:, 1]
-        return psi, theta, dpsi, dtheta, grip, alpha, d_psi, d_theta, cart_x, cart_v, ax
+        np.subtract(r_w * (fx * ca + fz * sa), self._weight_r * sa, out=out[_D_THETA])
+        return out, s[0]
 
-    def _grip_force(
-        self, ax: np.ndarray, az: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The grip force (N, + push), the force of the cart on the hand (N, x and z) and its
-        moment about the axle (N m) in every world."""
-        k, c, rest = self._grip
-        grip = -k * (self.ten_length[:, 0] - rest) + -c * self.ten_velocity[:, 0]
-        sites = self.site_xpos[:, self._grip_sites]  # hand, handle
-        hand = sites[:, 0]
-        d = sites[:, 1] - hand
-        dx, dz = d[:, 0], d[:, 2]
-        length = exact(math.hypot, dx, dz)
+    def _slopes(
+        self, axle: np.ndarray, slope: np.ndarray
+    ) -> tuple[np.ndarray | float, np.ndarray | float]:
+        """Write the ground's slope at each world's wheel contact (rad) into ``slope``, axle
+        at ``axle`` (m, x and z rows); return its sine and cosine."""
+        if self._ground_table is None:
+            slope[:] = 0.0
+            return 0.0, 1.0  # sin(0.0), cos(0.0) of the flat ground, exactly
+        alpha, sa, ca = self._ground_table.slopes(axle[0], axle[1], self.wheel_radius_m)
+        slope[:] = alpha
+        return sa, ca
+
+    def _grip_force(self, axle: np.ndarray, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Write the grip force (N, + push) into ``out``'s grip row; return the moment about
+        the axle (N m) of the force of the cart on the hand, and that force (N, x and z
+        rows), in every world."""
+        length, velocity = self.ten_length[:, 0], self.ten_velocity[:, 0]
+        grip = np.add(self._neg_k * (length - self._rest), self._neg_c * velocity, out=out[_GRIP])
+        hand = self.site_xpos.reshape(self.num_worlds, -1).T[self._grip_columns]
+        d = hand[2:4] - hand[0:2]  # handle - hand, x and z
+        length = exact(math.hypot, d[0], d[1])
         f = grip / np.where(length == 0.0, 1.0, length)
-        gx, gz = -f * dx, -f * dz
-        return grip, gx, gz, (hand[:, 2] - az) * gx - (hand[:, 0] - ax) * gz
+        g = -f * d  # the force of the cart on the hand, x and z
+        arm = hand[0:2] - axle  # hand - axle, x and z
+        return arm[1] * g[0] - arm[0] * g[1], g
 
 
 class GroundTable:

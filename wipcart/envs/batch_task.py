@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from wipcart.envs import model as scene
 from wipcart.envs.sensors import ActionDelay
 from wipcart.envs.task import REWARD_TERMS, Reward, Task
 
@@ -46,72 +47,85 @@ class BatchTask:
         n, length = num_worlds, episode_steps + 1
         self._task = task
         self._rows = np.arange(n)
-        # Per world and step: robot force (N), its height (m), cart force (N), whether a bump
-        # acts, whether one starts (1.0 / 0.0): one gather a step reads them all.
-        self._pulses = np.zeros((n, length, 5))
-        self.times_s = np.array(step_times_s)
-        self._reference = np.array([task.reference(t) for t in step_times_s])
+        # Per world and step, the columns of PULSES: one gather a step reads them all.
+        self._pulses = np.zeros((n, length, len(PULSES)))
+        self._flat_pulses = self._pulses.reshape(n * length, len(PULSES))
+        self._first_row = self._rows * length  # each world's first row in _flat_pulses
+        # Per step: the reference (m, m/s, m/s^2) and MuJoCo's clock (s) it is tabulated at.
+        self._reference = np.array([(*task.reference(t), t) for t in step_times_s], dtype=float)
         # An action delayed past the episode's end never acts: the queue need not be longer.
         # Its columns follow the batch's step count, which every world steps with but on the
         # step it resets (when its own count starts again at 0).
         self._ring = min(max_delay_steps, episode_steps) + 1
-        self._queued = np.zeros((n, self._ring))
-        self._queued_clipped = np.zeros((n, self._ring), dtype=bool)
+        # A row per call: each world's action (a column) queued on it.
+        self._queued = np.zeros((self._ring, n))
+        self._queued_clipped = np.zeros((self._ring, n), dtype=bool)
         self._calls = 0
         self.delay_steps = np.zeros(n, dtype=np.int64)
         self._delay: int | None = 0  # the delay of every world, None if they differ
+        self._tilt_margin = np.full(n, task.tilt_margin_rad)
+        self._fall_pitch = np.full(n, task.fall_pitch_rad)
+        self._ones = np.ones(n)
 
     def load(self, w: int, task: Task, delay: ActionDelay) -> None:
         """Take world ``w``'s pulse schedule and action delay after a reset."""
         table = self._pulses[w]
         table[:, :4] = task._per_step
-        table[:, 4] = 0.0
+        table[:, _ONSET] = 0.0
         onsets = [k for k in task._bump_onsets if 0 <= k < len(table)]
-        table[onsets, 4] = 1.0
+        table[onsets, _ONSET] = 1.0
+        # Physics.set_pulses' split of the robot force between the two pulse actuators, and
+        # the external force of the info, in their arithmetic.
+        robot_f, share = table[:, 0], table[:, 1] / scene.PULSE_SPAN_M
+        table[:, _CTRL_LOW] = robot_f * (1.0 - share)
+        table[:, _CTRL_HIGH] = robot_f * share
+        table[:, _EXTERNAL] = robot_f + table[:, 2]
         self.delay_steps[w] = delay.steps
         first = int(self.delay_steps[0])
         self._delay = first if (self.delay_steps == first).all() else None
 
     def pulses(self, k: np.ndarray) -> np.ndarray:
-        """Every world's pulses on its control step ``k``, a row each: robot force (N), its
-        height (m), cart force (N), a bump acts, a bump starts (1.0 / 0.0)."""
-        return self._pulses[self._rows, k]
+        """Every world's pulses on its control step ``k``, a row each (:data:`PULSES`)."""
+        return self._flat_pulses.take(self._first_row + k, axis=0)
 
     def delayed(
-        self, action: np.ndarray, clipped: np.ndarray, k: np.ndarray
+        self, action: np.ndarray, clipped: np.ndarray, k: np.ndarray, *, k_min: int
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Queue each world's ``action`` (with its clipping flag) given on its step ``k``;
-        return those that act now (:meth:`ActionDelay.push
-        <wipcart.envs.sensors.ActionDelay.push>`: zero for the first ``delay`` steps)."""
+        """Queue each world's ``action`` (with its clipping flag) given on its step ``k``
+        (``k_min`` or later in every world); return those that act now
+        (:meth:`ActionDelay.push <wipcart.envs.sensors.ActionDelay.push>`: zero for the
+        first ``delay`` steps), views valid until the next call."""
         delay = self._delay
         if delay == 0:
             return action, clipped
         ring, now = self._ring, self._calls
         self._calls = now + 1
-        self._queued[:, now % ring] = action
-        self._queued_clipped[:, now % ring] = clipped
+        self._queued[now % ring] = action
+        self._queued_clipped[now % ring] = clipped
         if delay is None:
             source = (now - self.delay_steps) % ring
-            queued = self._queued[self._rows, source]
-            queued_clipped = self._queued_clipped[self._rows, source]
+            queued = self._queued[source, self._rows]
+            queued_clipped = self._queued_clipped[source, self._rows]
             acting = k >= self.delay_steps
         else:
-            queued = self._queued[:, (now - delay) % ring]
-            queued_clipped = self._queued_clipped[:, (now - delay) % ring]
+            queued = self._queued[(now - delay) % ring]
+            queued_clipped = self._queued_clipped[(now - delay) % ring]
+            if k_min >= delay:  # every world's queue is full: its queued action acts
+                return queued, queued_clipped
             acting = k >= delay
         return np.where(acting, queued, 0.0), acting & queued_clipped
 
     def reference(self, t_s: np.ndarray, k_done: np.ndarray) -> np.ndarray:
-        """The reference (m, m/s, m/s^2; a row per world) at each world's time ``t_s`` (s),
-        read from the table at ``k_done`` control periods where the clock is that entry's,
-        else computed (a blow-up's last good time)."""
-        k = np.minimum(k_done, len(self.times_s) - 1)
-        ref = self._reference[k]
-        other = self.times_s[k] != t_s
+        """The reference (m, m/s, m/s^2; a column per world) at each world's time ``t_s``
+        (s), read from the table at ``k_done`` control periods where the clock is that
+        entry's, else computed (a blow-up's last good time)."""
+        # mode="clip": a count past the table reads its last entry.
+        ref = self._reference.take(k_done, axis=0, mode="clip").T
+        other = ref[3] != t_s
         if np.count_nonzero(other):
             for w in np.flatnonzero(other).tolist():
-                ref[w] = self._task.reference(float(t_s[w]))
-        return ref
+                ref[:3, w] = self._task.reference(float(t_s[w]))
+        return ref[:3]
 
     def events(
         self,
@@ -126,11 +140,10 @@ class BatchTask:
         """:meth:`Task.events <wipcart.envs.task.Task.events>` of every world: the safety
         events of its step (``onset``: a bump starts), whether one ends the episode and
         whether one costs."""
-        task = self._task
         tilt = np.abs(psi_rad)
-        tilted = tilt > task.tilt_margin_rad
-        fell = tilt > task.fall_pitch_rad
-        saturated = clipped | (np.abs(action) >= 1.0)
+        tilted = tilt > self._tilt_margin
+        fell = tilt > self._fall_pitch
+        saturated = clipped | (np.abs(action) >= self._ones)
         failed = fell | cart_lost | physics_error
         events = {
             "fall": fell,
@@ -143,19 +156,43 @@ class BatchTask:
         return events, failed, failed | tilted | saturated
 
 
-def reward_terms(
-    reward: Reward, e_m: np.ndarray, action: np.ndarray, psi_rad: np.ndarray, failed: np.ndarray
-) -> tuple[dict[str, np.ndarray], np.ndarray]:
-    """:meth:`Reward.terms <wipcart.envs.task.Reward.terms>` of every world: the terms and
-    the reward, their sum."""
-    healthy = np.full(len(e_m), reward.healthy_reward)
-    squared, cap = e_m * e_m, reward.tracking_cap_m**2
-    tracking = -reward.tracking_weight * np.where(cap < squared, cap, squared)  # Python's min
-    effort = -reward.effort_weight * action * action
-    tilt = -reward.tilt_weight * psi_rad * psi_rad
-    failure = np.where(failed, -reward.fall_penalty, 0.0)
-    terms = dict(zip(REWARD_TERMS, (healthy, tracking, effort, tilt, failure), strict=True))
-    return terms, healthy + tracking + effort + tilt + failure
+class BatchReward:
+    """:meth:`Reward.terms <wipcart.envs.task.Reward.terms>` of ``num_worlds`` worlds, its
+    weights held as arrays over the worlds (NumPy costs less on two arrays of one shape
+    than on an array and a scalar)."""
+
+    def __init__(self, reward: Reward, num_worlds: int) -> None:
+        def full(value: float) -> np.ndarray:
+            return np.full(num_worlds, value)
+
+        self._healthy = full(reward.healthy_reward)
+        self._cap = full(reward.tracking_cap_m**2)
+        self._tracking = full(-reward.tracking_weight)
+        self._effort = full(-reward.effort_weight)
+        self._tilt = full(-reward.tilt_weight)
+        self._failure = -reward.fall_penalty
+
+    def terms(
+        self, e_m: np.ndarray, action: np.ndarray, psi_rad: np.ndarray, failed: np.ndarray
+    ) -> tuple[dict[str, np.ndarray], np.ndarray]:
+        """The terms and the reward, their sum, of every world."""
+        healthy = self._healthy.copy()
+        # Python's min(e^2, cap^2) is np.minimum: both give e^2 on a tie and NaN for a NaN e^2.
+        tracking = e_m * e_m
+        np.minimum(tracking, self._cap, out=tracking)
+        tracking *= self._tracking
+        effort = self._effort * action
+        effort *= action
+        tilt = self._tilt * psi_rad
+        tilt *= psi_rad
+        failure = np.zeros(len(e_m))
+        failure[failed] = self._failure
+        total = healthy + tracking
+        total += effort
+        total += tilt
+        total += failure
+        terms = dict(zip(REWARD_TERMS, (healthy, tracking, effort, tilt, failure), strict=True))
+        return terms, total
 
 
 def step_times_s(timestep_s: float, n_substeps: int, steps: int) -> list[float]:
@@ -167,3 +204,21 @@ def step_times_s(timestep_s: float, n_substeps: int, steps: int) -> list[float]:
             t += timestep_s
         times.append(t)
     return times
+
+
+# The columns of BatchTask's pulse table, per world and step: the task's pulses (robot force
+# N, its height m, cart force N, a bump acts 1.0 / 0.0), a bump starts (1.0 / 0.0), the two
+# pulse actuators' controls (N) and the external force of the info (N).
+PULSES = (
+    "robot_force_n",
+    "robot_height_m",
+    "cart_force_n",
+    "bump_active",
+    "bump_onset",
+    "ctrl_low",
+    "ctrl_high",
+    "external_force_n",
+)
+_ONSET, _CTRL_LOW, _CTRL_HIGH, _EXTERNAL = (
+    PULSES.index(k) for k in ("bump_onset", "ctrl_low", "ctrl_high", "external_force_n")
+)

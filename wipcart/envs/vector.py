@@ -20,9 +20,14 @@ from wipcart.core.checks import is_number
 from wipcart.core.observation import N_STATE, OBSERVATION_NAMES
 from wipcart.envs.batch_physics import BatchPhysics
 from wipcart.envs.batch_sensing import BatchSensing
-from wipcart.envs.batch_task import BatchTask, reward_terms, step_times_s
+from wipcart.envs.batch_task import PULSES, BatchReward, BatchTask, step_times_s
 from wipcart.envs.env import WipCartEnv
 from wipcart.envs.vector_info import StepInfo, check_reset_mask, world_seeds
+
+_BUMP_ACTIVE, _BUMP_ONSET, _CTRL_LOW, _CTRL_HIGH, _EXTERNAL = (
+    PULSES.index(k)
+    for k in ("bump_active", "bump_onset", "ctrl_low", "ctrl_high", "external_force_n")
+)
 
 
 class WipCartVectorEnv(VectorEnv):
@@ -135,8 +140,15 @@ class WipCartVectorEnv(VectorEnv):
         self.physics = BatchPhysics([w.physics for w in self.worlds], int(num_threads))
         self.sensing = BatchSensing(first.sensors, first._imu, n)
         self.task = _batch_task(first, n, self.physics.n_substeps)
-        self._high = first.observation_space.high
+        self._reward = BatchReward(first.reward, n)
+        high = np.tile(first.observation_space.high, (n, 1))
+        self._bounds = (-high, high)  # the observations' float32 bounds, a row per world
         self._k = np.zeros(n, dtype=np.int64)  # control steps since the world's reset
+        # Bounds on the counts' least and greatest, kept without NumPy: while every world
+        # is past the action delay, or none has reached an episode limit, a step skips the
+        # per-world checks of those.
+        self._k_min = self._k_max = 0
+        self._first_limit = min(self.episode_steps, max_episode_steps or self.episode_steps)
         self._over = np.zeros(n, dtype=np.int64)  # consecutive samples beyond the grip limit
         self._grip_limit = np.zeros(n)
         self._grip_samples = np.zeros(n, dtype=np.int64)
@@ -144,6 +156,9 @@ class WipCartVectorEnv(VectorEnv):
         self._last_readings = np.zeros((11, n))
         self._last_t = np.zeros(n)
         self._autoreset = np.zeros(n, dtype=bool)
+        self._ones = np.ones(n)
+        self._unclipped = np.zeros(n, dtype=bool)  # no world's action clipped (read only)
+        self._unclipped.flags.writeable = False
         self._started = False
         self._info = StepInfo(n)
         # For render(): the pulses of each world's last step, and whether its state is still
@@ -171,6 +186,7 @@ class WipCartVectorEnv(VectorEnv):
             _, info = self._reset_world(w, seed=seeds[w], options=options)
             infos = self._add_info(infos, info, w)
         self.physics.commit()
+        self._k_min = 0
         self._autoreset[mask] = False
         self._started = True
         return self._last_obs.copy(), infos
@@ -209,8 +225,7 @@ class WipCartVectorEnv(VectorEnv):
         reset_infos = [self._reset_world(w)[1] for w in resets]
         self.physics.commit()
         bad = self.physics.step(stepped)
-        self._fresh[...] = False if stepped is None else self._fresh & ~stepped
-        self._k += 1 if stepped is None else stepped
+        self._count_steps(stepped)
         error = np.zeros(self.num_envs, dtype=bool) if bad is None else bad
         if stepped is not None:
             error &= stepped
@@ -219,18 +234,19 @@ class WipCartVectorEnv(VectorEnv):
         ref = self.task.reference(t, self._k)
         obs = self._observe(readings, ref, keep)
         psi = readings[0]
+        bump = pulses[:, _BUMP_ACTIVE : _BUMP_ONSET + 1] != 0.0  # a bump acts, one starts
         events, terminated, costly = self.task.events(
             psi,
             a,
             clipped=clipped,
-            onset=pulses[:, 4] != 0.0,
+            onset=bump[:, 1],
             cart_lost=self._count_grip(readings[4], stepped),
             physics_error=error,
         )
-        info = self._truth(readings, t=t, ref=ref, pulses=pulses, torque=torque, error=error)
-        terms, reward = reward_terms(
-            self.worlds[0].reward, info["tracking_error"], a, psi, terminated
+        info = self._truth(
+            readings, t=t, ref=ref, pulses=pulses, bump=bump[:, 0], torque=torque, error=error
         )
+        terms, reward = self._reward.terms(info["tracking_error"], a, psi, terminated)
         truncated = self._truncated(terminated)
         info.update(
             safety=events,
@@ -254,35 +270,49 @@ class WipCartVectorEnv(VectorEnv):
         motor torques (N m)."""
         a, clipped = self._check_actions(actions, stepped)
         k = self._k
-        a, clipped = self.task.delayed(a, clipped, k)
+        a, clipped = self.task.delayed(a, clipped, k, k_min=self._k_min)
         pulses = self.task.pulses(k)
         self._acting = pulses[:, :3]
         torque = a * self.physics.torque_limit_nm
-        self.physics.set_inputs(torque, pulses[:, 0], pulses[:, 1], pulses[:, 2])
+        self.physics.set_inputs(torque, pulses[:, _CTRL_LOW : _CTRL_HIGH + 1], pulses[:, 2])
         return a, clipped, pulses, torque
+
+    def _count_steps(self, stepped: np.ndarray | None) -> None:
+        """Count a step of the worlds ``stepped`` (a mask; None: all): their control steps,
+        and the bounds on the counts that spare a step the checks no world needs."""
+        if stepped is None:
+            self._fresh[...] = False
+            self._k += 1
+            self._k_min += 1
+        else:
+            self._fresh &= ~stepped
+            self._k += stepped
+            self._k_min = 0  # the worlds that reset instead start again at 0
+        self._k_max += 1
 
     def _truth(
         self,
-        readings: tuple[np.ndarray, ...],
+        readings: np.ndarray,
         *,
         t: np.ndarray,
         ref: np.ndarray,
         pulses: np.ndarray,
+        bump: np.ndarray,
         torque: np.ndarray,
         error: np.ndarray,
     ) -> dict[str, Any]:
         """The ground truth of a step (:meth:`Task.step_info
         <wipcart.envs.task.Task.step_info>` of every world); ``tau_d`` NaN where the step
         blew up."""
-        psi, theta, _, _, grip, slope, d_psi, d_theta, cart_x, cart_v, axle_x = readings
+        psi, theta, _, _, grip, slope, _, _, cart_x, cart_v, axle_x = readings
         x = self.physics.wheel_radius_m * theta
-        tau_d = np.empty((len(x), 2))
-        tau_d[:, 0], tau_d[:, 1] = d_psi, d_theta
+        tau_d = readings[6:8].T.copy()  # d_psi, d_theta
         tau_d[error] = np.nan
+        x_ref = ref[0]
         return {
             "x": x,
-            "x_ref": ref[:, 0],
-            "tracking_error": ref[:, 0] - x,
+            "x_ref": x_ref,
+            "tracking_error": x_ref - x,
             "pitch_rad": psi,
             "tau_d": tau_d,
             "torque_nm": torque,
@@ -291,14 +321,18 @@ class WipCartVectorEnv(VectorEnv):
             "cart_velocity_mps": cart_v,
             "axle_x_m": axle_x,
             "slope_rad": slope,
-            "bump_active": pulses[:, 3] != 0.0,
-            "external_force_n": pulses[:, 0] + pulses[:, 2],
+            "bump_active": bump,
+            "external_force_n": pulses[:, _EXTERNAL],
             "time_s": t,
         }
 
     def _truncated(self, terminated: np.ndarray) -> np.ndarray:
         """Truncated at the scenario's length (unless terminated), and after
         ``max_episode_steps`` steps (as ``TimeLimit``, terminated or not)."""
+        if self._k_max >= self._first_limit:  # a bound: look at the counts themselves
+            self._k_max = int(self._k.max())
+        if self._k_max < self._first_limit:
+            return np.zeros(self.num_envs, dtype=bool)
         truncated = (self._k >= self.episode_steps) & ~terminated
         if self.max_episode_steps is not None:
             truncated |= self._k >= self.max_episode_steps
@@ -326,8 +360,8 @@ class WipCartVectorEnv(VectorEnv):
         if stepped is not None:
             a[~stepped] = 0.0  # ignored: those worlds reset instead
         magnitude = np.abs(a)
-        if np.count_nonzero(magnitude <= 1.0) == n:  # no NaN, nothing to clip
-            return a, np.zeros(n, dtype=bool)
+        if np.count_nonzero(magnitude <= self._ones) == n:  # no NaN, nothing to clip
+            return a, self._unclipped
         clipped = magnitude > 1.0
         bad = np.flatnonzero(~np.isfinite(a))
         if bad.size:
@@ -344,37 +378,36 @@ class WipCartVectorEnv(VectorEnv):
         robot_h: np.ndarray,
         error: np.ndarray,
         keep: np.ndarray | None,
-    ) -> tuple[tuple[np.ndarray, ...], np.ndarray]:
-        """Every world's readings and time (s) after the step; a world whose step blew up
-        reports its last good state at its time, as the single env does. The worlds
-        ``keep`` (a mask; None: all) make theirs the last good ones."""
-        readings = self.physics.readings(robot_f, robot_h)
-        t = self.physics.time.copy()
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Every world's readings (a row each, :data:`~wipcart.envs.batch_physics.READINGS`)
+        and time (s) after the step; a world whose step blew up reports its last good state
+        at its time, as the single env does. The worlds ``keep`` (a mask; None: all) make
+        theirs the last good ones."""
+        readings, t = self.physics.readings(robot_f, robot_h)
         if keep is None:
-            # A copy: the arrays go out in the info, where a caller may write to them.
-            self._last_readings = np.concatenate(readings).reshape(len(readings), -1)
+            # Copies: the arrays go out in the info, where a caller may write to them.
+            self._last_readings = readings.copy()
             self._last_t = t.copy()
             return readings, t
-        for i, reading in enumerate(readings):
-            reading[error] = self._last_readings[i, error]
-            self._last_readings[i, keep] = reading[keep]
+        readings[:, error] = self._last_readings[:, error]
+        self._last_readings[:, keep] = readings[:, keep]
         t[error] = self._last_t[error]
         self._last_t[keep] = t[keep]
         return readings, t
 
     def _observe(
-        self, readings: np.ndarray, ref: tuple[np.ndarray, ...], keep: np.ndarray | None
+        self, readings: np.ndarray, ref: np.ndarray, keep: np.ndarray | None
     ) -> np.ndarray:
         """The observations: sensed where ``keep`` (a mask; None: all), else the last one
         (a blow-up's, or the reset's of a world that reset instead of stepping)."""
         sensing = self.sensing
         normals = sensing.draw(keep)
-        state = tuple(readings[:N_STATE])
+        values = np.empty((len(OBSERVATION_NAMES), self.num_envs))
         if sensing.imu:
-            physics = self.physics
-            wheel = physics.qpos[:, physics.wheel_qposadr]
-            state = sensing.estimate(normals, physics.sensordata, physics.site_xmat, wheel, keep)
-        obs = sensing.observe(normals, state, ref, self.physics.wheel_radius_m, self._high)
+            sensing.estimate(normals, self.physics, keep, values)
+        else:
+            values[:N_STATE] = readings[:N_STATE]
+        obs = sensing.observe(normals, values, ref, self.physics.wheel_radius_m, self._bounds)
         if keep is None:
             self._last_obs = obs.copy()
         else:
@@ -385,7 +418,7 @@ class WipCartVectorEnv(VectorEnv):
     def _count_grip(self, grip: np.ndarray, stepped: np.ndarray | None) -> np.ndarray:
         """Whether each world lost its cart: its grip force (N) beyond the limit at
         ``grip_samples`` consecutive control samples (reset worlds start counting anew)."""
-        over = np.where(np.abs(grip) > self._grip_limit, self._over + 1, 0)
+        over = (self._over + 1) * (np.abs(grip) > self._grip_limit)  # 0 where within
         if stepped is not None:
             over[~stepped] = 0
         self._over = over

@@ -10,7 +10,6 @@ so that the result equals ``SyncVectorEnv``'s, array for array and dtype for dty
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -76,7 +75,8 @@ class StepInfo:
         for key, value in values.items():
             if type(value) is dict:
                 value = self._nested(key, value, stepped, resets)
-            info[key], info[_mask(key)] = value, every
+            info[key] = value
+            info["_" + key] = every
         for w, reset_info in zip(resets, reset_infos, strict=True):
             extras = {}
             for key, value in reset_info.items():
@@ -106,11 +106,6 @@ class StepInfo:
         for sub, array in value.items():
             if terms:
                 array[resets] = 0.0
-            out[sub], out[_mask(sub)] = array, mask
+            out[sub] = array
+            out["_" + sub] = mask
         return out
-
-
-@functools.cache
-def _mask(key: str) -> str:
-    """The name of ``key``'s mask (made once per key: a step asks for some forty)."""
-    return f"_{key}"
