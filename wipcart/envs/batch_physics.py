@@ -93,8 +93,8 @@ def exact(fn: object, *columns: np.ndarray) -> np.ndarray:
     the C library and Python's :mod:`math`, which the single env uses; element by element
     through :mod:`math` the results are the single env's bit for bit.
     """
-    values = map(fn, *(c.tolist() for c in columns))  # type: ignore[call-overload]
-    return np.fromiter(values, dtype=float, count=len(columns[0]))
+    values = map(fn, *[c.tolist() for c in columns])  # type: ignore[call-overload]
+    return np.fromiter(values, float, len(columns[0]))
 
 
 class BatchPhysics:
@@ -140,6 +140,7 @@ class BatchPhysics:
         n = self.num_worlds
         self.wheel_radius_m = np.zeros(n)
         self.torque_limit_nm = np.zeros(n)
+        self._zeros, self._ones = np.zeros(n), np.ones(n)
         self._weight_r = np.zeros(n)  # weight (N) times wheel radius (m), as Physics.readings
         # The grip's -stiffness (N/m), -damping (N s/m) and rest length (m).
         self._neg_k, self._neg_c, self._rest = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -263,12 +264,11 @@ class BatchPhysics:
         under the robot pulses ``robot_f`` (N) at ``robot_h`` (m), and its time (s): a new
         ``(11, num_worlds)`` array, a row per reading (:data:`READINGS`), and a new array of
         times."""
-        n = self.num_worlds
-        out = np.empty((len(READINGS), n))
+        out = np.empty((len(READINGS), self.num_worlds))
         # One gather of the state's columns (a copy: the rows move with the next step).
-        s = self._state.T[self._state_columns]
+        s = self._state.take(self._state_columns, axis=1).T
         out[0:3:2] = s[1:3]  # psi, psi_dot
-        np.add(s[1:3], s[3:5], out=out[1:4:2])  # theta_w = psi + joint, and their rates
+        np.add(s[1:3], s[3:5], out[1:4:2])  # theta_w = psi + joint, and their rates
         axle = self.xpos[:, self._robot, ::2].T  # the axle's x and z (m), rows
         out[_AXLE_X] = axle[0]
         sa, ca = self._slopes(axle, out[_SLOPE])
@@ -277,44 +277,46 @@ class BatchPhysics:
         if np.count_nonzero(robot_f):
             pushed = np.flatnonzero(robot_f)
             d_psi[pushed] = robot_f[pushed] * robot_h[pushed] * exact(math.cos, s[1, pushed])
-        fx, fz = robot_f, 0.0
+        fx, fz = robot_f, self._zeros  # fz: 0.0 + the grip's, as Physics.readings adds it
         if self.with_cart:
-            lever, g = self._grip_force(axle, out)
-            np.add(d_psi, lever, out=d_psi)
-            fx, fz = fx + g[0], fz + g[1]
+            lever, gx, gz = self._grip_force(axle, out[_GRIP])
+            d_psi += lever
+            fx, fz = fx + gx, fz + gz
             out[8:10] = s[5:7]  # the cart's slide and its rate
         else:
-            out[_GRIP:_SLOPE] = 0.0
+            out[_GRIP] = 0.0
             out[8:10] = 0.0
         r_w = self.wheel_radius_m
-        np.subtract(r_w * (fx * ca + fz * sa), self._weight_r * sa, out=out[_D_THETA])
+        np.subtract(r_w * (fx * ca + fz * sa), self._weight_r * sa, out[_D_THETA])
         return out, s[0]
 
-    def _slopes(
-        self, axle: np.ndarray, slope: np.ndarray
-    ) -> tuple[np.ndarray | float, np.ndarray | float]:
+    def _slopes(self, axle: np.ndarray, slope: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Write the ground's slope at each world's wheel contact (rad) into ``slope``, axle
         at ``axle`` (m, x and z rows); return its sine and cosine."""
         if self._ground_table is None:
             slope[:] = 0.0
-            return 0.0, 1.0  # sin(0.0), cos(0.0) of the flat ground, exactly
+            return self._zeros, self._ones  # sin(0.0), cos(0.0) of the flat ground, exactly
         alpha, sa, ca = self._ground_table.slopes(axle[0], axle[1], self.wheel_radius_m)
         slope[:] = alpha
         return sa, ca
 
-    def _grip_force(self, axle: np.ndarray, out: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Write the grip force (N, + push) into ``out``'s grip row; return the moment about
-        the axle (N m) of the force of the cart on the hand, and that force (N, x and z
-        rows), in every world."""
+    def _grip_force(
+        self, axle: np.ndarray, grip: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Write the grip force (N, + push) into ``grip``; return the moment about the axle
+        (N m) of the force of the cart on the hand, and that force (N, x and z), in every
+        world."""
         length, velocity = self.ten_length[:, 0], self.ten_velocity[:, 0]
-        grip = np.add(self._neg_k * (length - self._rest), self._neg_c * velocity, out=out[_GRIP])
-        hand = self.site_xpos.reshape(self.num_worlds, -1).T[self._grip_columns]
-        d = hand[2:4] - hand[0:2]  # handle - hand, x and z
-        length = exact(math.hypot, d[0], d[1])
-        f = grip / np.where(length == 0.0, 1.0, length)
-        g = -f * d  # the force of the cart on the hand, x and z
-        arm = hand[0:2] - axle  # hand - axle, x and z
-        return arm[1] * g[0] - arm[0] * g[1], g
+        np.add(self._neg_k * (length - self._rest), self._neg_c * velocity, grip)
+        hx, hz, cx, cz = self.site_xpos.reshape(self.num_worlds, -1).take(self._grip_columns, 1).T
+        dx, dz = cx - hx, cz - hz  # handle - hand
+        length = exact(math.hypot, dx, dz)
+        if np.count_nonzero(length) < len(length):
+            length[length == 0.0] = 1.0
+        f = grip / length
+        f = -f
+        gx, gz = f * dx, f * dz  # the force of the cart on the hand
+        return (hz - axle[1]) * gx - (hx - axle[0]) * gz, gx, gz
 
 
 class GroundTable:
@@ -335,27 +337,35 @@ class GroundTable:
         grounds = [shown if g is None else g for g in grounds]
         corners = np.array([g._corners for g in grounds])
         n, count = corners.shape
-        self._padded = np.full((n, count + 2), np.inf)
-        self._padded[:, 0] = -np.inf
-        self._padded[:, 1:-1] = corners
         self._corners = corners
-        # Per world and segment: start x, z (m), unit direction x, z, length (m), slope (rad).
-        self._segments = np.array([g._segments for g in grounds])
-        slope = self._segments[:, :, 5]
-        self._slope = slope
-        self._sin = np.vectorize(math.sin)(slope)
-        self._cos = np.vectorize(math.cos)(slope)
-        self._rows = np.arange(n)
+        # Flat tables (one take a step reads them), a block of rows per world: the vertices'
+        # x between -inf and inf; each segment's slope (rad), its sine and its cosine; the
+        # segments (start x, z m, unit direction x, z, length m, slope rad) between _AROUND
+        # segments on either side that are never nearest.
+        padded = np.full((n, count + 2), np.inf)
+        padded[:, 0] = -np.inf
+        padded[:, 1:-1] = corners
+        self._padded, self._padded_start = padded.reshape(-1), np.arange(n) * (count + 2)
+        segments = np.array([g._segments for g in grounds])
+        slope = segments[:, :, 5]
+        trig = np.stack((slope, np.vectorize(math.sin)(slope), np.vectorize(math.cos)(slope)), -1)
+        self._trig, self._trig_start = trig.reshape(-1, 3), np.arange(n) * (count + 1)
+        table = np.empty((n, count + 1 + 2 * _AROUND, 6))
+        table[:] = _NOWHERE
+        table[:, _AROUND:-_AROUND] = segments
+        self._segments = table.reshape(-1, 6)
+        self._segments_start = np.arange(n) * table.shape[1]
 
     def slopes(
         self, ax: np.ndarray, az: np.ndarray, radius: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Slope (rad), its sine and cosine at each world's contact, axle at ``(ax, az)``
         (m), the wheel's ``radius`` (m)."""
-        rows = self._rows
         i = (self._corners <= ax[:, None]).sum(axis=1)  # bisect_right
-        near = (ax - self._padded[rows, i] < radius) | (self._padded[rows, i + 1] - ax < radius)
-        alpha, sa, ca = self._slope[rows, i], self._sin[rows, i], self._cos[rows, i]
+        at = self._padded_start + i
+        below, above = self._padded.take(at), self._padded.take(at + 1)
+        near = (ax - below < radius) | (above - ax < radius)
+        alpha, sa, ca = self._trig.take(self._trig_start + i, axis=0).T
         if np.count_nonzero(near):
             w = np.flatnonzero(near)
             a = self._nearest(w, ax[w], az[w], i[w])
@@ -365,25 +375,26 @@ class GroundTable:
     def _nearest(self, w: np.ndarray, x: np.ndarray, z: np.ndarray, k: np.ndarray) -> np.ndarray:
         """The slope (rad) at the surface point nearest ``(x, z)`` (m) of worlds ``w``, among
         the segments ``k - 2`` to ``k + 2``; at a vertex, the normal's through it."""
-        count = self._segments.shape[1]
-        j = k[:, None] + _AROUND
-        valid = (j >= 0) & (j < count)
-        seg = self._segments[w[:, None], np.clip(j, 0, count - 1)]
-        sx, sz, ux, uz, length = (seg[:, :, c] for c in range(5))
+        rows = (self._segments_start[w] + k)[:, None] + _SPAN  # k - 2 .. k + 2, padded
+        sx, sz, ux, uz, length, slope = self._segments.take(rows, axis=0).transpose(2, 0, 1)
         x, z = x[:, None], z[:, None]
         t = (x - sx) * ux + (z - sz) * uz
         t = np.where(t > 0.0, t, 0.0)
         t = np.where(t < length, t, length)
         dx, dz = x - (sx + t * ux), z - (sz + t * uz)
-        dist = np.where(valid, dx * dx + dz * dz, np.inf)
+        dist = dx * dx + dz * dz
         best = np.argmin(dist, axis=1)  # the first of equals, as the profile's strict <
         pick = (np.arange(len(w)), best)
         t, length = t[pick], length[pick]
-        slope = seg[:, :, 5][pick]
+        slope = slope[pick]
         vertex = np.flatnonzero(~((0.0 < t) & (t < length)))
         if vertex.size:
             slope[vertex] = exact(math.atan2, -dx[pick][vertex], dz[pick][vertex])
         return slope
 
 
-_AROUND = np.arange(-2, 3)  # the segments around a vertex that the profile compares
+_AROUND = 2  # the segments on either side of the one below the axle that the profile compares
+_SPAN = np.arange(2 * _AROUND + 1)
+# A segment that is never the nearest: far off, of no length (its squared distance, 1e300,
+# stays finite).
+_NOWHERE = (1e150, 0.0, 0.0, 0.0, 0.0, 0.0)
