@@ -308,15 +308,16 @@ class BatchPhysics:
         world."""
         length, velocity = self.ten_length[:, 0], self.ten_velocity[:, 0]
         np.add(self._neg_k * (length - self._rest), self._neg_c * velocity, grip)
-        hx, hz, cx, cz = self.site_xpos.reshape(self.num_worlds, -1).take(self._grip_columns, 1).T
-        dx, dz = cx - hx, cz - hz  # handle - hand
-        length = exact(math.hypot, dx, dz)
+        # The hand's and the handle's x and z (m), a row each.
+        sites = self.site_xpos.reshape(self.num_worlds, -1).take(self._grip_columns, 1).T
+        d = sites[2:4] - sites[0:2]  # handle - hand, x and z
+        length = exact(math.hypot, d[0], d[1])
         if np.count_nonzero(length) < len(length):
             length[length == 0.0] = 1.0
         f = grip / length
-        f = -f
-        gx, gz = f * dx, f * dz  # the force of the cart on the hand
-        return (hz - axle[1]) * gx - (hx - axle[0]) * gz, gx, gz
+        g = -f * d  # the force of the cart on the hand, x and z
+        arm = sites[0:2] - axle  # hand - axle, x and z
+        return arm[1] * g[0] - arm[0] * g[1], g[0], g[1]
 
 
 class GroundTable:
