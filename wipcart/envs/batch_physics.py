@@ -60,6 +60,23 @@ CART_INPUT_FIELDS = (
     "actuator_forcerange",
 )
 CART_AFTER_SETCONST = "dof_invweight0"
+# The rows of BatchPhysics.readings, Physics.readings' values in its order.
+READINGS = (
+    "psi",
+    "theta_w",
+    "psi_dot",
+    "theta_w_dot",
+    "grip_force_n",
+    "slope_rad",
+    "d_psi",
+    "d_theta",
+    "cart_x_m",
+    "cart_velocity_mps",
+    "axle_x_m",
+)
+_GRIP, _SLOPE, _D_PSI, _D_THETA, _AXLE_X = (
+    READINGS.index(k) for k in ("grip_force_n", "slope_rad", "d_psi", "d_theta", "axle_x_m")
+)
 
 
 def compiled_key(params: dict[str, float]) -> dict[str, float]:
@@ -76,8 +93,8 @@ def exact(fn: object, *columns: np.ndarray) -> np.ndarray:
     the C library and Python's :mod:`math`, which the single env uses; element by element
     through :mod:`math` the results are the single env's bit for bit.
     """
-    values = map(fn, *(c.tolist() for c in columns))  # type: ignore[call-overload]
-    return np.fromiter(values, dtype=float, count=len(columns[0]))
+    values = map(fn, *[c.tolist() for c in columns])  # type: ignore[call-overload]
+    return np.fromiter(values, float, len(columns[0]))
 
 
 class BatchPhysics:
@@ -105,20 +122,28 @@ class BatchPhysics:
         # The single env's addresses (Physics reads them from the model the same way).
         self.pitch_qposadr, self.wheel_qposadr = first.pitch_qposadr, first._qw
         self._vp, self._vw, self._robot = first._vp, first._vw, first._robot_body
-        self._pulse_ctrl = first._pulse_ctrl
-        # The state's columns a step reads: pitch, the wheel's joint and the cart's slide.
-        self._q_columns = [self.pitch_qposadr, self.wheel_qposadr]
-        self._v_columns = [self._vp, self._vw]
+        low, high = first._pulse_ctrl
+        # The pulse actuators' columns of ctrl: a slice where adjacent (a cheaper write).
+        self._pulse_columns = slice(low, high + 1) if high == low + 1 else [low, high]
+        # The state row's columns a step reads (mj_getState's order: time, qpos, qvel, ...):
+        # time, pitch and its rate, the wheel's joint and its rate, the cart's slide and its.
+        qpos = mujoco.mj_stateSize(first.model, mujoco.mjtState.mjSTATE_TIME)
+        qvel = qpos + first.model.nq
+        pairs = [(self.pitch_qposadr, self._vp), (self.wheel_qposadr, self._vw)]
         if self.with_cart:
-            self._q_columns.append(first._qcx)
-            self._v_columns.append(first._vcx)
-            self._grip_sites = [first._hand, first._handle]
+            pairs.append((first._qcx, first._vcx))
+            # The hand's and the handle's x and z in a world's row of site_xpos.
+            hand, handle = 3 * first._hand, 3 * first._handle
+            self._grip_columns = np.array((hand, hand + 2, handle, handle + 2))
             self._cart_body = first._cart_body
+        self._state_columns = np.array([0] + [c for q, v in pairs for c in (qpos + q, qvel + v)])
         n = self.num_worlds
         self.wheel_radius_m = np.zeros(n)
-        self.weight_n = np.zeros(n)
         self.torque_limit_nm = np.zeros(n)
-        self._grip = np.zeros((3, n))  # stiffness N/m, damping N s/m, rest length m
+        self._zeros, self._ones = np.zeros(n), np.ones(n)
+        self._weight_r = np.zeros(n)  # weight (N) times wheel radius (m), as Physics.readings
+        # The grip's -stiffness (N/m), -damping (N s/m) and rest length (m).
+        self._neg_k, self._neg_c, self._rest = np.zeros(n), np.zeros(n), np.zeros(n)
         self._grounds: list[GroundProfile | None] = [None] * n
         self._ground_table: GroundTable | None = None
         self._batch = self._new_batch(first.model)
@@ -161,10 +186,11 @@ class BatchPhysics:
     def _episode_params(self, w: int, physics: Physics) -> None:
         p = physics.params
         self.wheel_radius_m[w] = p["wheel_radius_m"]
-        self.weight_n[w] = robot_weight_n(p)
+        self._weight_r[w] = robot_weight_n(p) * self.wheel_radius_m[w]
         self.torque_limit_nm[w] = physics.torque_limit_nm
         if self.with_cart:
-            self._grip[:, w] = physics._grip_k, physics._grip_c, physics._grip_l0
+            self._neg_k[w], self._neg_c[w] = -physics._grip_k, -physics._grip_c
+            self._rest[w] = physics._grip_l0
         ground = physics._ground if physics._ground._segments else None
         if ground is not self._grounds[w]:
             self._grounds[w] = ground
@@ -213,18 +239,14 @@ class BatchPhysics:
         return self._batch.get_data(w, data)
 
     # ------------------------------------------------------------------ steps
-    def set_inputs(
-        self, torque_nm: np.ndarray, robot_f: np.ndarray, robot_h: np.ndarray, cart_f: np.ndarray
-    ) -> None:
-        """Every world's motor torque (N m) and pulses (robot force N at height m, cart
-        force N) for the next step (:meth:`Physics.set_pulses
-        <wipcart.envs.physics.Physics.set_pulses>`' split between the two actuators)."""
+    def set_inputs(self, torque_nm: np.ndarray, pulse_ctrl: np.ndarray, cart_f: np.ndarray) -> None:
+        """Every world's motor torque (N m) and pulses for the next step: the two pulse
+        actuators' controls (N, a row per world: :meth:`Physics.set_pulses
+        <wipcart.envs.physics.Physics.set_pulses>`' split of the robot force) and the cart
+        force (N)."""
         ctrl = self.ctrl
         ctrl[:, 0] = torque_nm
-        share = robot_h / scene.PULSE_SPAN_M
-        low, high = self._pulse_ctrl
-        ctrl[:, low] = robot_f * (1.0 - share)
-        ctrl[:, high] = robot_f * share
+        ctrl[:, self._pulse_columns] = pulse_ctrl
         if self.with_cart:
             self.xfrc[:, self._cart_body, 0] = cart_f
 
@@ -237,57 +259,65 @@ class BatchPhysics:
         counts = self.warning[:, self._bad, 1]
         return counts.any(axis=1) if np.count_nonzero(counts) else None
 
-    def slopes(self, ax: np.ndarray, az: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The ground's slope at each world's wheel contact (rad), axle at ``(ax, az)`` (m),
-        with its sine and cosine."""
-        zeros = np.zeros(self.num_worlds)
-        if self._ground_table is None:
-            return zeros, zeros, zeros + 1.0  # sin(0.0), cos(0.0) of the flat ground, exactly
-        return self._ground_table.slopes(ax, az, self.wheel_radius_m)
-
-    def readings(self, robot_f: np.ndarray, robot_h: np.ndarray) -> tuple[np.ndarray, ...]:
+    def readings(self, robot_f: np.ndarray, robot_h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`Physics.readings <wipcart.envs.physics.Physics.readings>` of every world
-        under the robot pulses ``robot_f`` (N) at ``robot_h`` (m): ``(psi, theta_w,
-        psi_dot, theta_w_dot, grip force N, slope rad, d_psi N m, d_theta N m, cart x m,
-        cart velocity m/s, axle x m)``, each an array over the worlds."""
-        # Gathered copies: the live state rows and outputs move with the next step.
-        q, v = self.qpos[:, self._q_columns], self.qvel[:, self._v_columns]
-        psi, dpsi = q[:, 0], v[:, 0]
-        axle = self.xpos[:, self._robot, ::2].copy()
-        ax, az = axle[:, 0], axle[:, 1]
-        alpha, sa, ca = self.slopes(ax, az)
-        d_psi = np.zeros(self.num_worlds)
+        under the robot pulses ``robot_f`` (N) at ``robot_h`` (m), and its time (s): a new
+        ``(11, num_worlds)`` array, a row per reading (:data:`READINGS`), and a new array of
+        times."""
+        out = np.empty((len(READINGS), self.num_worlds))
+        # One gather of the state's columns (a copy: the rows move with the next step).
+        s = self._state.take(self._state_columns, axis=1).T
+        out[0:3:2] = s[1:3]  # psi, psi_dot
+        np.add(s[1:3], s[3:5], out[1:4:2])  # theta_w = psi + joint, and their rates
+        axle = self.xpos[:, self._robot, ::2].T  # the axle's x and z (m), rows
+        out[_AXLE_X] = axle[0]
+        sa, ca = self._slopes(axle, out[_SLOPE])
+        d_psi = out[_D_PSI]
+        d_psi[:] = 0.0
         if np.count_nonzero(robot_f):
             pushed = np.flatnonzero(robot_f)
-            d_psi[pushed] = robot_f[pushed] * robot_h[pushed] * exact(math.cos, psi[pushed])
-        fx, fz = robot_f, 0.0
-        grip = cart_x = cart_v = np.zeros(self.num_worlds)
+            d_psi[pushed] = robot_f[pushed] * robot_h[pushed] * exact(math.cos, s[1, pushed])
+        fx, fz = robot_f, self._zeros  # fz: 0.0 + the grip's, as Physics.readings adds it
         if self.with_cart:
-            grip, gx, gz, lever = self._grip_force(ax, az)
-            d_psi = d_psi + lever
-            fx = fx + gx
-            fz = fz + gz
-            cart_x, cart_v = q[:, 2], v[:, 2]
+            lever, gx, gz = self._grip_force(axle, out[_GRIP])
+            d_psi += lever
+            fx, fz = fx + gx, fz + gz
+            out[8:10] = s[5:7]  # the cart's slide and its rate
+        else:
+            out[_GRIP] = 0.0
+            out[8:10] = 0.0
         r_w = self.wheel_radius_m
-        d_theta = r_w * (fx * ca + fz * sa) - self.weight_n * r_w * sa
-        theta, dtheta = psi + q[:, 1], dpsi + v[:, 1]
-        return psi, theta, dpsi, dtheta, grip, alpha, d_psi, d_theta, cart_x, cart_v, ax
+        np.subtract(r_w * (fx * ca + fz * sa), self._weight_r * sa, out[_D_THETA])
+        return out, s[0]
+
+    def _slopes(self, axle: np.ndarray, slope: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Write the ground's slope at each world's wheel contact (rad) into ``slope``, axle
+        at ``axle`` (m, x and z rows); return its sine and cosine."""
+        if self._ground_table is None:
+            slope[:] = 0.0
+            return self._zeros, self._ones  # sin(0.0), cos(0.0) of the flat ground, exactly
+        alpha, sa, ca = self._ground_table.slopes(axle[0], axle[1], self.wheel_radius_m)
+        slope[:] = alpha
+        return sa, ca
 
     def _grip_force(
-        self, ax: np.ndarray, az: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """The grip force (N, + push), the force of the cart on the hand (N, x and z) and its
-        moment about the axle (N m) in every world."""
-        k, c, rest = self._grip
-        grip = -k * (self.ten_length[:, 0] - rest) + -c * self.ten_velocity[:, 0]
-        sites = self.site_xpos[:, self._grip_sites]  # hand, handle
-        hand = sites[:, 0]
-        d = sites[:, 1] - hand
-        dx, dz = d[:, 0], d[:, 2]
-        length = exact(math.hypot, dx, dz)
-        f = grip / np.where(length == 0.0, 1.0, length)
-        gx, gz = -f * dx, -f * dz
-        return grip, gx, gz, (hand[:, 2] - az) * gx - (hand[:, 0] - ax) * gz
+        self, axle: np.ndarray, grip: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Write the grip force (N, + push) into ``grip``; return the moment about the axle
+        (N m) of the force of the cart on the hand, and that force (N, x and z), in every
+        world."""
+        length, velocity = self.ten_length[:, 0], self.ten_velocity[:, 0]
+        np.add(self._neg_k * (length - self._rest), self._neg_c * velocity, grip)
+        # The hand's and the handle's x and z (m), a row each.
+        sites = self.site_xpos.reshape(self.num_worlds, -1).take(self._grip_columns, 1).T
+        d = sites[2:4] - sites[0:2]  # handle - hand, x and z
+        length = exact(math.hypot, d[0], d[1])
+        if np.count_nonzero(length) < len(length):
+            length[length == 0.0] = 1.0
+        f = grip / length
+        g = -f * d  # the force of the cart on the hand, x and z
+        arm = sites[0:2] - axle  # hand - axle, x and z
+        return arm[1] * g[0] - arm[0] * g[1], g[0], g[1]
 
 
 class GroundTable:
@@ -308,27 +338,35 @@ class GroundTable:
         grounds = [shown if g is None else g for g in grounds]
         corners = np.array([g._corners for g in grounds])
         n, count = corners.shape
-        self._padded = np.full((n, count + 2), np.inf)
-        self._padded[:, 0] = -np.inf
-        self._padded[:, 1:-1] = corners
         self._corners = corners
-        # Per world and segment: start x, z (m), unit direction x, z, length (m), slope (rad).
-        self._segments = np.array([g._segments for g in grounds])
-        slope = self._segments[:, :, 5]
-        self._slope = slope
-        self._sin = np.vectorize(math.sin)(slope)
-        self._cos = np.vectorize(math.cos)(slope)
-        self._rows = np.arange(n)
+        # Flat tables (one take a step reads them), a block of rows per world: the vertices'
+        # x between -inf and inf; each segment's slope (rad), its sine and its cosine; the
+        # segments (start x, z m, unit direction x, z, length m, slope rad) between _AROUND
+        # segments on either side that are never nearest.
+        padded = np.full((n, count + 2), np.inf)
+        padded[:, 0] = -np.inf
+        padded[:, 1:-1] = corners
+        self._padded, self._padded_start = padded.reshape(-1), np.arange(n) * (count + 2)
+        segments = np.array([g._segments for g in grounds])
+        slope = segments[:, :, 5]
+        trig = np.stack((slope, np.vectorize(math.sin)(slope), np.vectorize(math.cos)(slope)), -1)
+        self._trig, self._trig_start = trig.reshape(-1, 3), np.arange(n) * (count + 1)
+        table = np.empty((n, count + 1 + 2 * _AROUND, 6))
+        table[:] = _NOWHERE
+        table[:, _AROUND:-_AROUND] = segments
+        self._segments = table.reshape(-1, 6)
+        self._segments_start = np.arange(n) * table.shape[1]
 
     def slopes(
         self, ax: np.ndarray, az: np.ndarray, radius: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Slope (rad), its sine and cosine at each world's contact, axle at ``(ax, az)``
         (m), the wheel's ``radius`` (m)."""
-        rows = self._rows
         i = (self._corners <= ax[:, None]).sum(axis=1)  # bisect_right
-        near = (ax - self._padded[rows, i] < radius) | (self._padded[rows, i + 1] - ax < radius)
-        alpha, sa, ca = self._slope[rows, i], self._sin[rows, i], self._cos[rows, i]
+        at = self._padded_start + i
+        below, above = self._padded.take(at), self._padded.take(at + 1)
+        near = (ax - below < radius) | (above - ax < radius)
+        alpha, sa, ca = self._trig.take(self._trig_start + i, axis=0).T
         if np.count_nonzero(near):
             w = np.flatnonzero(near)
             a = self._nearest(w, ax[w], az[w], i[w])
@@ -338,25 +376,26 @@ class GroundTable:
     def _nearest(self, w: np.ndarray, x: np.ndarray, z: np.ndarray, k: np.ndarray) -> np.ndarray:
         """The slope (rad) at the surface point nearest ``(x, z)`` (m) of worlds ``w``, among
         the segments ``k - 2`` to ``k + 2``; at a vertex, the normal's through it."""
-        count = self._segments.shape[1]
-        j = k[:, None] + _AROUND
-        valid = (j >= 0) & (j < count)
-        seg = self._segments[w[:, None], np.clip(j, 0, count - 1)]
-        sx, sz, ux, uz, length = (seg[:, :, c] for c in range(5))
+        rows = (self._segments_start[w] + k)[:, None] + _SPAN  # k - 2 .. k + 2, padded
+        sx, sz, ux, uz, length, slope = self._segments.take(rows, axis=0).transpose(2, 0, 1)
         x, z = x[:, None], z[:, None]
         t = (x - sx) * ux + (z - sz) * uz
         t = np.where(t > 0.0, t, 0.0)
         t = np.where(t < length, t, length)
         dx, dz = x - (sx + t * ux), z - (sz + t * uz)
-        dist = np.where(valid, dx * dx + dz * dz, np.inf)
+        dist = dx * dx + dz * dz
         best = np.argmin(dist, axis=1)  # the first of equals, as the profile's strict <
         pick = (np.arange(len(w)), best)
         t, length = t[pick], length[pick]
-        slope = seg[:, :, 5][pick]
+        slope = slope[pick]
         vertex = np.flatnonzero(~((0.0 < t) & (t < length)))
         if vertex.size:
             slope[vertex] = exact(math.atan2, -dx[pick][vertex], dz[pick][vertex])
         return slope
 
 
-_AROUND = np.arange(-2, 3)  # the segments around a vertex that the profile compares
+_AROUND = 2  # the segments on either side of the one below the axle that the profile compares
+_SPAN = np.arange(2 * _AROUND + 1)
+# A segment that is never the nearest: far off, of no length (its squared distance, 1e300,
+# stays finite).
+_NOWHERE = (1e150, 0.0, 0.0, 0.0, 0.0, 0.0)
