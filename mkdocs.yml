@@ -53,7 +53,7 @@ markdown_extensions:
   - pymdownx.highlight
 
 # docs/results holds the published results, docs/experiments the probes and earlier runs
-# (24 MB in all): the site copies the pages, the figures and the files a page links to, not
+# (13 MB in all): the site copies the pages, the figures and the files a page links to, not
 # the raw episodes and traces.
 exclude_docs: |
   *.csv
@@ -62,7 +62,7 @@ exclude_docs: |
   *.npz
   traces/
   *.json
-  !results/throughput/bench.json
+  !results/throughput/*.json
   !experiments/throughput/*.json
   !experiments/throughput/bench_noslip_probe_20261221/*.json
 

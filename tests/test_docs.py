@@ -4,6 +4,7 @@ so a fresh clone shows them, and the site builds with mkdocs' strict checks."""
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
 import re
 import subprocess
@@ -112,3 +113,14 @@ def test_every_committed_leaderboard_is_the_table_of_its_json():
         != (b.parent / "leaderboard.md").read_text()
     ]
     assert not stale, f"regenerate with `wipcart leaderboard runs/sweeps/NAME`: {stale}"
+
+
+def test_the_readmes_batched_throughput_table_is_the_committed_runs():
+    """The README's world steps/s are vector.json's, the run its command wrote."""
+    report = json.loads((ROOT / "docs/results/throughput/vector.json").read_text())["batched"]
+    loops = ("bare", "single", "sync", "async", "batched_1", "batched_2")
+    readme = (ROOT / "README.md").read_text()
+    for env_id, measured in report["envs"].items():
+        rates = [f"{measured['world_steps_per_s'][k]:,.0f}".replace(",", " ") for k in loops]
+        row = f"| {env_id.split('/')[1]} | " + " | ".join(rates) + " |"
+        assert row in readme, row
