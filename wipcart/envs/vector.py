@@ -16,13 +16,19 @@ import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from wipcart.core.checks import is_number
 from wipcart.core.observation import N_STATE, OBSERVATION_NAMES
 from wipcart.envs.batch_physics import BatchPhysics
 from wipcart.envs.batch_sensing import BatchSensing
 from wipcart.envs.batch_task import PULSES, BatchReward, BatchTask, step_times_s
 from wipcart.envs.env import WipCartEnv
-from wipcart.envs.vector_info import StepInfo, check_reset_mask, world_seeds
+from wipcart.envs.vector_info import (
+    StepInfo,
+    check_autoreset_mode,
+    check_count,
+    check_hold,
+    check_reset_mask,
+    world_seeds,
+)
 
 _BUMP_ACTIVE, _BUMP_ONSET, _CTRL_LOW, _CTRL_HIGH, _EXTERNAL = (
     PULSES.index(k)
@@ -136,11 +142,11 @@ class WipCartVectorEnv(VectorEnv):
         **env_kwargs: Any,
     ) -> None:
         for name, value in (("num_envs", num_envs), ("num_threads", num_threads)):
-            _check_count(name, value)
-        self.autoreset_mode = _check_autoreset_mode(autoreset_mode)
-        self.hold_ended = _check_hold(hold_ended, self.autoreset_mode)
+            check_count(name, value)
+        self.autoreset_mode = check_autoreset_mode(autoreset_mode)
+        self.hold_ended = check_hold(hold_ended, self.autoreset_mode)
         if max_episode_steps is not None:
-            _check_count("max_episode_steps", max_episode_steps)
+            check_count("max_episode_steps", max_episode_steps)
         self.num_envs = n = int(num_envs)
         self.worlds = [WipCartEnv(scenario, **env_kwargs) for _ in range(n)]
         first = self.worlds[0]
@@ -480,36 +486,3 @@ def _batch_task(world: WipCartEnv, num_worlds: int, n_substeps: int) -> BatchTas
         step_times_s=step_times_s(timestep_s, n_substeps, world.episode_steps),
         max_delay_steps=world.delay.steps if delays is None else int(delays[1]),
     )
-
-
-def _check_count(name: str, value: Any) -> None:
-    """Refuse a count that is not a whole number >= 1."""
-    if not (is_number(value) and value >= 1 and int(value) == value):
-        raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
-
-
-def _check_autoreset_mode(mode: Any) -> AutoresetMode:
-    """The :class:`AutoresetMode` of ``mode`` (the enum or its value, as ``SyncVectorEnv``
-    takes it); refuse SAME_STEP, which the batch does not implement, and anything else."""
-    modes = {m.value.lower(): m for m in AutoresetMode}
-    key = mode.value if isinstance(mode, AutoresetMode) else str(mode)
-    found = modes.get(key.lower().replace("_", ""))
-    if found not in (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED):
-        raise ValueError(
-            f"autoreset_mode must be AutoresetMode.NEXT_STEP or DISABLED (or 'next_step', "
-            f"'disabled'), got {mode!r}"
-        )
-    return found
-
-
-def _check_hold(hold_ended: Any, mode: AutoresetMode) -> bool:
-    """Refuse ``hold_ended`` that is not a bool, or True outside DISABLED (in NEXT_STEP an
-    ended world resets on its next step: there is nothing to hold)."""
-    if not isinstance(hold_ended, bool):
-        raise ValueError(f"hold_ended must be True or False, got {hold_ended!r}")
-    if hold_ended and mode is not AutoresetMode.DISABLED:
-        raise ValueError(
-            "hold_ended=True needs autoreset_mode='disabled' (in NEXT_STEP mode an ended "
-            "world resets on its next step)"
-        )
-    return hold_ended

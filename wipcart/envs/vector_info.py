@@ -1,5 +1,6 @@
-"""The batched env's bookkeeping in Gymnasium's vector conventions: per-world seeds, the
-reset mask, and the info of a step as ``SyncVectorEnv`` would assemble it.
+"""The batched env's bookkeeping in Gymnasium's vector conventions: its counts and autoreset
+mode, per-world seeds, the reset mask, and the info of a step as ``SyncVectorEnv`` would
+assemble it.
 
 A vector env's info maps each key of its worlds' infos to an array over the worlds beside
 a boolean mask ``_key`` of the worlds that have it (``VectorEnv._add_info``). The batched
@@ -14,6 +15,9 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from wipcart.core.checks import is_number
 
 AddInfo = Callable[[dict[str, Any], dict[str, Any], int], dict[str, Any]]
 
@@ -116,3 +120,36 @@ class StepInfo:
             out[sub] = array
             out["_" + sub] = mask
         return out
+
+
+def check_count(name: str, value: Any) -> None:
+    """Refuse a count that is not a whole number >= 1."""
+    if not (is_number(value) and value >= 1 and int(value) == value):
+        raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+
+
+def check_autoreset_mode(mode: Any) -> AutoresetMode:
+    """The :class:`AutoresetMode` of ``mode`` (the enum or its value, as ``SyncVectorEnv``
+    takes it); refuse SAME_STEP, which the batch does not implement, and anything else."""
+    modes = {m.value.lower(): m for m in AutoresetMode}
+    key = mode.value if isinstance(mode, AutoresetMode) else str(mode)
+    found = modes.get(key.lower().replace("_", ""))
+    if found not in (AutoresetMode.NEXT_STEP, AutoresetMode.DISABLED):
+        raise ValueError(
+            f"autoreset_mode must be AutoresetMode.NEXT_STEP or DISABLED (or 'next_step', "
+            f"'disabled'), got {mode!r}"
+        )
+    return found
+
+
+def check_hold(hold_ended: Any, mode: AutoresetMode) -> bool:
+    """Refuse ``hold_ended`` that is not a bool, or True outside DISABLED (in NEXT_STEP an
+    ended world resets on its next step: there is nothing to hold)."""
+    if not isinstance(hold_ended, bool):
+        raise ValueError(f"hold_ended must be True or False, got {hold_ended!r}")
+    if hold_ended and mode is not AutoresetMode.DISABLED:
+        raise ValueError(
+            "hold_ended=True needs autoreset_mode='disabled' (in NEXT_STEP mode an ended "
+            "world resets on its next step)"
+        )
+    return hold_ended
