@@ -59,3 +59,36 @@ def test_the_action_is_the_clipped_torque_over_its_limit(pitch_rad):
     assert action[0] == np.float32(c.signals["torque_nm"] / limit)
     assert -1.0 <= action[0] <= 1.0
     assert abs(c.signals["torque_raw_nm"]) < limit or abs(action[0]) == 1.0
+
+
+@pytest.mark.parametrize(
+    ("base", "with_ff_name", "with_ff_kwargs"),
+    [
+        ("lqr_dob_ff", "lqr_dob_ff_2dof", {}),
+        ("lqr_dob", "lqr_dob", {"reference_feedforward": True}),
+    ],
+)
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_reference_feedforward_adds_its_closed_form_to_the_torque(
+    base, with_ff_name, with_ff_kwargs, seed
+):
+    """On one observation (both observers fresh, so equal), the torque with the reference
+    feedforward is the one without plus tau_ff = m22 theta_dd_ref + c_w theta_d_ref less
+    the lean's share f1 (m12 + m22) theta_dd_ref / (M g l), beside either compensation of
+    the estimate (Eq. 15's wheel shift, the fifth term's torque)."""
+    from wipcart.core import observation as names
+
+    rng = np.random.default_rng(seed)
+    obs = np.zeros(len(names.OBSERVATION_NAMES))
+    obs[:4] = rng.normal(0.0, [0.01, 0.05, 0.05, 0.2])
+    obs[names.REF_WHEEL_ANGLE] = rng.normal(0.0, 0.05)
+    obs[names.REF_WHEEL_RATE] = rate = rng.normal(0.0, 0.2)
+    obs[names.REF_WHEEL_ACCEL] = accel = rng.normal(0.0, 0.5)
+    without = make(base, params=PARAMS, dt=0.01)
+    with_ff = make(with_ff_name, params=PARAMS, dt=0.01, **with_ff_kwargs)
+    difference = with_ff.torque(obs) - without.torque(obs)
+    assert abs(without.signals["tau_d_hat_nm"]).max() > 0.01  # the compensation is at work
+    m12, m22 = MODEL.mass_matrix[0, 1], MODEL.mass_matrix[1, 1]
+    lean = (m12 + m22) * accel / MODEL.gravity_torque_nm_per_rad
+    expected = m22 * accel + MODEL.wheel_damping_nms * rate - with_ff.gains.ravel()[0] * lean
+    assert difference == pytest.approx(expected, rel=1e-12, abs=1e-12)
