@@ -130,3 +130,32 @@ def test_a_statistic_exactly_at_the_threshold_raises_no_alarm():
     assert level == pytest.approx(10.0, rel=1e-12)
     assert not detector(level).observe(x)  # "exceeds": equal is not above
     assert detector(math.nextafter(level, 0.0)).observe(x)
+
+
+@pytest.mark.parametrize("push_nm", [0.0, 40.0])
+def test_the_papers_controller_holds_after_a_push_in_closed_loop_and_only_then(push_nm):
+    """lqr_dob_ff on its own linear model (zero-order hold at 100 Hz): a 50 ms push along D
+    at t = 1 s raises the detector's alarm within confirm periods and starts the safe hold;
+    without the push, 2 s of regulation from rest never alarm. The detector learns the
+    applied torques from the controller, period by period."""
+    from wipcart.baselines import make
+    from wipcart.core import observation as names
+
+    controller = make("lqr_dob_ff", params=P.nominal(), dt=DT)
+    a_d, b_d, gamma = MODEL.discretize(DT)
+    x, alarms, holds = np.zeros(4), [], []
+    for k in range(200):
+        obs = np.zeros(len(names.OBSERVATION_NAMES))
+        obs[:4] = x
+        tau = controller.torque(obs)
+        push = push_nm if 100 <= k < 105 else 0.0
+        x = a_d @ x + b_d.ravel() * tau + (gamma @ MODEL.D_analytic).ravel() * push
+        alarms.append(controller.signals["detector_alarm"])
+        holds.append(controller.signals["safe_hold"])
+    if push_nm == 0.0:
+        assert not any(alarms) and not any(holds)
+        assert controller.signals["detector_statistic_nm"] == 0.0
+    else:
+        first = alarms.index(True)
+        assert 100 <= first <= 100 + controller.detector.confirm_steps + 2
+        assert not any(holds[:first]) and all(holds[first + 1 : first + 50])
