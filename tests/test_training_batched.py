@@ -136,6 +136,23 @@ def test_ppo_trains_a_residual_on_the_batched_env(tmp_path):
     assert rows and all(int(r["l"]) == 20 for r in rows)  # 100 env steps = 20 decisions
 
 
+@pytest.mark.parametrize("algo", ["sac", "td3"])
+def test_off_policy_learners_train_a_residual_on_the_batched_env(tmp_path, algo):
+    """SAC and TD3 put every world's transitions in their replay buffer and update from it:
+    200 decisions over 2 worlds (SB3 counts every world's) make at least ten episodes of
+    at most 20 decisions."""
+    out = tmp_path / algo
+    args = ["--timesteps", "200", "--num-envs", "2"]
+    args += ["--set", "hyperparams.learning_starts=50", "--set", "hyperparams.batch_size=32"]
+    args += ["--set", "env_kwargs.max_episode_steps=100"]
+    assert main(_tiny(out, algo, *args)) == 0
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] and manifest["timesteps"] == 200
+    rows = _monitor_rows(out)
+    lengths = [int(r["l"]) for r in rows]  # a fall ends an episode before its 20 decisions
+    assert len(lengths) >= 200 // 20 and sum(lengths) <= 200 and max(lengths) == 20
+
+
 class _Steps(BaseCallback):
     """Counts the learner's steps (ARS: one per step of all the worlds)."""
 
