@@ -485,3 +485,18 @@ def test_the_sb3_adapter_refuses_another_vector_env():
     sync = gym.make_vec("wipcart/PullCart-v2", num_envs=2, vectorization_mode="sync")
     with pytest.raises(ValueError, match="BatchedVecEnv needs wipcart's batched env"):
         BatchedVecEnv(sync)
+
+
+def test_each_world_carries_its_ids_spec_as_gym_make_gives_it():
+    """make_vec sets the batched env's spec once it is built; its worlds get the id's, so that
+    a controller that looks its robot up by id (the tuned row) is built for the right one."""
+    from wipcart.baselines import make
+
+    env = gym.make_vec("wipcart/PullCart-v2", num_envs=2)
+    assert env.spec.id == "wipcart/PullCart-v2"
+    assert [w.spec.id for w in env.unwrapped.worlds] == ["wipcart/PullCart-v2"] * 2
+    single = gym.make("wipcart/PullCart-v2")
+    for world in env.unwrapped.worlds:
+        tuned = make("lqr_dob_ff_tuned", world)
+        assert tuned.gains.tobytes() == make("lqr_dob_ff_tuned", single).gains.tobytes()
+    assert WipCartVectorEnv(2, "pull_cart", version=2).spec is None

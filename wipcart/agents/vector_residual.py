@@ -205,9 +205,6 @@ def make_batched_training_env(
         render_mode="rgb_array",
         **env_kwargs,
     )
-    for world in env.unwrapped.worlds:
-        # As gym.make does: a base may look its robot up by id (the tuned variants do).
-        world.spec = gym.spec(env_id)
     venv = VecMonitor(BatchedVecEnv(ResidualVectorEnv(env, base, **residual)))
     folder, append = monitor
     if folder is not None:

@@ -10,11 +10,16 @@ the single env's bit for bit.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from wipcart.envs import model as scene
 from wipcart.envs.sensors import ActionDelay
 from wipcart.envs.task import REWARD_TERMS, Reward, Task
+
+if TYPE_CHECKING:
+    from wipcart.envs.env import WipCartEnv
 
 
 class BatchTask:
@@ -66,6 +71,21 @@ class BatchTask:
         self._tilt_margin = np.full(n, task.tilt_margin_rad)
         self._fall_pitch = np.full(n, task.fall_pitch_rad)
         self._ones = np.ones(n)
+
+    @classmethod
+    def like(cls, world: WipCartEnv, num_worlds: int, n_substeps: int) -> BatchTask:
+        """The task tables of ``num_worlds`` worlds like ``world``: its episode length,
+        MuJoCo's clock at each of its steps, and the longest action delay its configuration
+        draws."""
+        delays = world.sensing_range.get("action_delay_steps")
+        timestep_s = float(world.physics.model.opt.timestep)
+        return cls(
+            world.task,
+            num_worlds=num_worlds,
+            episode_steps=world.episode_steps,
+            step_times_s=step_times_s(timestep_s, n_substeps, world.episode_steps),
+            max_delay_steps=world.delay.steps if delays is None else int(delays[1]),
+        )
 
     def load(self, w: int, task: Task, delay: ActionDelay) -> None:
         """Take world ``w``'s pulse schedule and action delay after a reset."""

@@ -13,13 +13,14 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.envs.registration import EnvSpec
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from wipcart.core.observation import N_STATE, OBSERVATION_NAMES
 from wipcart.envs.batch_physics import BatchPhysics
 from wipcart.envs.batch_sensing import BatchSensing
-from wipcart.envs.batch_task import PULSES, BatchReward, BatchTask, step_times_s
+from wipcart.envs.batch_task import PULSES, BatchReward, BatchTask
 from wipcart.envs.env import WipCartEnv
 from wipcart.envs.vector_info import (
     StepInfo,
@@ -161,7 +162,7 @@ class WipCartVectorEnv(VectorEnv):
         self.max_episode_steps = max_episode_steps
         self.physics = BatchPhysics([w.physics for w in self.worlds], int(num_threads))
         self.sensing = BatchSensing(first.sensors, first._imu, n)
-        self.task = _batch_task(first, n, self.physics.n_substeps)
+        self.task = BatchTask.like(first, n, self.physics.n_substeps)
         self._reward = BatchReward(first.reward, n)
         high = np.tile(first.observation_space.high, (n, 1))
         self._bounds = (-high, high)  # the observations' float32 bounds, a row per world
@@ -232,6 +233,20 @@ class WipCartVectorEnv(VectorEnv):
         self._last_readings[:, w] = world._readings
         self._last_t[w] = world._time_s
         return obs, info
+
+    @property
+    def spec(self) -> EnvSpec | None:
+        """The spec ``gym.make_vec`` gave (None if made directly)."""
+        return self.__dict__.get("_spec")
+
+    @spec.setter
+    def spec(self, value: EnvSpec | None) -> None:
+        # make_vec sets the spec once the env is built; each world then gets its id's spec,
+        # as gym.make gives a single env, so that what looks a robot up by id (the tuned
+        # controllers, a base of a residual) finds it.
+        self._spec = value
+        for world in self.worlds:
+            world.spec = None if value is None else gym.spec(value.id)
 
     # ------------------------------------------------------------------ steps
     def step(
@@ -472,17 +487,3 @@ class WipCartVectorEnv(VectorEnv):
         """Close the worlds' renderers."""
         for world in self.worlds:
             world.close()
-
-
-def _batch_task(world: WipCartEnv, num_worlds: int, n_substeps: int) -> BatchTask:
-    """The task tables of ``num_worlds`` worlds like ``world``: its episode length, MuJoCo's
-    clock at each of its steps, and the longest action delay its configuration draws."""
-    delays = world.sensing_range.get("action_delay_steps")
-    timestep_s = float(world.physics.model.opt.timestep)
-    return BatchTask(
-        world.task,
-        num_worlds=num_worlds,
-        episode_steps=world.episode_steps,
-        step_times_s=step_times_s(timestep_s, n_substeps, world.episode_steps),
-        max_delay_steps=world.delay.steps if delays is None else int(delays[1]),
-    )
