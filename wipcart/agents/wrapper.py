@@ -116,18 +116,6 @@ class EpisodeShaping:
         return false_alarms + missed
 
 
-def shaping_penalties(
-    residual_penalty: float, cost_penalty: float, detector_penalty: float, grip_penalty: float
-) -> dict[str, float]:
-    """The penalties of :class:`EpisodeShaping`, by name."""
-    return {
-        "residual_penalty": residual_penalty,
-        "cost_penalty": cost_penalty,
-        "detector_penalty": detector_penalty,
-        "grip_penalty": grip_penalty,
-    }
-
-
 class ResidualWrapper(gym.Wrapper):
     """Gymnasium wrapper: the agent's action is a residual on ``base``'s action.
 
@@ -181,11 +169,13 @@ class ResidualWrapper(gym.Wrapper):
         if int(action_repeat) != action_repeat or action_repeat < 1:
             raise ValueError(f"action_repeat must be an integer >= 1, got {action_repeat!r}")
         u = env.unwrapped
-        self.shaping = EpisodeShaping(
-            shaping_penalties(residual_penalty, cost_penalty, detector_penalty, grip_penalty),
-            episode_steps=u.episode_steps,
-            dt_s=u.dt,
-        )
+        penalties = {
+            "residual_penalty": residual_penalty,
+            "cost_penalty": cost_penalty,
+            "detector_penalty": detector_penalty,
+            "grip_penalty": grip_penalty,
+        }
+        self.shaping = EpisodeShaping(penalties, episode_steps=u.episode_steps, dt_s=u.dt)
         self.composer = make_composer(
             env,
             base,
